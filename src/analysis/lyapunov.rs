@@ -1,0 +1,73 @@
+//! Steady-state covariance and rms by the Lyapunov equation.
+//!
+//! For x' = A x + d η with η white noise of unit intensity (dynamic time), the
+//! stationary covariance Σ solves A Σ + Σ Aᵀ + d dᵀ = 0, and an output y = cᵀx has
+//! mean square cᵀ Σ c. The equation is solved in Kronecker form
+//! (I ⊗ A + A ⊗ I) vec Σ = −vec W, which is small and exact for n ≤ 10.
+use nalgebra::{DMatrix, DVector};
+
+use super::modes::{eigenvalues, unstable};
+use super::AnalysisError;
+use crate::model::statespace::{Output, System};
+
+/// Solve A X + X Aᵀ + W = 0 for X (any square A without eigenvalue pairs
+/// λ_i + λ_j = 0). Returns the solution and the relative residual
+/// ‖A X + X Aᵀ + W‖ / ‖W‖.
+pub fn solve_lyapunov(a: &DMatrix<f64>, w: &DMatrix<f64>) -> Result<(DMatrix<f64>, f64), AnalysisError> {
+    let n = a.nrows();
+    let eye = DMatrix::<f64>::identity(n, n);
+    // vec(A X) = (I ⊗ A) vec X, vec(X Aᵀ) = (A ⊗ I) vec X (column-major vec).
+    let big = eye.kronecker(a) + a.kronecker(&eye);
+    let rhs = DVector::from_iterator(n * n, w.iter().map(|x| -x));
+    let lu = big.lu();
+    let x = lu.solve(&rhs).ok_or_else(|| AnalysisError::Singular {
+        what: "Lyapunov",
+        detail: "A has eigenvalues with λ_i + λ_j = 0".into(),
+    })?;
+    let x = DMatrix::from_column_slice(n, n, x.as_slice());
+    let x = (&x + x.transpose()) * 0.5;
+    let res = (a * &x + &x * a.transpose() + w).norm() / w.norm().max(f64::MIN_POSITIVE);
+    Ok((x, res))
+}
+
+/// Stationary state covariance of a stable system, with its relative residual.
+/// An unstable system is refused with its unstable eigenvalues.
+pub fn covariance(sys: &System) -> Result<(DMatrix<f64>, f64), AnalysisError> {
+    let ev = eigenvalues(&sys.a)?;
+    let bad = unstable(&ev);
+    if !bad.is_empty() {
+        return Err(AnalysisError::Unstable { eigenvalues: bad });
+    }
+    let w = &sys.d * sys.d.transpose();
+    solve_lyapunov(&sys.a, &w)
+}
+
+/// rms of an output in its unit: scale · √(cᵀ Σ c).
+pub fn rms(cov: &DMatrix<f64>, out: &Output) -> f64 {
+    out.scale * (out.row.transpose() * cov * &out.row)[(0, 0)].max(0.0).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_order_variance_is_one_over_two_a() {
+        let a = DMatrix::from_element(1, 1, -0.7);
+        let w = DMatrix::from_element(1, 1, 1.0);
+        let (x, res) = solve_lyapunov(&a, &w).unwrap();
+        assert!((x[(0, 0)] - 1.0 / 1.4).abs() < 1e-14 && res < 1e-14);
+    }
+
+    #[test]
+    fn oscillator_variances_match_closed_form() {
+        // x'' + 2ζω x' + ω² x = η: var x = 1/(4ζω³), var x' = 1/(4ζω).
+        let (z, w0) = (0.1, 3.0);
+        let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -w0 * w0, -2.0 * z * w0]);
+        let d = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let (x, res) = solve_lyapunov(&a, &(&d * d.transpose())).unwrap();
+        assert!((x[(0, 0)] - 1.0 / (4.0 * z * w0.powi(3))).abs() < 1e-12);
+        assert!((x[(1, 1)] - 1.0 / (4.0 * z * w0)).abs() < 1e-12);
+        assert!(x[(0, 1)].abs() < 1e-12 && res < 1e-12);
+    }
+}

@@ -1,0 +1,38 @@
+//! The report's analyses on the CPU in f64: modes, Lyapunov rms, spectra,
+//! one-third-octave bands, ISO 2631 criteria, time histories.
+use nalgebra::Complex;
+
+pub mod iso2631;
+pub mod lyapunov;
+pub mod modes;
+pub mod octave;
+pub mod quadrature;
+pub mod riccati;
+pub mod spectra;
+pub mod transient;
+
+/// A numerical failure of an analysis: a value, never a panic or a silent NaN.
+#[derive(Debug, thiserror::Error)]
+pub enum AnalysisError {
+    #[error("the eigenvalue (Schur) iteration did not converge within {iterations} iterations")]
+    NotConverged { iterations: usize },
+    #[error(
+        "the system is unstable, so it has no steady-state rms; unstable eigenvalues (1/tau_D): {}",
+        format_eigenvalues(.eigenvalues)
+    )]
+    Unstable { eigenvalues: Vec<Complex<f64>> },
+    #[error("the {what} equation is singular: {detail}")]
+    Singular { what: &'static str, detail: String },
+    #[error("no stabilising Riccati solution: {0}")]
+    NoStabilisingSolution(String),
+    #[error(transparent)]
+    Quadrature(#[from] quadrature::QuadratureError),
+}
+
+/// `a ± bi` list for messages.
+pub fn format_eigenvalues(ev: &[Complex<f64>]) -> String {
+    ev.iter()
+        .map(|z| format!("{:.4}{:+.4}i", z.re, z.im))
+        .collect::<Vec<_>>()
+        .join(", ")
+}

@@ -1,0 +1,76 @@
+//! Free response after an initial disturbance (report Figs. 4, 7, 10):
+//! x(t̃) = e^{A t̃} x₀, sampled by powers of the exact one-step transition matrix
+//! e^{A Δt̃} (nalgebra's Padé matrix exponential), not by a numerical integrator.
+use nalgebra::{DMatrix, DVector};
+
+use crate::model::statespace::{System, H_R, TH_R};
+
+/// The report's initial condition: θ_r0 = 0.1, h̄_r0' = −1.0 (with the guideway at
+/// rest h̄_r' = h̄_v', so h̄_v'0 = −1.0).
+pub fn report_initial_state(n: usize, theta_r0: f64, h_r_dot0: f64) -> DVector<f64> {
+    let mut x = DVector::zeros(n);
+    x[TH_R] = theta_r0;
+    x[0] = h_r_dot0;
+    x
+}
+
+/// A sampled time history.
+#[derive(Clone, Debug)]
+pub struct History {
+    /// Real time, s.
+    pub t_s: Vec<f64>,
+    /// State at each sample.
+    pub x: Vec<DVector<f64>>,
+}
+
+impl History {
+    /// h̄_r at each sample (chords).
+    pub fn h_r(&self) -> Vec<f64> {
+        self.x.iter().map(|x| x[H_R]).collect()
+    }
+    /// θ_r at each sample (rad).
+    pub fn theta_r(&self) -> Vec<f64> {
+        self.x.iter().map(|x| x[TH_R]).collect()
+    }
+}
+
+/// Response from x0 over `duration_s` real seconds in `steps` equal steps.
+pub fn free_response(sys: &System, x0: &DVector<f64>, tau_d: f64, duration_s: f64, steps: usize) -> History {
+    let dt = duration_s / steps as f64;
+    let phi: DMatrix<f64> = (&sys.a * (dt / tau_d)).exp();
+    let mut t_s = Vec::with_capacity(steps + 1);
+    let mut x = Vec::with_capacity(steps + 1);
+    let mut cur = x0.clone();
+    for k in 0..=steps {
+        t_s.push(k as f64 * dt);
+        x.push(cur.clone());
+        cur = &phi * &cur;
+    }
+    History { t_s, x }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::statespace::Suspension;
+
+    #[test]
+    fn matches_the_closed_form_of_a_damped_oscillator() {
+        let (z, w) = (0.2, 2.0);
+        let sys = System {
+            suspension: Suspension::Rigid,
+            a: DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -w * w, -2.0 * z * w]),
+            d: DVector::zeros(2),
+            controls: DMatrix::zeros(2, 2),
+            state_names: vec!["x", "v"],
+            gains: None,
+        };
+        let x0 = DVector::from_vec(vec![1.0, 0.0]);
+        let h = free_response(&sys, &x0, 1.0, 5.0, 500);
+        let wd = w * (1.0f64 - z * z).sqrt();
+        for (t, x) in h.t_s.iter().zip(&h.x) {
+            let exact = (-z * w * t).exp() * ((wd * t).cos() + z * w / wd * (wd * t).sin());
+            assert!((x[0] - exact).abs() < 1e-10, "t = {t}");
+        }
+    }
+}

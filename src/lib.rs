@@ -1,0 +1,13 @@
+//! ridesweep: ride quality and robustness of actively and passively suspended
+//! vehicles. The library holds everything; `main.rs` only parses the command line.
+//!
+//! Data flows one way (see ARCHITECTURE.md):
+//! vehicle file → [`model`] → state space → [`analysis`] / [`design`] (CPU, f64);
+//! sweep file → [`sweep`] plan → parametric expansion → backend (gpu | cpu) →
+//! metrics → outputs and [`figures`].
+pub mod analysis;
+pub mod design;
+pub mod figures;
+pub mod model;
+pub mod report;
+pub mod sweep;

@@ -1,0 +1,2 @@
+//! The `ridesweep` command line: clap definitions and dispatch only.
+fn main() {}

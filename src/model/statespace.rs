@@ -1,0 +1,393 @@
+//! State-space assembly of the four suspensions, exactly as RECONSTRUCTION.md
+//! writes them (report eq. 5, 19–20, 35, A-18, D-1).
+//!
+//! Rigid states (dynamic time, heights over chord):
+//! x = (h̄_v', θ_v', h̄_r, θ_r, θ_ga', θ_ga), x' = A x + B u + d η,
+//! u = (δw1, δw2). Rows 1–2 are x_v'' = −C (x_v' − x_g') − K x_r + F u with
+//! x_g' = ((2μ)^½ θ_ga, θ_ga'); rows 3–4 are x_r' = x_v' − x_g'; rows 5–6 the
+//! guideway filter of [`super::guideway`]. The passive suspension appends the two
+//! winglet deflections as states; the active suspension closes u = G x, the
+//! partially blind one keeps only G's columns on h̄_r and θ_r.
+use std::fmt;
+use std::str::FromStr;
+
+use nalgebra::{DMatrix, DVector, SMatrix};
+
+use super::guideway::GuidewayFilter;
+use super::vehicle::{Station, Vehicle};
+
+/// Names of the rigid states, as used in gain keys (`gain.dw1.h_r`).
+pub const RIGID_STATES: [&str; 6] = ["h_v_dot", "th_v_dot", "h_r", "th_r", "th_ga_dot", "th_ga"];
+/// Names of the passive states.
+pub const PASSIVE_STATES: [&str; 8] = [
+    "h_v_dot",
+    "th_v_dot",
+    "h_r",
+    "th_r",
+    "th_ga_dot",
+    "th_ga",
+    "dw1",
+    "dw2",
+];
+/// Index of h̄_r and θ_r in the state vector (the partially blind feedback).
+pub const H_R: usize = 2;
+pub const TH_R: usize = 3;
+
+/// Full-state feedback gains u = G x, 2 × 6 (rows δw1, δw2; columns the rigid states).
+pub type Gains = SMatrix<f64, 2, 6>;
+
+/// Which suspension a system describes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Suspension {
+    Rigid,
+    Passive,
+    Active,
+    Blind,
+}
+
+impl Suspension {
+    pub const ALL: [Suspension; 4] = [
+        Suspension::Rigid,
+        Suspension::Passive,
+        Suspension::Active,
+        Suspension::Blind,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Suspension::Rigid => "rigid",
+            Suspension::Passive => "passive",
+            Suspension::Active => "active",
+            Suspension::Blind => "blind",
+        }
+    }
+}
+
+impl fmt::Display for Suspension {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Suspension {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Suspension::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| format!("unknown suspension `{s}`: write one of rigid, passive, active, blind"))
+    }
+}
+
+/// The rigid-winglet plant with its control input: x' = A x + B u + d η.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    pub d: DVector<f64>,
+}
+
+/// Winglet springs (ft·lb/rad) and dampers (ft·lb·s/rad) of the passive suspension.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Springs {
+    pub k1: f64,
+    pub k2: f64,
+    pub b1: f64,
+    pub b2: f64,
+}
+
+impl Springs {
+    pub fn of(v: &Vehicle) -> Springs {
+        Springs {
+            k1: v.passive.k1_ftlb_per_rad,
+            k2: v.passive.k2_ftlb_per_rad,
+            b1: v.passive.b1_ftlbs_per_rad,
+            b2: v.passive.b2_ftlbs_per_rad,
+        }
+    }
+}
+
+/// A suspension's closed system x' = A x + d η, with the winglet deflections as
+/// linear functions of the state, u = U x.
+#[derive(Clone, Debug)]
+pub struct System {
+    pub suspension: Suspension,
+    pub a: DMatrix<f64>,
+    pub d: DVector<f64>,
+    /// u = (δw1, δw2) = U x, 2 × n (zero for the rigid vehicle).
+    pub controls: DMatrix<f64>,
+    pub state_names: Vec<&'static str>,
+    /// The feedback gains, for active and blind.
+    pub gains: Option<Gains>,
+}
+
+impl System {
+    pub fn n(&self) -> usize {
+        self.a.nrows()
+    }
+}
+
+/// The plant matrices (report eq. 5 in state form).
+pub fn plant(v: &Vehicle) -> Plant {
+    let s = v.sqrt_2mu();
+    let dv = &v.derivatives;
+    let cd = &v.control;
+    // −C = (2μ)^-½ [[C_L_Dh, C_L_Dθ], [C_M_Dh, C_M_Dθ]], −K = [[C_L_h, C_L_θ], [C_M_h, C_M_θ]].
+    let minus_c = [[dv.CL_Dh / s, dv.CL_Dtheta / s], [dv.CM_Dh / s, dv.CM_Dtheta / s]];
+    let minus_k = [[dv.CL_h, dv.CL_theta], [dv.CM_h, dv.CM_theta]];
+    let f = [[cd.CL_dw1, cd.CL_dw2], [cd.CM_dw1, cd.CM_dw2]];
+    let g = GuidewayFilter::of(v);
+    let mut a = DMatrix::zeros(6, 6);
+    for r in 0..2 {
+        // −C x_r' with x_r' = (h̄_v' − (2μ)^½ θ_ga, θ_v' − θ_ga')
+        a[(r, 0)] = minus_c[r][0];
+        a[(r, 1)] = minus_c[r][1];
+        a[(r, 5)] = -minus_c[r][0] * s;
+        a[(r, 4)] = -minus_c[r][1];
+        // −K x_r
+        a[(r, 2)] = minus_k[r][0];
+        a[(r, 3)] = minus_k[r][1];
+    }
+    a[(2, 0)] = 1.0;
+    a[(2, 5)] = -s;
+    a[(3, 1)] = 1.0;
+    a[(3, 4)] = -1.0;
+    a[(4, 4)] = -g.c1;
+    a[(4, 5)] = -g.c0;
+    a[(5, 4)] = 1.0;
+    let mut b = DMatrix::zeros(6, 2);
+    for r in 0..2 {
+        b[(r, 0)] = f[r][0];
+        b[(r, 1)] = f[r][1];
+    }
+    let mut d = DVector::zeros(6);
+    d[4] = g.gain;
+    Plant { a, b, d }
+}
+
+/// The rigid vehicle (winglets fixed): 6 states.
+pub fn rigid(v: &Vehicle) -> System {
+    let p = plant(v);
+    System {
+        suspension: Suspension::Rigid,
+        a: p.a,
+        d: p.d,
+        controls: DMatrix::zeros(2, 6),
+        state_names: RIGID_STATES.to_vec(),
+        gains: None,
+    }
+}
+
+/// Active suspension with full state feedback u = G x: A + B G (report eq. 35
+/// with G = −Kᵀ).
+pub fn active(v: &Vehicle, gains: &Gains) -> System {
+    closed_loop(v, gains, Suspension::Active)
+}
+
+/// Partially blind active suspension: only G's columns on h̄_r and θ_r.
+pub fn blind(v: &Vehicle, gains: &Gains) -> System {
+    closed_loop(v, &blind_gains(gains), Suspension::Blind)
+}
+
+/// G with every column but h̄_r and θ_r set to zero.
+pub fn blind_gains(gains: &Gains) -> Gains {
+    let mut g = Gains::zeros();
+    for c in [H_R, TH_R] {
+        g.set_column(c, &gains.column(c));
+    }
+    g
+}
+
+fn closed_loop(v: &Vehicle, gains: &Gains, suspension: Suspension) -> System {
+    let p = plant(v);
+    let g = DMatrix::from_fn(2, 6, |r, c| gains[(r, c)]);
+    System {
+        suspension,
+        a: &p.a + &p.b * &g,
+        d: p.d,
+        controls: g,
+        state_names: RIGID_STATES.to_vec(),
+        gains: Some(*gains),
+    }
+}
+
+/// Passive suspension (report eq. 19–20): the winglet deflections are states,
+///
+/// ```text
+///   b1 δw1' = h_m ȳ_cp ΔC_L − K1 δw1,    b2 δw2' = h_m k̄_y² ΔC_M − K2 δw2,   b = B/τ_D
+/// ```
+///
+/// where ΔC_L, ΔC_M are the right-hand sides of rows 1–2 (damping, stiffness and
+/// control terms).
+pub fn passive(v: &Vehicle, springs: &Springs) -> System {
+    let p = plant(v);
+    let mut a = DMatrix::zeros(8, 8);
+    a.view_mut((0, 0), (6, 6)).copy_from(&p.a);
+    a.view_mut((0, 6), (6, 2)).copy_from(&p.b);
+    let hm = v.passive.hinge_moment_scale_ftlb;
+    let tau = v.flight.tau_dynamic_s;
+    let arm = [
+        hm * v.passive.centre_of_pressure,
+        hm * v.geometry.radius_of_gyration.powi(2),
+    ];
+    let k = [springs.k1, springs.k2];
+    let b = [springs.b1 / tau, springs.b2 / tau];
+    for w in 0..2 {
+        let row = a.row(w).clone_owned() * arm[w];
+        a.row_mut(6 + w).copy_from(&row);
+        a[(6 + w, 6 + w)] -= k[w];
+        let scaled = a.row(6 + w) / b[w];
+        a.row_mut(6 + w).copy_from(&scaled);
+    }
+    let mut d = DVector::zeros(8);
+    d[4] = p.d[4];
+    let mut controls = DMatrix::zeros(2, 8);
+    controls[(0, 6)] = 1.0;
+    controls[(1, 7)] = 1.0;
+    System {
+        suspension: Suspension::Passive,
+        a,
+        d,
+        controls,
+        state_names: PASSIVE_STATES.to_vec(),
+        gains: None,
+    }
+}
+
+/// What an output measures.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Quantity {
+    /// Seat vertical acceleration at a station (x in chords from the nose), g.
+    Accel(Station),
+    /// Gap variation at the leading edge, inches.
+    GapLe,
+    /// Gap variation at the trailing edge, inches.
+    GapTe,
+    /// Winglet deflection about the longitudinal axis, rad.
+    Dw1,
+    /// Winglet deflection about the lateral axis, rad.
+    Dw2,
+}
+
+/// One output y = scale · (row · x), in the unit named.
+#[derive(Clone, Debug)]
+pub struct Output {
+    pub quantity: Quantity,
+    /// Name as used in tables and files (`accel_g_cg`, `gap_in_le`, `dw_rad_dw1`).
+    pub name: String,
+    pub unit: &'static str,
+    /// Nondimensional output row on the state.
+    pub row: DVector<f64>,
+    /// Factor from the nondimensional output to `unit`.
+    pub scale: f64,
+}
+
+/// Output rows (Table D-IV as reconstructed): seat acceleration
+/// h̄_v'' − (x̄ − x̄_cg) θ_v'' (÷ C_L0 for g), gaps
+/// 0.707(h̄_r + (W_w/c) δw1) + x̄_cg (θ_r + δw2) and
+/// 0.707(h̄_r + (W_w/c) δw1) − (1 − x̄_cg)(θ_r + δw2) (× c × 12 for inches), and the
+/// two winglet deflections (rad; omitted for the rigid vehicle).
+pub fn outputs(v: &Vehicle, sys: &System, stations: &[Station]) -> Vec<Output> {
+    let n = sys.n();
+    let xcg = v.geometry.x_cg;
+    let mut out = Vec::new();
+    for st in stations {
+        let row = (sys.a.row(0) - sys.a.row(1) * (st.x - xcg)).transpose();
+        out.push(Output {
+            quantity: Quantity::Accel(st.clone()),
+            name: format!("accel_g_{}", st.name),
+            unit: "g",
+            row,
+            scale: 1.0 / v.flight.lift_coefficient,
+        });
+    }
+    let u1 = sys.controls.row(0).transpose();
+    let u2 = sys.controls.row(1).transpose();
+    let mut heave = DVector::zeros(n);
+    heave[H_R] = 1.0;
+    heave += &u1 * (v.geometry.winglet_span_ft / v.geometry.chord_ft);
+    heave *= 0.707;
+    let mut pitch = DVector::zeros(n);
+    pitch[TH_R] = 1.0;
+    pitch += &u2;
+    let inches = v.geometry.chord_ft * 12.0;
+    out.push(Output {
+        quantity: Quantity::GapLe,
+        name: "gap_in_le".into(),
+        unit: "in",
+        row: &heave + &pitch * xcg,
+        scale: inches,
+    });
+    out.push(Output {
+        quantity: Quantity::GapTe,
+        name: "gap_in_te".into(),
+        unit: "in",
+        row: &heave - &pitch * (1.0 - xcg),
+        scale: inches,
+    });
+    if sys.suspension != Suspension::Rigid {
+        out.push(Output {
+            quantity: Quantity::Dw1,
+            name: "dw_rad_dw1".into(),
+            unit: "rad",
+            row: u1,
+            scale: 1.0,
+        });
+        out.push(Output {
+            quantity: Quantity::Dw2,
+            name: "dw_rad_dw2".into(),
+            unit: "rad",
+            row: u2,
+            scale: 1.0,
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rigid_rows_follow_the_equations() {
+        let v = Vehicle::tracv_1977();
+        let s = rigid(&v);
+        let r = v.sqrt_2mu();
+        // Row 1: h̄_v'' = (C_L_Dh/(2μ)^½)(h̄_v' − (2μ)^½ θ_ga) + ... + C_L_h h̄_r + C_L_θ θ_r
+        assert!((s.a[(0, 0)] - v.derivatives.CL_Dh / r).abs() < 1e-12);
+        assert!((s.a[(0, 5)] + v.derivatives.CL_Dh).abs() < 1e-12);
+        assert_eq!(s.a[(0, 2)], v.derivatives.CL_h);
+        assert_eq!(s.a[(2, 5)], -r);
+        assert!(s.d[4] > 0.0 && s.d.iter().filter(|&&x| x != 0.0).count() == 1);
+    }
+
+    #[test]
+    fn blind_keeps_only_position_feedback() {
+        let g = Gains::from_fn(|r, c| (r * 6 + c + 1) as f64);
+        let b = blind_gains(&g);
+        for c in 0..6 {
+            let kept = c == H_R || c == TH_R;
+            assert_eq!(b[(0, c)] != 0.0, kept);
+            assert_eq!(b[(1, c)] != 0.0, kept);
+        }
+    }
+
+    #[test]
+    fn passive_hull_rows_are_the_rigid_rows_plus_winglet_columns() {
+        // The hull rows of the passive system are the rigid rows, plus F on the δw states.
+        let v = Vehicle::tracv_1977();
+        let sp = passive(&v, &Springs::of(&v));
+        let r = rigid(&v);
+        assert_eq!(sp.a.view((0, 0), (6, 6)), r.a);
+        assert!((sp.a[(6, 6)] < 0.0) && (sp.a[(7, 7)] < 0.0));
+    }
+
+    #[test]
+    fn suspension_names_round_trip() {
+        for s in Suspension::ALL {
+            assert_eq!(s.name().parse::<Suspension>().unwrap(), s);
+        }
+        assert!("hover".parse::<Suspension>().unwrap_err().contains("rigid"));
+    }
+}
