@@ -10,4 +10,5 @@ pub mod design;
 pub mod figures;
 pub mod model;
 pub mod report;
+pub mod study;
 pub mod sweep;

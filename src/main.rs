@@ -1,2 +1,69 @@
-//! The `ridesweep` command line: clap definitions and dispatch only.
-fn main() {}
+//! The `ridesweep` command line: clap definitions and dispatch only. Output
+//! formatting lives in `cli/`; everything else is the library.
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+mod cli;
+
+/// Ride quality and robustness of actively and passively suspended vehicles.
+///
+/// The built-in vehicle is the Tracked Ram Air Cushion Vehicle (TRACV) of the 1977
+/// Princeton study "A Comparative Study of the Ride Quality of TRACV Suspension
+/// Alternatives". Start with `ridesweep report`.
+#[derive(Parser)]
+#[command(name = "ridesweep", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Modes, rms responses and ISO 2631 comparison of one suspension (or all).
+    Analyze(cli::analyze::AnalyzeArgs),
+    /// Design the active regulator (LQR) or optimise the passive springs and dampers.
+    Design(cli::design::DesignArgs),
+    /// Reproduce the 1977 study: paper vs ridesweep for every quoted figure, and the figure set.
+    Report(cli::report::ReportArgs),
+    /// Sweep stability and ride metrics over a grid or random samples (GPU or CPU).
+    Sweep(cli::sweep::SweepArgs),
+    /// Throughput of each backend (points/s), eigen-only and with ride metrics.
+    Bench(cli::bench::BenchArgs),
+}
+
+/// Options every analysis command shares.
+#[derive(Args, Clone, Debug)]
+pub struct Common {
+    /// Vehicle file (TOML); default: the built-in TRACV of the 1977 study.
+    #[arg(long, value_name = "FILE", global = true)]
+    vehicle: Option<PathBuf>,
+    /// Print one JSON object instead of tables.
+    #[arg(long, global = true)]
+    json: bool,
+}
+
+fn main() -> ExitCode {
+    // Let `ridesweep ... | head` end quietly instead of panicking on a closed pipe.
+    #[cfg(unix)]
+    // SAFETY: restoring the default SIGPIPE action before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Analyze(a) => cli::analyze::run(a),
+        Command::Design(a) => cli::design::run(a),
+        Command::Report(a) => cli::report::run(a),
+        Command::Sweep(a) => cli::sweep::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {:#}", e.error);
+            ExitCode::from(e.code)
+        }
+    }
+}

@@ -13,7 +13,10 @@ use crate::model::statespace::{Output, System};
 /// Solve A X + X Aᵀ + W = 0 for X (any square A without eigenvalue pairs
 /// λ_i + λ_j = 0). Returns the solution and the relative residual
 /// ‖A X + X Aᵀ + W‖ / ‖W‖.
-pub fn solve_lyapunov(a: &DMatrix<f64>, w: &DMatrix<f64>) -> Result<(DMatrix<f64>, f64), AnalysisError> {
+pub fn solve_lyapunov(
+    a: &DMatrix<f64>,
+    w: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, f64), AnalysisError> {
     let n = a.nrows();
     let eye = DMatrix::<f64>::identity(n, n);
     // vec(A X) = (I ⊗ A) vec X, vec(X Aᵀ) = (A ⊗ I) vec X (column-major vec).
@@ -44,7 +47,10 @@ pub fn covariance(sys: &System) -> Result<(DMatrix<f64>, f64), AnalysisError> {
 
 /// rms of an output in its unit: scale · √(cᵀ Σ c).
 pub fn rms(cov: &DMatrix<f64>, out: &Output) -> f64 {
-    out.scale * (out.row.transpose() * cov * &out.row)[(0, 0)].max(0.0).sqrt()
+    out.scale
+        * (out.row.transpose() * cov * &out.row)[(0, 0)]
+            .max(0.0)
+            .sqrt()
 }
 
 #[cfg(test)]

@@ -44,7 +44,12 @@ pub fn unstable(ev: &[Complex<f64>]) -> Vec<Complex<f64>> {
 pub fn eigenvector(a: &DMatrix<f64>, lambda: Complex<f64>) -> DVector<Complex<f64>> {
     let n = a.nrows();
     let m = DMatrix::from_fn(n, n, |r, c| {
-        Complex::new(a[(r, c)], 0.0) - if r == c { lambda } else { Complex::new(0.0, 0.0) }
+        Complex::new(a[(r, c)], 0.0)
+            - if r == c {
+                lambda
+            } else {
+                Complex::new(0.0, 0.0)
+            }
     });
     let svd = m.svd(false, true);
     let v_t = svd.v_t.expect("v_t was requested");
@@ -133,7 +138,13 @@ mod tests {
         d[(1, 1)] = -1.0;
         d[(2, 2)] = -0.5;
         d[(3, 3)] = 3.0;
-        let t = DMatrix::from_fn(4, 4, |r, c| if r == c { 2.0 } else { 0.1 * (r + 2 * c) as f64 });
+        let t = DMatrix::from_fn(4, 4, |r, c| {
+            if r == c {
+                2.0
+            } else {
+                0.1 * (r + 2 * c) as f64
+            }
+        });
         let a = &t * d * t.clone().try_inverse().unwrap();
         let ev = eigenvalues(&a).unwrap();
         let want = [

@@ -41,7 +41,11 @@ pub fn solve_care(
     let r_inv = r
         .clone()
         .cholesky()
-        .ok_or_else(|| AnalysisError::NoStabilisingSolution("R is not positive definite: give every control a positive weight".into()))?
+        .ok_or_else(|| {
+            AnalysisError::NoStabilisingSolution(
+                "R is not positive definite: give every control a positive weight".into(),
+            )
+        })?
         .inverse();
     let a_t = a - b * &r_inv * n_cross.transpose();
     let q_t = q - n_cross * &r_inv * n_cross.transpose();
@@ -83,15 +87,18 @@ pub fn solve_care(
     // Stable invariant subspace: (W + I) [I; P] = 0 → [W12; W22 + I] P = −[W11 + I; W21].
     let eye = DMatrix::<f64>::identity(n, n);
     let mut lhs = DMatrix::zeros(2 * n, n);
-    lhs.view_mut((0, 0), (n, n)).copy_from(&z.view((0, n), (n, n)));
-    lhs.view_mut((n, 0), (n, n)).copy_from(&(z.view((n, n), (n, n)) + &eye));
+    lhs.view_mut((0, 0), (n, n))
+        .copy_from(&z.view((0, n), (n, n)));
+    lhs.view_mut((n, 0), (n, n))
+        .copy_from(&(z.view((n, n), (n, n)) + &eye));
     let mut rhs = DMatrix::zeros(2 * n, n);
-    rhs.view_mut((0, 0), (n, n)).copy_from(&(-(z.view((0, 0), (n, n)) + &eye)));
-    rhs.view_mut((n, 0), (n, n)).copy_from(&(-z.view((n, 0), (n, n))));
-    let p = lhs
-        .svd(true, true)
-        .solve(&rhs, 1e-14)
-        .map_err(|e| AnalysisError::NoStabilisingSolution(format!("least-squares step failed: {e}")))?;
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(z.view((0, 0), (n, n)) + &eye)));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-z.view((n, 0), (n, n))));
+    let p = lhs.svd(true, true).solve(&rhs, 1e-14).map_err(|e| {
+        AnalysisError::NoStabilisingSolution(format!("least-squares step failed: {e}"))
+    })?;
     let mut p = (&p + p.transpose()) * 0.5;
 
     // Newton–Kleinman polish: (Ã − S P_k)ᵀ P + P (Ã − S P_k) = −(Q̃ + P_k S P_k).
@@ -168,7 +175,16 @@ mod tests {
         // An unstable mode that the input cannot reach.
         let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0]);
         let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
-        let e = solve_care(&a, &b, &DMatrix::identity(2, 2), &DMatrix::identity(1, 1), &DMatrix::zeros(2, 1));
-        assert!(matches!(e, Err(AnalysisError::NoStabilisingSolution(_))), "{e:?}");
+        let e = solve_care(
+            &a,
+            &b,
+            &DMatrix::identity(2, 2),
+            &DMatrix::identity(1, 1),
+            &DMatrix::zeros(2, 1),
+        );
+        assert!(
+            matches!(e, Err(AnalysisError::NoStabilisingSolution(_))),
+            "{e:?}"
+        );
     }
 }

@@ -40,7 +40,11 @@ impl<'a> FrequencyResponse<'a> {
         let w = 2.0 * std::f64::consts::PI * f_hz * self.tau_d;
         let n = self.sys.n();
         let m = DMatrix::from_fn(n, n, |r, c| {
-            let jw = if r == c { Complex::new(0.0, w) } else { Complex::new(0.0, 0.0) };
+            let jw = if r == c {
+                Complex::new(0.0, w)
+            } else {
+                Complex::new(0.0, 0.0)
+            };
             jw - self.a[(r, c)]
         });
         m.lu().solve(&self.d)
@@ -58,7 +62,13 @@ impl<'a> FrequencyResponse<'a> {
     }
 
     /// ∫ S df over [f_lo, f_hi] (f_hi may be infinite), relative tolerance `tol`.
-    pub fn mean_square(&self, out: &Output, f_lo: f64, f_hi: f64, tol: f64) -> Result<f64, AnalysisError> {
+    pub fn mean_square(
+        &self,
+        out: &Output,
+        f_lo: f64,
+        f_hi: f64,
+        tol: f64,
+    ) -> Result<f64, AnalysisError> {
         let f = |x: f64| self.psd(out, x);
         let v = if f_hi.is_infinite() {
             let split = 1.0;

@@ -35,7 +35,13 @@ impl History {
 }
 
 /// Response from x0 over `duration_s` real seconds in `steps` equal steps.
-pub fn free_response(sys: &System, x0: &DVector<f64>, tau_d: f64, duration_s: f64, steps: usize) -> History {
+pub fn free_response(
+    sys: &System,
+    x0: &DVector<f64>,
+    tau_d: f64,
+    duration_s: f64,
+    steps: usize,
+) -> History {
     let dt = duration_s / steps as f64;
     let phi: DMatrix<f64> = (&sys.a * (dt / tau_d)).exp();
     let mut t_s = Vec::with_capacity(steps + 1);

@@ -76,7 +76,9 @@ impl FromStr for Suspension {
         Suspension::ALL
             .into_iter()
             .find(|x| x.name() == s)
-            .ok_or_else(|| format!("unknown suspension `{s}`: write one of rigid, passive, active, blind"))
+            .ok_or_else(|| {
+                format!("unknown suspension `{s}`: write one of rigid, passive, active, blind")
+            })
     }
 }
 
@@ -134,7 +136,10 @@ pub fn plant(v: &Vehicle) -> Plant {
     let dv = &v.derivatives;
     let cd = &v.control;
     // −C = (2μ)^-½ [[C_L_Dh, C_L_Dθ], [C_M_Dh, C_M_Dθ]], −K = [[C_L_h, C_L_θ], [C_M_h, C_M_θ]].
-    let minus_c = [[dv.CL_Dh / s, dv.CL_Dtheta / s], [dv.CM_Dh / s, dv.CM_Dtheta / s]];
+    let minus_c = [
+        [dv.CL_Dh / s, dv.CL_Dtheta / s],
+        [dv.CM_Dh / s, dv.CM_Dtheta / s],
+    ];
     let minus_k = [[dv.CL_h, dv.CL_theta], [dv.CM_h, dv.CM_theta]];
     let f = [[cd.CL_dw1, cd.CL_dw2], [cd.CM_dw1, cd.CM_dw2]];
     let g = GuidewayFilter::of(v);

@@ -365,7 +365,11 @@ impl Vehicle {
                 &p.hinge_moment_scale_ftlb,
                 Positive,
             )?,
-            centre_of_pressure: v.num("passive.centre_of_pressure", &p.centre_of_pressure, Positive)?,
+            centre_of_pressure: v.num(
+                "passive.centre_of_pressure",
+                &p.centre_of_pressure,
+                Positive,
+            )?,
             k1_ftlb_per_rad: v.num("passive.K1_ftlb_per_rad", &p.K1_ftlb_per_rad, NonNegative)?,
             k2_ftlb_per_rad: v.num("passive.K2_ftlb_per_rad", &p.K2_ftlb_per_rad, NonNegative)?,
             b1_ftlbs_per_rad: v.num("passive.B1_ftlbs_per_rad", &p.B1_ftlbs_per_rad, Positive)?,
@@ -385,7 +389,12 @@ impl Vehicle {
             Some(s) => {
                 for (r, row) in s.get_ref().iter().enumerate() {
                     for (c, &g) in row.iter().enumerate() {
-                        v.check(&format!("active.gains[{r}][{c}]"), g, s.span().start, Finite)?;
+                        v.check(
+                            &format!("active.gains[{r}][{c}]"),
+                            g,
+                            s.span().start,
+                            Finite,
+                        )?;
                     }
                 }
                 Some(*s.get_ref())
@@ -508,8 +517,12 @@ mod tests {
     fn nan_and_negative_damper_are_refused() {
         let text = BUILTIN_TRACV_1977.replace("CM_h = -24.60643194", "CM_h = nan");
         let e = Vehicle::from_toml(&text, "t").unwrap_err().to_string();
-        assert!(e.contains("derivatives.CM_h") && e.contains("finite"), "{e}");
-        let text = BUILTIN_TRACV_1977.replace("B2_ftlbs_per_rad = 90760.0", "B2_ftlbs_per_rad = -1.0");
+        assert!(
+            e.contains("derivatives.CM_h") && e.contains("finite"),
+            "{e}"
+        );
+        let text =
+            BUILTIN_TRACV_1977.replace("B2_ftlbs_per_rad = 90760.0", "B2_ftlbs_per_rad = -1.0");
         let e = Vehicle::from_toml(&text, "t").unwrap_err().to_string();
         assert!(e.contains("passive.B2_ftlbs_per_rad"), "{e}");
     }

@@ -1,0 +1,389 @@
+//! `ridesweep analyze`: one suspension's modes, rms responses (Lyapunov), ISO 2631
+//! comparison, and on request its spectra, band table and time history.
+use clap::Args;
+use serde_json::{json, Map, Value};
+
+use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
+use ridesweep::analysis::spectra::{log_grid, FrequencyResponse};
+use ridesweep::analysis::transient::{free_response, report_initial_state};
+use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension};
+use ridesweep::model::vehicle::{Station, Vehicle};
+use ridesweep::study::{study, Study, StudyOptions};
+
+use super::{load_vehicle, num, print_json, CliError, CliResult};
+use crate::Common;
+
+#[derive(Args, Debug)]
+pub struct AnalyzeArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// Suspension: rigid, passive, active (full state feedback) or blind (position feedback only).
+    #[arg(long, short, value_name = "NAME")]
+    pub suspension: Suspension,
+    #[command(flatten)]
+    pub design: DesignOverrides,
+    /// Extra seat station, in chords from the nose (repeatable).
+    #[arg(long = "station", value_name = "X")]
+    pub stations: Vec<f64>,
+    /// ISO 2631:1978 boundary: fdp, exposure-limit or reduced-comfort.
+    #[arg(long, default_value = "reduced-comfort")]
+    pub boundary: Boundary1978,
+    /// ISO 2631:1978 exposure time: 24h, 16h, 8h, 4h, 2.5h, 1h, 25min, 16min, 1min.
+    #[arg(long, default_value = "1h")]
+    pub exposure: Exposure,
+    /// Also print the acceleration PSD at each seat (g²/Hz, one-sided) on a log grid.
+    #[arg(long)]
+    pub spectrum: bool,
+    /// Also print the one-third-octave band rms at each seat against the boundary.
+    #[arg(long)]
+    pub bands: bool,
+    /// Also print the free response to θ_r0 = 0.1, h̄_r0' = −1.0 (report Figs. 4, 7, 10).
+    #[arg(long)]
+    pub history: bool,
+}
+
+/// Springs, dampers and gains given on the command line.
+#[derive(Args, Debug, Clone)]
+pub struct DesignOverrides {
+    /// Passive spring K1 (ft·lb/rad); default: the vehicle file's.
+    #[arg(long)]
+    pub k1: Option<f64>,
+    /// Passive spring K2 (ft·lb/rad).
+    #[arg(long)]
+    pub k2: Option<f64>,
+    /// Passive damper B1 (ft·lb·s/rad).
+    #[arg(long)]
+    pub b1: Option<f64>,
+    /// Passive damper B2 (ft·lb·s/rad).
+    #[arg(long)]
+    pub b2: Option<f64>,
+    /// Explicit active gains: 12 comma-separated numbers, the δw1 row then the δw2 row,
+    /// on the states h̄_v', θ_v', h̄_r, θ_r, θ_ga', θ_ga (nondimensional). Default: the
+    /// vehicle file's gains, or the LQR design from its weights.
+    #[arg(long, value_name = "G11,..,G26", value_delimiter = ',', num_args = 12)]
+    pub gains: Option<Vec<f64>>,
+}
+
+impl DesignOverrides {
+    /// Apply to the study options, refusing non-physical values.
+    pub fn apply(&self, v: &Vehicle, opt: &mut StudyOptions) -> Result<(), CliError> {
+        let base = Springs::of(v);
+        let pick = |name: &str, x: Option<f64>, d: f64, strict: bool| -> Result<f64, CliError> {
+            match x {
+                None => Ok(d),
+                Some(x) if x.is_finite() && (x > 0.0 || (!strict && x == 0.0)) => Ok(x),
+                Some(x) => Err(CliError::bad_input(anyhow::anyhow!(
+                    "--{name} {x} is not allowed: springs must be ≥ 0 and dampers > 0"
+                ))),
+            }
+        };
+        if self.k1.is_some() || self.k2.is_some() || self.b1.is_some() || self.b2.is_some() {
+            opt.springs = Some(Springs {
+                k1: pick("k1", self.k1, base.k1, false)?,
+                k2: pick("k2", self.k2, base.k2, false)?,
+                b1: pick("b1", self.b1, base.b1, true)?,
+                b2: pick("b2", self.b2, base.b2, true)?,
+            });
+        }
+        if let Some(g) = &self.gains {
+            if let Some(bad) = g.iter().find(|x| !x.is_finite()) {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "--gains: {bad} is not a finite number"
+                )));
+            }
+            opt.gains = Some(Gains::from_row_slice(g));
+        }
+        Ok(())
+    }
+}
+
+pub fn run(args: AnalyzeArgs) -> CliResult {
+    let v = load_vehicle(args.common.vehicle.as_deref())?;
+    let mut opt = StudyOptions::defaults(&v);
+    opt.boundary = args.boundary;
+    opt.exposure = args.exposure;
+    for &x in &args.stations {
+        if !x.is_finite() {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--station {x}: give a finite position in chords"
+            )));
+        }
+        opt.stations.push(Station {
+            name: format!("x{x}"),
+            x,
+        });
+    }
+    args.design.apply(&v, &mut opt)?;
+    let s = study(&v, args.suspension, &opt)?;
+    if args.common.json {
+        print_json(&study_json(&v, &s, &args));
+    } else {
+        print_tables(&v, &s, &opt, &args);
+    }
+    Ok(())
+}
+
+/// The JSON object of one study (the shape the issue fixes, plus `iso`).
+pub fn study_json(v: &Vehicle, s: &Study, args: &AnalyzeArgs) -> Value {
+    let eig: Vec<Value> = s
+        .eigenvalues
+        .iter()
+        .map(|z| json!({"re": z.re, "im": z.im}))
+        .collect();
+    let modes: Vec<Value> = s
+        .modes
+        .iter()
+        .map(|m| {
+            json!({"re": m.re, "im": m.im, "period_s": m.period_s, "frequency_hz": m.frequency_hz,
+                   "damping": m.damping, "time_constant_s": m.time_constant_s,
+                   "ratio_mag": m.ratio_mag, "ratio_deg": m.ratio_deg})
+        })
+        .collect();
+    let rms = match &s.rms {
+        Ok(values) => {
+            let mut accel = Map::new();
+            let mut gap = Map::new();
+            let mut dw = Map::new();
+            for (o, &r) in s.outputs.iter().zip(values) {
+                match &o.quantity {
+                    Quantity::Accel(st) => {
+                        accel.insert(st.name.clone(), json!(r));
+                    }
+                    Quantity::GapLe => {
+                        gap.insert("le".into(), json!(r));
+                    }
+                    Quantity::GapTe => {
+                        gap.insert("te".into(), json!(r));
+                    }
+                    Quantity::Dw1 => {
+                        dw.insert("dw1".into(), json!(r));
+                    }
+                    Quantity::Dw2 => {
+                        dw.insert("dw2".into(), json!(r));
+                    }
+                }
+            }
+            json!({"accel_g": accel, "gap_in": gap, "dw_rad": dw})
+        }
+        Err(_) => Value::Null,
+    };
+    let mut obj = json!({
+        "suspension": s.suspension.name(),
+        "eigenvalues": eig,
+        "eigenvalue_unit": "1/tau_D",
+        "modes": modes,
+        "rms": rms,
+    });
+    if let Err(why) = &s.rms {
+        obj["rms_unavailable"] = json!(why);
+    }
+    if let Some(g) = s.system.gains {
+        obj["gains"] = json!([
+            (0..6).map(|c| g[(0, c)]).collect::<Vec<_>>(),
+            (0..6).map(|c| g[(1, c)]).collect::<Vec<_>>()
+        ]);
+    }
+    let iso: Vec<Value> = s
+        .iso
+        .iter()
+        .map(|seat| {
+            json!({"station": seat.station.name, "x": seat.station.x,
+                "boundary": format!("{} {}", args.boundary, args.exposure),
+                "worst_band_hz": seat.comparison.worst_band.map(|i| seat.bands[i].nominal_hz),
+                "worst_ratio": seat.comparison.worst_ratio,
+                "band_centre_hz": seat.bands.iter().map(|b| b.centre_hz).collect::<Vec<_>>(),
+                "band_rms_ms2": seat.band_rms_ms2,
+                "wk_weighted_rms_ms2": seat.weighted_rms_ms2, "comfort": seat.comfort})
+        })
+        .collect();
+    obj["iso"] = json!(iso);
+    if args.spectrum || args.history {
+        let extra = extras(v, s);
+        if args.spectrum {
+            obj["spectrum"] = extra.0;
+        }
+        if args.history {
+            obj["history"] = extra.1;
+        }
+    }
+    obj
+}
+
+fn extras(v: &Vehicle, s: &Study) -> (Value, Value) {
+    let tau = v.flight.tau_dynamic_s;
+    let freqs = log_grid(0.05, 80.0, 61);
+    let fr = FrequencyResponse::new(&s.system, tau);
+    let mut spec = Map::new();
+    spec.insert("f_hz".into(), json!(freqs));
+    for o in s
+        .outputs
+        .iter()
+        .filter(|o| matches!(o.quantity, Quantity::Accel(_)))
+    {
+        spec.insert(
+            format!("psd_g2_per_hz_{}", o.name.trim_start_matches("accel_g_")),
+            json!(freqs.iter().map(|&f| fr.psd(o, f)).collect::<Vec<_>>()),
+        );
+    }
+    let h = free_response(
+        &s.system,
+        &report_initial_state(s.system.n(), 0.1, -1.0),
+        tau,
+        20.0,
+        200,
+    );
+    let hist = json!({"t_s": h.t_s, "h_r_chords": h.h_r(), "theta_r_rad": h.theta_r()});
+    (Value::Object(spec), hist)
+}
+
+fn print_tables(v: &Vehicle, s: &Study, opt: &StudyOptions, args: &AnalyzeArgs) {
+    println!(
+        "{} suspension of {} ({} states)",
+        s.suspension,
+        v.name,
+        s.system.n()
+    );
+    if let Some(g) = s.system.gains {
+        println!("\nfeedback gains u = G x (nondimensional):");
+        println!(
+            "  {:>6} {}",
+            "",
+            s.system
+                .state_names
+                .iter()
+                .map(|n| format!("{n:>11}"))
+                .collect::<String>()
+        );
+        for (r, name) in ["dw1", "dw2"].iter().enumerate() {
+            println!(
+                "  {name:>6} {}",
+                (0..6)
+                    .map(|c| format!("{:>11.4}", g[(r, c)]))
+                    .collect::<String>()
+            );
+        }
+    }
+    println!(
+        "\nmodes (eigenvalues in 1/tau_D, tau_D = {} s):",
+        v.flight.tau_dynamic_s
+    );
+    println!(
+        "  {:>22}  {:>9} {:>9} {:>8} {:>9} {:>12} {:>10}",
+        "eigenvalue", "period s", "freq Hz", "damping", "tau s", "|h_r/th_r|", "phase deg"
+    );
+    for m in &s.modes {
+        let opt_num = |x: Option<f64>| x.map(num).unwrap_or_else(|| "-".into());
+        let ev = if m.im != 0.0 {
+            format!("{:.4} ± {:.4}i", m.re, m.im)
+        } else {
+            format!("{:.4}", m.re)
+        };
+        println!(
+            "  {:>22}  {:>9} {:>9} {:>8.4} {:>9} {:>12} {:>10}",
+            ev,
+            opt_num(m.period_s),
+            opt_num(m.frequency_hz),
+            m.damping,
+            opt_num(m.time_constant_s),
+            opt_num(m.ratio_mag),
+            opt_num(m.ratio_deg)
+        );
+    }
+    match &s.rms {
+        Err(why) => println!("\nno rms: {why}"),
+        Ok(values) => {
+            println!(
+                "\nrms responses (Lyapunov equation, input scale k = {}):",
+                v.guideway.rms_scale
+            );
+            for (o, r) in s.outputs.iter().zip(values) {
+                let what = match &o.quantity {
+                    Quantity::Accel(st) => {
+                        format!("vertical acceleration at {} ({:.2}c)", st.name, st.x)
+                    }
+                    Quantity::GapLe => "gap variation, leading edge".into(),
+                    Quantity::GapTe => "gap variation, trailing edge".into(),
+                    Quantity::Dw1 => "winglet deflection dw1".into(),
+                    Quantity::Dw2 => "winglet deflection dw2".into(),
+                };
+                println!("  {:<42} {:>12} {}", what, num(*r), o.unit);
+            }
+            if let Some(res) = s.lyapunov_residual {
+                println!("  (Lyapunov relative residual {res:.1e})");
+            }
+            println!(
+                "\nISO 2631:1978 {} {} (band rms / boundary, 1-80 Hz) and ISO 2631-1:1997 W_k:",
+                opt.boundary, opt.exposure
+            );
+            for seat in &s.iso {
+                let worst = match (seat.comparison.worst_band, seat.comparison.worst_ratio) {
+                    (Some(i), Some(r)) => {
+                        format!("worst {:.3} at {} Hz", r, seat.bands[i].nominal_hz)
+                    }
+                    _ => "no band judged".into(),
+                };
+                println!(
+                    "  {:<8} {:<28} a_w = {:.4} m/s² ({})",
+                    seat.station.name, worst, seat.weighted_rms_ms2, seat.comfort
+                );
+            }
+        }
+    }
+    if args.bands {
+        for seat in &s.iso {
+            println!("\none-third-octave bands at {} (m/s²):", seat.station.name);
+            println!("  {:>8} {:>12} {:>10}", "band Hz", "rms m/s²", "ratio");
+            for (i, b) in seat.bands.iter().enumerate() {
+                let ratio = seat.comparison.ratios[i]
+                    .map(|r| format!("{r:.4}"))
+                    .unwrap_or_else(|| "-".into());
+                println!(
+                    "  {:>8} {:>12} {:>10}",
+                    b.nominal_hz,
+                    num(seat.band_rms_ms2[i]),
+                    ratio
+                );
+            }
+        }
+    }
+    if args.spectrum || args.history {
+        let (spec, hist) = extras(v, s);
+        if args.spectrum {
+            println!("\nacceleration PSD (g²/Hz, one-sided):");
+            let keys: Vec<&String> = spec
+                .as_object()
+                .unwrap()
+                .keys()
+                .filter(|k| *k != "f_hz")
+                .collect();
+            println!(
+                "  {:>10}{}",
+                "f Hz",
+                keys.iter()
+                    .map(|k| format!("{:>16}", k.trim_start_matches("psd_g2_per_hz_")))
+                    .collect::<String>()
+            );
+            let f = spec["f_hz"].as_array().unwrap();
+            for (i, fv) in f.iter().enumerate() {
+                let row: String = keys
+                    .iter()
+                    .map(|k| format!("{:>16}", num(spec[k.as_str()][i].as_f64().unwrap())))
+                    .collect();
+                println!("  {:>10.4}{}", fv.as_f64().unwrap(), row);
+            }
+        }
+        if args.history {
+            println!("\nfree response (theta_r0 = 0.1 rad, h_r0' = -1.0):");
+            println!("  {:>8} {:>14} {:>14}", "t s", "h_r chords", "theta_r rad");
+            let t = hist["t_s"].as_array().unwrap();
+            for (i, tv) in t.iter().enumerate().step_by(5) {
+                println!(
+                    "  {:>8.2} {:>14} {:>14}",
+                    tv.as_f64().unwrap(),
+                    num(hist["h_r_chords"][i].as_f64().unwrap()),
+                    num(hist["theta_r_rad"][i].as_f64().unwrap())
+                );
+            }
+        }
+    }
+}

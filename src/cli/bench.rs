@@ -1,0 +1,159 @@
+//! `ridesweep bench`: points/s of each backend present (CPU nalgebra f64, GPU
+//! f32 and f64 where the adapter has it) on the TRACV's 6-state active and 8-state
+//! passive closed loops, eigen-only and with 256-frequency ride metrics. A
+//! benchmark, not a test: it asserts nothing.
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::json;
+
+use ridesweep::model::vehicle::Vehicle;
+use ridesweep::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
+use ridesweep::sweep::plan::Plan;
+use ridesweep::sweep::run::{metric_spec, Backend};
+
+use super::sweep::{open_backend, BackendChoice, PrecisionChoice};
+use super::{print_json, CliError, CliResult};
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Points per measurement for eigen-only metrics (ride metrics use a tenth).
+    #[arg(long, default_value_t = 1 << 21)]
+    pub points: u64,
+    /// Skip the GPU.
+    #[arg(long)]
+    pub cpu_only: bool,
+    /// Skip the CPU.
+    #[arg(long)]
+    pub gpu_only: bool,
+    /// GPU adapter index.
+    #[arg(long)]
+    pub adapter: Option<usize>,
+    /// Print {"results": [...]} as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+const ACTIVE: &str = r#"
+title = "bench: active closed loop"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 2048
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 2048
+[output]
+format = "npy"
+"#;
+
+const PASSIVE: &str = r#"
+title = "bench: passive winglets"
+suspension = "passive"
+[[axis]]
+param = "passive.K1_ftlb_per_rad"
+scale = [0.1, 10.0]
+steps = 2048
+spacing = "log"
+[[axis]]
+param = "passive.B1_ftlbs_per_rad"
+scale = [0.1, 10.0]
+steps = 2048
+spacing = "log"
+[output]
+format = "npy"
+"#;
+
+fn measure(backend: &mut Backend, plan: &Plan, ride: bool, points: u64) -> Result<f64, CliError> {
+    let sys = plan.family.parametric().map_err(CliError::other)?;
+    let mut spec: MetricSpec = metric_spec(plan);
+    if !ride {
+        spec.ride = None;
+    }
+    spec.eigenvalues = false;
+    let axes: Vec<GridAxis> = ridesweep::sweep::run::grid_axes(plan);
+    let nominal = plan.family.nominal();
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+    let chunk = points.min(1 << 18);
+    let mut out = vec![0.0; chunk as usize * layout.len()];
+    let mut run = |first: u64, count: u64, out: &mut [f64]| {
+        let pts = PointSet::Grid {
+            axes: &axes,
+            nominal: &nominal,
+            first,
+            count,
+        };
+        backend
+            .evaluate(&sys, &spec, &pts, &mut out[..count as usize * layout.len()])
+            .map_err(|e| CliError::other(anyhow::anyhow!("{e}")))
+    };
+    run(0, chunk.min(4096), &mut out)?; // warm-up: pipelines, buffers
+    let t = Instant::now();
+    let mut done = 0;
+    while done < points {
+        let n = chunk.min(points - done);
+        run(done, n, &mut out)?;
+        done += n;
+    }
+    Ok(points as f64 / t.elapsed().as_secs_f64())
+}
+
+pub fn run(args: BenchArgs) -> CliResult {
+    let _ = Vehicle::tracv_1977();
+    let plans = [
+        (
+            "active-6-state",
+            Plan::from_toml(ACTIVE, "bench", None).map_err(CliError::other)?,
+        ),
+        (
+            "passive-8-state",
+            Plan::from_toml(PASSIVE, "bench", None).map_err(CliError::other)?,
+        ),
+    ];
+    let mut backends: Vec<Backend> = Vec::new();
+    if !args.gpu_only {
+        backends.push(Backend::Cpu);
+    }
+    if !args.cpu_only {
+        match open_backend(BackendChoice::Gpu, PrecisionChoice::F32, args.adapter) {
+            Ok(b) => backends.push(b),
+            Err(e) => eprintln!("note: no GPU backend: {:#}", e.error),
+        }
+        if let Ok(b) = open_backend(BackendChoice::Gpu, PrecisionChoice::F64, args.adapter) {
+            backends.push(b);
+        }
+    }
+    let mut results = Vec::new();
+    for backend in &mut backends {
+        for (model, plan) in &plans {
+            for ride in [false, true] {
+                let n = if ride {
+                    (args.points / 10).max(1)
+                } else {
+                    args.points
+                };
+                let pps = measure(backend, plan, ride, n)?;
+                let metrics = if ride { "eigen+ride-256f" } else { "eigen" };
+                if !args.json {
+                    println!(
+                        "{:<4} {:<28} {:<4} {:<16} {:<13} {:>12.4e} points/s",
+                        backend.name(),
+                        backend.adapter(),
+                        backend.precision(),
+                        model,
+                        metrics,
+                        pps
+                    );
+                }
+                results.push(json!({"backend": backend.name(), "adapter": backend.adapter(), "precision": backend.precision(),
+                    "model": model, "metrics": metrics, "points": n, "points_per_s": pps}));
+            }
+        }
+    }
+    if args.json {
+        print_json(&json!({ "results": results }));
+    }
+    Ok(())
+}

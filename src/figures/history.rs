@@ -1,0 +1,161 @@
+//! Time histories on linear axes.
+//!
+//! Initial-condition responses (heave, pitch, winglet deflections after a
+//! disturbance) are compared by eye for decay and overshoot, several
+//! signals on one set of axes with a legend. Signals of different units
+//! share the axis, so each series label should carry its unit.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use super::{
+    cell, column_name, csv_path, extent, label_font, linear_tick_label, padded_range, render_png,
+    series_colour, tick_font, title_font, write_csv, FigureError, Series, FIGURE_SIZE, GRID_GREY,
+};
+
+/// Label of the shared y axis (the units are in the legend).
+const Y_LABEL: &str = "response (units in legend)";
+
+/// Time-history plot: each series as a line on linear axes, with a legend.
+///
+/// Put the unit of each signal in its label ("heave (m)", "pitch (rad)")
+/// and the time unit in `x_label` ("time (s)"). Non-finite points are
+/// skipped. Writes `path` (PNG) and `<stem>.csv` with columns
+/// `series,<x column>,value`, one row per drawn point.
+///
+/// # Errors
+/// [`FigureError::Io`] naming the file; [`FigureError::Draw`] from plotters.
+pub fn time_history(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[Series],
+) -> Result<(), FigureError> {
+    let drawn: Vec<Vec<(f64, f64)>> = series
+        .iter()
+        .map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect()
+        })
+        .collect();
+    let header = vec![
+        "series".to_string(),
+        column_name(x_label),
+        "value".to_string(),
+    ];
+    let rows: Vec<Vec<String>> = series
+        .iter()
+        .zip(&drawn)
+        .flat_map(|(s, pts)| {
+            pts.iter()
+                .map(move |&(x, y)| vec![s.label.clone(), cell(x), cell(y)])
+        })
+        .collect();
+    write_csv(&csv_path(path), &header, &rows)?;
+
+    let (x0, x1) = match extent(drawn.iter().flatten().map(|p| p.0)) {
+        // Time axes start where the data start: no left margin.
+        Some((lo, hi)) if hi > lo => (lo, hi),
+        other => padded_range(other, false),
+    };
+    let (y0, y1) = padded_range(extent(drawn.iter().flatten().map(|p| p.1)), false);
+
+    render_png(path, FIGURE_SIZE, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, title_font())
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(Y_LABEL)
+            .axis_desc_style(label_font())
+            .label_style(tick_font())
+            .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
+            .y_label_formatter(&|v| linear_tick_label(*v, y1 - y0))
+            .light_line_style(WHITE)
+            .bold_line_style(GRID_GREY)
+            .draw()?;
+        if y0 < 0.0 && y1 > 0.0 {
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(x0, 0.0), (x1, 0.0)],
+                RGBColor(160, 160, 160).stroke_width(1),
+            )))?;
+        }
+        let mut any_label = false;
+        for (i, (s, pts)) in series.iter().zip(&drawn).enumerate() {
+            let colour = series_colour(i);
+            let ann =
+                chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?;
+            if !s.label.is_empty() {
+                any_label = true;
+                ann.label(s.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            }
+        }
+        if any_label {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE)
+                .border_style(BLACK)
+                .label_font(tick_font())
+                .draw()?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::figures::test_util::{
+        assert_no_temporaries, file_len, png_size, read_csv, unwritable,
+    };
+
+    #[test]
+    fn writes_history_and_csv() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("history.png");
+        let t: Vec<f64> = (0..=500).map(|k| f64::from(k) * 0.01).collect();
+        let heave = Series::new(
+            "heave (m)",
+            t.iter()
+                .map(|&t| (t, 0.1 * (-0.8 * t).exp() * (6.0 * t).cos()))
+                .collect(),
+        );
+        let pitch = Series::new(
+            "pitch (rad)",
+            t.iter()
+                .map(|&t| (t, 0.05 * (-0.3 * t).exp() * (3.0 * t).sin()))
+                .collect(),
+        );
+        time_history(
+            &path,
+            "Response to a 0.1 m heave offset",
+            "time (s)",
+            &[heave, pitch],
+        )
+        .unwrap();
+        assert_eq!(png_size(&path), FIGURE_SIZE);
+        assert!(file_len(&path) < 200_000);
+        let (header, rows) = read_csv(&dir.path().join("history.csv"));
+        assert_eq!(header, ["series", "time_s", "value"]);
+        assert_eq!(rows.len(), 1002);
+        assert_no_temporaries(dir.path());
+    }
+
+    #[test]
+    fn unwritable_path_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = time_history(&unwritable(dir.path()), "t", "time (s)", &[]).unwrap_err();
+        assert!(matches!(err, FigureError::Io { .. }), "{err:?}");
+    }
+}

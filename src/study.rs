@@ -1,0 +1,177 @@
+//! One suspension analysed the way the report does: modes, Lyapunov rms of every
+//! output, acceleration spectra, one-third-octave band rms against ISO 2631:1978
+//! and the ISO 2631-1:1997 W_k-weighted rms. `analyze` prints one of these;
+//! `report` builds one per suspension and compares them with the paper.
+use nalgebra::Complex;
+
+use crate::analysis::iso2631::{self, Boundary1978, Exposure, Weighting, G_MS2};
+use crate::analysis::lyapunov::{covariance, rms};
+use crate::analysis::modes::{eigenvalues, modes, Mode};
+use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
+use crate::analysis::spectra::FrequencyResponse;
+use crate::analysis::AnalysisError;
+use crate::design::lqr;
+use crate::model::statespace::{
+    self, outputs, Gains, Output, Quantity, Springs, Suspension, System,
+};
+use crate::model::vehicle::{Station, Vehicle};
+
+/// Band range of the report's comparisons (band centres, Hz).
+pub const BANDS_LO_HZ: f64 = 0.1;
+pub const BANDS_HI_HZ: f64 = 80.0;
+/// Integration range of the 1997 weighted rms (ISO 2631-1: 0.5–80 Hz).
+pub const WEIGHTED_LO_HZ: f64 = 0.5;
+pub const WEIGHTED_HI_HZ: f64 = 80.0;
+
+/// What a study needs besides the vehicle.
+#[derive(Clone, Debug)]
+pub struct StudyOptions {
+    pub stations: Vec<Station>,
+    pub boundary: Boundary1978,
+    pub exposure: Exposure,
+    /// Passive springs and dampers (default: the vehicle file's).
+    pub springs: Option<Springs>,
+    /// Active gains (default: the vehicle file's, or the LQR design).
+    pub gains: Option<Gains>,
+}
+
+impl StudyOptions {
+    /// The vehicle's stations, the 1 h reduced-comfort boundary (the one that fits
+    /// both of the report's ISO statements, see RECONSTRUCTION.md).
+    pub fn defaults(v: &Vehicle) -> StudyOptions {
+        StudyOptions {
+            stations: v.stations.clone(),
+            boundary: Boundary1978::ReducedComfort,
+            exposure: Exposure::H1,
+            springs: None,
+            gains: None,
+        }
+    }
+}
+
+/// Band rms at one seat, and how it compares with ISO 2631.
+#[derive(Clone, Debug)]
+pub struct SeatIso {
+    pub station: Station,
+    pub bands: Vec<Band>,
+    /// Band rms (m/s²).
+    pub band_rms_ms2: Vec<f64>,
+    /// Σ band mean squares (g²), for the invariant check against the Lyapunov total.
+    pub band_sum_g2: f64,
+    pub comparison: iso2631::BandComparison,
+    /// W_k-weighted rms (m/s²), ISO 2631-1:1997.
+    pub weighted_rms_ms2: f64,
+    pub comfort: &'static str,
+}
+
+/// The whole analysis of one suspension.
+#[derive(Clone, Debug)]
+pub struct Study {
+    pub suspension: Suspension,
+    pub system: System,
+    pub eigenvalues: Vec<Complex<f64>>,
+    pub modes: Vec<Mode>,
+    pub outputs: Vec<Output>,
+    /// rms of each output in its unit, or why there is none (unstable).
+    pub rms: Result<Vec<f64>, String>,
+    pub lyapunov_residual: Option<f64>,
+    /// ISO comparisons of each seat (empty when unstable).
+    pub iso: Vec<SeatIso>,
+}
+
+/// Assemble a suspension's system from the vehicle and the options.
+pub fn system(v: &Vehicle, s: Suspension, opt: &StudyOptions) -> Result<System, AnalysisError> {
+    Ok(match s {
+        Suspension::Rigid => statespace::rigid(v),
+        Suspension::Passive => {
+            statespace::passive(v, &opt.springs.unwrap_or_else(|| Springs::of(v)))
+        }
+        Suspension::Active => statespace::active(v, &gains(v, opt)?),
+        Suspension::Blind => statespace::blind(v, &gains(v, opt)?),
+    })
+}
+
+fn gains(v: &Vehicle, opt: &StudyOptions) -> Result<Gains, AnalysisError> {
+    match opt.gains {
+        Some(g) => Ok(g),
+        None => lqr::vehicle_gains(v),
+    }
+}
+
+/// Run the study of one suspension.
+pub fn study(v: &Vehicle, s: Suspension, opt: &StudyOptions) -> Result<Study, AnalysisError> {
+    let sys = system(v, s, opt)?;
+    let ev = eigenvalues(&sys.a)?;
+    let md = modes(&sys, v.flight.tau_dynamic_s)?;
+    let outs = outputs(v, &sys, &opt.stations);
+    let (rms_values, residual, iso) = match covariance(&sys) {
+        Ok((cov, res)) => {
+            let values: Vec<f64> = outs.iter().map(|o| rms(&cov, o)).collect();
+            let iso = seat_iso(v, &sys, &outs, opt)?;
+            (Ok(values), Some(res), iso)
+        }
+        Err(e @ AnalysisError::Unstable { .. }) => (Err(e.to_string()), None, Vec::new()),
+        Err(e) => return Err(e),
+    };
+    Ok(Study {
+        suspension: s,
+        system: sys,
+        eigenvalues: ev,
+        modes: md,
+        outputs: outs,
+        rms: rms_values,
+        lyapunov_residual: residual,
+        iso,
+    })
+}
+
+fn seat_iso(
+    v: &Vehicle,
+    sys: &System,
+    outs: &[Output],
+    opt: &StudyOptions,
+) -> Result<Vec<SeatIso>, AnalysisError> {
+    let fr = FrequencyResponse::new(sys, v.flight.tau_dynamic_s);
+    let bands = third_octave_bands(BANDS_LO_HZ, BANDS_HI_HZ);
+    let mut seats = Vec::new();
+    for out in outs {
+        let Quantity::Accel(station) = &out.quantity else {
+            continue;
+        };
+        let ms = band_mean_squares(|f| fr.psd(out, f), &bands)?;
+        let band_rms_ms2: Vec<f64> = ms.iter().map(|m| m.sqrt() * G_MS2).collect();
+        let comparison = iso2631::compare_bands(&bands, &band_rms_ms2, opt.boundary, opt.exposure);
+        let weighted = iso2631::weighted_rms_ms2(
+            |f| fr.psd(out, f) * G_MS2 * G_MS2,
+            Weighting::Wk,
+            WEIGHTED_LO_HZ,
+            WEIGHTED_HI_HZ,
+        )?;
+        seats.push(SeatIso {
+            station: station.clone(),
+            bands: bands.clone(),
+            band_rms_ms2,
+            band_sum_g2: ms.iter().sum(),
+            comparison,
+            weighted_rms_ms2: weighted,
+            comfort: iso2631::comfort_reaction(weighted),
+        });
+    }
+    Ok(seats)
+}
+
+impl Study {
+    /// The rms of the output named `name` (e.g. `accel_g_cg`), if stable.
+    pub fn rms_of(&self, name: &str) -> Option<f64> {
+        let values = self.rms.as_ref().ok()?;
+        self.outputs
+            .iter()
+            .position(|o| o.name == name)
+            .map(|i| values[i])
+    }
+
+    /// Oscillatory modes, highest frequency first.
+    pub fn oscillatory(&self) -> Vec<&Mode> {
+        self.modes.iter().filter(|m| m.period_s.is_some()).collect()
+    }
+}

@@ -1,0 +1,138 @@
+//! A sweep's pictures: for grids, maps of the spectral abscissa (stability
+//! boundary drawn as the zero contour), minimum damping, rms c.g. acceleration
+//! and ISO margin (contour at 1) over the first two axes, each cell the worst
+//! value over the remaining axes; for one-axis grids, line plots; for Monte
+//! Carlo runs, a pole cloud and histograms.
+use std::path::{Path, PathBuf};
+
+use super::plan::{Plan, Points};
+use super::run::RunStats;
+use crate::figures::{self, FigureError, Series};
+
+fn label(metric: &str) -> (&'static str, Option<f64>) {
+    match metric {
+        "spectral_abscissa" => ("max Re λ (1/τ_D)", Some(0.0)),
+        "min_damping" => ("minimum damping ratio", None),
+        "rms_accel_g_cg" => ("rms acceleration at c.g. (g)", None),
+        "iso_margin_cg" => ("ISO 2631 margin at c.g. (band rms / boundary)", Some(1.0)),
+        _ => ("value", None),
+    }
+}
+
+/// Axis value list of a grid axis.
+fn axis_values(a: &super::plan::Axis) -> Vec<f64> {
+    let n = a.steps.max(1);
+    (0..n)
+        .map(|j| {
+            if n == 1 {
+                return a.lo;
+            }
+            let t = j as f64 / (n - 1) as f64;
+            if a.log {
+                a.lo * (a.hi / a.lo).powf(t)
+            } else {
+                a.lo + (a.hi - a.lo) * t
+            }
+        })
+        .collect()
+}
+
+/// Draw every picture of the run into `dir`; returns the PNG paths.
+pub fn draw(
+    plan: &Plan,
+    stats: &RunStats,
+    dir: &Path,
+    prefix: &str,
+) -> Result<Vec<PathBuf>, FigureError> {
+    let mut out = Vec::new();
+    let nominal = plan.family.nominal();
+    match &plan.points {
+        Points::Grid(axes) if axes.len() >= 2 => {
+            let (ax, ay) = (&axes[0], &axes[1]);
+            let (x, y) = (axis_values(ax), axis_values(ay));
+            let others = if axes.len() > 2 {
+                " (worst over the other axes)"
+            } else {
+                ""
+            };
+            for (metric, values) in &stats.maps {
+                if values.iter().all(|v| v.is_nan()) {
+                    continue;
+                }
+                let (what, level) = label(metric);
+                let path = dir.join(format!("{prefix}{metric}.png"));
+                figures::maps::heat_map(
+                    &path,
+                    &format!("{}: {what}{others}", plan.title),
+                    &ax.name,
+                    &ay.name,
+                    &x,
+                    &y,
+                    values,
+                    what,
+                    level,
+                    Some((nominal[ax.param], nominal[ay.param])),
+                    ax.log,
+                    ay.log,
+                )?;
+                out.push(path);
+            }
+        }
+        Points::Grid(axes) => {
+            let ax = &axes[0];
+            let x = axis_values(ax);
+            for (metric, values) in &stats.maps {
+                if values.iter().all(|v| v.is_nan()) {
+                    continue;
+                }
+                let (what, _) = label(metric);
+                let path = dir.join(format!("{prefix}{metric}.png"));
+                let series = vec![Series {
+                    label: what.to_string(),
+                    points: x
+                        .iter()
+                        .copied()
+                        .zip(values.iter().copied())
+                        .filter(|p| !p.1.is_nan())
+                        .collect(),
+                }];
+                figures::history::time_history(
+                    &path,
+                    &format!("{}: {what}", plan.title),
+                    &ax.name,
+                    &series,
+                )?;
+                out.push(path);
+            }
+        }
+        Points::Samples(_) => {
+            if !stats.poles.is_empty() {
+                let path = dir.join(format!("{prefix}pole_cloud.png"));
+                figures::poles::pole_cloud(
+                    &path,
+                    &format!("{}: closed-loop eigenvalues (1/τ_D)", plan.title),
+                    &stats.poles,
+                    20_000,
+                )?;
+                out.push(path);
+            }
+            for (metric, values) in &stats.histograms {
+                if values.is_empty() {
+                    continue;
+                }
+                let (what, level) = label(metric);
+                let path = dir.join(format!("{prefix}hist_{metric}.png"));
+                figures::histogram::histogram(
+                    &path,
+                    &format!("{}: {what}", plan.title),
+                    what,
+                    values,
+                    80,
+                    level,
+                )?;
+                out.push(path);
+            }
+        }
+    }
+    Ok(out)
+}

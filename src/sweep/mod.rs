@@ -1,0 +1,12 @@
+//! Parametric sweeps: a validated plan, its parametric expansion, the GPU and
+//! CPU backends that evaluate it, and the outputs.
+pub mod cpu;
+pub mod family;
+pub mod gpu;
+pub mod maps;
+pub mod metrics;
+pub mod output;
+pub mod parametric;
+pub mod plan;
+pub mod run;
+pub mod summary;

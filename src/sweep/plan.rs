@@ -1,0 +1,697 @@
+//! Sweep files (`sweeps/*.toml`): the raw serde image (`deny_unknown_fields`,
+//! spans for line numbers) and the validated [`Plan`] a run executes.
+//!
+//! ```toml
+//! suspension = "active"          # rigid | passive | active | blind
+//! vehicle = "my-vehicle.toml"    # optional; default the built-in TRACV
+//!
+//! [[axis]]                       # a full-factorial grid, axis 0 varies fastest
+//! param = "path.h_r"
+//! scale = [0.0, 2.0]             # relative to nominal; or value = [lo, hi]
+//! steps = 512
+//! spacing = "linear"             # or "log"
+//!
+//! [samples]                      # or Monte Carlo instead of axes
+//! count = 1000000
+//! seed = 1
+//! [[samples.param]]
+//! param = "derivatives.CL_h"
+//! normal = 0.10                  # relative sigma; or uniform = [lo, hi] (scale)
+//!
+//! [metrics]                      # all optional
+//! ride = true                    # frequency-response metrics
+//! eigenvalues = false
+//! stations = ["cg", "rear"]      # names in the vehicle file, or positions in chords
+//! f_min_hz = 0.05
+//! f_max_hz = 80.0
+//! frequencies = 256
+//! boundary = "reduced-comfort"
+//! exposure = "1h"
+//!
+//! [output]
+//! format = "csv"                 # csv | npy | both
+//! ```
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use super::family::{Family, FamilyError, Param};
+use crate::analysis::iso2631::{Boundary1978, Exposure};
+use crate::model::statespace::{Gains, Springs, Suspension};
+use crate::model::vehicle::{Station, Vehicle, VehicleError};
+
+/// Most points a sweep may have.
+pub const MAX_POINTS: u64 = 1_000_000_000;
+/// Most points written as CSV (one text row each); beyond this use npy.
+pub const MAX_CSV_POINTS: u64 = 20_000_000;
+
+/// Why a sweep file was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("cannot read sweep file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{origin}: {message}")]
+    Syntax { origin: String, message: String },
+    #[error("{origin}, line {line}: `{key}`: {message}")]
+    Value {
+        origin: String,
+        line: usize,
+        key: String,
+        message: String,
+    },
+    #[error("{origin}: vehicle: {source}")]
+    Vehicle {
+        origin: String,
+        source: VehicleError,
+    },
+    #[error("{origin}: {source}")]
+    Family { origin: String, source: FamilyError },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlan {
+    title: Option<String>,
+    vehicle: Option<Spanned<String>>,
+    suspension: Spanned<String>,
+    #[serde(default)]
+    axis: Vec<RawAxis>,
+    samples: Option<RawSamples>,
+    #[serde(default)]
+    design: RawDesign,
+    #[serde(default)]
+    metrics: RawMetrics,
+    #[serde(default)]
+    output: RawOutput,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAxis {
+    param: Spanned<String>,
+    scale: Option<Spanned<[f64; 2]>>,
+    value: Option<Spanned<[f64; 2]>>,
+    steps: Spanned<i64>,
+    spacing: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSamples {
+    count: Spanned<i64>,
+    seed: Option<u64>,
+    param: Vec<RawSampleParam>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSampleParam {
+    param: Spanned<String>,
+    normal: Option<Spanned<f64>>,
+    uniform: Option<Spanned<[f64; 2]>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+struct RawDesign {
+    gains: Option<Spanned<[[f64; 6]; 2]>>,
+    K1_ftlb_per_rad: Option<f64>,
+    K2_ftlb_per_rad: Option<f64>,
+    B1_ftlbs_per_rad: Option<f64>,
+    B2_ftlbs_per_rad: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawMetrics {
+    ride: Option<bool>,
+    eigenvalues: Option<bool>,
+    stations: Option<Spanned<Vec<toml::Value>>>,
+    f_min_hz: Option<Spanned<f64>>,
+    f_max_hz: Option<Spanned<f64>>,
+    frequencies: Option<Spanned<i64>>,
+    boundary: Option<Spanned<String>>,
+    exposure: Option<Spanned<String>>,
+    max_qr_iterations: Option<Spanned<i64>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawOutput {
+    format: Option<Spanned<String>>,
+}
+
+/// One validated grid axis.
+#[derive(Clone, Debug)]
+pub struct Axis {
+    pub name: String,
+    pub param: usize,
+    /// Parameter values (actual values, or the factor for a `path.*` scale).
+    pub lo: f64,
+    pub hi: f64,
+    pub steps: u32,
+    pub log: bool,
+}
+
+/// A sampling distribution, in actual parameter values.
+#[derive(Clone, Debug)]
+pub enum Distribution {
+    /// Normal with mean `mean` and standard deviation `sigma`.
+    Normal { mean: f64, sigma: f64 },
+    /// Uniform on [lo, hi].
+    Uniform { lo: f64, hi: f64 },
+}
+
+/// Monte Carlo sampling.
+#[derive(Clone, Debug)]
+pub struct Samples {
+    pub count: u64,
+    pub seed: u64,
+    /// One per parameter (the family's order).
+    pub distributions: Vec<Distribution>,
+}
+
+/// Either a grid or random samples.
+#[derive(Clone, Debug)]
+pub enum Points {
+    Grid(Vec<Axis>),
+    Samples(Samples),
+}
+
+/// Which metrics to compute.
+#[derive(Clone, Debug)]
+pub struct MetricChoice {
+    pub ride: bool,
+    pub eigenvalues: bool,
+    pub f_min_hz: f64,
+    pub f_max_hz: f64,
+    pub frequencies: usize,
+    pub boundary: Boundary1978,
+    pub exposure: Exposure,
+    pub max_qr_iterations: u32,
+}
+
+/// Output formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Formats {
+    pub csv: bool,
+    pub npy: bool,
+}
+
+/// A validated sweep.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub title: String,
+    pub source: String,
+    pub family: Family,
+    pub points: Points,
+    pub metrics: MetricChoice,
+    pub formats: Formats,
+}
+
+impl Plan {
+    /// Number of points.
+    pub fn count(&self) -> u64 {
+        match &self.points {
+            Points::Grid(axes) => axes.iter().map(|a| a.steps as u64).product(),
+            Points::Samples(s) => s.count,
+        }
+    }
+
+    pub fn from_file(path: &Path) -> Result<Plan, PlanError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PlanError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Plan::from_toml(&text, &path.display().to_string(), path.parent())
+    }
+
+    /// Parse and validate; a relative `vehicle` path is taken from `base_dir`.
+    pub fn from_toml(text: &str, origin: &str, base_dir: Option<&Path>) -> Result<Plan, PlanError> {
+        let raw: RawPlan = toml::from_str(text).map_err(|e| PlanError::Syntax {
+            origin: origin.into(),
+            message: e.to_string().trim_end().into(),
+        })?;
+        let err = |span: std::ops::Range<usize>, key: &str, message: String| PlanError::Value {
+            origin: origin.into(),
+            line: text[..span.start.min(text.len())].matches('\n').count() + 1,
+            key: key.into(),
+            message,
+        };
+        let suspension: Suspension = raw
+            .suspension
+            .get_ref()
+            .parse()
+            .map_err(|m: String| err(raw.suspension.span(), "suspension", m))?;
+        let vehicle = match &raw.vehicle {
+            None => Vehicle::tracv_1977(),
+            Some(p) if p.get_ref() == "builtin" || p.get_ref() == "tracv-1977" => {
+                Vehicle::tracv_1977()
+            }
+            Some(p) => {
+                let path = PathBuf::from(p.get_ref());
+                let path = match base_dir {
+                    Some(b) if path.is_relative() && !path.exists() => b.join(path),
+                    _ => path,
+                };
+                Vehicle::from_file(&path).map_err(|source| PlanError::Vehicle {
+                    origin: origin.into(),
+                    source,
+                })?
+            }
+        };
+
+        // Metrics.
+        let m = &raw.metrics;
+        let stations = match &m.stations {
+            None => ["cg", "rear"]
+                .iter()
+                .filter_map(|n| vehicle.station(n))
+                .collect::<Vec<_>>(),
+            Some(list) => {
+                let mut out = Vec::new();
+                for item in list.get_ref() {
+                    let st = match item {
+                        toml::Value::String(n) => vehicle.station(n).ok_or_else(|| {
+                            let known: Vec<_> = vehicle.stations.iter().map(|s| s.name.as_str()).collect();
+                            err(list.span(), "metrics.stations", format!("no station `{n}` in the vehicle file (it has {}); or give a position in chords", known.join(", ")))
+                        })?,
+                        toml::Value::Float(x) if x.is_finite() => Station { name: format!("x{x}"), x: *x },
+                        toml::Value::Integer(x) => Station { name: format!("x{x}"), x: *x as f64 },
+                        other => return Err(err(list.span(), "metrics.stations", format!("`{other}` is neither a station name nor a position"))),
+                    };
+                    out.push(st);
+                }
+                out
+            }
+        };
+        let f_min = m
+            .f_min_hz
+            .as_ref()
+            .map(|s| (*s.get_ref(), s.span()))
+            .unwrap_or((0.05, 0..0));
+        let f_max = m
+            .f_max_hz
+            .as_ref()
+            .map(|s| (*s.get_ref(), s.span()))
+            .unwrap_or((80.0, 0..0));
+        if !(f_min.0.is_finite() && f_min.0 > 0.0) {
+            return Err(err(
+                f_min.1,
+                "metrics.f_min_hz",
+                format!("{} Hz: write a positive frequency such as 0.05", f_min.0),
+            ));
+        }
+        if !(f_max.0.is_finite() && f_max.0 > f_min.0) {
+            return Err(err(
+                f_max.1,
+                "metrics.f_max_hz",
+                format!("{} Hz must exceed f_min_hz = {} Hz", f_max.0, f_min.0),
+            ));
+        }
+        let frequencies = match &m.frequencies {
+            None => 256,
+            Some(n) if (16..=65536).contains(n.get_ref()) => *n.get_ref() as usize,
+            Some(n) => {
+                return Err(err(
+                    n.span(),
+                    "metrics.frequencies",
+                    format!(
+                        "{} frequencies: write 16 to 65536 (256 is the default)",
+                        n.get_ref()
+                    ),
+                ))
+            }
+        };
+        let boundary = match &m.boundary {
+            None => Boundary1978::ReducedComfort,
+            Some(b) => b
+                .get_ref()
+                .parse()
+                .map_err(|e| err(b.span(), "metrics.boundary", format!("{e}")))?,
+        };
+        let exposure = match &m.exposure {
+            None => Exposure::H1,
+            Some(x) => x
+                .get_ref()
+                .parse()
+                .map_err(|e| err(x.span(), "metrics.exposure", format!("{e}")))?,
+        };
+        let max_qr_iterations = match &m.max_qr_iterations {
+            None => 0,
+            Some(n) if (1..=100_000).contains(n.get_ref()) => *n.get_ref() as u32,
+            Some(n) => {
+                return Err(err(
+                    n.span(),
+                    "metrics.max_qr_iterations",
+                    "write 1 to 100000 (or leave it out for 30 per eigenvalue)".into(),
+                ))
+            }
+        };
+
+        // Design overrides.
+        let d = &raw.design;
+        let gains = match &d.gains {
+            None => None,
+            Some(g) => {
+                if g.get_ref().iter().flatten().any(|x| !x.is_finite()) {
+                    return Err(err(
+                        g.span(),
+                        "design.gains",
+                        "every gain must be a finite number".into(),
+                    ));
+                }
+                Some(Gains::from_fn(|r, c| g.get_ref()[r][c]))
+            }
+        };
+        let springs = if d.K1_ftlb_per_rad.is_some()
+            || d.K2_ftlb_per_rad.is_some()
+            || d.B1_ftlbs_per_rad.is_some()
+            || d.B2_ftlbs_per_rad.is_some()
+        {
+            let s = Springs::of(&vehicle);
+            let s = Springs {
+                k1: d.K1_ftlb_per_rad.unwrap_or(s.k1),
+                k2: d.K2_ftlb_per_rad.unwrap_or(s.k2),
+                b1: d.B1_ftlbs_per_rad.unwrap_or(s.b1),
+                b2: d.B2_ftlbs_per_rad.unwrap_or(s.b2),
+            };
+            if ![s.k1, s.k2].iter().all(|x| x.is_finite() && *x >= 0.0)
+                || ![s.b1, s.b2].iter().all(|x| x.is_finite() && *x > 0.0)
+            {
+                return Err(err(
+                    0..0,
+                    "design",
+                    "springs must be ≥ 0 and dampers > 0".into(),
+                ));
+            }
+            Some(s)
+        } else {
+            None
+        };
+
+        // Points.
+        let (names, spans): (Vec<String>, Vec<_>) =
+            match (&raw.axis.is_empty(), &raw.samples) {
+                (false, Some(_)) => {
+                    return Err(err(
+                        0..0,
+                        "samples",
+                        "a sweep has either [[axis]] entries or [samples], not both".into(),
+                    ))
+                }
+                (true, None) => return Err(err(
+                    0..0,
+                    "axis",
+                    "no points: add [[axis]] entries (a grid) or a [samples] table (Monte Carlo)"
+                        .into(),
+                )),
+                (false, None) => raw
+                    .axis
+                    .iter()
+                    .map(|a| (a.param.get_ref().clone(), a.param.span()))
+                    .unzip(),
+                (true, Some(s)) => {
+                    if s.param.is_empty() {
+                        return Err(err(
+                            s.count.span(),
+                            "samples.param",
+                            "add at least one [[samples.param]] with a distribution".into(),
+                        ));
+                    }
+                    s.param
+                        .iter()
+                        .map(|p| (p.param.get_ref().clone(), p.param.span()))
+                        .unzip()
+                }
+            };
+        let family = Family::new(vehicle, suspension, &names, stations, gains, springs).map_err(
+            |e| match &e {
+                FamilyError::UnknownParameter { name, .. }
+                | FamilyError::NotApplicable { name, .. }
+                | FamilyError::Duplicate(name) => {
+                    let i = names.iter().position(|n| n == name).unwrap_or(0);
+                    err(spans[i].clone(), "param", e.to_string())
+                }
+                _ => PlanError::Family {
+                    origin: origin.into(),
+                    source: e,
+                },
+            },
+        )?;
+        let nominal = family.nominal();
+        let points = if let Some(s) = &raw.samples {
+            let count = *s.count.get_ref();
+            if !(1..=MAX_POINTS as i64).contains(&count) {
+                return Err(err(
+                    s.count.span(),
+                    "samples.count",
+                    format!("{count} samples: write 1 to {MAX_POINTS}"),
+                ));
+            }
+            let mut distributions = Vec::new();
+            for (k, p) in s.param.iter().enumerate() {
+                let mean = nominal[k];
+                let key = format!("samples.param `{}`", p.param.get_ref());
+                let dist = match (&p.normal, &p.uniform) {
+                    (Some(sd), None) => {
+                        let sd_rel = *sd.get_ref();
+                        if !(sd_rel.is_finite() && sd_rel > 0.0) {
+                            return Err(err(sd.span(), &key, format!("normal = {sd_rel}: write a positive relative sigma, e.g. 0.1 for 10 %")));
+                        }
+                        if mean == 0.0 {
+                            return Err(err(sd.span(), &key, "its nominal value is 0, so a relative sigma means nothing; use uniform = [lo, hi] in absolute terms".into()));
+                        }
+                        Distribution::Normal {
+                            mean,
+                            sigma: sd_rel * mean.abs(),
+                        }
+                    }
+                    (None, Some(u)) => {
+                        let [a, b] = *u.get_ref();
+                        if !(a.is_finite() && b.is_finite() && a < b) {
+                            return Err(err(u.span(), &key, format!("uniform = [{a}, {b}]: write [lo, hi] scale factors with lo < hi")));
+                        }
+                        let (lo, hi) = if Param::parse(p.param.get_ref())
+                            .map(|x| x.is_scale())
+                            .unwrap_or(false)
+                            || mean == 0.0
+                        {
+                            (a, b)
+                        } else {
+                            let (x, y) = (a * mean, b * mean);
+                            (x.min(y), x.max(y))
+                        };
+                        Distribution::Uniform { lo, hi }
+                    }
+                    _ => {
+                        return Err(err(
+                            p.param.span(),
+                            &key,
+                            "give exactly one of normal = sigma_rel or uniform = [lo, hi]".into(),
+                        ))
+                    }
+                };
+                distributions.push(dist);
+            }
+            Points::Samples(Samples {
+                count: count as u64,
+                seed: s.seed.unwrap_or(1),
+                distributions,
+            })
+        } else {
+            let mut axes = Vec::new();
+            let mut total: u64 = 1;
+            for (k, a) in raw.axis.iter().enumerate() {
+                let name = a.param.get_ref().clone();
+                let key = format!("axis `{name}`");
+                let steps = *a.steps.get_ref();
+                if !(1..=1_000_000_000).contains(&steps) {
+                    return Err(err(
+                        a.steps.span(),
+                        &format!("{key} steps"),
+                        format!(
+                            "{steps} steps: write a whole number ≥ 2 (1 pins the parameter at lo)"
+                        ),
+                    ));
+                }
+                let log = match a.spacing.as_ref().map(|s| s.get_ref().as_str()) {
+                    None | Some("linear") => false,
+                    Some("log") => true,
+                    Some(other) => {
+                        return Err(err(
+                            a.spacing.as_ref().unwrap().span(),
+                            &format!("{key} spacing"),
+                            format!("`{other}`: write \"linear\" or \"log\""),
+                        ))
+                    }
+                };
+                let is_scale = family.params[k].is_scale();
+                let (lo, hi, span) = match (&a.scale, &a.value) {
+                    (Some(s), None) => {
+                        let [x, y] = *s.get_ref();
+                        if is_scale {
+                            (x, y, s.span())
+                        } else if nominal[k] == 0.0 {
+                            return Err(err(s.span(), &format!("{key} scale"), "its nominal value is 0, so a scale range is empty; write value = [lo, hi]".into()));
+                        } else {
+                            (x * nominal[k], y * nominal[k], s.span())
+                        }
+                    }
+                    (None, Some(v)) => {
+                        let [x, y] = *v.get_ref();
+                        (x, y, v.span())
+                    }
+                    _ => return Err(err(a.param.span(), &key, "give exactly one of scale = [lo, hi] (relative to nominal) or value = [lo, hi]".into())),
+                };
+                if !(lo.is_finite() && hi.is_finite()) {
+                    return Err(err(span, &key, "the range must be finite numbers".into()));
+                }
+                if lo == hi && steps > 1 {
+                    return Err(err(span, &key, format!("the range [{lo}, {hi}] is empty: make lo and hi differ, or use steps = 1")));
+                }
+                if log && !(lo * hi > 0.0) {
+                    return Err(err(span, &key, format!("log spacing needs lo and hi of one sign and non-zero, got [{lo}, {hi}]")));
+                }
+                total = total.saturating_mul(steps as u64);
+                axes.push(Axis {
+                    name,
+                    param: k,
+                    lo,
+                    hi,
+                    steps: steps as u32,
+                    log,
+                });
+            }
+            if total > MAX_POINTS {
+                return Err(err(0..0, "axis", format!("the grid has {total} points; at most {MAX_POINTS} are allowed: use fewer steps")));
+            }
+            Points::Grid(axes)
+        };
+
+        let formats = match raw
+            .output
+            .format
+            .as_ref()
+            .map(|f| (f.get_ref().as_str(), f.span()))
+        {
+            None | Some(("csv", _)) => Formats {
+                csv: true,
+                npy: false,
+            },
+            Some(("npy", _)) => Formats {
+                csv: false,
+                npy: true,
+            },
+            Some(("both", _)) => Formats {
+                csv: true,
+                npy: true,
+            },
+            Some((other, span)) => {
+                return Err(err(
+                    span,
+                    "output.format",
+                    format!("`{other}`: write \"csv\", \"npy\" or \"both\""),
+                ))
+            }
+        };
+        let plan = Plan {
+            title: raw.title.unwrap_or_else(|| origin.to_string()),
+            source: origin.to_string(),
+            family,
+            points,
+            metrics: MetricChoice {
+                ride: m.ride.unwrap_or(true),
+                eigenvalues: m.eigenvalues.unwrap_or(false),
+                f_min_hz: f_min.0,
+                f_max_hz: f_max.0,
+                frequencies,
+                boundary,
+                exposure,
+                max_qr_iterations,
+            },
+            formats,
+        };
+        if plan.formats.csv && plan.count() > MAX_CSV_POINTS {
+            return Err(err(0..0, "output.format", format!(
+                "{} points would make a CSV of about {} GB; write [output] format = \"npy\" (numpy reads it with np.load)",
+                plan.count(),
+                plan.count() * 200 / 1_000_000_000
+            )));
+        }
+        Ok(plan)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GRID: &str = r#"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 64
+[[axis]]
+param = "derivatives.CL_h"
+scale = [0.7, 1.3]
+steps = 8
+"#;
+
+    #[test]
+    fn grid_plan_validates() {
+        let p = Plan::from_toml(GRID, "g.toml", None).unwrap();
+        assert_eq!(p.count(), 512);
+        let Points::Grid(axes) = &p.points else {
+            panic!()
+        };
+        assert_eq!((axes[0].lo, axes[0].hi), (0.0, 2.0));
+        assert!((axes[1].lo / p.family.vehicle.derivatives.CL_h - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn errors_name_key_and_line() {
+        let bad = GRID.replace("steps = 64", "steps = 0");
+        let e = Plan::from_toml(&bad, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 6") && e.contains("steps"), "{e}");
+        let bad = GRID.replace("path.h_r", "path.h_q");
+        let e = Plan::from_toml(&bad, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 4") && e.contains("path.h_r"), "{e}");
+        let bad = GRID.replace("scale = [0.0, 2.0]", "scale = [1.0, 1.0]");
+        let e = Plan::from_toml(&bad, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("empty"), "{e}");
+        let bad = GRID.replace("suspension", "suspensoin");
+        let e = Plan::from_toml(&bad, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("suspensoin"), "{e}");
+        let bad = GRID.replace("steps = 8", "steps = 800000000");
+        let e = Plan::from_toml(&bad, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at most"), "{e}");
+    }
+
+    #[test]
+    fn huge_runs_need_npy() {
+        let big = GRID.replace("steps = 8", "steps = 400000");
+        let e = Plan::from_toml(&big, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("npy"), "{e}");
+        let ok = format!("{big}\n[output]\nformat = \"npy\"\n");
+        assert!(Plan::from_toml(&ok, "g.toml", None).is_ok());
+    }
+}
