@@ -5,6 +5,10 @@
 //! vehicle file → [`model`] → state space → [`analysis`] / [`design`] (CPU, f64);
 //! sweep file → [`sweep`] plan → parametric expansion → backend (gpu | cpu) →
 //! metrics → outputs and [`figures`].
+// `!(x > 0.0)` is written on purpose throughout: it is true for NaN, so a
+// non-finite value fails the check instead of slipping through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod analysis;
 pub mod design;
 pub mod figures;

@@ -73,13 +73,13 @@ impl<'a> FrequencyResponse<'a> {
         let v = if f_hi.is_infinite() {
             let split = 1.0;
             let low = if f_lo < split {
-                quadrature::integrate(&f, f_lo, split, tol)?
+                quadrature::integrate(f, f_lo, split, tol)?
             } else {
                 0.0
             };
-            low + quadrature::integrate_to_infinity(&f, f_lo.max(split), tol)?
+            low + quadrature::integrate_to_infinity(f, f_lo.max(split), tol)?
         } else {
-            quadrature::integrate(&f, f_lo, f_hi, tol)?
+            quadrature::integrate(f, f_lo, f_hi, tol)?
         };
         Ok(v)
     }

@@ -23,7 +23,7 @@ pub struct AnalyzeArgs {
     #[command(flatten)]
     pub design: DesignOverrides,
     /// Extra seat station, in chords from the nose (repeatable).
-    #[arg(long = "station", value_name = "X")]
+    #[arg(long = "station", value_name = "X", allow_negative_numbers = true)]
     pub stations: Vec<f64>,
     /// ISO 2631:1978 boundary: fdp, exposure-limit or reduced-comfort.
     #[arg(long, default_value = "reduced-comfort")]
@@ -46,21 +46,21 @@ pub struct AnalyzeArgs {
 #[derive(Args, Debug, Clone)]
 pub struct DesignOverrides {
     /// Passive spring K1 (ft·lb/rad); default: the vehicle file's.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub k1: Option<f64>,
     /// Passive spring K2 (ft·lb/rad).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub k2: Option<f64>,
     /// Passive damper B1 (ft·lb·s/rad).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub b1: Option<f64>,
     /// Passive damper B2 (ft·lb·s/rad).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub b2: Option<f64>,
     /// Explicit active gains: 12 comma-separated numbers, the δw1 row then the δw2 row,
     /// on the states h̄_v', θ_v', h̄_r, θ_r, θ_ga', θ_ga (nondimensional). Default: the
     /// vehicle file's gains, or the LQR design from its weights.
-    #[arg(long, value_name = "G11,..,G26", value_delimiter = ',', num_args = 12)]
+    #[arg(long, value_name = "G11,..,G26", value_delimiter = ',', allow_hyphen_values = true)]
     pub gains: Option<Vec<f64>>,
 }
 
@@ -86,6 +86,12 @@ impl DesignOverrides {
             });
         }
         if let Some(g) = &self.gains {
+            if g.len() != 12 {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "--gains needs 12 numbers (the δw1 row, then the δw2 row), got {}",
+                    g.len()
+                )));
+            }
             if let Some(bad) = g.iter().find(|x| !x.is_finite()) {
                 return Err(CliError::bad_input(anyhow::anyhow!(
                     "--gains: {bad} is not a finite number"

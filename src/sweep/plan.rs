@@ -66,10 +66,10 @@ pub enum PlanError {
     #[error("{origin}: vehicle: {source}")]
     Vehicle {
         origin: String,
-        source: VehicleError,
+        source: Box<VehicleError>,
     },
     #[error("{origin}: {source}")]
-    Family { origin: String, source: FamilyError },
+    Family { origin: String, source: Box<FamilyError> },
 }
 
 #[derive(Deserialize)]
@@ -259,10 +259,7 @@ impl Plan {
                     Some(b) if path.is_relative() && !path.exists() => b.join(path),
                     _ => path,
                 };
-                Vehicle::from_file(&path).map_err(|source| PlanError::Vehicle {
-                    origin: origin.into(),
-                    source,
-                })?
+                Vehicle::from_file(&path).map_err(|source| PlanError::Vehicle { origin: origin.into(), source: Box::new(source) })?
             }
         };
 
@@ -438,10 +435,7 @@ impl Plan {
                     let i = names.iter().position(|n| n == name).unwrap_or(0);
                     err(spans[i].clone(), "param", e.to_string())
                 }
-                _ => PlanError::Family {
-                    origin: origin.into(),
-                    source: e,
-                },
+                _ => PlanError::Family { origin: origin.into(), source: Box::new(e) },
             },
         )?;
         let nominal = family.nominal();
