@@ -9,13 +9,15 @@ use super::plan::{Plan, Points};
 use super::run::RunStats;
 use crate::figures::{self, FigureError, Series};
 
-fn label(metric: &str) -> (&'static str, Option<f64>) {
+/// How a metric is drawn: its label, whether the colour scale is log10 (for
+/// metrics spanning decades near the stability boundary), and its contour level.
+fn label(metric: &str) -> (&'static str, bool, Option<f64>) {
     match metric {
-        "spectral_abscissa" => ("max Re λ (1/τ_D)", Some(0.0)),
-        "min_damping" => ("minimum damping ratio", None),
-        "rms_accel_g_cg" => ("rms acceleration at c.g. (g)", None),
-        "iso_margin_cg" => ("ISO 2631 margin at c.g. (band rms / boundary)", Some(1.0)),
-        _ => ("value", None),
+        "spectral_abscissa" => ("max Re λ (1/τ_D)", false, Some(0.0)),
+        "min_damping" => ("minimum damping ratio", false, None),
+        "rms_accel_g_cg" => ("log10 rms accel. at c.g. (g)", true, None),
+        "iso_margin_cg" => ("log10 ISO 2631 margin at c.g.", true, Some(1.0)),
+        _ => ("value", false, None),
     }
 }
 
@@ -59,16 +61,21 @@ pub fn draw(
                 if values.iter().all(|v| v.is_nan()) {
                     continue;
                 }
-                let (what, level) = label(metric);
+                let (what, log, level) = label(metric);
                 let path = dir.join(format!("{prefix}{metric}.png"));
+                let (values, level) = if log {
+                    (values.iter().map(|v| if *v > 0.0 { v.log10() } else { f64::NAN }).collect(), level.map(f64::log10))
+                } else {
+                    (values.clone(), level)
+                };
                 figures::maps::heat_map(
                     &path,
-                    &format!("{}: {what}{others}", plan.title),
+                    &format!("{what}{others}"),
                     &ax.name,
                     &ay.name,
                     &x,
                     &y,
-                    values,
+                    &values,
                     what,
                     level,
                     Some((nominal[ax.param], nominal[ay.param])),
@@ -85,7 +92,7 @@ pub fn draw(
                 if values.iter().all(|v| v.is_nan()) {
                     continue;
                 }
-                let (what, _) = label(metric);
+                let (what, _, _) = label(metric);
                 let path = dir.join(format!("{prefix}{metric}.png"));
                 let series = vec![Series {
                     label: what.to_string(),
@@ -110,7 +117,7 @@ pub fn draw(
                 let path = dir.join(format!("{prefix}pole_cloud.png"));
                 figures::poles::pole_cloud(
                     &path,
-                    &format!("{}: closed-loop eigenvalues (1/τ_D)", plan.title),
+                    "Monte Carlo: closed-loop eigenvalues (1/τ_D)",
                     &stats.poles,
                     20_000,
                 )?;
@@ -120,11 +127,12 @@ pub fn draw(
                 if values.is_empty() {
                     continue;
                 }
-                let (what, level) = label(metric);
+                let (what, _, level) = label(metric);
+                let what = what.trim_start_matches("log10 ");
                 let path = dir.join(format!("{prefix}hist_{metric}.png"));
                 figures::histogram::histogram(
                     &path,
-                    &format!("{}: {what}", plan.title),
+                    &format!("Monte Carlo: {what}"),
                     what,
                     values,
                     80,
