@@ -31,6 +31,9 @@ pub struct AnalyzeArgs {
     /// ISO 2631:1978 exposure time: 24h, 16h, 8h, 4h, 2.5h, 1h, 25min, 16min, 1min.
     #[arg(long, default_value = "1h")]
     pub exposure: Exposure,
+    /// Input intensity scale k on the rms (default: the vehicle file's `guideway.rms_scale`).
+    #[arg(long, value_name = "K", allow_negative_numbers = true)]
+    pub rms_scale: Option<f64>,
     /// Also print the acceleration PSD at each seat (g²/Hz, one-sided) on a log grid.
     #[arg(long)]
     pub spectrum: bool,
@@ -104,7 +107,8 @@ impl DesignOverrides {
 }
 
 pub fn run(args: AnalyzeArgs) -> CliResult {
-    let v = load_vehicle(args.common.vehicle.as_deref())?;
+    let mut v = load_vehicle(args.common.vehicle.as_deref())?;
+    super::apply_rms_scale(&mut v, args.rms_scale)?;
     let mut opt = StudyOptions::defaults(&v);
     opt.boundary = args.boundary;
     opt.exposure = args.exposure;

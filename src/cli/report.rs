@@ -18,6 +18,9 @@ pub struct ReportArgs {
     /// Directory for the figure set (PNG + CSV beside each).
     #[arg(long, default_value = "figures")]
     pub out: PathBuf,
+    /// Input intensity scale k on the rms (default: the vehicle file's `guideway.rms_scale`).
+    #[arg(long, value_name = "K", allow_negative_numbers = true)]
+    pub rms_scale: Option<f64>,
     /// Do not write figures.
     #[arg(long)]
     pub no_figures: bool,
@@ -53,7 +56,8 @@ fn print_rows(rows: &[Row]) {
 }
 
 pub fn run(args: ReportArgs) -> CliResult {
-    let v = load_vehicle(args.common.vehicle.as_deref())?;
+    let mut v = load_vehicle(args.common.vehicle.as_deref())?;
+    super::apply_rms_scale(&mut v, args.rms_scale)?;
     let opt = StudyOptions::defaults(&v);
     let rep = reproduce(&v, &opt)?;
     let figures = if args.no_figures {
