@@ -290,3 +290,16 @@ fn iso_ratios_match_the_reconstruction() {
     assert!((r8 / r - 1.18 / 0.315).abs() < 1e-12, "{r8} / {r}");
     within(r8, 3.77, 0.002, "rigid c.g. vs 8 h reduced comfort");
 }
+
+#[test]
+fn unit_intensity_gives_the_uncalibrated_rms_and_k_scales_it() {
+    // RECONSTRUCTION.md: with k = 1 the rigid c.g. rms is 0.0431 g; k scales rms linearly.
+    let mut v = Vehicle::tracv_1977();
+    v.guideway.rms_scale = 1.0;
+    let s = study(&v, Suspension::Rigid, &StudyOptions::defaults(&v)).unwrap();
+    let one = s.rms_of("accel_g_cg").unwrap();
+    assert_eq!(round(one, 4), 0.0431);
+    v.guideway.rms_scale = 2.81;
+    let s = study(&v, Suspension::Rigid, &StudyOptions::defaults(&v)).unwrap();
+    assert!((s.rms_of("accel_g_cg").unwrap() / one - 2.81).abs() < 1e-12);
+}
