@@ -14,5 +14,6 @@ pub mod design;
 pub mod figures;
 pub mod model;
 pub mod report;
+pub mod robust;
 pub mod study;
 pub mod sweep;

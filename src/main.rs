@@ -29,8 +29,16 @@ enum Command {
     Report(cli::report::ReportArgs),
     /// Sweep stability and ride metrics over a grid or random samples (GPU or CPU).
     Sweep(cli::sweep::SweepArgs),
+    /// Join the shard directories of `sweep --shard K/N` into the outputs of one run.
+    Merge(cli::merge::MergeArgs),
     /// Throughput of each backend (points/s), eigen-only and with ride metrics.
     Bench(cli::bench::BenchArgs),
+    /// Distance to the stability boundary along every parameter, both signs, ranked (gain margins).
+    Margins(cli::margins::MarginsArgs),
+    /// Derivatives of every eigenvalue and the rms c.g. acceleration with respect to every parameter.
+    Sensitivity(cli::sensitivity::SensitivityArgs),
+    /// Worst spectral abscissa (or ISO margin) over a grid sweep file's box: coarse grid + Nelder-Mead.
+    WorstCase(cli::worst_case::WorstCaseArgs),
 }
 
 /// Options every analysis command shares.
@@ -57,7 +65,11 @@ fn main() -> ExitCode {
         Command::Design(a) => cli::design::run(a),
         Command::Report(a) => cli::report::run(a),
         Command::Sweep(a) => cli::sweep::run(a),
+        Command::Merge(a) => cli::merge::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Margins(a) => cli::margins::run(a),
+        Command::Sensitivity(a) => cli::sensitivity::run(a),
+        Command::WorstCase(a) => cli::worst_case::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -509,7 +509,7 @@ const COMFORT_PAIRS: [&str; 5] = [
 /// uncomfortable" for 0.9. Bounds are inclusive except the strict "< 0.315"
 /// and "> 2". Negative or NaN input gives "invalid acceleration".
 pub fn comfort_reaction(a_w_ms2: f64) -> &'static str {
-    if !(a_w_ms2 >= 0.0) {
+    if a_w_ms2.is_nan() || a_w_ms2 < 0.0 {
         return "invalid acceleration";
     }
     let matches = |i: usize| {

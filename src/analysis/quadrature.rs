@@ -63,6 +63,7 @@ pub enum QuadratureError {
 }
 
 /// Kronrod abscissae on [−1, 1] (non-negative half, descending), QUADPACK `qk15`.
+#[allow(clippy::excessive_precision)] // QUADPACK's published digits, verbatim
 const XGK: [f64; 8] = [
     0.991_455_371_120_812_639_206_854_697_526_329,
     0.949_107_912_342_758_524_526_189_684_047_851,
@@ -75,6 +76,7 @@ const XGK: [f64; 8] = [
 ];
 
 /// Kronrod weights matching [`XGK`].
+#[allow(clippy::excessive_precision)] // QUADPACK's published digits, verbatim
 const WGK: [f64; 8] = [
     0.022_935_322_010_529_224_963_732_008_058_970,
     0.063_092_092_629_978_553_290_700_663_189_204,
@@ -87,6 +89,7 @@ const WGK: [f64; 8] = [
 ];
 
 /// Gauss weights for the 7-point rule, at `XGK[1], XGK[3], XGK[5], XGK[7]`.
+#[allow(clippy::excessive_precision)] // QUADPACK's published digits, verbatim
 const WG: [f64; 4] = [
     0.129_484_966_168_869_693_270_611_432_679_082,
     0.279_705_391_489_276_667_901_467_771_423_780,

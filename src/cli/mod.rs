@@ -9,8 +9,12 @@ use ridesweep::model::vehicle::{Vehicle, VehicleError};
 pub mod analyze;
 pub mod bench;
 pub mod design;
+pub mod margins;
+pub mod merge;
 pub mod report;
+pub mod sensitivity;
 pub mod sweep;
+pub mod worst_case;
 
 pub const EXIT_BAD_INPUT: u8 = 2;
 pub const EXIT_NUMERICAL: u8 = 3;
@@ -67,6 +71,20 @@ pub fn load_vehicle(path: Option<&Path>) -> Result<Vehicle, CliError> {
     match path {
         None => Ok(Vehicle::tracv_1977()),
         Some(p) => Ok(Vehicle::from_file(p)?),
+    }
+}
+
+/// Override the vehicle's input intensity scale k (`guideway.rms_scale`).
+pub fn apply_rms_scale(v: &mut Vehicle, k: Option<f64>) -> Result<(), CliError> {
+    match k {
+        None => Ok(()),
+        Some(k) if k.is_finite() && k > 0.0 => {
+            v.guideway.rms_scale = k;
+            Ok(())
+        }
+        Some(k) => Err(CliError::bad_input(anyhow::anyhow!(
+            "--rms-scale {k}: the input intensity scale must be a positive number (2.81 for the report's vehicle)"
+        ))),
     }
 }
 

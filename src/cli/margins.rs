@@ -1,0 +1,186 @@
+//! `ridesweep margins`: the nominal design's distance to the stability boundary
+//! along every parameter direction, both signs, ranked (the report's "gain
+//! margin" table). The search is `ridesweep::robust::margins`; this file parses
+//! the options and renders the table or the JSON.
+use clap::Args;
+use serde_json::{json, Value};
+
+use ridesweep::model::statespace::Suspension;
+use ridesweep::robust::margins::{all_margins, Margin, MarginOptions};
+use ridesweep::robust::{parameter_unit, RobustError};
+use ridesweep::sweep::run::RunError;
+
+use super::{load_vehicle, num, print_json, CliError, CliResult, EXIT_DEVICE, EXIT_NUMERICAL};
+use crate::Common;
+
+#[derive(Args, Debug)]
+pub struct MarginsArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// Suspension: rigid, passive, active (full state feedback) or blind.
+    #[arg(long, short, value_name = "NAME", default_value = "active")]
+    pub suspension: Suspension,
+    /// Scale factors searched, LO,HI (must contain 1): "+" moves each parameter
+    /// from 1× nominal up to HI×, "-" down to LO× (a zero nominal moves by ±(s − 1)).
+    #[arg(
+        long,
+        value_name = "LO,HI",
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "0.0,4.0"
+    )]
+    pub range: Vec<f64>,
+    /// Bisection tolerance on the scale factor.
+    #[arg(long, default_value_t = 1e-6)]
+    pub tol: f64,
+    /// March steps per direction before bisection (quadratic spacing, dense near 1).
+    #[arg(long, default_value_t = 1000)]
+    pub steps: usize,
+}
+
+/// Exit code of a robustness error: 2 bad input, 3 numerical, 4 device, 1 I/O.
+pub fn robust_error(e: RobustError) -> CliError {
+    let code = match &e {
+        RobustError::BadInput(_) | RobustError::Family(_) => super::EXIT_BAD_INPUT,
+        RobustError::NominalUnstable { .. }
+        | RobustError::Analysis(_)
+        | RobustError::Optimiser(_) => EXIT_NUMERICAL,
+        RobustError::Run(r) => match r {
+            RunError::Gpu(_) => EXIT_DEVICE,
+            RunError::Family(_) => super::EXIT_BAD_INPUT,
+            RunError::Sweep(_) => EXIT_NUMERICAL,
+            // Whatever else a run may fail on (files): not ours to classify.
+            #[allow(unreachable_patterns)]
+            _ => super::EXIT_OTHER,
+        },
+        RobustError::Figure(_) => super::EXIT_OTHER,
+    };
+    CliError {
+        error: e.into(),
+        code,
+    }
+}
+
+/// The options from the command line, validated.
+pub fn options(range: &[f64], tol: f64, steps: usize) -> Result<MarginOptions, CliError> {
+    let [lo, hi] = range else {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--range needs two scale factors LO,HI (e.g. 0.0,4.0), got {}",
+            range.len()
+        )));
+    };
+    let opts = MarginOptions {
+        lo: *lo,
+        hi: *hi,
+        tol,
+        steps,
+    };
+    opts.validate().map_err(robust_error)?;
+    Ok(opts)
+}
+
+pub fn run(args: MarginsArgs) -> CliResult {
+    let opts = options(&args.range, args.tol, args.steps)?;
+    let v = load_vehicle(args.common.vehicle.as_deref())?;
+    let margins = all_margins(&v, args.suspension, &opts).map_err(robust_error)?;
+    if args.common.json {
+        print_json(&json!({
+            "suspension": args.suspension.name(),
+            "range": [opts.lo, opts.hi],
+            "tol": opts.tol,
+            "eigenvalue_unit": "1/tau_D",
+            "tau_d_s": v.flight.tau_dynamic_s,
+            "margins": margins.iter().map(margin_json).collect::<Vec<_>>(),
+        }));
+        return Ok(());
+    }
+    println!(
+        "stability margins of the {} suspension of {}: each parameter scaled from 1x nominal to the first \
+         crossing of max Re λ through 0 (searched {}x..{}x, bisection to ±{:.1e} on the scale)",
+        args.suspension,
+        v.name,
+        opts.lo,
+        opts.hi,
+        opts.tol / 2.0
+    );
+    println!(
+        "  {:>4}  {:<34} {:>3} {:>12} {:<11} {:>14} {:>11}  {:<24} {:>9}",
+        "rank",
+        "parameter",
+        "dir",
+        "nominal",
+        "unit",
+        "boundary x",
+        "margin %",
+        "crossing λ (1/tau_D)",
+        "freq Hz"
+    );
+    for (i, m) in margins.iter().enumerate() {
+        let (boundary, margin) = match m.boundary_scale {
+            Some(s) => (format!("{s:.7}"), format!("{:+.4}", 100.0 * (s - 1.0))),
+            None if m.stopped.is_some() => (
+                format!("none to {}", num(m.searched_to)),
+                "(stopped)".into(),
+            ),
+            None => ("none".into(), "-".into()),
+        };
+        let crossing = match m.crossing {
+            Some(z) if m.kind() == Some("oscillatory") => {
+                format!("{:.2e} ± {:.4}i", z.re, z.im.abs())
+            }
+            Some(z) => format!("{:.2e} (real)", z.re),
+            None => "-".into(),
+        };
+        let freq = match (m.frequency_hz, m.kind()) {
+            (Some(_), Some("real")) => "0 (real)".to_string(),
+            (Some(f), _) => format!("{f:.4}"),
+            _ => "-".into(),
+        };
+        println!(
+            "  {:>4}  {:<34} {:>3} {:>12} {:<11} {:>14} {:>11}  {:<24} {:>9}",
+            i + 1,
+            m.param,
+            m.direction.symbol(),
+            num(m.nominal),
+            parameter_unit(&m.param),
+            boundary,
+            margin,
+            crossing,
+            freq
+        );
+    }
+    let stopped: Vec<&Margin> = margins.iter().filter(|m| m.stopped.is_some()).collect();
+    for m in stopped {
+        println!(
+            "  note: {} {}: {}",
+            m.param,
+            m.direction.symbol(),
+            m.stopped.as_deref().unwrap_or("")
+        );
+    }
+    println!(
+        "  (boundary x: scale factor on the nominal at the crossing; margin %: (x − 1)·100; \
+         f = |Im λ|/(2π tau_D), tau_D = {} s; a real crossing is a divergence)",
+        v.flight.tau_dynamic_s
+    );
+    Ok(())
+}
+
+/// One margin as JSON (the issue's shape plus the bracket and search extent).
+pub fn margin_json(m: &Margin) -> Value {
+    json!({
+        "param": m.param,
+        "direction": m.direction.symbol(),
+        "nominal": m.nominal,
+        "unit": parameter_unit(&m.param),
+        "absolute_steps": m.absolute,
+        "boundary_scale": m.boundary_scale,
+        "boundary_value": m.boundary_value,
+        "bracket": m.bracket.map(|(a, b)| json!([a, b])),
+        "crossing": m.crossing.map(|z| json!({"re": z.re, "im": z.im})),
+        "kind": m.kind(),
+        "frequency_hz": m.frequency_hz,
+        "searched_to": m.searched_to,
+        "stopped": m.stopped,
+    })
+}

@@ -1,0 +1,195 @@
+//! `ridesweep sensitivity`: the derivative of every eigenvalue, of the spectral
+//! abscissa and of the rms c.g. acceleration with respect to every parameter at
+//! the nominal design, raw and normalised, ranked; bar charts with `--out`. The
+//! computation is `ridesweep::robust::sensitivity`; this file renders it.
+use std::path::PathBuf;
+
+use clap::Args;
+use serde_json::{json, Value};
+
+use ridesweep::model::statespace::Suspension;
+use ridesweep::robust::sensitivity::{sensitivities, write_figures, Sensitivities};
+use ridesweep::robust::{frequency_hz, is_oscillatory, parameter_unit};
+
+use super::margins::robust_error;
+use super::{load_vehicle, num, print_json, CliError, CliResult};
+use crate::Common;
+
+#[derive(Args, Debug)]
+pub struct SensitivityArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// Suspension: rigid, passive, active (full state feedback) or blind.
+    #[arg(long, short, value_name = "NAME", default_value = "active")]
+    pub suspension: Suspension,
+    /// Write the bar charts (sensitivity_abscissa.png, sensitivity_rms.png, each
+    /// with its CSV) in this directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(args: SensitivityArgs) -> CliResult {
+    let v = load_vehicle(args.common.vehicle.as_deref())?;
+    let s = sensitivities(&v, args.suspension).map_err(robust_error)?;
+    let mut files = Vec::new();
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            CliError::other(anyhow::anyhow!("cannot create {}: {e}", dir.display()))
+        })?;
+        files = write_figures(&s, dir)
+            .map_err(robust_error)?
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+    }
+    if args.common.json {
+        let mut obj = sensitivity_json(&s);
+        obj["files"] = json!(files);
+        print_json(&obj);
+        return Ok(());
+    }
+    print_tables(&s, &v.name);
+    if !files.is_empty() {
+        println!("wrote {}", files.join(", "));
+    }
+    Ok(())
+}
+
+/// The whole result as JSON.
+pub fn sensitivity_json(s: &Sensitivities) -> Value {
+    let eig: Vec<Value> = s
+        .eigenvalues
+        .iter()
+        .zip(&s.condition)
+        .map(|(z, k)| {
+            json!({"re": z.re, "im": z.im, "condition": k,
+                   "frequency_hz": is_oscillatory(*z).then(|| frequency_hz(*z, s.tau_d))})
+        })
+        .collect();
+    let r = s.rms_cg_g.as_ref().ok().copied();
+    let params: Vec<Value> = s
+        .params
+        .iter()
+        .map(|p| {
+            json!({
+                "param": p.param,
+                "nominal": p.nominal,
+                "unit": parameter_unit(&p.param),
+                "dA_dp": p.source,
+                "abscissa": {"derivative": p.abscissa, "normalised": p.abscissa_normalised()},
+                "rms_cg": p.rms.map(|d| json!({
+                    "derivative": d,
+                    "normalised_g": p.nominal * d,
+                    "logarithmic": r.map(|r| p.nominal * d / r),
+                })),
+                "eigenvalues": p.eigen.iter().enumerate().map(|(i, d)| {
+                    let n = p.eigen_normalised(i);
+                    json!({"re": d.re, "im": d.im, "normalised_re": n.re, "normalised_im": n.im})
+                }).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    let mut obj = json!({
+        "suspension": s.suspension.name(),
+        "eigenvalue_unit": "1/tau_D",
+        "method": {
+            "dA_dp": "linear term L of the one-parameter exact expansion Family::parametric (chain rule dz/dp = -1/p^2 for dampers)",
+            "eigenvalues": "first-order perturbation dλ/dp = wᴴ A' v / (wᴴ v), left and right eigenvectors",
+            "rms": "derivative of the Lyapunov solution: A Σ' + Σ' Aᵀ + (A'Σ + ΣA'ᵀ) = 0",
+        },
+        "eigenvalues": eig,
+        "dominant": s.dominant,
+        "rms_cg_g": r,
+        "parameters": params,
+    });
+    if let Err(why) = &s.rms_cg_g {
+        obj["rms_unavailable"] = json!(why);
+    }
+    obj
+}
+
+fn print_tables(s: &Sensitivities, vehicle: &str) {
+    println!(
+        "sensitivities of the {} suspension of {} at its nominal design",
+        s.suspension, vehicle
+    );
+    println!("\nnominal eigenvalues (1/tau_D) and condition numbers κ = ‖w‖‖v‖/|wᴴv|:");
+    for (i, (z, k)) in s.eigenvalues.iter().zip(&s.condition).enumerate() {
+        if z.im < 0.0 && is_oscillatory(*z) {
+            continue;
+        }
+        let value = if is_oscillatory(*z) {
+            format!(
+                "{:>9.4} ± {:.4}i  ({:.4} Hz)",
+                z.re,
+                z.im.abs(),
+                frequency_hz(*z, s.tau_d)
+            )
+        } else {
+            format!("{:>9.4} (real)", z.re)
+        };
+        println!(
+            "  λ{i} = {value}, κ = {k:.3}{}",
+            if i == s.dominant { "  <- dominant" } else { "" }
+        );
+    }
+    match &s.rms_cg_g {
+        Ok(r) => println!("rms c.g. acceleration r = {} g", num(*r)),
+        Err(why) => println!("no rms: {why}"),
+    }
+    println!("\nranked by |p·∂α/∂p| (α = max Re λ, 1/tau_D; r = rms c.g. acceleration, g):");
+    println!(
+        "  {:>4}  {:<34} {:>12} {:<11} {:>12} {:>12} {:>12} {:>12} {:>10}",
+        "rank",
+        "parameter",
+        "nominal",
+        "unit",
+        "∂α/∂p",
+        "p·∂α/∂p",
+        "∂r/∂p",
+        "p·∂r/∂p g",
+        "(p/r)∂r/∂p"
+    );
+    let r = s.rms_cg_g.as_ref().ok().copied();
+    for (i, p) in s.params.iter().enumerate() {
+        let opt = |x: Option<f64>| x.map(num).unwrap_or_else(|| "-".into());
+        println!(
+            "  {:>4}  {:<34} {:>12} {:<11} {:>12} {:>12} {:>12} {:>12} {:>10}",
+            i + 1,
+            p.param,
+            num(p.nominal),
+            parameter_unit(&p.param),
+            num(p.abscissa),
+            num(p.abscissa_normalised()),
+            opt(p.rms),
+            opt(p.rms_normalised()),
+            opt(p.rms_normalised().zip(r).map(|(d, r)| d / r)),
+        );
+    }
+    let shown: Vec<usize> = (0..s.eigenvalues.len())
+        .filter(|&i| !(s.eigenvalues[i].im < 0.0 && is_oscillatory(s.eigenvalues[i])))
+        .collect();
+    println!("\nnormalised eigenvalue sensitivities p·∂λ/∂p (1/tau_D; conjugates mirror):");
+    print!("  {:<34}", "parameter");
+    for &i in &shown {
+        print!(" {:>20}", format!("λ{i}"));
+    }
+    println!();
+    for p in &s.params {
+        print!("  {:<34}", p.param);
+        for &i in &shown {
+            let d = p.eigen_normalised(i);
+            let cell = if is_oscillatory(s.eigenvalues[i]) {
+                format!("{:+.3e}{:+.3e}i", d.re, d.im)
+            } else {
+                format!("{:+.3e}", d.re)
+            };
+            print!(" {cell:>20}");
+        }
+        println!();
+    }
+    println!(
+        "  (∂A/∂p: linear term of the exact one-parameter expansion; ∂λ/∂p = wᴴA'v/(wᴴv); \
+         ∂r/∂p from the derivative of the Lyapunov equation)"
+    );
+}
