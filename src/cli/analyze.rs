@@ -63,7 +63,12 @@ pub struct DesignOverrides {
     /// Explicit active gains: 12 comma-separated numbers, the δw1 row then the δw2 row,
     /// on the states h̄_v', θ_v', h̄_r, θ_r, θ_ga', θ_ga (nondimensional). Default: the
     /// vehicle file's gains, or the LQR design from its weights.
-    #[arg(long, value_name = "G11,..,G26", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "G11,..,G26",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub gains: Option<Vec<f64>>,
 }
 

@@ -1,19 +1,32 @@
-//! `ridesweep sweep FILE`: run a sweep file on the GPU (or the CPU), stream the
-//! records, draw the maps and write `summary.json`.
-use std::path::PathBuf;
+//! `ridesweep sweep FILE`: run a sweep file on the GPU (or the CPU), one or all
+//! adapters, the whole plan or one `--shard K/N`, checkpointing every chunk so
+//! that `--resume` finishes a killed run; then (whole runs) assemble the points
+//! files, draw the maps and write `summary.json`. `write_outputs` is shared
+//! with `ridesweep merge`.
+use std::ops::Range;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 
+use ridesweep::sweep::checkpoint::{
+    self, Checkpoint, CheckpointError, Manifest, Progress, Session, SweepIdentity,
+};
 use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
-use ridesweep::sweep::metrics::RecordLayout;
-use ridesweep::sweep::output::{write_atomic, PointFiles};
-use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::run::{column_names, execute, metric_spec, Backend};
+use ridesweep::sweep::metrics::{MetricSpec, RecordLayout};
+use ridesweep::sweep::output::{create_dir, write_atomic, PointFiles};
+use ridesweep::sweep::parametric::ParametricSystem;
+use ridesweep::sweep::plan::{Plan, PlanError, Points};
+use ridesweep::sweep::run::{
+    check_distribution, column_names, compute, default_chunk_points, replay, try_metric_spec,
+    Accumulator, Backend, ChunkError, MAX_CHUNK_POINTS,
+};
+use ridesweep::sweep::shard::Shard;
 use ridesweep::sweep::{maps, summary};
 
-use super::{print_json, CliError, CliResult, EXIT_DEVICE};
+use super::{print_json, CliError, CliResult, EXIT_DEVICE, EXIT_OTHER};
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum BackendChoice {
@@ -33,6 +46,22 @@ pub enum PrecisionChoice {
     F64,
 }
 
+/// `--adapter`: an index, or `all`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum AdapterArg {
+    Index(usize),
+    All,
+}
+
+fn parse_adapter(s: &str) -> Result<AdapterArg, String> {
+    if s.eq_ignore_ascii_case("all") {
+        return Ok(AdapterArg::All);
+    }
+    s.parse()
+        .map(AdapterArg::Index)
+        .map_err(|_| format!("`{s}`: write an adapter index (see `ridesweep bench`) or `all`"))
+}
+
 #[derive(Args, Debug)]
 pub struct SweepArgs {
     /// Sweep file (TOML), e.g. sweeps/active-critical-gains.toml.
@@ -47,9 +76,10 @@ pub struct SweepArgs {
     pub backend: BackendChoice,
     #[arg(long, value_enum, default_value = "auto")]
     pub precision: PrecisionChoice,
-    /// GPU adapter index (see `ridesweep bench`); default: the first suitable one.
-    #[arg(long)]
-    pub adapter: Option<usize>,
+    /// GPU adapter index (see `ridesweep bench`), or `all` to share the chunks
+    /// among every GPU of this host; default: the first suitable one.
+    #[arg(long, value_parser = parse_adapter, value_name = "INDEX|all")]
+    pub adapter: Option<AdapterArg>,
     /// Recompute N random points on the CPU and report the worst differences.
     #[arg(long, default_value_t = 0)]
     pub verify: usize,
@@ -59,6 +89,21 @@ pub struct SweepArgs {
     /// Print summary.json on stdout instead of a human summary.
     #[arg(long)]
     pub json: bool,
+    /// Compute only shard K of N (a contiguous range of whole chunks) into the
+    /// output directory's checkpoint/; join the N directories with
+    /// `ridesweep merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<Shard>,
+    /// Continue the run checkpointed in the output directory (refused if the
+    /// sweep file, vehicle, backend or precision changed); starts afresh if
+    /// there is no checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Points per chunk, the unit of checkpoints and shards (default 65536
+    /// with ride metrics, 262144 without; multiples of 65536 draw Monte Carlo
+    /// samples fastest). The records do not depend on it.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_CHUNK_POINTS))]
+    pub chunk_points: Option<u64>,
 }
 
 /// Open the backend the user asked for.
@@ -76,20 +121,21 @@ pub fn open_backend(
     };
     match GpuContext::new(selection) {
         Ok(ctx) => {
-            let precision =
-                match precision {
-                    PrecisionChoice::F32 => Precision::F32,
-                    PrecisionChoice::F64 if !ctx.supports_f64() => return Err(CliError {
+            let precision = match precision {
+                PrecisionChoice::F32 => Precision::F32,
+                PrecisionChoice::F64 if !ctx.supports_f64() => {
+                    return Err(CliError {
                         error: anyhow::anyhow!(
                             "adapter `{}` has no SHADER_F64: use --precision f32 or --backend cpu",
                             ctx.adapter_name()
                         ),
                         code: EXIT_DEVICE,
-                    }),
-                    PrecisionChoice::F64 => Precision::F64,
-                    PrecisionChoice::Auto if ctx.supports_f64() => Precision::F64,
-                    PrecisionChoice::Auto => Precision::F32,
-                };
+                    })
+                }
+                PrecisionChoice::F64 => Precision::F64,
+                PrecisionChoice::Auto if ctx.supports_f64() => Precision::F64,
+                PrecisionChoice::Auto => Precision::F32,
+            };
             Ok(Backend::Gpu {
                 ctx: Box::new(ctx),
                 precision,
@@ -106,75 +152,134 @@ pub fn open_backend(
     }
 }
 
-pub fn run(args: SweepArgs) -> CliResult {
-    let plan = Plan::from_file(&args.file).map_err(CliError::bad_input)?;
-    let sys = plan.family.parametric().map_err(CliError::bad_input)?;
-    let spec = metric_spec(&plan);
-    let mut backend = open_backend(args.backend, args.precision, args.adapter)?;
-    let stem = args
-        .file
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("sweep")
-        .to_string();
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&stem));
-    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
-    let (param_names, metric_names) = column_names(&plan, &layout);
-    let header: Vec<String> = param_names.iter().chain(&metric_names).cloned().collect();
-    let io = |e: std::io::Error| {
-        CliError::other(anyhow::anyhow!("cannot write in {}: {e}", out.display()))
-    };
-    let mut files = PointFiles::create(
-        &out,
-        &header,
-        param_names.len(),
-        plan.formats.csv,
-        plan.formats.npy,
-    )
-    .map_err(io)?;
-
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // A second handler cannot be installed (tests call run twice): ignore that.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
-    let bar = indicatif::ProgressBar::new(plan.count());
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} points  {per_sec}  eta {eta}",
-        )
-        .expect("valid template"),
-    );
-    if !args.json {
-        eprintln!(
-            "{}: {} points, {} suspension, backend {} ({}, {})",
-            plan.title,
-            plan.count(),
-            plan.family.suspension,
-            backend.name(),
-            backend.adapter(),
-            backend.precision()
-        );
-    }
-    let stats = execute(
-        &plan,
-        &sys,
-        &spec,
-        &mut backend,
-        &mut files,
-        args.verify,
-        stop.clone(),
-        &bar,
-    )
-    .map_err(|e| CliError {
-        error: e.into(),
+/// Every GPU of this host for `--adapter all`: the adapters of the first
+/// hardware adapter's API (a GPU seen through Vulkan and DX12 counts once), CPU
+/// adapters such as lavapipe only when there is nothing else. One precision
+/// for all of them.
+fn open_all(choice: BackendChoice, precision: PrecisionChoice) -> Result<Vec<Backend>, CliError> {
+    let device = |e: anyhow::Error| CliError {
+        error: e,
         code: EXIT_DEVICE,
-    })?;
-    bar.finish_and_clear();
+    };
+    let mut ctxs: Vec<GpuContext> = Vec::new();
+    for i in 0..64 {
+        match GpuContext::new(AdapterSelection::Index(i)) {
+            Ok(ctx) => ctxs.push(ctx),
+            Err(GpuError::NoAdapter { .. }) => break,
+            Err(e) => eprintln!("note: adapter {i} skipped: {e}"),
+        }
+    }
+    let is_cpu = |c: &GpuContext| c.adapter_info().device_type == wgpu::DeviceType::Cpu;
+    if ctxs.iter().any(|c| !is_cpu(c)) {
+        ctxs.retain(|c| !is_cpu(c));
+    }
+    if let Some(api) = ctxs.first().map(|c| c.adapter_info().backend) {
+        ctxs.retain(|c| c.adapter_info().backend == api);
+    }
+    if ctxs.is_empty() {
+        if choice == BackendChoice::Auto {
+            eprintln!(
+                "note: no GPU adapter found; falling back to the CPU backend (nalgebra, f64)"
+            );
+            return Ok(vec![Backend::Cpu]);
+        }
+        return Err(device(anyhow::anyhow!(
+            "no GPU adapter found for --adapter all"
+        )));
+    }
+    let all_f64 = ctxs.iter().all(|c| c.supports_f64());
+    let precision = match precision {
+        PrecisionChoice::F32 => Precision::F32,
+        PrecisionChoice::F64 if !all_f64 => {
+            return Err(device(anyhow::anyhow!(
+                "not every adapter has SHADER_F64: use --precision f32, one --adapter INDEX, or --backend cpu"
+            )))
+        }
+        PrecisionChoice::F64 => Precision::F64,
+        PrecisionChoice::Auto if all_f64 => Precision::F64,
+        PrecisionChoice::Auto => Precision::F32,
+    };
+    Ok(ctxs
+        .into_iter()
+        .map(|ctx| Backend::Gpu {
+            ctx: Box::new(ctx),
+            precision,
+        })
+        .collect())
+}
+
+/// The backends the user asked for: one, or every GPU for `--adapter all`.
+pub fn open_backends(
+    choice: BackendChoice,
+    precision: PrecisionChoice,
+    adapter: Option<&AdapterArg>,
+) -> Result<Vec<Backend>, CliError> {
+    match adapter {
+        Some(AdapterArg::All) if choice != BackendChoice::Cpu => open_all(choice, precision),
+        Some(AdapterArg::Index(i)) => Ok(vec![open_backend(choice, precision, Some(*i))?]),
+        _ => Ok(vec![open_backend(choice, precision, None)?]),
+    }
+}
+
+/// Exit code of a failure while computing or assembling chunks: 1 for files,
+/// 4 for the device (or backend).
+pub fn chunk_error(e: ChunkError) -> CliError {
+    let code = match e {
+        ChunkError::Io(_) | ChunkError::Checkpoint(_) => EXIT_OTHER,
+        ChunkError::Run(_) => EXIT_DEVICE,
+    };
+    CliError {
+        error: e.into(),
+        code,
+    }
+}
+
+fn checkpoint_error(e: CheckpointError) -> CliError {
+    match e {
+        CheckpointError::Io(_) => CliError::other(e),
+        _ => CliError::bad_input(e),
+    }
+}
+
+/// Everything needed to assemble a run's final files from stored chunks.
+pub struct Assembly<'a> {
+    pub plan: &'a Plan,
+    pub sys: &'a ParametricSystem,
+    pub spec: &'a MetricSpec,
+    pub ckpts: &'a [Checkpoint],
+    /// Chunks to assemble, in order (all of them, or the completed prefix).
+    pub chunks: Range<u64>,
+    pub out: &'a Path,
+    pub figures: Option<&'a Path>,
+    /// File name stem for maps written to `figures`.
+    pub stem: &'a str,
+    pub no_maps: bool,
+    pub verify: usize,
+    pub json: bool,
+    pub backend: &'a str,
+    pub adapter: &'a str,
+    pub precision: &'a str,
+    pub elapsed_s: f64,
+    pub interrupted: bool,
+    /// What to say after "interrupted" (how to resume).
+    pub resume_hint: String,
+}
+
+/// Assemble the points files, maps and summary.json from the chunks, call
+/// `written` (which may delete the checkpoint: everything is on disk by then,
+/// and printing can still fail on a closed pipe), and print the summary. A
+/// single run and `ridesweep merge` both end here.
+pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> CliResult {
+    let (plan, sys, spec, out) = (a.plan, a.sys, a.spec, a.out);
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
+    let (param_names, metric_names) = column_names(plan, &layout);
+    let header: Vec<String> = param_names.iter().chain(&metric_names).cloned().collect();
+    let io = |e: std::io::Error| CliError::other(anyhow::anyhow!("cannot write outputs: {e}"));
+    let mut files =
+        PointFiles::create(out, &header, plan.formats.csv, plan.formats.npy).map_err(io)?;
+    let mut acc = Accumulator::new(plan, sys, spec, a.verify);
+    replay(a.ckpts, a.chunks.clone(), &mut acc, &mut files).map_err(chunk_error)?;
+    let stats = acc.finish(a.elapsed_s, a.interrupted);
     let mut written: Vec<String> = files
         .finish()
         .map_err(io)?
@@ -185,39 +290,39 @@ pub fn run(args: SweepArgs) -> CliResult {
     let boundaries = if stats.interrupted {
         Vec::new()
     } else {
-        summary::axis_boundaries(&plan, &sys).map_err(CliError::other)?
+        summary::axis_boundaries(plan, sys).map_err(CliError::other)?
     };
-    let eps = if backend.precision() == "f32" {
+    let eps = if a.precision == "f32" {
         f32::EPSILON as f64
     } else {
         f64::EPSILON
     };
-    let verification = if args.verify > 0 {
+    let verification = if a.verify > 0 {
         Some(
-            summary::verify(&sys, &spec, &metric_names, &stats.verify, eps)
+            summary::verify(sys, spec, &metric_names, &stats.verify, eps)
                 .map_err(CliError::other)?,
         )
     } else {
         None
     };
-    if !args.no_maps && !stats.interrupted {
-        let dir = args.figures.clone().unwrap_or_else(|| out.clone());
-        std::fs::create_dir_all(&dir).map_err(io)?;
-        let prefix = if args.figures.is_some() {
-            format!("{stem}_")
+    if !a.no_maps && !stats.interrupted {
+        let dir = a.figures.unwrap_or(out);
+        create_dir(dir).map_err(io)?;
+        let prefix = if a.figures.is_some() {
+            format!("{}_", a.stem)
         } else {
             String::new()
         };
-        for p in maps::draw(&plan, &stats, &dir, &prefix).map_err(CliError::other)? {
+        for p in maps::draw(plan, &stats, dir, &prefix).map_err(CliError::other)? {
             written.push(p.display().to_string());
         }
     }
     let s = summary::summary_json(
-        &plan,
+        plan,
         &stats,
-        backend.name(),
-        &backend.adapter(),
-        backend.precision(),
+        a.backend,
+        a.adapter,
+        a.precision,
         &boundaries,
         verification.as_ref(),
         &written,
@@ -230,7 +335,8 @@ pub fn run(args: SweepArgs) -> CliResult {
             .as_bytes(),
     )
     .map_err(io)?;
-    if args.json {
+    written_hook()?;
+    if a.json {
         print_json(&s);
         return Ok(());
     }
@@ -240,13 +346,16 @@ pub fn run(args: SweepArgs) -> CliResult {
         plan.count(),
         stats.elapsed_s,
         s["points_per_s"].as_f64().unwrap_or(0.0),
-        backend.name(),
-        backend.adapter(),
-        backend.precision(),
+        a.backend,
+        a.adapter,
+        a.precision,
         if stats.interrupted {
-            " — interrupted, files hold the completed chunks"
+            format!(
+                " — interrupted, files hold the completed chunks; {}",
+                a.resume_hint
+            )
         } else {
-            ""
+            String::new()
         }
     );
     println!(
@@ -306,4 +415,354 @@ pub fn run(args: SweepArgs) -> CliResult {
         summary_path.display()
     );
     Ok(())
+}
+
+/// Ctrl-C: the first stops the run after the chunks in flight (the files then
+/// hold the completed chunks); a second exits at once, which is safe because
+/// every stored chunk is complete.
+fn install_ctrlc(stop: Arc<AtomicBool>) {
+    // A second handler cannot be installed (tests call run twice): ignore that.
+    let _ = ctrlc::set_handler(move || {
+        if stop.swap(true, Ordering::SeqCst) {
+            eprintln!(
+                "\ninterrupted again: exiting now; the checkpoint holds the completed chunks"
+            );
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupted: finishing the chunks in flight (Ctrl-C again to exit now)");
+    });
+}
+
+/// The metric specification of a user's plan, and a check that its Monte
+/// Carlo distributions can be sampled: bad input (exit 2) before any work.
+pub fn sweep_spec(plan: &Plan) -> Result<MetricSpec, CliError> {
+    if let Points::Grid(axes) = &plan.points {
+        for a in axes {
+            let width = if a.log { a.hi / a.lo } else { a.hi - a.lo };
+            if !width.is_finite() {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "{}: axis `{}`: the range [{:?}, {:?}] is too wide for f64 arithmetic: narrow it",
+                    plan.source,
+                    a.name,
+                    a.lo,
+                    a.hi
+                )));
+            }
+        }
+    }
+    if let Points::Samples(s) = &plan.points {
+        for (d, name) in s.distributions.iter().zip(&plan.family.names) {
+            check_distribution(d).map_err(|m| {
+                CliError::bad_input(anyhow::anyhow!(
+                    "{}: samples.param `{name}`: {m}",
+                    plan.source
+                ))
+            })?;
+        }
+    }
+    try_metric_spec(plan).map_err(|e| {
+        CliError::bad_input(anyhow::anyhow!(
+            "{}: [metrics]: {e}: use a narrower f_min_hz .. f_max_hz",
+            plan.source
+        ))
+    })
+}
+
+/// The checkpoint a run continues (`--resume`, same plan, shard, backend and
+/// precision) or starts; an existing one is never overwritten.
+fn open_checkpoint(
+    out: &Path,
+    existing: Option<Checkpoint>,
+    resume: bool,
+    manifest: Manifest,
+    quiet: bool,
+) -> Result<Checkpoint, CliError> {
+    let shard = manifest.shard;
+    match (existing, resume) {
+        (Some(c), true) => {
+            if let Some(why) = c.manifest.plan_mismatch(&manifest) {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "cannot resume from {}: it {why}; use another --out or delete {} to start again",
+                    c.dir.display(),
+                    c.dir.display()
+                )));
+            }
+            if c.manifest.shard != shard {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "cannot resume from {}: it holds shard {} (pass --shard {}), not {}",
+                    c.dir.display(),
+                    c.manifest.shard,
+                    c.manifest.shard,
+                    shard
+                )));
+            }
+            Ok(c)
+        }
+        (Some(c), false) => {
+            let done = c.completed().map_err(checkpoint_error)?.len();
+            Err(CliError::bad_input(anyhow::anyhow!(
+                "{} already holds a checkpointed run ({} of {} chunks of shard {} done): pass --resume to continue it, or delete {} to start again",
+                out.display(),
+                done,
+                c.manifest.end_chunk - c.manifest.first_chunk,
+                c.manifest.shard,
+                c.dir.display()
+            )))
+        }
+        (None, resume) => {
+            if resume && !quiet {
+                eprintln!(
+                    "note: no checkpoint in {}: starting from the beginning",
+                    out.display()
+                );
+            }
+            Checkpoint::create(out, manifest).map_err(checkpoint_error)
+        }
+    }
+}
+
+/// What a `--shard` run says when it ends: where its chunks are, and what next.
+fn report_shard(ckpt: &Checkpoint, progress: &Progress, json: bool, resume_cmd: &str) {
+    let m = &ckpt.manifest;
+    let (shard, range) = (m.shard, m.chunks());
+    let points = m.points_in(m.chunks());
+    let complete = progress.chunks_done == progress.chunks;
+    if json {
+        print_json(&serde_json::json!({
+            "shard": shard.to_string(),
+            "chunks": [range.start, range.end],
+            "points": points,
+            "complete": complete,
+            "checkpoint": ckpt.dir.display().to_string(),
+            "elapsed_s": progress.elapsed_s(),
+        }));
+    } else if complete {
+        println!(
+            "shard {shard}: chunks {}..{} ({points} points) in {:.2} s; stored in {}; join the {} shard directories with `ridesweep merge DIR... --out OUT`",
+            range.start,
+            range.end,
+            progress.elapsed_s(),
+            ckpt.dir.display(),
+            shard.n
+        );
+    } else {
+        println!(
+            "shard {shard}: interrupted with {} of {} chunks stored in {}; continue with {resume_cmd}",
+            progress.chunks_done,
+            progress.chunks,
+            ckpt.dir.display()
+        );
+    }
+}
+
+pub fn run(args: SweepArgs) -> CliResult {
+    let origin = args.file.display().to_string();
+    let text = std::fs::read_to_string(&args.file).map_err(|source| {
+        CliError::bad_input(PlanError::Io {
+            path: origin.clone(),
+            source,
+        })
+    })?;
+    let plan = Plan::from_toml(&text, &origin, args.file.parent()).map_err(CliError::bad_input)?;
+    let sys = plan.family.parametric().map_err(CliError::bad_input)?;
+    let spec = sweep_spec(&plan)?;
+    if args.shard.is_some() && args.verify > 0 {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--verify applies to whole runs: pass it to `ridesweep merge`, not to a --shard run"
+        )));
+    }
+    let stem = args
+        .file
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("sweep")
+        .to_string();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&stem));
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+    let (param_names, metric_names) = column_names(&plan, &layout);
+    let header: Vec<String> = param_names.iter().chain(&metric_names).cloned().collect();
+    let io = |e: std::io::Error| CliError::other(anyhow::anyhow!("cannot write outputs: {e}"));
+    // Fail before computing if the outputs cannot be written.
+    create_dir(&out).map_err(io)?;
+    if let (Some(f), false, None) = (&args.figures, args.no_maps, args.shard) {
+        create_dir(f).map_err(io)?;
+    }
+    let existing = Checkpoint::open(&out).map_err(checkpoint_error)?;
+    let mut backends = open_backends(args.backend, args.precision, args.adapter.as_ref())?;
+    let adapter = backends
+        .iter()
+        .map(|b| b.adapter())
+        .collect::<Vec<_>>()
+        .join(" + ");
+    let chunk_points = args
+        .chunk_points
+        .or(existing
+            .as_ref()
+            .filter(|_| args.resume)
+            .map(|c| c.manifest.chunk_points))
+        .unwrap_or_else(|| default_chunk_points(&spec));
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
+    let n_chunks = plan.count().div_ceil(chunk_points);
+    let range = shard.chunks(n_chunks);
+    let base = args.file.parent().map(|p| {
+        if p.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            p
+        }
+    });
+    let manifest = Manifest {
+        format: checkpoint::FORMAT,
+        ridesweep_version: env!("CARGO_PKG_VERSION").to_string(),
+        sweep: SweepIdentity::new(&text, &origin, base, &plan),
+        points: plan.count(),
+        chunk_points,
+        columns: header,
+        shard,
+        first_chunk: range.start,
+        end_chunk: range.end,
+        backend: backends[0].name().to_string(),
+        precision: backends[0].precision().to_string(),
+    };
+    let resume_cmd = format!(
+        "`ridesweep sweep {} --out {}{} --backend {}{} --resume`",
+        args.file.display(),
+        out.display(),
+        args.shard
+            .map(|s| format!(" --shard {s}"))
+            .unwrap_or_default(),
+        backends[0].name(),
+        match backends[0].name() {
+            "gpu" => format!(" --precision {}", backends[0].precision()),
+            _ => String::new(),
+        }
+    );
+    let ckpt = open_checkpoint(&out, existing, args.resume, manifest, args.json)?;
+    ckpt.remove_temps().map_err(io)?;
+    let done = ckpt.completed().map_err(checkpoint_error)?;
+    let todo: Vec<u64> = ckpt
+        .manifest
+        .chunks()
+        .filter(|c| done.binary_search(c).is_err())
+        .collect();
+    let mut progress = ckpt.read_progress();
+    progress.chunks = ckpt.manifest.chunks().count() as u64;
+    progress.chunks_done = done.len() as u64;
+    progress.sessions.push(Session {
+        adapter: adapter.clone(),
+        ..Session::default()
+    });
+
+    let stop = Arc::new(AtomicBool::new(false));
+    install_ctrlc(stop.clone());
+    let shard_points = ckpt.manifest.points_in(ckpt.manifest.chunks());
+    let bar = indicatif::ProgressBar::new(shard_points);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} points  {per_sec}  eta {eta}",
+        )
+        .expect("valid template"),
+    );
+    bar.set_position(
+        shard_points
+            - todo
+                .iter()
+                .map(|&c| ckpt.manifest.chunk_span(c).1)
+                .sum::<u64>(),
+    );
+    if !args.json {
+        eprintln!(
+            "{}: {} points{}, {} suspension, backend {} ({}, {}){}",
+            plan.title,
+            plan.count(),
+            args.shard
+                .map(|s| format!(
+                    " (shard {s}: chunks {}..{} of {n_chunks})",
+                    range.start, range.end
+                ))
+                .unwrap_or_default(),
+            plan.family.suspension,
+            backends[0].name(),
+            adapter,
+            backends[0].precision(),
+            if done.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; resuming with {} of {} chunks done",
+                    done.len(),
+                    progress.chunks
+                )
+            }
+        );
+    }
+    let started = Instant::now();
+    let result = compute(
+        &plan,
+        &sys,
+        &spec,
+        &mut backends,
+        &ckpt,
+        &todo,
+        &stop,
+        &mut |_, count| {
+            bar.inc(count);
+            progress.chunks_done += 1;
+            if let Some(s) = progress.sessions.last_mut() {
+                s.chunks += 1;
+                s.points += count;
+                s.elapsed_s = started.elapsed().as_secs_f64();
+            }
+            ckpt.write_progress(&progress)
+        },
+    );
+    bar.finish_and_clear();
+    if let Some(s) = progress.sessions.last_mut() {
+        s.elapsed_s = started.elapsed().as_secs_f64();
+    }
+    // An invocation that computed nothing (all chunks were done) is no session.
+    if progress.sessions.last().is_some_and(|s| s.chunks == 0) {
+        progress.sessions.pop();
+    }
+    ckpt.write_progress(&progress).map_err(io)?;
+    let interrupted = result.map_err(chunk_error)?;
+
+    if args.shard.is_some() {
+        report_shard(&ckpt, &progress, args.json, &resume_cmd);
+        return Ok(());
+    }
+
+    // A whole run: assemble the completed prefix (all chunks unless interrupted).
+    let mut prefix = 0;
+    while prefix < n_chunks && ckpt.has_chunk(prefix).map_err(checkpoint_error)? {
+        prefix += 1;
+    }
+    let assembly = Assembly {
+        plan: &plan,
+        sys: &sys,
+        spec: &spec,
+        ckpts: std::slice::from_ref(&ckpt),
+        chunks: 0..prefix,
+        out: &out,
+        figures: args.figures.as_deref(),
+        stem: &stem,
+        no_maps: args.no_maps,
+        verify: args.verify,
+        json: args.json,
+        backend: backends[0].name(),
+        adapter: &progress.adapters().join("; "),
+        precision: backends[0].precision(),
+        elapsed_s: progress.elapsed_s(),
+        interrupted: interrupted || prefix < n_chunks,
+        resume_hint: format!("continue with {resume_cmd}"),
+    };
+    write_outputs(&assembly, || {
+        if !assembly.interrupted {
+            ckpt.clone().remove().map_err(io)?;
+        }
+        Ok(())
+    })
 }

@@ -1,5 +1,6 @@
 //! Parametric sweeps: a validated plan, its parametric expansion, the GPU and
 //! CPU backends that evaluate it, and the outputs.
+pub mod checkpoint;
 pub mod cpu;
 pub mod family;
 pub mod gpu;
@@ -9,4 +10,5 @@ pub mod output;
 pub mod parametric;
 pub mod plan;
 pub mod run;
+pub mod shard;
 pub mod summary;

@@ -1,23 +1,36 @@
 //! A sweep's files: `points.csv` (and/or `points.npy` with `columns.json`)
-//! streamed chunk by chunk, `summary.json`, and the maps (PNG + CSV).
+//! written row by row from the completed chunks, and the atomic writes every
+//! final file of a sweep goes through.
 //!
-//! Records are streamed to `*.partial` files that are renamed into place only
-//! when the run ends (completed or interrupted by Ctrl-C), so a reader never sees
-//! a half-written file under the final name. In the CSV an absent metric (NaN:
-//! the ride metrics of an unstable or unconverged point, `min_damping` without
-//! oscillatory modes) is an empty field; in the npy file it is NaN.
+//! Rows are streamed to `*.partial` files that are renamed into place only when
+//! every row is written, so a reader never sees a half-written file under the
+//! final name, and a failure (full disk, unwritable directory) leaves an earlier
+//! file of that name untouched and removes the partial one. In the CSV an absent
+//! metric (NaN: the ride metrics of an unstable or unconverged point,
+//! `min_damping` without oscillatory modes) is an empty field; in the npy file it
+//! is NaN. Values are printed in Rust's shortest round-trip form, so the CSV
+//! holds every bit of the f64 records.
 use std::fs::{self, File};
-use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use super::run::RecordSink;
+
+/// An I/O error that names the file it concerns.
+pub fn path_error(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
+}
+
+/// `create_dir_all`, with the directory named in the error.
+pub fn create_dir(dir: &Path) -> io::Result<()> {
+    fs::create_dir_all(dir).map_err(|e| path_error(dir, e))
+}
 
 /// Writes `points.csv` and/or `points.npy` under `dir`.
 pub struct PointFiles {
     csv: Option<(csv::Writer<BufWriter<File>>, PathBuf)>,
     npy: Option<(BufWriter<File>, PathBuf, u64)>,
     columns: usize,
-    n_params: usize,
     dir: PathBuf,
 }
 
@@ -39,35 +52,34 @@ fn npy_header(rows: u64, cols: usize) -> Vec<u8> {
     h
 }
 
+fn create_file(path: &Path) -> io::Result<BufWriter<File>> {
+    let f = File::create(path).map_err(|e| path_error(path, e))?;
+    Ok(BufWriter::with_capacity(1 << 20, f))
+}
+
 impl PointFiles {
-    /// Open the partial files and write the headers.
-    /// `header` holds the `n_params` parameter names, then the metric names.
-    pub fn create(
-        dir: &Path,
-        header: &[String],
-        n_params: usize,
-        csv: bool,
-        npy: bool,
-    ) -> std::io::Result<PointFiles> {
-        fs::create_dir_all(dir)?;
+    /// Open the partial files and write the headers. `header` holds the
+    /// parameter names, then the metric names: one name per value of a row.
+    pub fn create(dir: &Path, header: &[String], csv: bool, npy: bool) -> io::Result<PointFiles> {
+        create_dir(dir)?;
         let mut files = PointFiles {
             csv: None,
             npy: None,
             columns: header.len(),
-            n_params,
             dir: dir.to_path_buf(),
         };
         if csv {
             let path = dir.join("points.csv.partial");
-            let mut w =
-                csv::Writer::from_writer(BufWriter::with_capacity(1 << 20, File::create(&path)?));
-            w.write_record(header).map_err(std::io::Error::other)?;
+            let mut w = csv::Writer::from_writer(create_file(&path)?);
+            w.write_record(header)
+                .map_err(|e| path_error(&path, io::Error::other(e)))?;
             files.csv = Some((w, path));
         }
         if npy {
             let path = dir.join("points.npy.partial");
-            let mut w = BufWriter::with_capacity(1 << 20, File::create(&path)?);
-            w.write_all(&npy_header(0, header.len()))?;
+            let mut w = create_file(&path)?;
+            w.write_all(&npy_header(0, header.len()))
+                .map_err(|e| path_error(&path, e))?;
             files.npy = Some((w, path, 0));
             write_atomic(
                 &dir.join("columns.json"),
@@ -78,77 +90,170 @@ impl PointFiles {
     }
 
     /// Flush, fix the npy shape, and rename into place. Returns the final paths.
-    pub fn finish(self) -> std::io::Result<Vec<PathBuf>> {
+    /// On error the partial files are removed (by `Drop`).
+    pub fn finish(mut self) -> io::Result<Vec<PathBuf>> {
         let mut out = Vec::new();
-        if let Some((mut w, path)) = self.csv {
-            w.flush()?;
-            drop(w);
+        if let Some((mut w, path)) = self.csv.take() {
             let fin = self.dir.join("points.csv");
-            fs::rename(&path, &fin)?;
+            let r = (|| {
+                w.flush()?;
+                let f = w.into_inner().map_err(|e| e.into_error())?;
+                let f = f.into_inner().map_err(|e| e.into_error())?;
+                f.sync_all()?;
+                fs::rename(&path, &fin)
+            })();
+            if let Err(e) = r {
+                let _ = fs::remove_file(&path);
+                return Err(path_error(&fin, e));
+            }
             out.push(fin);
         }
-        if let Some((w, path, rows)) = self.npy {
-            let mut f = w.into_inner().map_err(|e| e.into_error())?;
-            f.seek(SeekFrom::Start(0))?;
-            f.write_all(&npy_header(rows, self.columns))?;
-            f.sync_all()?;
+        if let Some((w, path, rows)) = self.npy.take() {
             let fin = self.dir.join("points.npy");
-            fs::rename(&path, &fin)?;
+            let r = (|| {
+                let mut f = w.into_inner().map_err(|e| e.into_error())?;
+                f.seek(SeekFrom::Start(0))?;
+                f.write_all(&npy_header(rows, self.columns))?;
+                f.sync_all()?;
+                fs::rename(&path, &fin)
+            })();
+            if let Err(e) = r {
+                let _ = fs::remove_file(&path);
+                return Err(path_error(&fin, e));
+            }
             out.push(fin);
         }
         Ok(out)
     }
 }
 
+impl Drop for PointFiles {
+    /// An unfinished writer (an error, or a panic) leaves no partial files.
+    fn drop(&mut self) {
+        if let Some((_, path)) = self.csv.take() {
+            let _ = fs::remove_file(path);
+        }
+        if let Some((_, path, _)) = self.npy.take() {
+            let _ = fs::remove_file(path);
+        }
+    }
+}
+
 impl RecordSink for PointFiles {
-    fn write(&mut self, _first: u64, params: &[f64], records: &[f64]) -> std::io::Result<()> {
-        let stride = self.columns - self.n_params;
-        let rows = if stride == 0 {
-            0
-        } else {
-            records.len() / stride
-        };
-        let mut fields: Vec<String> = Vec::with_capacity(self.columns);
-        for j in 0..rows {
-            let p = &params[j * self.n_params..(j + 1) * self.n_params];
-            let r = &records[j * stride..(j + 1) * stride];
-            if let Some((w, _)) = &mut self.csv {
+    fn write(&mut self, _first: u64, rows: &[f64]) -> io::Result<()> {
+        let cols = self.columns.max(1);
+        let mut fields: Vec<String> = Vec::with_capacity(cols);
+        if let Some((w, path)) = &mut self.csv {
+            for row in rows.chunks(cols) {
                 fields.clear();
-                fields.extend(p.iter().chain(r).map(|x| {
+                fields.extend(row.iter().map(|x| {
                     if x.is_nan() {
                         String::new()
                     } else {
                         format!("{x}")
                     }
                 }));
-                w.write_record(&fields).map_err(std::io::Error::other)?;
+                w.write_record(&fields)
+                    .map_err(|e| path_error(path, io::Error::other(e)))?;
             }
-            if let Some((w, _, n)) = &mut self.npy {
-                for x in p.iter().chain(r) {
-                    w.write_all(&x.to_le_bytes())?;
-                }
-                *n += 1;
+        }
+        if let Some((w, path, n)) = &mut self.npy {
+            let mut bytes = Vec::with_capacity(rows.len() * 8);
+            for x in rows {
+                bytes.extend_from_slice(&x.to_le_bytes());
             }
+            w.write_all(&bytes).map_err(|e| path_error(path, e))?;
+            *n += (rows.len() / cols) as u64;
         }
         Ok(())
     }
 }
 
 /// Write `bytes` to `path` atomically (temporary sibling, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp{}",
-        path.extension().and_then(|e| e.to_str()).unwrap_or(""),
-        std::process::id()
-    ));
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// The temporary sibling `write_atomic` writes before renaming: `NAME.tmpPID`.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Whether `name` is one of [`temp_path`]'s temporary names.
+pub fn is_temp_name(name: &str) -> bool {
+    name.rsplit_once(".tmp")
+        .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Stream `fill` into a temporary sibling of `path`, sync it, and rename it into
+/// place. On any error the temporary file is removed, an existing `path` is left
+/// as it was, and the error names `path`.
+pub fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> io::Result<()> {
+    let tmp = temp_path(path);
     let r = (|| {
-        let mut f = File::create(&tmp)?;
-        f.write_all(bytes)?;
+        let mut w = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
+        fill(&mut w)?;
+        let f = w.into_inner().map_err(|e| e.into_error())?;
         f.sync_all()?;
         fs::rename(&tmp, path)
     })();
     if r.is_err() {
         let _ = fs::remove_file(&tmp);
     }
-    r
+    r.map_err(|e| path_error(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_refuses_cleanly_and_keeps_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.json");
+        write_atomic(&p, b"old").unwrap();
+        let e = write_atomic_with(&p, |_| Err(io::Error::other("disk full"))).unwrap_err();
+        assert!(e.to_string().contains("a.json"), "{e}");
+        assert_eq!(fs::read(&p).unwrap(), b"old");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+        let e = write_atomic(Path::new("/proc/nonexistent-dir/x"), b"x").unwrap_err();
+        assert!(e.to_string().contains("/proc/nonexistent-dir/x"), "{e}");
+    }
+
+    #[test]
+    fn temp_names_are_recognised() {
+        let t = temp_path(Path::new("/d/chunk-0000000001.bin"));
+        assert!(is_temp_name(t.file_name().unwrap().to_str().unwrap()));
+        assert!(!is_temp_name("chunk-0000000001.bin"));
+        assert!(!is_temp_name("x.tmp"));
+    }
+
+    #[test]
+    fn rows_become_csv_and_npy() {
+        let dir = tempfile::tempdir().unwrap();
+        let header = vec!["a".to_string(), "b".to_string()];
+        let mut f = PointFiles::create(dir.path(), &header, true, true).unwrap();
+        f.write(0, &[1.0, f64::NAN, 0.1, -0.0]).unwrap();
+        let paths = f.finish().unwrap();
+        assert_eq!(paths.len(), 2);
+        let csv = fs::read_to_string(dir.path().join("points.csv")).unwrap();
+        assert_eq!(csv, "a,b\n1,\n0.1,-0\n");
+        let npy = fs::read(dir.path().join("points.npy")).unwrap();
+        assert_eq!(npy.len(), NPY_HEADER + 32);
+        assert!(String::from_utf8_lossy(&npy[..NPY_HEADER]).contains("(2, 2)"));
+    }
+
+    #[test]
+    fn an_unfinished_writer_leaves_no_partial_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let header = vec!["a".to_string()];
+        let f = PointFiles::create(dir.path(), &header, true, false).unwrap();
+        drop(f);
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
 }

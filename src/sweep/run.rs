@@ -1,15 +1,19 @@
-//! Executing a [`Plan`]: the metric specification, the backend (GPU or CPU), the
-//! chunk loop with progress and Ctrl-C, and the per-run accumulators (stable
-//! fraction, worst point, map grids, histograms, verification sample).
+//! Executing a [`Plan`]: the metric specification, the backends (GPU or CPU),
+//! the chunk loop that stores every completed chunk in the checkpoint
+//! (`checkpoint.rs`; one or several adapters, Ctrl-C), and the accumulators
+//! (stable fraction, worst point, map grids, histograms, verification sample)
+//! that are rebuilt from the stored chunks in index order, so that a single
+//! run, a resumed run and a merge of shards conclude the same to the bit.
 use std::f64::consts::PI;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-use std::time::Instant;
+use std::ops::Range;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution as _, Normal};
 
+use super::checkpoint::{Checkpoint, CheckpointError};
 use super::cpu::evaluate_cpu;
 use super::gpu::{GpuContext, GpuError, Precision};
 use super::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec, SweepError};
@@ -31,6 +35,18 @@ pub enum RunError {
     Gpu(#[from] GpuError),
     #[error(transparent)]
     Family(#[from] super::family::FamilyError),
+}
+
+/// Why computing chunks into a checkpoint, or assembling them, failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ChunkError {
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// Reading or writing a file (the message names it).
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
 }
 
 /// Which backend evaluates the points.
@@ -88,13 +104,15 @@ impl Backend {
     }
 }
 
-/// The metric specification of a plan (frequency grid, PSD scales, ISO bands).
-pub fn metric_spec(plan: &Plan) -> MetricSpec {
+/// The metric specification of a plan (frequency grid, PSD scales, ISO bands),
+/// or why the plan's frequency range gives none (e.g. `f_max_hz / f_min_hz`
+/// beyond f64, which the plan's validation lets through).
+pub fn try_metric_spec(plan: &Plan) -> Result<MetricSpec, SweepError> {
     let v = &plan.family.vehicle;
     let tau = v.flight.tau_dynamic_s;
     let n = plan.family.system(&plan.family.nominal()).n();
     let m = &plan.metrics;
-    let ride = m.ride.then(|| {
+    let ride = if m.ride {
         let scales = plan.family.output_scales();
         let psd_scale: Vec<f64> = scales.iter().map(|s| 2.0 * tau * s * s).collect();
         let bands: Vec<(f64, f64, f64)> = third_octave_bands(1.0, 80.0)
@@ -105,7 +123,7 @@ pub fn metric_spec(plan: &Plan) -> MetricSpec {
                     .map(|a| (b.lo_hz, b.hi_hz, a / G_MS2))
             })
             .collect();
-        RideSpec::new(
+        Some(RideSpec::new(
             m.f_min_hz,
             m.f_max_hz,
             m.frequencies,
@@ -113,10 +131,11 @@ pub fn metric_spec(plan: &Plan) -> MetricSpec {
             psd_scale,
             plan.family.stations.len(),
             &bands,
-        )
-        .expect("validated plan gives a valid ride spec")
-    });
-    MetricSpec {
+        )?)
+    } else {
+        None
+    };
+    Ok(MetricSpec {
         eigenvalues: m.eigenvalues || matches!(plan.points, Points::Samples(_)),
         ride,
         max_qr_iterations: if m.max_qr_iterations > 0 {
@@ -124,7 +143,16 @@ pub fn metric_spec(plan: &Plan) -> MetricSpec {
         } else {
             30 * n as u32
         },
-    }
+    })
+}
+
+/// [`try_metric_spec`] for plans known to be sound (the built-in benchmarks).
+///
+/// # Panics
+/// If the plan's frequency range gives no ride specification: code that takes
+/// a user's sweep file calls [`try_metric_spec`].
+pub fn metric_spec(plan: &Plan) -> MetricSpec {
+    try_metric_spec(plan).expect("validated plan gives a valid ride spec")
 }
 
 /// Output column names: swept parameters, then metrics named after the outputs.
@@ -174,8 +202,41 @@ pub fn grid_axes(plan: &Plan) -> Vec<GridAxis> {
     }
 }
 
+/// Why distribution `d` cannot be sampled, if it cannot: parameters that are
+/// not finite, a range whose width overflows, or a spread so wide that samples
+/// overflow (the plan's validation lets `normal = 1e308` through).
+pub fn check_distribution(d: &Distribution) -> Result<(), String> {
+    let ok = match *d {
+        Distribution::Normal { mean, sigma } => {
+            sigma > 0.0
+                && (mean.abs() + 40.0 * sigma).is_finite()
+                && Normal::new(mean, sigma).is_ok()
+        }
+        Distribution::Uniform { lo, hi } => lo < hi && (hi - lo).is_finite(),
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "{d:?} cannot be sampled: its parameters must be finite and its spread well inside the range of f64"
+        ))
+    }
+}
+
 /// Draw samples `first .. first + count` (row-major, one row of P values each).
-pub fn draw_samples(dists: &[Distribution], seed: u64, first: u64, count: u64, out: &mut Vec<f64>) {
+/// Each block of [`SAMPLE_BLOCK`] samples comes from its own ChaCha8 stream,
+/// so a sample does not depend on how the run is chunked or sharded.
+pub fn draw_samples(
+    dists: &[Distribution],
+    seed: u64,
+    first: u64,
+    count: u64,
+    out: &mut Vec<f64>,
+) -> Result<(), SweepError> {
+    for (k, d) in dists.iter().enumerate() {
+        check_distribution(d)
+            .map_err(|m| SweepError::InvalidPoints(format!("sample parameter {k}: {m}")))?;
+    }
     out.clear();
     let p = dists.len();
     let mut i = first;
@@ -190,7 +251,7 @@ pub fn draw_samples(dists: &[Distribution], seed: u64, first: u64, count: u64, o
             for d in dists {
                 let x = match *d {
                     Distribution::Normal { mean, sigma } => Normal::new(mean, sigma)
-                        .expect("sigma > 0")
+                        .map_err(|e| SweepError::InvalidPoints(e.to_string()))?
                         .sample(&mut rng),
                     Distribution::Uniform { lo, hi } => rng.random_range(lo..hi),
                 };
@@ -202,9 +263,10 @@ pub fn draw_samples(dists: &[Distribution], seed: u64, first: u64, count: u64, o
         i = end;
     }
     debug_assert_eq!(out.len() as u64, count * p as u64);
+    Ok(())
 }
 
-/// Everything a run produced besides the streamed records.
+/// Everything a run concludes from its records.
 pub struct RunStats {
     pub evaluated: u64,
     pub stable: u64,
@@ -223,10 +285,10 @@ pub struct RunStats {
     pub verify: Vec<(u64, Vec<f64>, Vec<f64>)>,
 }
 
-/// Where the records go as they are computed.
+/// Where the rows go, in increasing index order, when a run is assembled.
 pub trait RecordSink {
-    /// `params`: count × P, `records`: count × layout.len().
-    fn write(&mut self, first: u64, params: &[f64], records: &[f64]) -> std::io::Result<()>;
+    /// `rows`: count × (P parameters, then the record), points `first ..`.
+    fn write(&mut self, first: u64, rows: &[f64]) -> std::io::Result<()>;
 }
 
 /// Metrics drawn as maps (grids) or histograms (samples), when present.
@@ -240,173 +302,313 @@ const MAX_MAP_CELLS: u64 = 1 << 24;
 const MAX_HISTOGRAM: usize = 2_000_000;
 const MAX_POLE_SAMPLES: usize = 20_000;
 
-/// Run the plan through `backend`, streaming records to `sink`.
-pub fn execute(
+/// Most points per chunk `--chunk-points` accepts.
+pub const MAX_CHUNK_POINTS: u64 = 1 << 24;
+
+/// Points per chunk unless the user picks another size: the same for every
+/// backend (a chunk is the unit of checkpoints and shards), a multiple of
+/// [`SAMPLE_BLOCK`] so that each chunk draws whole sample blocks.
+pub fn default_chunk_points(spec: &MetricSpec) -> u64 {
+    if spec.ride.is_some() {
+        SAMPLE_BLOCK
+    } else {
+        4 * SAMPLE_BLOCK
+    }
+}
+
+/// Compute the rows of points `first .. first + count`: parameters (drawn for
+/// samples, expanded on the CPU for grids; the backends form grid points
+/// themselves), then each point's record.
+#[allow(clippy::too_many_arguments)]
+fn chunk_rows(
     plan: &Plan,
     sys: &ParametricSystem,
     spec: &MetricSpec,
     backend: &mut Backend,
-    sink: &mut dyn RecordSink,
-    verify: usize,
-    stop: Arc<AtomicBool>,
-    progress: &indicatif::ProgressBar,
-) -> Result<RunStats, RunError> {
+    first: u64,
+    count: u64,
+    bufs: &mut (Vec<f64>, Vec<f64>),
+    rows: &mut Vec<f64>,
+) -> Result<(), RunError> {
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
-    let (_, metric_names) = column_names(plan, &layout);
     let stride = layout.len();
-    let total = plan.count();
     let np = sys.vars.len();
     let axes = grid_axes(plan);
     let nominal = plan.family.nominal();
-    let chunk: u64 = if spec.ride.is_some() {
-        1 << 16
-    } else {
-        1 << 18
-    };
-    let chunk = chunk.min(total.max(1));
-
-    let map_idx: Vec<(usize, &str)> = MAP_METRICS
-        .iter()
-        .filter_map(|m| metric_names.iter().position(|c| c == m).map(|i| (i, *m)))
-        .collect();
-    let (mx, my) = match axes.as_slice() {
-        [a, b, ..] => (a.steps as u64, b.steps as u64),
-        [a] => (a.steps as u64, 1),
-        [] => (0, 0),
-    };
-    let do_maps = !axes.is_empty() && mx * my <= MAX_MAP_CELLS;
-    let mut maps: Vec<(String, Vec<f64>)> = if do_maps {
-        map_idx
-            .iter()
-            .map(|(_, m)| (m.to_string(), vec![f64::NAN; (mx * my) as usize]))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let samples = match &plan.points {
-        Points::Samples(s) => Some(s),
-        Points::Grid(_) => None,
-    };
-    let mut histograms: Vec<(String, Vec<f64>)> = if samples.is_some() {
-        map_idx
-            .iter()
-            .map(|(_, m)| (m.to_string(), Vec::new()))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let mut poles = Vec::new();
-    let mut verify_idx: Vec<u64> = {
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5EED);
-        let mut v: Vec<u64> = (0..verify)
-            .map(|_| rng.random_range(0..total.max(1)))
-            .collect();
-        v.sort_unstable();
-        v.dedup();
-        v
-    };
-    verify_idx.reverse(); // pop from the back in increasing order
-    let mut verify_out = Vec::new();
-
-    let started = Instant::now();
-    let mut stats = RunStats {
-        evaluated: 0,
-        stable: 0,
-        unconverged: 0,
-        elapsed_s: 0.0,
-        interrupted: false,
-        worst: None,
-        maps: Vec::new(),
-        histograms: Vec::new(),
-        poles: Vec::new(),
-        verify: Vec::new(),
-    };
-    let mut params = Vec::new();
-    let mut records = Vec::new();
-    let mut first = 0u64;
-    while first < total {
-        if stop.load(Ordering::SeqCst) {
-            stats.interrupted = true;
-            break;
+    let (params, records) = bufs;
+    let n = count as usize;
+    match &plan.points {
+        Points::Samples(s) => draw_samples(&s.distributions, s.seed, first, count, params)?,
+        Points::Grid(_) => {
+            params.resize(n * np, 0.0);
+            for (j, row) in params.chunks_mut(np.max(1)).enumerate().take(n) {
+                super::metrics::grid_point(&axes, &nominal, first + j as u64, row);
+            }
         }
-        let count = chunk.min(total - first);
-        // Parameters of the chunk: drawn for samples, expanded on the CPU for the
-        // record files only (the backends form grid points themselves).
-        match samples {
-            Some(s) => draw_samples(&s.distributions, s.seed, first, count, &mut params),
-            None => {
-                params.resize((count as usize) * np, 0.0);
-                for (j, row) in params
-                    .chunks_mut(np.max(1))
-                    .enumerate()
-                    .take(count as usize)
-                {
-                    super::metrics::grid_point(&axes, &nominal, first + j as u64, row);
+    }
+    records.resize(n * stride, 0.0);
+    let points = match &plan.points {
+        Points::Samples(_) => PointSet::Samples { params },
+        Points::Grid(_) => PointSet::Grid {
+            axes: &axes,
+            nominal: &nominal,
+            first,
+            count,
+        },
+    };
+    backend.evaluate(sys, spec, &points, records)?;
+    rows.clear();
+    rows.reserve(n * (np + stride));
+    for j in 0..n {
+        rows.extend_from_slice(&params[j * np..(j + 1) * np]);
+        rows.extend_from_slice(&records[j * stride..(j + 1) * stride]);
+    }
+    Ok(())
+}
+
+/// Compute the chunks `todo` of the plan and store each in `ckpt` as it
+/// completes. With several backends (`--adapter all`) each takes the next
+/// undone chunk when it is free, so fast adapters do more; the records do not
+/// depend on which adapter computed them beyond the adapter's own rounding.
+///
+/// `on_chunk(chunk, points)` runs on the calling thread after each chunk is
+/// safely on disk (progress bar, `progress.json`). `stop` (Ctrl-C) lets the
+/// chunks in flight finish and starts no more. Returns whether it stopped
+/// early. On an error the chunks already stored stay valid for `--resume`.
+#[allow(clippy::too_many_arguments)]
+pub fn compute(
+    plan: &Plan,
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    backends: &mut [Backend],
+    ckpt: &Checkpoint,
+    todo: &[u64],
+    stop: &AtomicBool,
+    on_chunk: &mut dyn FnMut(u64, u64) -> std::io::Result<()>,
+) -> Result<bool, ChunkError> {
+    let next = AtomicUsize::new(0);
+    let halt = AtomicBool::new(false);
+    let (tx, rx) = mpsc::channel::<Result<(u64, u64), ChunkError>>();
+    let mut done = 0usize;
+    let mut first_error = None;
+    std::thread::scope(|scope| {
+        for backend in backends.iter_mut() {
+            let tx = tx.clone();
+            let (next, halt) = (&next, &halt);
+            scope.spawn(move || {
+                let mut bufs = (Vec::new(), Vec::new());
+                let mut rows = Vec::new();
+                loop {
+                    if stop.load(Ordering::SeqCst) || halt.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    let Some(&c) = todo.get(next.fetch_add(1, Ordering::SeqCst)) else {
+                        break;
+                    };
+                    let (first, count) = ckpt.manifest.chunk_span(c);
+                    let r =
+                        chunk_rows(plan, sys, spec, backend, first, count, &mut bufs, &mut rows)
+                            .map_err(ChunkError::from)
+                            .and_then(|()| Ok(ckpt.write_chunk(c, &rows)?))
+                            .map(|()| (c, count));
+                    let failed = r.is_err();
+                    if tx.send(r).is_err() || failed {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for msg in rx {
+            let r = msg.and_then(|(c, count)| Ok(on_chunk(c, count)?));
+            match r {
+                Ok(()) => done += 1,
+                Err(e) => {
+                    halt.store(true, Ordering::SeqCst);
+                    first_error.get_or_insert(e);
                 }
             }
         }
-        records.resize(count as usize * stride, 0.0);
-        let points = match samples {
-            Some(_) => PointSet::Samples { params: &params },
-            None => PointSet::Grid {
-                axes: &axes,
-                nominal: &nominal,
-                first,
-                count,
-            },
-        };
-        backend.evaluate(sys, spec, &points, &mut records)?;
-        sink.write(first, &params, &records)
-            .map_err(|e| SweepError::InvalidPoints(format!("writing records failed: {e}")))?;
+    });
+    match first_error {
+        Some(e) => Err(e),
+        None => Ok(done < todo.len()),
+    }
+}
 
-        for (j, rec) in records.chunks(stride).enumerate() {
+/// The per-run conclusions (counts, worst point, maps, histograms, pole cloud,
+/// verification records), built from the rows in increasing index order. A
+/// single run, a resumed run and a merge of shards all build them this way,
+/// from the chunk files, so they agree to the bit.
+pub struct Accumulator {
+    np: usize,
+    stride: usize,
+    next: u64,
+    map_idx: Vec<usize>,
+    cells: Option<u64>,
+    samples: bool,
+    eigenvalues: Option<(usize, usize)>,
+    verify_idx: Vec<u64>,
+    stats: RunStats,
+}
+
+impl Accumulator {
+    /// `verify`: how many random points to keep for `--verify`.
+    pub fn new(plan: &Plan, sys: &ParametricSystem, spec: &MetricSpec, verify: usize) -> Self {
+        let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
+        let (_, metric_names) = column_names(plan, &layout);
+        let total = plan.count();
+        let axes = grid_axes(plan);
+        let (map_idx, map_names): (Vec<usize>, Vec<&str>) = MAP_METRICS
+            .iter()
+            .filter_map(|m| metric_names.iter().position(|c| c == m).map(|i| (i, *m)))
+            .unzip();
+        let (mx, my) = match axes.as_slice() {
+            [a, b, ..] => (a.steps as u64, b.steps as u64),
+            [a] => (a.steps as u64, 1),
+            [] => (0, 0),
+        };
+        let cells = (!axes.is_empty() && mx * my <= MAX_MAP_CELLS).then_some(mx * my);
+        let samples = matches!(plan.points, Points::Samples(_));
+        let named = |v: fn(u64) -> Vec<f64>, n: u64| -> Vec<(String, Vec<f64>)> {
+            map_names.iter().map(|m| (m.to_string(), v(n))).collect()
+        };
+        let mut verify_idx: Vec<u64> = {
+            let mut rng = ChaCha8Rng::seed_from_u64(0x5EED);
+            let mut v: Vec<u64> = (0..verify)
+                .map(|_| rng.random_range(0..total.max(1)))
+                .collect();
+            v.sort_unstable();
+            v.dedup();
+            v
+        };
+        verify_idx.reverse(); // pop from the back in increasing order
+        Accumulator {
+            np: sys.vars.len(),
+            stride: layout.len(),
+            next: 0,
+            map_idx,
+            cells,
+            samples,
+            eigenvalues: layout.eigenvalues.map(|e| (e, layout.n_states)),
+            verify_idx,
+            stats: RunStats {
+                evaluated: 0,
+                stable: 0,
+                unconverged: 0,
+                elapsed_s: 0.0,
+                interrupted: false,
+                worst: None,
+                maps: match cells {
+                    Some(n) => named(|n| vec![f64::NAN; n as usize], n),
+                    None => Vec::new(),
+                },
+                histograms: if samples {
+                    named(|_| Vec::new(), 0)
+                } else {
+                    Vec::new()
+                },
+                poles: Vec::new(),
+                verify: Vec::new(),
+            },
+        }
+    }
+
+    /// Index of the next point `add` expects.
+    pub fn next_index(&self) -> u64 {
+        self.next
+    }
+
+    /// Take the rows of points `first ..` (which must be [`Self::next_index`]).
+    pub fn add(&mut self, first: u64, rows: &[f64]) -> Result<(), RunError> {
+        if first != self.next {
+            return Err(SweepError::InvalidPoints(format!(
+                "rows from point {first} given where point {} was expected",
+                self.next
+            ))
+            .into());
+        }
+        let s = &mut self.stats;
+        let np = self.np;
+        let width = np + self.stride;
+        for (j, row) in rows.chunks_exact(width).enumerate() {
             let i = first + j as u64;
+            let (p, rec) = row.split_at(np);
             let a = rec[RecordLayout::SPECTRAL_ABSCISSA];
             if rec[RecordLayout::STABLE] == 1.0 {
-                stats.stable += 1;
+                s.stable += 1;
             }
             if rec[RecordLayout::CONVERGED] != 1.0 {
-                stats.unconverged += 1;
+                s.unconverged += 1;
             }
-            if stats.worst.as_ref().is_none_or(|w| a > w.2) {
-                stats.worst = Some((i, params[j * np..(j + 1) * np].to_vec(), a));
+            if s.worst.as_ref().is_none_or(|w| a > w.2) {
+                s.worst = Some((i, p.to_vec(), a));
             }
-            if do_maps {
-                let cell = (i % (mx * my)) as usize;
-                for ((col, _), (_, grid)) in map_idx.iter().zip(maps.iter_mut()) {
+            if let Some(n) = self.cells {
+                let cell = (i % n) as usize;
+                for (col, (_, grid)) in self.map_idx.iter().zip(s.maps.iter_mut()) {
                     let x = rec[*col];
                     if !x.is_nan() && (grid[cell].is_nan() || x > grid[cell]) {
                         grid[cell] = x;
                     }
                 }
             }
-            for ((col, _), (_, h)) in map_idx.iter().zip(histograms.iter_mut()) {
+            for (col, (_, h)) in self.map_idx.iter().zip(s.histograms.iter_mut()) {
                 if h.len() < MAX_HISTOGRAM && !rec[*col].is_nan() {
                     h.push(rec[*col]);
                 }
             }
-            if samples.is_some() && (i as usize) < MAX_POLE_SAMPLES {
-                if let Some(e) = layout.eigenvalues {
-                    for k in 0..layout.n_states {
-                        poles.push((rec[e + 2 * k], rec[e + 2 * k + 1]));
+            if self.samples && i < MAX_POLE_SAMPLES as u64 {
+                if let Some((e, n)) = self.eigenvalues {
+                    for k in 0..n {
+                        s.poles.push((rec[e + 2 * k], rec[e + 2 * k + 1]));
                     }
                 }
             }
-            while verify_idx.last() == Some(&i) {
-                verify_idx.pop();
-                verify_out.push((i, params[j * np..(j + 1) * np].to_vec(), rec.to_vec()));
+            while self.verify_idx.last() == Some(&i) {
+                self.verify_idx.pop();
+                s.verify.push((i, p.to_vec(), rec.to_vec()));
             }
         }
-        stats.evaluated += count;
-        progress.inc(count);
-        first += count;
+        let n = (rows.len() / width) as u64;
+        s.evaluated += n;
+        self.next += n;
+        Ok(())
     }
-    stats.elapsed_s = started.elapsed().as_secs_f64();
-    stats.maps = maps;
-    stats.histograms = histograms;
-    stats.poles = poles;
-    stats.verify = verify_out;
-    Ok(stats)
+
+    pub fn finish(self, elapsed_s: f64, interrupted: bool) -> RunStats {
+        RunStats {
+            elapsed_s,
+            interrupted,
+            ..self.stats
+        }
+    }
+}
+
+/// Read chunks `chunks` in order from whichever of `ckpts` holds each, and
+/// give their rows to `acc` and `sink`.
+pub fn replay(
+    ckpts: &[Checkpoint],
+    chunks: Range<u64>,
+    acc: &mut Accumulator,
+    sink: &mut dyn RecordSink,
+) -> Result<(), ChunkError> {
+    let mut rows = Vec::new();
+    for c in chunks {
+        let ck = ckpts
+            .iter()
+            .find(|k| k.manifest.chunks().contains(&c))
+            .ok_or_else(|| {
+                RunError::from(SweepError::InvalidPoints(format!(
+                    "no shard holds chunk {c}"
+                )))
+            })?;
+        ck.read_chunk(c, &mut rows)?;
+        let (first, _) = ck.manifest.chunk_span(c);
+        sink.write(first, &rows)?;
+        acc.add(first, &rows)?;
+    }
+    Ok(())
 }
 
 /// Wilson score interval for a binomial proportion k/n at normal quantile z.
@@ -419,7 +621,18 @@ pub fn wilson_interval(k: u64, n: u64, z: f64) -> (f64, f64) {
     let denom = 1.0 + z * z / n;
     let centre = (p + z * z / (2.0 * n)) / denom;
     let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
-    ((centre - half).max(0.0), (centre + half).min(1.0))
+    // The bounds at k = 0 and k = n are exactly 0 and 1 (rounding aside).
+    let lo = if k == 0 {
+        0.0
+    } else {
+        (centre - half).max(0.0)
+    };
+    let hi = if p == 1.0 {
+        1.0
+    } else {
+        (centre + half).min(1.0)
+    };
+    (lo, hi)
 }
 
 #[cfg(test)]
@@ -437,6 +650,9 @@ mod tests {
         let (lo, hi) = wilson_interval(0, 1000, 1.959964);
         assert_eq!(lo, 0.0);
         assert!(hi > 0.0 && hi < 0.005);
+        let (lo, hi) = wilson_interval(1000, 1000, 1.959964);
+        assert_eq!(hi, 1.0);
+        assert!(lo < 1.0 && lo > 0.995);
     }
 
     #[test]
@@ -449,9 +665,36 @@ mod tests {
             Distribution::Uniform { lo: -1.0, hi: 2.0 },
         ];
         let mut all = Vec::new();
-        draw_samples(&d, 7, 0, 200_000, &mut all);
+        draw_samples(&d, 7, 0, 200_000, &mut all).unwrap();
         let mut part = Vec::new();
-        draw_samples(&d, 7, 123_457, 70_000, &mut part);
+        draw_samples(&d, 7, 123_457, 70_000, &mut part).unwrap();
         assert_eq!(&all[123_457 * 2..(123_457 + 70_000) * 2], &part[..]);
+    }
+
+    #[test]
+    fn unsamplable_distributions_are_errors() {
+        let mut out = Vec::new();
+        for d in [
+            Distribution::Normal {
+                mean: 1.0,
+                sigma: f64::INFINITY,
+            },
+            Distribution::Normal {
+                mean: 1e308,
+                sigma: 1e307,
+            },
+            Distribution::Uniform {
+                lo: -1e308,
+                hi: 1e308,
+            },
+            Distribution::Uniform { lo: 1.0, hi: 1.0 },
+            Distribution::Uniform {
+                lo: f64::NAN,
+                hi: 1.0,
+            },
+        ] {
+            assert!(check_distribution(&d).is_err(), "{d:?}");
+            assert!(draw_samples(&[d], 1, 0, 10, &mut out).is_err());
+        }
     }
 }

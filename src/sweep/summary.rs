@@ -2,6 +2,14 @@
 //! worst point, Monte Carlo probability with its confidence interval), the
 //! nominal design's distance to the stability boundary along each grid axis,
 //! and the `--verify` comparison of GPU records with the CPU reference.
+//!
+//! Everything in the summary is concluded from the stored chunks in index order
+//! (`run::Accumulator`), so a single run, a resumed run and a merge of shards
+//! write the same summary.json except for [`RUN_SPECIFIC_KEYS`]: `elapsed_s`
+//! (seconds spent computing, summed over the sessions of a resumed run and over
+//! the shards of a merge), `points_per_s` (evaluated / elapsed_s) and `adapter`
+//! (the distinct adapters that computed chunks, joined with "; "). The `files`
+//! paths follow `--out` as written on the command line.
 use serde_json::{json, Value};
 
 use super::cpu::evaluate_cpu;
@@ -9,6 +17,11 @@ use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
 use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
 use super::run::{wilson_interval, RunStats};
+
+/// The keys of summary.json that depend on the machine and the moment, not on
+/// the plan: the only ones in which a merge of shards (or a resumed run) may
+/// differ from a single run on the same backend.
+pub const RUN_SPECIFIC_KEYS: [&str; 3] = ["elapsed_s", "points_per_s", "adapter"];
 
 /// Distance from the nominal design to the stability boundary along one axis.
 #[derive(Clone, Debug, serde::Serialize)]

@@ -1,0 +1,196 @@
+//! `ridesweep merge DIR... --out OUT`: join the shard directories of one sweep
+//! (`ridesweep sweep FILE --shard K/N --out DIR`, e.g. a Slurm job array, see
+//! `sweeps/slurm-array.sh`) into the outputs a single run on the same backend
+//! writes: the same points files, maps and summary.json, byte for byte except
+//! the timing keys of `summary.json` (`elapsed_s`, `points_per_s`, `adapter`).
+//!
+//! This file exists to refuse what cannot be joined — shards of different
+//! plans, vehicles, chunk sizes, backends or precisions, a shard given twice, a
+//! missing or incomplete shard — before anything is written, and to rebuild the
+//! plan from the sweep file text the shards stored.
+use std::path::PathBuf;
+
+use clap::Args;
+
+use ridesweep::sweep::checkpoint::{vehicle_hash, Checkpoint, CheckpointError};
+use ridesweep::sweep::metrics::RecordLayout;
+use ridesweep::sweep::plan::Plan;
+use ridesweep::sweep::run::column_names;
+
+use super::sweep::{sweep_spec, write_outputs, Assembly};
+use super::{CliError, CliResult};
+
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The shard output directories, in any order (every K of 1..N once).
+    #[arg(required = true, value_name = "DIR")]
+    pub dirs: Vec<PathBuf>,
+    /// Output directory for the joined run.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Directory for the maps (default: the output directory).
+    #[arg(long)]
+    pub figures: Option<PathBuf>,
+    /// Recompute N random points on the CPU and report the worst differences.
+    #[arg(long, default_value_t = 0)]
+    pub verify: usize,
+    /// Do not draw maps.
+    #[arg(long)]
+    pub no_maps: bool,
+    /// Print summary.json on stdout instead of a human summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn refuse(message: String) -> CliError {
+    CliError::bad_input(anyhow::anyhow!(message))
+}
+
+/// Open and check the shards: one plan, every K of 1..N exactly once, each
+/// complete. Returns them sorted by K.
+fn open_shards(dirs: &[PathBuf]) -> Result<Vec<Checkpoint>, CliError> {
+    let mut shards = Vec::new();
+    for d in dirs {
+        match Checkpoint::open(d) {
+            Ok(Some(c)) => shards.push(c),
+            Ok(None) => {
+                return Err(refuse(format!(
+                    "{} holds no shard ({} is missing): give the --out directories of `ridesweep sweep FILE --shard K/N`",
+                    d.display(),
+                    Checkpoint::dir_of(d).join("manifest.json").display()
+                )))
+            }
+            Err(e @ CheckpointError::Io(_)) => return Err(CliError::other(e)),
+            Err(e) => return Err(CliError::bad_input(e)),
+        }
+    }
+    let first = shards[0].clone();
+    for s in &shards[1..] {
+        if let Some(why) = s.manifest.plan_mismatch(&first.manifest) {
+            return Err(refuse(format!(
+                "cannot merge {} with {}: it {why}",
+                s.out_dir().display(),
+                first.out_dir().display()
+            )));
+        }
+        if s.manifest.shard.n != first.manifest.shard.n {
+            return Err(refuse(format!(
+                "cannot merge {} (shard {}) with {} (shard {}): split into different numbers of shards",
+                s.out_dir().display(),
+                s.manifest.shard,
+                first.out_dir().display(),
+                first.manifest.shard
+            )));
+        }
+    }
+    shards.sort_by_key(|s| s.manifest.shard.k);
+    for w in shards.windows(2) {
+        if w[0].manifest.shard.k == w[1].manifest.shard.k {
+            return Err(refuse(format!(
+                "shard {} is given twice: {} and {}",
+                w[0].manifest.shard,
+                w[0].out_dir().display(),
+                w[1].out_dir().display()
+            )));
+        }
+    }
+    let n = first.manifest.shard.n;
+    if shards.len() as u64 != n {
+        let have: Vec<u64> = shards.iter().map(|s| s.manifest.shard.k).collect();
+        let missing: Vec<String> = (1..=n)
+            .filter(|k| have.binary_search(k).is_err())
+            .take(10)
+            .map(|k| format!("{k}/{n}"))
+            .collect();
+        return Err(refuse(format!(
+            "{} of {n} shards are missing (first missing: {}); run them with `ridesweep sweep FILE --shard K/{n} --out DIR`",
+            n - shards.len() as u64,
+            missing.join(", ")
+        )));
+    }
+    for s in &shards {
+        let m = &s.manifest;
+        let done = s.completed().map_err(CliError::bad_input)?.len() as u64;
+        let want = m.end_chunk - m.first_chunk;
+        if done != want {
+            return Err(refuse(format!(
+                "shard {} in {} is incomplete: {done} of {want} chunks; finish it with `ridesweep sweep {} --shard {} --out {} --resume`",
+                m.shard,
+                s.out_dir().display(),
+                m.sweep.file,
+                m.shard,
+                s.out_dir().display()
+            )));
+        }
+    }
+    Ok(shards)
+}
+
+pub fn run(args: MergeArgs) -> CliResult {
+    let shards = open_shards(&args.dirs)?;
+    let m = &shards[0].manifest;
+    let base = m.sweep.base_dir.as_ref().map(PathBuf::from);
+    let plan = Plan::from_toml(&m.sweep.text, &m.sweep.file, base.as_deref()).map_err(|e| {
+        refuse(format!(
+            "cannot rebuild the plan from the sweep file text stored in {}: {e}",
+            shards[0].dir.join("manifest.json").display()
+        ))
+    })?;
+    if vehicle_hash(&plan) != m.sweep.vehicle_fnv1a {
+        return Err(refuse(format!(
+            "the vehicle of {} has changed since the shards were computed (hash {}, now {})",
+            m.sweep.file,
+            m.sweep.vehicle_fnv1a,
+            vehicle_hash(&plan)
+        )));
+    }
+    let sys = plan.family.parametric().map_err(CliError::bad_input)?;
+    let spec = sweep_spec(&plan)?;
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+    let (p, metrics) = column_names(&plan, &layout);
+    let header: Vec<String> = p.into_iter().chain(metrics).collect();
+    if header != m.columns {
+        return Err(refuse(format!(
+            "the shards' columns differ from those of {} as this ridesweep builds it",
+            m.sweep.file
+        )));
+    }
+    let mut adapters: Vec<String> = Vec::new();
+    let mut elapsed_s = 0.0;
+    for s in &shards {
+        let prog = s.read_progress();
+        elapsed_s += prog.elapsed_s();
+        for a in prog.adapters() {
+            if !adapters.contains(&a) {
+                adapters.push(a);
+            }
+        }
+    }
+    let stem = std::path::Path::new(&m.sweep.file)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("sweep")
+        .to_string();
+    write_outputs(
+        &Assembly {
+            plan: &plan,
+            sys: &sys,
+            spec: &spec,
+            ckpts: &shards,
+            chunks: 0..m.n_chunks(),
+            out: &args.out,
+            figures: args.figures.as_deref(),
+            stem: &stem,
+            no_maps: args.no_maps,
+            verify: args.verify,
+            json: args.json,
+            backend: &m.backend,
+            adapter: &adapters.join("; "),
+            precision: &m.precision,
+            elapsed_s,
+            interrupted: false,
+            resume_hint: String::new(),
+        },
+        || Ok(()),
+    )
+}
