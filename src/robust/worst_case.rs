@@ -35,7 +35,7 @@ use crate::sweep::family::Family;
 use crate::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
 use crate::sweep::parametric::ParametricSystem;
 use crate::sweep::plan::{Plan, Points};
-use crate::sweep::run::{grid_axes, metric_spec, Backend};
+use crate::sweep::run::{grid_axes, try_metric_spec, Backend};
 
 /// What is maximised over the box.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -257,7 +257,7 @@ pub fn worst_case(
     let mut plan = plan.clone();
     plan.metrics.ride = metric == WorstMetric::IsoMargin;
     plan.metrics.eigenvalues = false;
-    let spec = metric_spec(&plan);
+    let spec = try_metric_spec(&plan).map_err(|e| RobustError::BadInput(format!("{}: {e}", plan.source)))?;
     if metric == WorstMetric::IsoMargin && !spec.ride.as_ref().is_some_and(|r| r.has_judged_bands())
     {
         return Err(RobustError::BadInput(format!(

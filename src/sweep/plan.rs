@@ -297,18 +297,18 @@ impl Plan {
             .as_ref()
             .map(|s| (*s.get_ref(), s.span()))
             .unwrap_or((80.0, 0..0));
-        if !(f_min.0.is_finite() && f_min.0 > 0.0) {
+        if !(f_min.0 >= 1e-6 && f_min.0 <= 1e6) {
             return Err(err(
                 f_min.1,
                 "metrics.f_min_hz",
-                format!("{} Hz: write a positive frequency such as 0.05", f_min.0),
+                format!("{} Hz: write a frequency between 1e-6 and 1e6 Hz, such as 0.05", f_min.0),
             ));
         }
-        if !(f_max.0.is_finite() && f_max.0 > f_min.0) {
+        if !(f_max.0 > f_min.0 && f_max.0 <= 1e6) {
             return Err(err(
                 f_max.1,
                 "metrics.f_max_hz",
-                format!("{} Hz must exceed f_min_hz = {} Hz", f_max.0, f_min.0),
+                format!("{} Hz must exceed f_min_hz = {} Hz and be at most 1e6 Hz", f_max.0, f_min.0),
             ));
         }
         let frequencies = match &m.frequencies {
@@ -455,7 +455,7 @@ impl Plan {
                 let dist = match (&p.normal, &p.uniform) {
                     (Some(sd), None) => {
                         let sd_rel = *sd.get_ref();
-                        if !(sd_rel.is_finite() && sd_rel > 0.0) {
+                        if !(sd_rel > 0.0 && (sd_rel * mean.abs()).is_finite()) {
                             return Err(err(sd.span(), &key, format!("normal = {sd_rel}: write a positive relative sigma, e.g. 0.1 for 10 %")));
                         }
                         if mean == 0.0 {
@@ -479,6 +479,9 @@ impl Plan {
                             (a, b)
                         } else {
                             let (x, y) = (a * mean, b * mean);
+                            if !(x.is_finite() && y.is_finite()) {
+                                return Err(err(u.span(), &key, format!("uniform = [{a}, {b}] times the nominal {mean} overflows: write smaller factors")));
+                            }
                             (x.min(y), x.max(y))
                         };
                         Distribution::Uniform { lo, hi }
@@ -543,7 +546,7 @@ impl Plan {
                     }
                     _ => return Err(err(a.param.span(), &key, "give exactly one of scale = [lo, hi] (relative to nominal) or value = [lo, hi]".into())),
                 };
-                if !(lo.is_finite() && hi.is_finite()) {
+                if !(lo.is_finite() && hi.is_finite() && (hi - lo).is_finite()) {
                     return Err(err(span, &key, "the range must be finite numbers".into()));
                 }
                 if lo == hi && steps > 1 {
@@ -676,6 +679,20 @@ steps = 8
             .unwrap_err()
             .to_string();
         assert!(e.contains("at most"), "{e}");
+    }
+
+    #[test]
+    fn overflowing_ranges_are_refused() {
+        // Inputs the parser fuzz test found: each would overflow a later computation.
+        let f = format!("{GRID}\n[metrics]\nf_min_hz = 1e-300\nf_max_hz = 1e308\n");
+        assert!(Plan::from_toml(&f, "g", None).unwrap_err().to_string().contains("f_min_hz"));
+        let v = GRID.replace("scale = [0.0, 2.0]", "value = [1e308, -1e308]");
+        assert!(Plan::from_toml(&v, "g", None).unwrap_err().to_string().contains("finite"));
+        let mc = "suspension = \"passive\"\n[samples]\ncount = 10\n[[samples.param]]\nparam = \"passive.K1_ftlb_per_rad\"\n";
+        let n = format!("{mc}normal = 1e308\n");
+        assert!(Plan::from_toml(&n, "g", None).unwrap_err().to_string().contains("sigma"));
+        let u = format!("{mc}uniform = [-1e308, 1e308]\n");
+        assert!(Plan::from_toml(&u, "g", None).unwrap_err().to_string().contains("overflows"));
     }
 
     #[test]
