@@ -257,7 +257,8 @@ pub fn worst_case(
     let mut plan = plan.clone();
     plan.metrics.ride = metric == WorstMetric::IsoMargin;
     plan.metrics.eigenvalues = false;
-    let spec = try_metric_spec(&plan).map_err(|e| RobustError::BadInput(format!("{}: {e}", plan.source)))?;
+    let spec = try_metric_spec(&plan)
+        .map_err(|e| RobustError::BadInput(format!("{}: {e}", plan.source)))?;
     if metric == WorstMetric::IsoMargin && !spec.ride.as_ref().is_some_and(|r| r.has_judged_bands())
     {
         return Err(RobustError::BadInput(format!(

@@ -64,7 +64,13 @@ pub fn draw(
                 let (what, log, level) = label(metric);
                 let path = dir.join(format!("{prefix}{metric}.png"));
                 let (values, level) = if log {
-                    (values.iter().map(|v| if *v > 0.0 { v.log10() } else { f64::NAN }).collect(), level.map(f64::log10))
+                    (
+                        values
+                            .iter()
+                            .map(|v| if *v > 0.0 { v.log10() } else { f64::NAN })
+                            .collect(),
+                        level.map(f64::log10),
+                    )
                 } else {
                     (values.clone(), level)
                 };

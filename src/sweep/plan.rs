@@ -69,7 +69,10 @@ pub enum PlanError {
         source: Box<VehicleError>,
     },
     #[error("{origin}: {source}")]
-    Family { origin: String, source: Box<FamilyError> },
+    Family {
+        origin: String,
+        source: Box<FamilyError>,
+    },
 }
 
 #[derive(Deserialize)]
@@ -259,7 +262,10 @@ impl Plan {
                     Some(b) if path.is_relative() && !path.exists() => b.join(path),
                     _ => path,
                 };
-                Vehicle::from_file(&path).map_err(|source| PlanError::Vehicle { origin: origin.into(), source: Box::new(source) })?
+                Vehicle::from_file(&path).map_err(|source| PlanError::Vehicle {
+                    origin: origin.into(),
+                    source: Box::new(source),
+                })?
             }
         };
 
@@ -301,14 +307,20 @@ impl Plan {
             return Err(err(
                 f_min.1,
                 "metrics.f_min_hz",
-                format!("{} Hz: write a frequency between 1e-6 and 1e6 Hz, such as 0.05", f_min.0),
+                format!(
+                    "{} Hz: write a frequency between 1e-6 and 1e6 Hz, such as 0.05",
+                    f_min.0
+                ),
             ));
         }
         if !(f_max.0 > f_min.0 && f_max.0 <= 1e6) {
             return Err(err(
                 f_max.1,
                 "metrics.f_max_hz",
-                format!("{} Hz must exceed f_min_hz = {} Hz and be at most 1e6 Hz", f_max.0, f_min.0),
+                format!(
+                    "{} Hz must exceed f_min_hz = {} Hz and be at most 1e6 Hz",
+                    f_max.0, f_min.0
+                ),
             ));
         }
         let frequencies = match &m.frequencies {
@@ -435,7 +447,10 @@ impl Plan {
                     let i = names.iter().position(|n| n == name).unwrap_or(0);
                     err(spans[i].clone(), "param", e.to_string())
                 }
-                _ => PlanError::Family { origin: origin.into(), source: Box::new(e) },
+                _ => PlanError::Family {
+                    origin: origin.into(),
+                    source: Box::new(e),
+                },
             },
         )?;
         let nominal = family.nominal();
@@ -685,14 +700,26 @@ steps = 8
     fn overflowing_ranges_are_refused() {
         // Inputs the parser fuzz test found: each would overflow a later computation.
         let f = format!("{GRID}\n[metrics]\nf_min_hz = 1e-300\nf_max_hz = 1e308\n");
-        assert!(Plan::from_toml(&f, "g", None).unwrap_err().to_string().contains("f_min_hz"));
+        assert!(Plan::from_toml(&f, "g", None)
+            .unwrap_err()
+            .to_string()
+            .contains("f_min_hz"));
         let v = GRID.replace("scale = [0.0, 2.0]", "value = [1e308, -1e308]");
-        assert!(Plan::from_toml(&v, "g", None).unwrap_err().to_string().contains("finite"));
+        assert!(Plan::from_toml(&v, "g", None)
+            .unwrap_err()
+            .to_string()
+            .contains("finite"));
         let mc = "suspension = \"passive\"\n[samples]\ncount = 10\n[[samples.param]]\nparam = \"passive.K1_ftlb_per_rad\"\n";
         let n = format!("{mc}normal = 1e308\n");
-        assert!(Plan::from_toml(&n, "g", None).unwrap_err().to_string().contains("sigma"));
+        assert!(Plan::from_toml(&n, "g", None)
+            .unwrap_err()
+            .to_string()
+            .contains("sigma"));
         let u = format!("{mc}uniform = [-1e308, 1e308]\n");
-        assert!(Plan::from_toml(&u, "g", None).unwrap_err().to_string().contains("overflows"));
+        assert!(Plan::from_toml(&u, "g", None)
+            .unwrap_err()
+            .to_string()
+            .contains("overflows"));
     }
 
     #[test]

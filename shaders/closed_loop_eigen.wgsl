@@ -1,0 +1,332 @@
+// closed_loop_eigen.wgsl — eigenvalues and stability of A(p), one invocation per
+// sweep point.
+//
+// Why it exists: the stability map (spectral abscissa, minimum damping, stable /
+// converged flags, optionally every eigenvalue) is the core of a sweep and the
+// part worth running on a GPU. Its CPU twin is src/sweep/cpu.rs (nalgebra's
+// Schur), compared in tests/gpu_vs_cpu.rs.
+//
+// Per point:
+//   A ← A/α, α = max|a_ij|             (keeps f32 products in range)
+//   A ← D⁻¹ A D                         (balancing, parametric_system.wgsl)
+//   H = Qᵀ A Q                          (Householder Hessenberg)
+//   Francis double-shift QR on the active window [l, hi] with deflation when
+//   |h_{k,k−1}| ≤ ε (|h_{k−1,k−1}| + |h_{kk}|), LAPACK's exceptional shifts at
+//   10 and 20 iterations without deflation, and a cap on the total iterations;
+//   λ from the 1×1 and 2×2 diagonal blocks, times α.
+//
+// The window [l, hi] differs from lane to lane, so instead of indexing with l
+// and hi every loop runs over all N rows/columns with a lane predicate: the
+// reflectors of a Francis step are applied to whole rows and columns (entries
+// outside the window are either exact zeros or in the upper triangle, which does
+// not affect the eigenvalues), and reads at l or hi are select chains. All
+// indices are then compile-time constants after unrolling.
+//
+// Record columns written (REAL): spectral_abscissa, min_damping (2.0 when there is
+// no oscillatory eigenvalue: the host turns it into NaN), stable, converged, and
+// the sorted eigenvalues if flags bit 0. The host writes NaN into the eigen
+// columns of non-converged points.
+
+//#include parametric_system.wgsl
+
+fn hget(h: ptr<function, array<array<REAL, N>, N>>, i: u32, j: u32) -> REAL {
+    return (*h)[min(i, N - 1u)][min(j, N - 1u)];
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let local = local_index(gid);
+    if (local >= P.count) {
+        return;
+    }
+    let rec = local * P.stride;
+    var delta: array<REAL, MAX_DELTAS>;
+    point_deltas(local, &delta);
+    var s: array<REAL, MAX_ENTRIES>;
+    form_system(&delta, &s, N * N);
+
+    var h: array<array<REAL, N>, N>;
+    var amax = REAL(0.0);
+    var finite = true;
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            let v = s[i * N + j];
+            h[i][j] = v;
+            finite = finite && is_finite_real(v);
+            amax = max(amax, abs(v));
+        }
+    }
+    var alpha = REAL(1.0);
+    if (finite && amax > REAL(0.0)) {
+        alpha = amax;
+    }
+    let inv_alpha = REAL(1.0) / alpha;
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            h[i][j] = h[i][j] * inv_alpha;
+        }
+    }
+    var dummy_b: array<REAL, N>;
+    var dummy_c: array<array<REAL, N>, M>;
+    if (finite) {
+        balance(&h);
+        hessenberg(&h, &dummy_b, &dummy_c, false);
+    }
+
+    // ---- Francis double-shift QR ----
+    var hi = i32(N) - 1;
+    var iter = 0u;
+    var its = 0u;
+    var ok = finite;
+    loop {
+        if (!ok || hi < 1) {
+            break;
+        }
+        // Deflation: zero every negligible subdiagonal in the window and
+        // find the start l of the unreduced block ending at hi.
+        var l = 0;
+        //#unroll
+        for (var k = 0u; k < N; k++) {
+            let km = max(k, 1u) - 1u;
+            if (k >= 1u && i32(k) <= hi) {
+                let sub = abs(h[k][km]);
+                var tst = abs(h[km][km]) + abs(h[k][k]);
+                if (tst == REAL(0.0)) {
+                    tst = REAL(1.0);
+                }
+                if (sub <= EPS * tst) {
+                    h[k][km] = REAL(0.0);
+                    l = i32(k);
+                }
+            }
+        }
+        if (l >= hi - 1) {
+            // 1×1 (l = hi) or 2×2 (l = hi − 1) block converged.
+            hi = l - 1;
+            its = 0u;
+            continue;
+        }
+        if (iter >= P.max_iter) {
+            ok = false;
+            break;
+        }
+        iter = iter + 1u;
+        its = its + 1u;
+
+        // Shifts: eigenvalues of the trailing 2×2 of the window, through
+        // tr = σ1 + σ2 and det = σ1 σ2 (exceptional shifts as in LAPACK dlahqr).
+        var h00 = REAL(0.0);
+        var h01 = REAL(0.0);
+        var h10 = REAL(0.0);
+        var h11 = REAL(0.0);
+        var h21 = REAL(0.0);
+        var tr = REAL(0.0);
+        var det = REAL(0.0);
+        var exc = REAL(0.0);
+        //#unroll
+        for (var k = 0u; k < N; k++) {
+            if (i32(k) == l) {
+                h00 = h[k][k];
+                h01 = hget(&h, k, k + 1u);
+                h10 = hget(&h, k + 1u, k);
+                h11 = hget(&h, k + 1u, k + 1u);
+                h21 = hget(&h, k + 2u, k + 1u);
+            }
+            if (k >= 1u && i32(k) == hi) {
+                let a = h[k - 1u][k - 1u];
+                let b = h[k - 1u][k];
+                let c = h[k][k - 1u];
+                let d = h[k][k];
+                tr = a + d;
+                det = a * d - b * c;
+                if (its % 20u == 0u) {
+                    var e2 = REAL(0.0);
+                    if (k >= 2u) {
+                        e2 = abs(h[k - 1u][max(k, 2u) - 2u]);
+                    }
+                    exc = abs(c) + e2;
+                    let x = REAL(0.75) * exc + d;
+                    tr = REAL(2.0) * x;
+                    det = x * x + REAL(0.4375) * exc * exc;
+                }
+            }
+        }
+        if (its % 20u == 10u) {
+            let e = abs(h10) + abs(h21);
+            let x = REAL(0.75) * e + h00;
+            tr = REAL(2.0) * x;
+            det = x * x + REAL(0.4375) * e * e;
+        }
+        // First column of (H − σ1)(H − σ2) at row l.
+        var px = h00 * h00 + h01 * h10 - tr * h00 + det;
+        var py = h10 * (h00 + h11 - tr);
+        var pz = h10 * h21;
+
+        // Chase the bulge: reflector k acts on rows/columns k, k+1, k+2.
+        // (Loops run over all N with constant guards so that the driver's
+        // unroller sees trip count = array size; k1, k2, km are clamped so
+        // that no index is out of range even in the folded-away branches.)
+        //#unroll
+        for (var k = 0u; k < N; k++) {
+            if (k + 1u < N) {
+                let k1 = min(k + 1u, N - 1u);
+                let k2 = min(k + 2u, N - 1u);
+                let km = max(k, 1u) - 1u;
+                let three = k + 2u < N;
+                let in_window = i32(k) >= l && i32(k) < hi;
+                let has3 = i32(k) + 1 < hi;
+                if (i32(k) > l) {
+                    px = h[k][km];
+                    py = h[k1][km];
+                    pz = select(REAL(0.0), h[k2][km], three);
+                }
+                if (!has3) {
+                    pz = REAL(0.0);
+                }
+                let sc = abs(px) + abs(py) + abs(pz);
+                if (in_window && sc > REAL(0.0)) {
+                    let x = px / sc;
+                    let y = py / sc;
+                    let z = pz / sc;
+                    var nrm = sqrt(x * x + y * y + z * z);
+                    if (x < REAL(0.0)) {
+                        nrm = -nrm;
+                    }
+                    if (i32(k) > l) {
+                        h[k][km] = -nrm * sc;
+                        h[k1][km] = REAL(0.0);
+                        if (three) {
+                            h[k2][km] = REAL(0.0);
+                        }
+                    }
+                    // P = I − u wᵀ with u = (x + nrm, y, z)/nrm and
+                    // w = (1, y, z)/(x + nrm): NR's hqr form of the 3×3
+                    // Householder reflector.
+                    let p0 = x + nrm;
+                    let vx = p0 / nrm;
+                    let vy = y / nrm;
+                    let vz = z / nrm;
+                    let q = y / p0;
+                    let r = z / p0;
+                    // Rows k..k+2, columns k.. (column k−1 was set exactly above).
+                    //#unroll
+                    for (var j = 0u; j < N; j++) {
+                        if (j >= k) {
+                            var t = h[k][j] + q * h[k1][j];
+                            if (three) {
+                                t = t + r * h[k2][j];
+                            }
+                            h[k][j] = h[k][j] - t * vx;
+                            h[k1][j] = h[k1][j] - t * vy;
+                            if (three) {
+                                h[k2][j] = h[k2][j] - t * vz;
+                            }
+                        }
+                    }
+                    // Columns k..k+2, rows 0..k+3 (below that they are zero).
+                    //#unroll
+                    for (var i = 0u; i < N; i++) {
+                        if (i <= k + 3u) {
+                            var t = vx * h[i][k] + vy * h[i][k1];
+                            if (three) {
+                                t = t + vz * h[i][k2];
+                            }
+                            h[i][k] = h[i][k] - t;
+                            h[i][k1] = h[i][k1] - t * q;
+                            if (three) {
+                                h[i][k2] = h[i][k2] - t * r;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    // ---- eigenvalues from the quasi-triangular form ----
+    var er: array<REAL, N>;
+    var ei: array<REAL, N>;
+    var skip = false;
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+        if (skip) {
+            skip = false;
+        } else if (k + 1u < N && h[min(k + 1u, N - 1u)][k] != REAL(0.0)) {
+            let a = h[k][k];
+            let b = h[k][min(k + 1u, N - 1u)];
+            let c = h[min(k + 1u, N - 1u)][k];
+            let d = h[min(k + 1u, N - 1u)][min(k + 1u, N - 1u)];
+            let m = REAL(0.5) * (a + d);
+            let p = REAL(0.5) * (a - d);
+            let disc = p * p + b * c;
+            let rt = sqrt(abs(disc));
+            if (disc >= REAL(0.0)) {
+                er[k] = m + rt;
+                ei[k] = REAL(0.0);
+                er[min(k + 1u, N - 1u)] = m - rt;
+                ei[min(k + 1u, N - 1u)] = REAL(0.0);
+            } else {
+                er[k] = m;
+                ei[k] = rt;
+                er[min(k + 1u, N - 1u)] = m;
+                ei[min(k + 1u, N - 1u)] = -rt;
+            }
+            skip = true;
+        } else {
+            er[k] = h[k][k];
+            ei[k] = REAL(0.0);
+        }
+    }
+    var abscissa = -REAL(3.0e38);
+    var radius = REAL(0.0);
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+        er[k] = er[k] * alpha;
+        ei[k] = ei[k] * alpha;
+        abscissa = max(abscissa, er[k]);
+        radius = max(radius, sqrt(er[k] * er[k] + ei[k] * ei[k]));
+    }
+    var zeta = REAL(2.0);
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+        if (abs(ei[k]) > REAL(1e-9) * radius) {
+            zeta = min(zeta, -er[k] / sqrt(er[k] * er[k] + ei[k] * ei[k]));
+        }
+    }
+    let converged = ok;
+    let stable = converged && abscissa < REAL(0.0);
+    records[rec + 0u] = abscissa;
+    records[rec + 1u] = zeta;
+    records[rec + 2u] = select(REAL(0.0), REAL(1.0), stable);
+    records[rec + 3u] = select(REAL(0.0), REAL(1.0), converged);
+    if ((P.flags & 1u) != 0u) {
+        // Odd–even transposition sort: descending real, then descending imaginary.
+        //#unroll
+        for (var sweep = 0u; sweep < N; sweep++) {
+            //#unroll
+            for (var k = 0u; k < N; k++) {
+                if (k + 1u < N && k % 2u == sweep % 2u) {
+                    let k1 = min(k + 1u, N - 1u);
+                    let swap = er[k] < er[k1] || (er[k] == er[k1] && ei[k] < ei[k1]);
+                    if (swap) {
+                        let tr_ = er[k];
+                        let ti_ = ei[k];
+                        er[k] = er[k1];
+                        ei[k] = ei[k1];
+                        er[k1] = tr_;
+                        ei[k1] = ti_;
+                    }
+                }
+            }
+        }
+        //#unroll
+        for (var k = 0u; k < N; k++) {
+            records[rec + P.eig_off + 2u * k] = er[k];
+            records[rec + P.eig_off + 2u * k + 1u] = ei[k];
+        }
+    }
+}

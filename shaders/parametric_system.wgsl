@@ -1,0 +1,374 @@
+// parametric_system.wgsl — shared by every sweep kernel (the loader pastes it
+// where a kernel says `//#include parametric_system.wgsl`).
+//
+// Why it exists: every kernel must form the same system S(p) = [A; C] from the
+// uploaded ParametricSystem and the point's parameters, on the device, with no
+// per-point matrices uploaded; and every kernel needs the same balancing and
+// Householder Hessenberg reduction. One copy of that code lives here.
+//
+// Precision and sizes are substituted by the loader (src/sweep/gpu/shader.rs):
+// the six lines below (and `const WG` further down) are replaced verbatim, so
+// keep them exactly as written.
+// Sizes are compile-time so that every loop over states has constant bounds,
+// and every such loop is marked `//#unroll`: the loader replaces it by one
+// block per index value (`{ let k: u32 = 3u; … }`). Drivers unroll only small
+// loops; a matrix indexed by a loop variable that stays a loop is kept in
+// scratch memory and every access becomes a per-lane gather (5–10× slower on
+// llvmpipe). Unrolled, all matrix indices are constants and the 8×8 matrices
+// live in registers. Loops over run-time counts (parameters, terms,
+// frequencies) stay loops and index only small uniform tables.
+alias REAL = f32;
+const N: u32 = 8u;
+const M: u32 = 8u;
+const NA: u32 = 8u;
+const EPS: REAL = REAL(1.1920928955078125e-7);
+const HUGE: REAL = REAL(3.0e38);
+
+const MAX_VARS: u32 = 64u;
+const MAX_DELTAS: u32 = 65u;     // δ_0 = 1 and one per parameter
+const MAX_ENTRIES: u32 = 128u;   // (N + M)·N for N = M = 8
+const WG: u32 = 64u;
+
+// Per-dispatch parameters (mirrors `Params` in src/sweep/gpu/upload.rs).
+struct Params {
+    count: u32,        // points in this dispatch
+    row_width: u32,    // invocations per dispatch row: x-workgroups × WG
+    mode: u32,         // 0 = grid, 1 = samples
+    n_vars: u32,
+    n_terms: u32,
+    n_axes: u32,
+    stride: u32,       // record length (REAL values per point)
+    max_iter: u32,     // QR iteration cap
+    flags: u32,        // bit 0: write eigenvalue columns
+    eig_off: u32,
+    n_freq: u32,
+    n_judged: u32,
+    rms_off: u32,
+    peak_off: u32,
+    peak_freq_off: u32,
+    iso_off: u32,
+    // offsets into `data` (REAL)
+    d_nominal: u32,
+    d_noise: u32,
+    d_centre: u32,
+    d_coef: u32,
+    d_axis: u32,       // per axis: lo, hi, then 32 powers q^(2^b) (log axes)
+    d_grid_nominal: u32,
+    d_omega: u32,      // ω̃_f = omega_scale · f_f
+    pad3: u32,
+    d_weight: u32,     // quadrature weights w_f
+    d_psd_scale: u32,
+    d_band_w: u32,     // band weight W_bf of each (f, judged band) entry
+    d_limit: u32,      // limit of each judged band
+    // offsets into `index` (u32)
+    i_varmap: u32,     // 0 = identity, 1 = reciprocal
+    i_terms: u32,      // entry, a, b per term
+    i_axes: u32,       // param, steps, log, base digit per axis
+    i_band_ptr: u32,   // n_freq + 1 offsets into the band entries
+    i_band_idx: u32,   // judged band of each entry
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
+const AXIS_DATA: u32 = 34u;
+
+@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(1) var<storage, read> data: array<REAL>;
+@group(0) @binding(2) var<storage, read> index: array<u32>;
+@group(0) @binding(3) var<storage, read> samples: array<REAL>;
+@group(0) @binding(4) var<storage, read_write> records: array<REAL>;
+
+// Linear point index of this invocation within the dispatch (2-D dispatch
+// keeps each dimension ≤ 65535 workgroups).
+fn local_index(gid: vec3<u32>) -> u32 {
+    return gid.y * P.row_width + gid.x;
+}
+
+// Value of grid axis `a` at step j:
+//   linear: lo + (hi − lo)·j/(s − 1);   log: lo·q^j, q = (hi/lo)^(1/(s−1)),
+// q^j by binary powering from the uploaded q^(2^b) (no exp/log: f64 exp is
+// unreliable on Vulkan); the first and last steps are lo and hi exactly.
+fn axis_value(a: u32, j: u32) -> REAL {
+    let base = P.d_axis + a * AXIS_DATA;
+    let ia = P.i_axes + a * 4u;
+    let steps = index[ia + 1u];
+    let lo = data[base];
+    let hi = data[base + 1u];
+    if (j == 0u || steps <= 1u) {
+        return lo;
+    }
+    if (j >= steps - 1u) {
+        return hi;
+    }
+    if (index[ia + 2u] == 0u) {
+        return lo + (hi - lo) * (REAL(j) / REAL(steps - 1u));
+    }
+    var v = lo;
+    var rest = j;
+    for (var b = 0u; b < 32u; b++) {
+        if (rest == 0u) {
+            break;
+        }
+        if ((rest & 1u) != 0u) {
+            v = v * data[base + 2u + b];
+        }
+        rest = rest >> 1u;
+    }
+    return v;
+}
+
+// δ_0 = 1, δ_k = z_k − z̄_k with z = p or 1/p, for point `local` of the chunk.
+// Grid: the chunk's first point has mixed-radix digits `base` (uploaded once per
+// chunk); adding `local` with carries gives this point's digits (axis 0 fastest).
+fn point_deltas(local: u32, delta: ptr<function, array<REAL, MAX_DELTAS>>) {
+    var p: array<REAL, MAX_VARS>;
+    if (P.mode == 0u) {
+        for (var k = 0u; k < P.n_vars; k++) {
+            p[k] = data[P.d_grid_nominal + k];
+        }
+        var carry = local;
+        for (var a = 0u; a < P.n_axes; a++) {
+            let ia = P.i_axes + a * 4u;
+            let steps = max(index[ia + 1u], 1u);
+            let base = index[ia + 3u];
+            var q = carry / steps;
+            let r = carry % steps;
+            let room = steps - base;
+            var j = base + r;
+            if (r >= room) {
+                j = r - room;
+                q = q + 1u;
+            }
+            carry = q;
+            p[index[ia]] = axis_value(a, j);
+        }
+    } else {
+        let row = local * P.n_vars;
+        for (var k = 0u; k < P.n_vars; k++) {
+            p[k] = samples[row + k];
+        }
+    }
+    (*delta)[0] = REAL(1.0);
+    for (var k = 0u; k < P.n_vars; k++) {
+        var z = p[k];
+        if (index[P.i_varmap + k] != 0u) {
+            z = REAL(1.0) / z;
+        }
+        (*delta)[k + 1u] = z - data[P.d_centre + k];
+    }
+}
+
+// S = S̄ + Σ_t coef_t δ_{a_t} δ_{b_t} on the first `entries` entries of [A; C].
+// Arrays are passed by pointer: a by-value array indexed at run time is copied
+// whole at every access by the SPIR-V backend. (The term loop has uniform
+// indices: cheap even though they are dynamic.)
+fn form_system(
+    delta: ptr<function, array<REAL, MAX_DELTAS>>,
+    s: ptr<function, array<REAL, MAX_ENTRIES>>,
+    entries: u32,
+) {
+    for (var e = 0u; e < entries; e++) {
+        (*s)[e] = data[P.d_nominal + e];
+    }
+    for (var t = 0u; t < P.n_terms; t++) {
+        let it = P.i_terms + 3u * t;
+        let e = index[it];
+        if (e < entries) {
+            (*s)[e] = (*s)[e] + data[P.d_coef + t] * (*delta)[index[it + 1u]] * (*delta)[index[it + 2u]];
+        }
+    }
+}
+
+// |x| ≤ HUGE and not NaN (comparisons with NaN are false).
+fn is_finite_real(x: REAL) -> bool {
+    return abs(x) <= HUGE;
+}
+
+// Parlett–Reinsch balancing with radix 2 and 2-norms (as nalgebra's
+// balance_parlett_reinsch): A ← D⁻¹ A D, returning diag(D). Column i is scaled by
+// f and row i by 1/f while that reduces ‖col‖² + ‖row‖² by at least 5 %.
+fn balance(h: ptr<function, array<array<REAL, N>, N>>) -> array<REAL, N> {
+    var dsc: array<REAL, N>;
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        dsc[i] = REAL(1.0);
+    }
+    for (var sweep = 0u; sweep < 20u; sweep++) {
+        var converged = true;
+        //#unroll
+        for (var i = 0u; i < N; i++) {
+            var c2 = REAL(0.0);
+            var r2 = REAL(0.0);
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                c2 = c2 + (*h)[j][i] * (*h)[j][i];
+                r2 = r2 + (*h)[i][j] * (*h)[i][j];
+            }
+            let s = c2 + r2;
+            var c = sqrt(c2);
+            var r = sqrt(r2);
+            var f = REAL(1.0);
+            if (c > REAL(0.0) && r > REAL(0.0)) {
+                for (var it = 0u; it < 64u; it++) {
+                    if (!(c < r * REAL(0.5))) {
+                        break;
+                    }
+                    c = c * REAL(2.0);
+                    r = r * REAL(0.5);
+                    f = f * REAL(2.0);
+                }
+                for (var it = 0u; it < 64u; it++) {
+                    if (!(c >= r * REAL(2.0))) {
+                        break;
+                    }
+                    c = c * REAL(0.5);
+                    r = r * REAL(2.0);
+                    f = f * REAL(0.5);
+                }
+                if (c * c + r * r < REAL(0.95) * s) {
+                    converged = false;
+                    dsc[i] = dsc[i] * f;
+                    let g = REAL(1.0) / f;
+                    //#unroll
+                    for (var j = 0u; j < N; j++) {
+                        (*h)[j][i] = (*h)[j][i] * f;
+                        (*h)[i][j] = (*h)[i][j] * g;
+                    }
+                }
+            }
+        }
+        if (converged) {
+            break;
+        }
+    }
+    return dsc;
+}
+
+// Householder reduction to upper Hessenberg form, H = Qᵀ A Q with
+// Q = P_0 P_1 … P_{N−3}, P_k = I − β v vᵀ (v_{k+1} = 1, Parlett's choice of v_0 so
+// that P_k x = ‖x‖ e_1 without cancellation). The same reflectors are applied
+// to `b` from the left (b ← Qᵀ b) and to the rows of `c` from the right
+// (C ← C Q): the transfer function C (sI − A)⁻¹ b is unchanged.
+// Every loop has constant bounds; `i > k` guards fold away after unrolling.
+fn hessenberg(
+    h: ptr<function, array<array<REAL, N>, N>>,
+    b: ptr<function, array<REAL, N>>,
+    c: ptr<function, array<array<REAL, N>, M>>,
+    with_io: bool,
+) {
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+      if (k + 2u < N) {
+        let k1 = min(k + 1u, N - 1u);
+        var sigma = REAL(0.0);
+        //#unroll
+        for (var i = 0u; i < N; i++) {
+            if (i > k + 1u) {
+                sigma = sigma + (*h)[i][k] * (*h)[i][k];
+            }
+        }
+        let x0 = (*h)[k1][k];
+        let mu = sqrt(x0 * x0 + sigma);
+        var v0 = x0 - mu;
+        if (x0 > REAL(0.0)) {
+            v0 = -sigma / (x0 + mu);
+        }
+        var beta = REAL(0.0);
+        var inv_v0 = REAL(0.0);
+        if (sigma > REAL(0.0)) {
+            beta = REAL(2.0) * v0 * v0 / (sigma + v0 * v0);
+            inv_v0 = REAL(1.0) / v0;
+        }
+        var v: array<REAL, N>;
+        //#unroll
+        for (var i = 0u; i < N; i++) {
+            if (i == k + 1u) {
+                v[i] = REAL(1.0);
+            } else if (i > k + 1u) {
+                v[i] = (*h)[i][k] * inv_v0;
+            }
+        }
+        // Left: rows k+1.., columns k+1.. (column k is set exactly below).
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            if (j > k) {
+                var t = REAL(0.0);
+                //#unroll
+                for (var i = 0u; i < N; i++) {
+                    if (i > k) {
+                        t = t + v[i] * (*h)[i][j];
+                    }
+                }
+                t = t * beta;
+                //#unroll
+                for (var i = 0u; i < N; i++) {
+                    if (i > k) {
+                        (*h)[i][j] = (*h)[i][j] - t * v[i];
+                    }
+                }
+            }
+        }
+        if (sigma > REAL(0.0)) {
+            (*h)[k1][k] = mu;
+            //#unroll
+            for (var i = 0u; i < N; i++) {
+                if (i > k + 1u) {
+                    (*h)[i][k] = REAL(0.0);
+                }
+            }
+        }
+        // Right: all rows, columns k+1...
+        //#unroll
+        for (var i = 0u; i < N; i++) {
+            var t = REAL(0.0);
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                if (j > k) {
+                    t = t + (*h)[i][j] * v[j];
+                }
+            }
+            t = t * beta;
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                if (j > k) {
+                    (*h)[i][j] = (*h)[i][j] - t * v[j];
+                }
+            }
+        }
+        if (with_io) {
+            var t = REAL(0.0);
+            //#unroll
+            for (var i = 0u; i < N; i++) {
+                if (i > k) {
+                    t = t + v[i] * (*b)[i];
+                }
+            }
+            t = t * beta;
+            //#unroll
+            for (var i = 0u; i < N; i++) {
+                if (i > k) {
+                    (*b)[i] = (*b)[i] - t * v[i];
+                }
+            }
+            //#unroll
+            for (var r = 0u; r < M; r++) {
+                var u = REAL(0.0);
+                //#unroll
+                for (var j = 0u; j < N; j++) {
+                    if (j > k) {
+                        u = u + (*c)[r][j] * v[j];
+                    }
+                }
+                u = u * beta;
+                //#unroll
+                for (var j = 0u; j < N; j++) {
+                    if (j > k) {
+                        (*c)[r][j] = (*c)[r][j] - u * v[j];
+                    }
+                }
+            }
+        }
+      }
+    }
+}

@@ -1,0 +1,458 @@
+//! The CPU reference backend: every sweep metric in f64 with nalgebra.
+//!
+//! This file exists to be the independent twin of the GPU kernels. It is
+//! deliberately *not* a transliteration of the shaders: eigenvalues come from
+//! nalgebra's balancing and real Schur decomposition, frequency responses from a
+//! complex LU solve, so an algorithmic bug in either backend shows up as a
+//! disagreement in `tests/gpu_vs_cpu.rs`. It is also the fallback backend when no
+//! GPU adapter exists, so it is parallel (rayon, in chunks of points) and uses
+//! fixed-size (stack) nalgebra matrices, one monomorphisation per state count.
+//!
+//! Per point (see [`super::metrics`] for the metric definitions):
+//!
+//! ```text
+//!   S(p) = [A; C]                                   (ParametricSystem::evaluate)
+//!   A_b  = D⁻¹ A D                                  (Parlett–Reinsch balancing)
+//!   A_b  = Q T Qᵀ,  λ = eig of the 1×1 / 2×2 blocks of T   (nalgebra Schur, capped)
+//!   x(ω̃) = (jω̃ I − A)⁻¹ d,  y = C x                (complex LU, partial pivoting)
+//! ```
+use super::metrics::{
+    check_inputs, clear_ride_metrics, write_eigen_metrics, MetricSpec, PointSet, RecordLayout,
+    RideSpec, SweepError,
+};
+use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
+use nalgebra::linalg::balancing::balance_parlett_reinsch;
+use nalgebra::{Complex, SMatrix, SVector};
+use rayon::prelude::*;
+
+/// Points per rayon task: large enough to amortise scheduling, small enough to
+/// balance two to a few dozen cores.
+const POINTS_PER_TASK: usize = 512;
+
+/// Entries larger than this make a point "not converged": their squares would
+/// overflow the balancing norms (and no physical TRACV matrix comes near it).
+const MAX_ENTRY: f64 = 1e150;
+
+/// Evaluate every metric of `spec` at every point of `points`, writing
+/// `count × layout.len()` f64 values to `out` in [`RecordLayout`] order.
+///
+/// Errors only on malformed input (see [`check_inputs`]); numerical failure at a
+/// point is a record with `converged = 0`.
+pub fn evaluate_cpu(
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    points: &PointSet,
+    out: &mut [f64],
+) -> Result<(), SweepError> {
+    let (layout, count) = check_inputs(sys, spec, points, out.len())?;
+    if count == 0 {
+        return Ok(());
+    }
+    let stride = layout.len();
+    let n_params = sys.vars.len();
+    let entries = (sys.n_states + sys.n_outputs) * sys.n_states;
+    out.par_chunks_mut(stride * POINTS_PER_TASK)
+        .enumerate()
+        .for_each(|(task, block)| {
+            let mut params = vec![0.0; n_params];
+            let mut s = [0.0f64; (MAX_STATES + MAX_OUTPUTS) * MAX_STATES];
+            for (j, rec) in block.chunks_mut(stride).enumerate() {
+                let i = (task * POINTS_PER_TASK + j) as u64;
+                points.point(i, &mut params);
+                sys.evaluate(&params, &mut s[..entries]);
+                evaluate_point(sys, spec, &layout, &s[..entries], rec);
+            }
+        });
+    Ok(())
+}
+
+/// Output frequency response y(jω̃) = C (jω̃ I − A)⁻¹ d of the system at
+/// parameters `params` (for tests and diagnostics). `None` if jω̃ I − A is
+/// singular or the inputs are malformed.
+pub fn frequency_response(
+    sys: &ParametricSystem,
+    params: &[f64],
+    omega: f64,
+) -> Option<Vec<Complex<f64>>> {
+    super::metrics::validate_system(sys).ok()?;
+    if params.len() != sys.vars.len() {
+        return None;
+    }
+    let mut s = vec![0.0; (sys.n_states + sys.n_outputs) * sys.n_states];
+    sys.evaluate(params, &mut s);
+    let n = sys.n_states;
+    let m = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+        let diag = if i == j {
+            Complex::new(0.0, omega)
+        } else {
+            Complex::new(0.0, 0.0)
+        };
+        diag - Complex::new(s[i * n + j], 0.0)
+    });
+    let d = nalgebra::DVector::from_fn(n, |i, _| Complex::new(sys.noise[i], 0.0));
+    let x = m.lu().solve(&d)?;
+    Some(
+        (0..sys.n_outputs)
+            .map(|r| (0..n).map(|j| x[j] * s[(n + r) * n + j]).sum())
+            .collect(),
+    )
+}
+
+/// One point: dispatch on the state count to a fixed-size implementation.
+fn evaluate_point(
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    layout: &RecordLayout,
+    s: &[f64],
+    rec: &mut [f64],
+) {
+    match sys.n_states {
+        1 => fixed1::point(sys, spec, layout, s, rec),
+        2 => fixed2::point(sys, spec, layout, s, rec),
+        3 => fixed3::point(sys, spec, layout, s, rec),
+        4 => fixed4::point(sys, spec, layout, s, rec),
+        5 => fixed5::point(sys, spec, layout, s, rec),
+        6 => fixed6::point(sys, spec, layout, s, rec),
+        7 => fixed7::point(sys, spec, layout, s, rec),
+        _ => fixed8::point(sys, spec, layout, s, rec),
+    }
+}
+
+/// The per-point code for one state count `N`, on stack matrices
+/// (`SMatrix<f64, N, N>`): nalgebra's generic bounds are only satisfied for
+/// concrete sizes, so a macro stamps out one module per N.
+macro_rules! fixed_size_point {
+    ($module:ident, $n:literal) => {
+        mod $module {
+            use super::*;
+            const N: usize = $n;
+
+            /// The eigenvalues of A by balancing and a capped real Schur
+            /// decomposition; `None` if QR did not converge within `max_iter`
+            /// iterations or the matrix is not finite (or beyond ±1e150).
+            fn eigenvalues(
+                a: &SMatrix<f64, N, N>,
+                max_iter: u32,
+                out: &mut [(f64, f64)],
+            ) -> Option<()> {
+                if !a.iter().all(|v| v.is_finite() && v.abs() <= MAX_ENTRY) {
+                    return None;
+                }
+                let mut balanced = *a;
+                balance_parlett_reinsch(&mut balanced);
+                let schur =
+                    nalgebra::Schur::try_new(balanced, f64::EPSILON, max_iter.max(1) as usize)?;
+                let eig = schur.complex_eigenvalues();
+                for (slot, e) in out.iter_mut().zip(eig.iter()) {
+                    *slot = (e.re, e.im);
+                }
+                out.iter()
+                    .all(|e| e.0.is_finite() && e.1.is_finite())
+                    .then_some(())
+            }
+
+            pub(super) fn point(
+                sys: &ParametricSystem,
+                spec: &MetricSpec,
+                layout: &RecordLayout,
+                s: &[f64],
+                rec: &mut [f64],
+            ) {
+                let a = SMatrix::<f64, N, N>::from_fn(|i, j| s[i * N + j]);
+                let mut eigs = [(0.0, 0.0); MAX_STATES];
+                let converged = eigenvalues(&a, spec.max_qr_iterations, &mut eigs[..N]).is_some();
+                let stable = write_eigen_metrics(layout, converged.then_some(&mut eigs[..N]), rec);
+                let Some(ride) = &spec.ride else { return };
+                let c_ok = s[N * N..].iter().all(|v| v.is_finite());
+                if !stable || !c_ok {
+                    clear_ride_metrics(layout, rec);
+                    return;
+                }
+                ride_metrics(sys, ride, layout, &a, &s[N * N..], rec);
+            }
+
+            /// Ride metrics of a stable point: per frequency, solve
+            /// (jω̃I − A) x = d by complex LU and accumulate
+            /// PSD_i = psd_scale_i |C_i x|² into the quadrature sums.
+            fn ride_metrics(
+                sys: &ParametricSystem,
+                ride: &RideSpec,
+                layout: &RecordLayout,
+                a: &SMatrix<f64, N, N>,
+                c: &[f64],
+                rec: &mut [f64],
+            ) {
+                let m = sys.n_outputs;
+                let na = layout.n_accel;
+                let nf = ride.n_freq();
+                let d = SVector::<Complex<f64>, N>::from_fn(|i, _| Complex::new(sys.noise[i], 0.0));
+                let minus_a = a.map(|v| Complex::new(-v, 0.0));
+                let judged: Vec<usize> = (0..ride.n_bands())
+                    .filter(|&b| ride.band_limits[b] > 0.0)
+                    .collect();
+                let mut ms = [0.0f64; MAX_OUTPUTS];
+                let mut peak = [f64::NEG_INFINITY; MAX_OUTPUTS];
+                let mut peak_f = [0.0f64; MAX_OUTPUTS];
+                let mut band_ms = vec![0.0f64; judged.len() * na];
+                for f in 0..nf {
+                    let omega = ride.omega_scale * ride.freqs_hz[f];
+                    let mut mat = minus_a;
+                    for i in 0..N {
+                        mat[(i, i)].im += omega;
+                    }
+                    let x = mat.lu().solve(&d);
+                    for i in 0..m {
+                        let psd = match &x {
+                            Some(x) => {
+                                let y: Complex<f64> = (0..N).map(|j| x[j] * c[i * N + j]).sum();
+                                ride.psd_scale[i] * y.norm_sqr()
+                            }
+                            None => f64::INFINITY,
+                        };
+                        ms[i] += ride.weights[f] * psd;
+                        if i < na {
+                            if psd > peak[i] {
+                                peak[i] = psd;
+                                peak_f[i] = ride.freqs_hz[f];
+                            }
+                            for (jb, &b) in judged.iter().enumerate() {
+                                band_ms[jb * na + i] += ride.band_weights[b * nf + f] * psd;
+                            }
+                        }
+                    }
+                }
+                if let Some(off) = layout.rms {
+                    for i in 0..m {
+                        rec[off + i] = ms[i].sqrt();
+                    }
+                }
+                if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
+                    for i in 0..na {
+                        rec[op + i] = peak[i];
+                        rec[of + i] = peak_f[i];
+                    }
+                }
+                if let Some(off) = layout.iso_margin {
+                    for i in 0..na {
+                        rec[off + i] = judged
+                            .iter()
+                            .enumerate()
+                            .map(|(jb, &b)| band_ms[jb * na + i].sqrt() / ride.band_limits[b])
+                            .fold(f64::NEG_INFINITY, f64::max);
+                    }
+                }
+            }
+        }
+    };
+}
+
+fixed_size_point!(fixed1, 1);
+fixed_size_point!(fixed2, 2);
+fixed_size_point!(fixed3, 3);
+fixed_size_point!(fixed4, 4);
+fixed_size_point!(fixed5, 5);
+fixed_size_point!(fixed6, 6);
+fixed_size_point!(fixed7, 7);
+fixed_size_point!(fixed8, 8);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sweep::metrics::GridAxis;
+    use crate::sweep::parametric::{Term, VarMap};
+
+    /// A = V · blockdiag(λ) · V⁻¹ with λ = {−0.5 ± 2j, −1, 0.3, −2 ± 0.5j}.
+    fn known_system() -> (ParametricSystem, Vec<(f64, f64)>) {
+        let n = 6;
+        let mut blocks = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let put2 = |m: &mut nalgebra::DMatrix<f64>, k: usize, s: f64, w: f64| {
+            m[(k, k)] = s;
+            m[(k, k + 1)] = w;
+            m[(k + 1, k)] = -w;
+            m[(k + 1, k + 1)] = s;
+        };
+        put2(&mut blocks, 0, -0.5, 2.0);
+        blocks[(2, 2)] = -1.0;
+        blocks[(3, 3)] = 0.3;
+        put2(&mut blocks, 4, -2.0, 0.5);
+        let v = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+            if i == j {
+                2.0
+            } else {
+                ((i * 7 + j * 3) % 5) as f64 * 0.2 - 0.4
+            }
+        });
+        let a = &v * blocks * v.clone().try_inverse().unwrap();
+        let mut nominal: Vec<f64> = (0..n * n).map(|k| a[(k / n, k % n)]).collect();
+        nominal.extend(std::iter::repeat_n(1.0, n)); // one output row
+        let sys = ParametricSystem {
+            n_states: n,
+            n_outputs: 1,
+            nominal,
+            noise: vec![1.0; n],
+            vars: vec![(VarMap::Reciprocal, 1.0)],
+            // A += δ·I shifts every eigenvalue by δ = 1/p − 1.
+            terms: (0..n)
+                .map(|i| Term {
+                    entry: (i * n + i) as u32,
+                    a: 1,
+                    b: 0,
+                    coef: 1.0,
+                })
+                .collect(),
+        };
+        let mut eigs = vec![
+            (-0.5, 2.0),
+            (-0.5, -2.0),
+            (-1.0, 0.0),
+            (0.3, 0.0),
+            (-2.0, 0.5),
+            (-2.0, -0.5),
+        ];
+        crate::sweep::metrics::sort_eigenvalues(&mut eigs);
+        (sys, eigs)
+    }
+
+    #[test]
+    fn eigenvalues_of_a_known_matrix() {
+        let (sys, expected) = known_system();
+        let spec = MetricSpec {
+            eigenvalues: true,
+            ride: None,
+            max_qr_iterations: 200,
+        };
+        let layout = RecordLayout::new(6, 1, &spec);
+        // p = 1 (δ = 0) and p = 0.5 (δ = 1: every eigenvalue + 1).
+        let params = [1.0, 0.5];
+        let mut out = vec![0.0; 2 * layout.len()];
+        evaluate_cpu(
+            &sys,
+            &spec,
+            &PointSet::Samples { params: &params },
+            &mut out,
+        )
+        .unwrap();
+        let off = layout.eigenvalues.unwrap();
+        for (pt, shift) in [(0usize, 0.0), (1, 1.0)] {
+            let rec = &out[pt * layout.len()..(pt + 1) * layout.len()];
+            for (k, e) in expected.iter().enumerate() {
+                let (re, im) = (rec[off + 2 * k], rec[off + 2 * k + 1]);
+                assert!(
+                    (re - e.0 - shift).abs() < 1e-10 && (im - e.1).abs() < 1e-10,
+                    "point {pt} eigenvalue {k}: got {re}+{im}j, expected {}+{}j",
+                    e.0 + shift,
+                    e.1
+                );
+            }
+            assert_eq!(rec[RecordLayout::CONVERGED], 1.0);
+            assert!((rec[RecordLayout::SPECTRAL_ABSCISSA] - 0.3 - shift).abs() < 1e-10);
+            assert_eq!(rec[RecordLayout::STABLE], 0.0);
+        }
+        // Damping of −0.5 ± 2j at δ = 0: 0.5/√4.25; of −2 ± 0.5j: 2/√4.25.
+        let zeta = out[RecordLayout::MIN_DAMPING];
+        assert!((zeta - 0.5 / 4.25f64.sqrt()).abs() < 1e-10, "{zeta}");
+    }
+
+    #[test]
+    fn tiny_iteration_cap_is_flagged_not_converged() {
+        let (sys, _) = known_system();
+        let spec = MetricSpec {
+            eigenvalues: true,
+            ride: None,
+            max_qr_iterations: 1,
+        };
+        let layout = RecordLayout::new(6, 1, &spec);
+        let mut out = vec![0.0; layout.len()];
+        evaluate_cpu(&sys, &spec, &PointSet::Samples { params: &[1.0] }, &mut out).unwrap();
+        assert_eq!(out[RecordLayout::CONVERGED], 0.0);
+        assert_eq!(out[RecordLayout::STABLE], 0.0);
+        assert!(out[RecordLayout::SPECTRAL_ABSCISSA].is_nan());
+        assert!(out[layout.eigenvalues.unwrap()].is_nan());
+    }
+
+    /// x' = −a x + η, y = x, unit-intensity η: the variance is exactly 1/(2a) =
+    /// (1/π)∫₀^∞ dω/(ω² + a²) = ∫₀^∞ 2|H(j2πf)|² df, i.e. the one-sided PSD in Hz
+    /// with ω̃ = 2π f is psd_scale·|H|² with psd_scale = 2.
+    #[test]
+    fn ride_rms_of_first_order_lag() {
+        let a = 0.7;
+        let sys = ParametricSystem {
+            n_states: 1,
+            n_outputs: 1,
+            nominal: vec![-a, 1.0],
+            noise: vec![1.0],
+            vars: vec![(VarMap::Identity, 0.0)],
+            terms: vec![Term {
+                entry: 0,
+                a: 1,
+                b: 0,
+                coef: 1.0,
+            }], // A = −a + p
+        };
+        let (f_lo, f_hi) = (1e-5, 1e4);
+        let ride = RideSpec::new(
+            f_lo,
+            f_hi,
+            4000,
+            2.0 * std::f64::consts::PI,
+            vec![2.0],
+            1,
+            &[(1e-5, 1.0, 1.0), (1.0, 1e4, 0.0)],
+        )
+        .unwrap();
+        let spec = MetricSpec {
+            eigenvalues: false,
+            ride: Some(ride),
+            max_qr_iterations: 10,
+        };
+        let layout = RecordLayout::new(1, 1, &spec);
+        // p = 0 (stable, a = 0.7) and p = 1 (unstable: A = +0.3).
+        let axes = [GridAxis {
+            param: 0,
+            lo: 0.0,
+            hi: 1.0,
+            steps: 2,
+            log: false,
+        }];
+        let pts = PointSet::Grid {
+            axes: &axes,
+            nominal: &[0.0],
+            first: 0,
+            count: 2,
+        };
+        let mut out = vec![0.0; 2 * layout.len()];
+        evaluate_cpu(&sys, &spec, &pts, &mut out).unwrap();
+        let rms = out[layout.rms.unwrap()];
+        // Truncation: tail beyond f_hi ≈ (1/π²)/(2 f_hi) (PSD ≈ 2/(2π f)²),
+        // head below f_lo ≈ 2 f_lo/a²; the log grid's trapezoid error is ~1e-6.
+        let exact = 1.0 / (2.0 * a);
+        let tail = 1.0 / (std::f64::consts::PI.powi(2) * 2.0 * f_hi) + 2.0 * f_lo / (a * a);
+        let got = rms * rms;
+        assert!(
+            (got - exact).abs() < tail + 1e-5 * exact,
+            "ms {got} vs exact {exact}"
+        );
+        assert!((out[layout.peak_freq_hz.unwrap()] - f_lo).abs() < 1e-12);
+        assert!(out[layout.iso_margin.unwrap()] > 0.0);
+        // The unstable point: converged, not stable, ride metrics absent (NaN).
+        let rec = &out[layout.len()..];
+        assert_eq!(rec[RecordLayout::CONVERGED], 1.0);
+        assert_eq!(rec[RecordLayout::STABLE], 0.0);
+        assert!(rec[layout.rms.unwrap()..].iter().all(|v| v.is_nan()));
+        assert!(rec[RecordLayout::MIN_DAMPING].is_nan()); // no oscillatory eigenvalue
+    }
+
+    #[test]
+    fn non_finite_matrix_is_not_converged() {
+        let (sys, _) = known_system();
+        let spec = MetricSpec {
+            eigenvalues: false,
+            ride: None,
+            max_qr_iterations: 100,
+        };
+        let mut out = vec![0.0; 4];
+        // p = 0 → δ = 1/0 − 1 = ∞.
+        evaluate_cpu(&sys, &spec, &PointSet::Samples { params: &[0.0] }, &mut out).unwrap();
+        assert_eq!(out[RecordLayout::CONVERGED], 0.0);
+    }
+}

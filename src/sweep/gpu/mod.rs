@@ -1,0 +1,101 @@
+//! The GPU backend: sweep points evaluated by WGSL compute kernels through wgpu.
+//!
+//! This module exists to run the per-point work of a sweep (forming S(p),
+//! eigenvalues by Francis QR, frequency responses by Hessenberg solves) on any
+//! Vulkan/Metal/DX12 adapter, including Mesa's lavapipe on a CPU-only machine,
+//! with the same metric definitions and record layout as the CPU reference
+//! ([`crate::sweep::cpu`]).
+//!
+//! * [`context`]: [`GpuContext`], the long-lived device, queue, cached pipelines
+//!   and reused buffers (setup), and [`GpuContext::evaluate`] (dispatch).
+//! * [`shader`]: the embedded `shaders/*.wgsl`, the `//#include` expansion and the
+//!   specialisation (precision, sizes) applied when a pipeline is built.
+//! * [`upload`]: the flat arrays a kernel reads (system, axes, frequency data) and
+//!   the per-dispatch parameter block.
+//! * [`bench`](mod@bench): a synthetic TRACV-sized system and a throughput benchmark for both
+//!   backends.
+//!
+//! Nothing per point is uploaded except sample parameter vectors: grid points
+//! are decoded on the device from the axis descriptors and the global index.
+pub mod bench;
+pub mod context;
+pub mod shader;
+pub mod upload;
+
+pub use context::{AdapterSelection, AdapterSummary, GpuContext};
+
+use thiserror::Error;
+
+/// Floating-point precision of the kernels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Precision {
+    /// 32-bit: every adapter, roughly twice the throughput.
+    F32,
+    /// 64-bit: needs `Features::SHADER_F64`. The kernels use only + − × ÷,
+    /// sqrt and abs, which are exact-rounded or reliable in f64 on Vulkan.
+    F64,
+}
+
+impl Precision {
+    /// "f32" or "f64".
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::F64 => "f64",
+        }
+    }
+
+    /// Machine epsilon of the precision.
+    pub fn epsilon(self) -> f64 {
+        match self {
+            Precision::F32 => f64::from(f32::EPSILON),
+            Precision::F64 => f64::EPSILON,
+        }
+    }
+
+    /// Bytes per value.
+    pub fn size(self) -> usize {
+        match self {
+            Precision::F32 => 4,
+            Precision::F64 => 8,
+        }
+    }
+}
+
+impl std::fmt::Display for Precision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why the GPU backend could not run. [`GpuError::NoAdapter`] is the one a caller
+/// answers by falling back to the CPU backend.
+#[derive(Debug, Error)]
+pub enum GpuError {
+    /// No adapter matched the backends / name / index asked for.
+    #[error("no GPU adapter found ({wanted})")]
+    NoAdapter { wanted: String },
+    /// The adapter refused to create a device.
+    #[error("adapter {adapter}: could not create a device: {message}")]
+    RequestDevice { adapter: String, message: String },
+    /// f64 kernels were asked for on an adapter without `SHADER_F64`.
+    #[error("adapter {adapter} has no 64-bit float shader support; use precision f32")]
+    PrecisionUnsupported { adapter: String },
+    /// A kernel failed to compile or a pipeline could not be built.
+    #[error("adapter {adapter}: shader {kernel} ({precision}): {message}")]
+    Shader {
+        adapter: String,
+        kernel: String,
+        precision: Precision,
+        message: String,
+    },
+    /// A validation, out-of-memory, device-lost or mapping error while running.
+    #[error("adapter {adapter}: {message}")]
+    Device { adapter: String, message: String },
+    /// The inputs are beyond what the kernels support (band count, buffer limits).
+    #[error("adapter {adapter}: unsupported input: {message}")]
+    Unsupported { adapter: String, message: String },
+    /// Malformed inputs (the same checks as the CPU backend).
+    #[error(transparent)]
+    Input(#[from] crate::sweep::metrics::SweepError),
+}
