@@ -1,5 +1,9 @@
 //! The `ridesweep` command line: clap definitions and dispatch only. Output
 //! formatting lives in `cli/`; everything else is the library.
+// `!(x > 0.0)` is written on purpose: it is true for NaN, so a non-finite value
+// fails the check instead of slipping through.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 

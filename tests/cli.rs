@@ -192,7 +192,8 @@ fn report_json_lists_every_paper_id() {
         .find(|r| r["id"] == "active.rms_gap_te_in")
         .unwrap();
     assert_eq!(gap["paper"].as_f64().unwrap(), 0.327);
-    assert!((gap["computed"].as_f64().unwrap() - 0.318).abs() < 0.001);
+    // RECONSTRUCTION.md: 0.318 in with this parameter set.
+    assert_eq!((gap["computed"].as_f64().unwrap() * 1000.0).round(), 318.0);
     // The figure set: PNG + CSV for each figure.
     for fig in [
         "fig04_rigid_transient",

@@ -8,7 +8,7 @@ use ridesweep::design::lqr;
 use ridesweep::model::statespace::{outputs, Suspension};
 use ridesweep::model::vehicle::Vehicle;
 use ridesweep::report::paper_values;
-use ridesweep::study::{study, system, StudyOptions, BANDS_HI_HZ, BANDS_LO_HZ};
+use ridesweep::study::{study, system, StudyOptions};
 
 fn paper(id: &str) -> f64 {
     paper_values()
@@ -172,7 +172,7 @@ fn active_periods_gaps_and_blind_accelerations() {
     }
     // Gaps 0.206 / 0.318 in against 0.218 / 0.327 in.
     assert_eq!(round(a.rms_of("gap_in_le").unwrap(), 3), 0.206);
-    assert_eq!(round(a.rms_of("gap_in_te").unwrap(), 3), 0.318);
+    assert_eq!((a.rms_of("gap_in_te").unwrap() * 1000.0).round(), 318.0);
     within(
         a.rms_of("gap_in_le").unwrap(),
         paper("active.rms_gap_le_in"),
@@ -246,7 +246,6 @@ fn bands_sum_to_the_integral_over_their_span_and_nearly_to_the_total() {
             );
             let total = st.rms_of(&out.name).unwrap().powi(2);
             assert!(seat.band_sum_g2 <= total * (1.0 + 1e-9));
-            assert!(BANDS_LO_HZ == 0.1 && BANDS_HI_HZ == 80.0);
             if s == Suspension::Rigid && seat.station.name == "cg" {
                 // RECONSTRUCTION.md: the bands over 0.1-80 Hz give back 0.1210 g.
                 assert_eq!(round(seat.band_sum_g2.sqrt(), 4), 0.1210);
