@@ -17,6 +17,8 @@ fn label(metric: &str) -> (&'static str, bool, Option<f64>) {
         "min_damping" => ("minimum damping ratio", false, None),
         "rms_accel_g_cg" => ("log10 rms accel. at c.g. (g)", true, None),
         "iso_margin_cg" => ("log10 ISO 2631 margin at c.g.", true, Some(1.0)),
+        "rms_gap_in_le" => ("log10 rms gap, leading edge (in)", true, None),
+        "rms_gap_in_te" => ("log10 rms gap, trailing edge (in)", true, None),
         _ => ("value", false, None),
     }
 }
@@ -51,7 +53,28 @@ pub fn draw(
     match &plan.points {
         Points::Grid(axes) if axes.len() >= 2 => {
             let (ax, ay) = (&axes[0], &axes[1]);
-            let (x, y) = (axis_values(ax), axis_values(ay));
+            // A scale range on a negative nominal (e.g. C_L_h) runs downwards: draw
+            // every axis increasing, reordering the cells to match.
+            let (flip_x, flip_y) = (ax.hi < ax.lo, ay.hi < ay.lo);
+            let increasing = |mut v: Vec<f64>, flip: bool| {
+                if flip {
+                    v.reverse();
+                }
+                v
+            };
+            let (x, y) = (increasing(axis_values(ax), flip_x), increasing(axis_values(ay), flip_y));
+            let (nx, ny) = (x.len(), y.len());
+            let reorder = |values: &[f64]| -> Vec<f64> {
+                let mut out = Vec::with_capacity(values.len());
+                for j in 0..ny {
+                    let jj = if flip_y { ny - 1 - j } else { j };
+                    for i in 0..nx {
+                        let ii = if flip_x { nx - 1 - i } else { i };
+                        out.push(values[jj * nx + ii]);
+                    }
+                }
+                out
+            };
             let others = if axes.len() > 2 {
                 " (worst over the other axes)"
             } else {
@@ -63,6 +86,7 @@ pub fn draw(
                 }
                 let (what, log, level) = label(metric);
                 let path = dir.join(format!("{prefix}{metric}.png"));
+                let values = reorder(values);
                 let (values, level) = if log {
                     (
                         values
@@ -72,7 +96,7 @@ pub fn draw(
                         level.map(f64::log10),
                     )
                 } else {
-                    (values.clone(), level)
+                    (values, level)
                 };
                 figures::maps::heat_map(
                     &path,
@@ -99,6 +123,7 @@ pub fn draw(
                     continue;
                 }
                 let (what, _, _) = label(metric);
+                let what = what.trim_start_matches("log10 ");
                 let path = dir.join(format!("{prefix}{metric}.png"));
                 let series = vec![Series {
                     label: what.to_string(),

@@ -292,11 +292,13 @@ pub trait RecordSink {
 }
 
 /// Metrics drawn as maps (grids) or histograms (samples), when present.
-pub const MAP_METRICS: [&str; 4] = [
+pub const MAP_METRICS: [&str; 6] = [
     "spectral_abscissa",
     "min_damping",
     "rms_accel_g_cg",
     "iso_margin_cg",
+    "rms_gap_in_le",
+    "rms_gap_in_te",
 ];
 const MAX_MAP_CELLS: u64 = 1 << 24;
 const MAX_HISTOGRAM: usize = 2_000_000;
