@@ -1,7 +1,7 @@
 //! Eigenvalues in the complex plane: pole maps and Monte-Carlo clouds.
 //!
 //! Stability is read off the sign of the real parts, so the plot is real
-//! part (1/s) against imaginary part (rad/s) with the axes through zero
+//! part against imaginary part (both in 1/τ_D, dynamic time) with the axes through zero
 //! drawn in. A pole map compares a few sets (passive, active, partially
 //! blind); a pole cloud shows the scatter of the eigenvalues over random
 //! parameter draws, subsampled deterministically so the PNG stays small and
@@ -18,8 +18,8 @@ use super::{
     tick_font, title_font, write_csv, DrawResult, FigureError, Series, FIGURE_SIZE, GRID_GREY,
 };
 
-const RE_LABEL: &str = "real part (1/s)";
-const IM_LABEL: &str = "imaginary part (rad/s)";
+const RE_LABEL: &str = "real part (1/τ_D)";
+const IM_LABEL: &str = "imaginary part (1/τ_D)";
 
 /// Axis ranges covering the points and the origin, padded 5 %.
 fn ranges(points: impl Iterator<Item = (f64, f64)> + Clone) -> ((f64, f64), (f64, f64)) {
@@ -70,7 +70,7 @@ fn pole_axes<'a, 'b>(
 /// colour and shape, with a legend and the lines re = 0 and im = 0.
 ///
 /// Non-finite points are skipped. Writes `path` (PNG) and `<stem>.csv`
-/// with columns `set,re_per_s,im_rad_per_s`, one row per drawn pole.
+/// with columns `set,re_per_tau_d,im_per_tau_d`, one row per drawn pole.
 ///
 /// # Errors
 /// [`FigureError::Io`] naming the file; [`FigureError::Draw`] from plotters.
@@ -87,8 +87,8 @@ pub fn pole_map(path: &Path, title: &str, sets: &[Series]) -> Result<(), FigureE
         .collect();
     let header = vec![
         "set".to_string(),
-        "re_per_s".to_string(),
-        "im_rad_per_s".to_string(),
+        "re_per_tau_d".to_string(),
+        "im_per_tau_d".to_string(),
     ];
     let rows: Vec<Vec<String>> = sets
         .iter()
@@ -169,7 +169,7 @@ pub(crate) fn subsample_indices(n: usize, m: usize) -> Vec<usize> {
 /// Non-finite points are dropped, then at most `max_points` are kept by a
 /// deterministic even-stride subsample (index k·n/max_points), so the same
 /// input always gives the same figure. Writes `path` (PNG) and
-/// `<stem>.csv` with columns `re_per_s,im_rad_per_s`, one row per drawn
+/// `<stem>.csv` with columns `re_per_tau_d,im_per_tau_d`, one row per drawn
 /// point. The title should say how many points were drawn out of how many.
 ///
 /// # Errors
@@ -196,7 +196,7 @@ pub fn pole_cloud(
         .into_iter()
         .map(|i| finite[i])
         .collect();
-    let header = vec!["re_per_s".to_string(), "im_rad_per_s".to_string()];
+    let header = vec!["re_per_tau_d".to_string(), "im_per_tau_d".to_string()];
     let rows: Vec<Vec<String>> = drawn.iter().map(|&(x, y)| vec![cell(x), cell(y)]).collect();
     write_csv(&csv_path(path), &header, &rows)?;
     let (xr, yr) = ranges(drawn.iter().copied());
@@ -230,7 +230,7 @@ mod tests {
         assert_eq!(png_size(&path), FIGURE_SIZE);
         assert!(file_len(&path) < 200_000);
         let (header, rows) = read_csv(&dir.path().join("poles.csv"));
-        assert_eq!(header, ["set", "re_per_s", "im_rad_per_s"]);
+        assert_eq!(header, ["set", "re_per_tau_d", "im_per_tau_d"]);
         assert_eq!(rows.len(), 7);
         assert_no_temporaries(dir.path());
     }
