@@ -10,8 +10,9 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::{
-    cell, column_name, csv_path, extent, label_font, linear_tick_label, padded_range, render_png,
-    series_colour, tick_font, title_font, write_csv, FigureError, Series, FIGURE_SIZE, GRID_GREY,
+    cell, column_name, csv_path, draw_lines_with_legend, extent, label_font, linear_tick_label,
+    padded_range, render_png, tick_font, title_font, write_csv, FigureError, Series, FIGURE_SIZE,
+    GRID_GREY,
 };
 
 /// Label of the shared y axis (the units are in the legend).
@@ -88,28 +89,7 @@ pub fn time_history(
                 RGBColor(160, 160, 160).stroke_width(1),
             )))?;
         }
-        let mut any_label = false;
-        for (i, (s, pts)) in series.iter().zip(&drawn).enumerate() {
-            let colour = series_colour(i);
-            let ann =
-                chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?;
-            if !s.label.is_empty() {
-                any_label = true;
-                ann.label(s.label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-            }
-        }
-        if any_label {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE)
-                .border_style(BLACK)
-                .label_font(tick_font())
-                .draw()?;
-        }
-        Ok(())
+        draw_lines_with_legend(&mut chart, series, &drawn)
     })
 }
 

@@ -354,6 +354,41 @@ pub(crate) fn extent(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)
 }
 
 /// Caption, axis-description and tick fonts.
+/// Draw each series as a 2 px line in its palette colour, and a legend at the
+/// upper right for the labelled ones (shared by the spectrum and history plots).
+pub(crate) fn draw_lines_with_legend<'a, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<X, Y>>,
+    series: &[Series],
+    drawn: &[Vec<(f64, f64)>],
+) -> DrawResult
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let mut any_label = false;
+    for (i, (s, pts)) in series.iter().zip(drawn).enumerate() {
+        let colour = series_colour(i);
+        let ann =
+            chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?;
+        if !s.label.is_empty() {
+            any_label = true;
+            ann.label(s.label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+        }
+    }
+    if any_label {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE)
+            .border_style(BLACK)
+            .label_font(tick_font())
+            .draw()?;
+    }
+    Ok(())
+}
+
 pub(crate) fn title_font() -> TextStyle<'static> {
     (FONT, 22).into_font().into()
 }

@@ -13,8 +13,8 @@ use plotters::prelude::*;
 use super::cell;
 pub use super::Series;
 use super::{
-    column_name, csv_path, extent, label_font, padded_range, render_png, series_colour, tick_font,
-    tick_label, title_font, write_csv, FigureError, FIGURE_SIZE, GRID_GREY,
+    column_name, csv_path, draw_lines_with_legend, extent, label_font, padded_range, render_png,
+    tick_font, tick_label, title_font, write_csv, FigureError, FIGURE_SIZE, GRID_GREY,
 };
 
 /// Points of a series that can be drawn on log–log axes (finite, > 0).
@@ -82,28 +82,7 @@ pub fn psd_plot(
             .light_line_style(WHITE)
             .bold_line_style(GRID_GREY)
             .draw()?;
-        let mut any_label = false;
-        for (i, (s, pts)) in series.iter().zip(&drawn).enumerate() {
-            let colour = series_colour(i);
-            let style = colour.stroke_width(2);
-            let ann = chart.draw_series(LineSeries::new(pts.iter().copied(), style))?;
-            if !s.label.is_empty() {
-                any_label = true;
-                ann.label(s.label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-            }
-        }
-        if any_label {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE)
-                .border_style(BLACK)
-                .label_font(tick_font())
-                .draw()?;
-        }
-        Ok(())
+        draw_lines_with_legend(&mut chart, series, &drawn)
     })
 }
 
