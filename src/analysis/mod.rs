@@ -6,6 +6,7 @@ pub mod iso2631;
 pub mod lyapunov;
 pub mod modes;
 pub mod octave;
+pub mod probability;
 pub mod quadrature;
 pub mod riccati;
 pub mod spectra;

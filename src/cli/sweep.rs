@@ -372,6 +372,13 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
             p["unstable"],
             p["samples"]
         );
+        println!(
+            "  Clopper-Pearson 95 % [{:.3e}, {:.3e}]; samples a 95 % interval of full width 0.01 / 0.001 would need here: {} / {}",
+            p["clopper_pearson_95"][0].as_f64().unwrap_or(f64::NAN),
+            p["clopper_pearson_95"][1].as_f64().unwrap_or(f64::NAN),
+            p["samples_for_width_95"]["0.01"],
+            p["samples_for_width_95"]["0.001"]
+        );
     }
     if let Some((i, p, a)) = &stats.worst {
         let params: Vec<String> = plan

@@ -12,6 +12,8 @@
 //! paths follow `--out` as written on the command line.
 use serde_json::{json, Value};
 
+use crate::analysis::probability::{clopper_pearson, samples_for_width};
+
 use super::cpu::evaluate_cpu;
 use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
 use super::parametric::ParametricSystem;
@@ -238,6 +240,24 @@ pub fn summary_json(
             "samples": n,
             "wilson_95": [lo, hi],
         });
+        if let Ok((cl, ch)) = clopper_pearson(unstable, n, 0.95) {
+            s["probability_unstable"]["clopper_pearson_95"] = json!([cl, ch]);
+        }
+        // Samples a 95 % interval of a given full width would need at this estimate.
+        let p = if n > 0 {
+            unstable as f64 / n as f64
+        } else {
+            0.5
+        };
+        let needed: serde_json::Map<String, Value> = [0.01, 0.001, 0.0001]
+            .iter()
+            .filter_map(|&w| {
+                samples_for_width(p, w, 1.959964)
+                    .ok()
+                    .map(|k| (format!("{w}"), json!(k)))
+            })
+            .collect();
+        s["probability_unstable"]["samples_for_width_95"] = json!(needed);
     }
     if !boundaries.is_empty() {
         s["nominal_distance_to_boundary"] = json!(boundaries);

@@ -26,7 +26,10 @@
 //!
 //! and inverted by bisection on [0, 1] (I_x is increasing in x), to the last bit.
 //! [`samples_for_width`] solves the Wilson width for n.
-use super::RobustError;
+/// A request the interval formulas cannot answer (the message says what to pass).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ProbabilityError(pub String);
 
 /// ln Γ(x) for x > 0 (Lanczos, g = 7, 9 terms; relative error ≈ 1e-15).
 pub fn ln_gamma(x: f64) -> f64 {
@@ -146,19 +149,19 @@ pub fn inverse_incomplete_beta(y: f64, a: f64, b: f64) -> f64 {
 }
 
 /// Check k ≤ n, n ≥ 1 and 0 < confidence < 1.
-fn check(k: u64, n: u64, confidence: f64) -> Result<(), RobustError> {
+fn check(k: u64, n: u64, confidence: f64) -> Result<(), ProbabilityError> {
     if n == 0 {
-        return Err(RobustError::BadInput(
+        return Err(ProbabilityError(
             "no samples (n = 0): an interval needs at least one".into(),
         ));
     }
     if k > n {
-        return Err(RobustError::BadInput(format!(
+        return Err(ProbabilityError(format!(
             "{k} successes out of {n} samples: k must not exceed n"
         )));
     }
     if !(confidence > 0.0 && confidence < 1.0) {
-        return Err(RobustError::BadInput(format!(
+        return Err(ProbabilityError(format!(
             "confidence {confidence}: write a level between 0 and 1, e.g. 0.95"
         )));
     }
@@ -167,7 +170,7 @@ fn check(k: u64, n: u64, confidence: f64) -> Result<(), RobustError> {
 
 /// Exact (Clopper–Pearson) interval for a binomial proportion: k of n at
 /// `confidence` (e.g. 0.95); module doc for the formula.
-pub fn clopper_pearson(k: u64, n: u64, confidence: f64) -> Result<(f64, f64), RobustError> {
+pub fn clopper_pearson(k: u64, n: u64, confidence: f64) -> Result<(f64, f64), ProbabilityError> {
     check(k, n, confidence)?;
     let alpha = 1.0 - confidence;
     let (kf, nf) = (k as f64, n as f64);
@@ -206,19 +209,19 @@ pub fn wilson_width(p: f64, n: f64, z: f64) -> f64 {
 ///
 /// whose positive root is rounded up (then nudged by one either way against
 /// rounding). Use p_guess = 0.5 for the worst case.
-pub fn samples_for_width(p_guess: f64, width: f64, z: f64) -> Result<u64, RobustError> {
+pub fn samples_for_width(p_guess: f64, width: f64, z: f64) -> Result<u64, ProbabilityError> {
     if !(0.0..=1.0).contains(&p_guess) {
-        return Err(RobustError::BadInput(format!(
+        return Err(ProbabilityError(format!(
             "p_guess {p_guess}: write a proportion in [0, 1] (0.5 is the worst case)"
         )));
     }
     if !(width > 0.0 && width < 1.0) {
-        return Err(RobustError::BadInput(format!(
+        return Err(ProbabilityError(format!(
             "width {width}: write a full interval width between 0 and 1, e.g. 0.01"
         )));
     }
     if !(z.is_finite() && z > 0.0) {
-        return Err(RobustError::BadInput(format!(
+        return Err(ProbabilityError(format!(
             "z {z}: write a positive normal quantile, e.g. 1.959964 for 95 %"
         )));
     }
@@ -227,7 +230,7 @@ pub fn samples_for_width(p_guess: f64, width: f64, z: f64) -> Result<u64, Robust
     let (qa, qb, qc) = (w2, 2.0 * w2 * z2 - 4.0 * z2 * pq, (w2 - 1.0) * z2 * z2);
     let root = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
     if !(root.is_finite() && root < 1.8e19) {
-        return Err(RobustError::BadInput(format!(
+        return Err(ProbabilityError(format!(
             "width {width} needs more than 1.8e19 samples"
         )));
     }
