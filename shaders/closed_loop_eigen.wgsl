@@ -7,8 +7,10 @@
 // Schur), compared in tests/gpu_vs_cpu.rs.
 //
 // Per point:
+//   A ← D⁻¹ A D                         (balancing, parametric_system.wgsl;
+//                                        overflow-safe norms, A pre-scaled
+//                                        only if max|a_ij| > 1e30)
 //   A ← A/α, α = max|a_ij|             (keeps f32 products in range)
-//   A ← D⁻¹ A D                         (balancing, parametric_system.wgsl)
 //   H = Qᵀ A Q                          (Householder Hessenberg)
 //   Francis double-shift QR on the active window [l, hi] with deflation when
 //   |h_{k,k−1}| ≤ ε (|h_{k−1,k−1}| + |h_{kk}|), LAPACK's exceptional shifts at
@@ -58,22 +60,45 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             amax = max(amax, abs(v));
         }
     }
+    // Balance first (its norms are overflow- and underflow-safe), then scale
+    // to max |h_ij| = 1: scaling first would flush the 1e-30 entries of a
+    // badly scaled f32 matrix (1e30 beside 1e-30) to zero. Only a matrix near
+    // the top of the range is scaled down before balancing (to 1e30).
     var alpha = REAL(1.0);
-    if (finite && amax > REAL(0.0)) {
-        alpha = amax;
-    }
-    let inv_alpha = REAL(1.0) / alpha;
-    //#unroll
-    for (var i = 0u; i < N; i++) {
+    if (finite && amax > REAL(1e30)) {
+        alpha = amax * REAL(1e-30);
+        let inv_pre = REAL(1.0) / alpha;
         //#unroll
-        for (var j = 0u; j < N; j++) {
-            h[i][j] = h[i][j] * inv_alpha;
+        for (var i = 0u; i < N; i++) {
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                h[i][j] = h[i][j] * inv_pre;
+            }
         }
     }
     var dummy_b: array<REAL, N>;
     var dummy_c: array<array<REAL, N>, M>;
     if (finite) {
         balance(&h);
+        var bmax = REAL(0.0);
+        //#unroll
+        for (var i = 0u; i < N; i++) {
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                bmax = max(bmax, abs(h[i][j]));
+            }
+        }
+        if (bmax > REAL(0.0)) {
+            alpha = alpha * bmax;
+            let inv_b = REAL(1.0) / bmax;
+            //#unroll
+            for (var i = 0u; i < N; i++) {
+                //#unroll
+                for (var j = 0u; j < N; j++) {
+                    h[i][j] = h[i][j] * inv_b;
+                }
+            }
+        }
         hessenberg(&h, &dummy_b, &dummy_c, false);
     }
 
@@ -281,21 +306,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             ei[k] = REAL(0.0);
         }
     }
-    var abscissa = -REAL(3.0e38);
+    // Damping and the oscillation threshold are scale invariant: form them
+    // from λ/(α s), s = max_k max(|Re|, |Im|) of the scaled eigenvalues, so
+    // that no modulus overflows (|λ| ~ 1e20 in f32) or underflows; then λ ← α λ.
+    var sm = REAL(0.0);
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+        sm = max(sm, max(abs(er[k]), abs(ei[k])));
+    }
+    var inv_s = REAL(1.0);
+    if (sm > REAL(0.0) && is_finite_real(sm)) {
+        inv_s = REAL(1.0) / sm;
+    }
     var radius = REAL(0.0);
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+        let x = er[k] * inv_s;
+        let y = ei[k] * inv_s;
+        radius = max(radius, sqrt(x * x + y * y));
+    }
+    var zeta = REAL(2.0);
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+        let x = er[k] * inv_s;
+        let y = ei[k] * inv_s;
+        if (abs(y) > REAL(1e-9) * radius) {
+            zeta = min(zeta, -x / sqrt(x * x + y * y));
+        }
+    }
+    var abscissa = -REAL(3.0e38);
     //#unroll
     for (var k = 0u; k < N; k++) {
         er[k] = er[k] * alpha;
         ei[k] = ei[k] * alpha;
         abscissa = max(abscissa, er[k]);
-        radius = max(radius, sqrt(er[k] * er[k] + ei[k] * ei[k]));
-    }
-    var zeta = REAL(2.0);
-    //#unroll
-    for (var k = 0u; k < N; k++) {
-        if (abs(ei[k]) > REAL(1e-9) * radius) {
-            zeta = min(zeta, -er[k] / sqrt(er[k] * er[k] + ei[k] * ei[k]));
-        }
+        // An eigenvalue beyond the range (or NaN) is not a converged answer.
+        ok = ok && is_finite_real(er[k]) && is_finite_real(ei[k]);
     }
     let converged = ok;
     let stable = converged && abscissa < REAL(0.0);

@@ -52,12 +52,20 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         b[i] = data[P.d_noise + i];
     }
+    var c_finite = true;
     //#unroll
     for (var r = 0u; r < M; r++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
             c[r][j] = s[N * N + r * N + j];
+            c_finite = c_finite && is_finite_real(c[r][j]);
         }
+    }
+    if (!c_finite) {
+        // Output rows not finite: no ride. rms_0 = −1 tells the host to
+        // write every ride column absent (NaN).
+        records[rec + P.rms_off] = -REAL(1.0);
+        return;
     }
     let dsc = balance(&h);
     //#unroll

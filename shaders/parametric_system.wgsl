@@ -188,6 +188,10 @@ fn is_finite_real(x: REAL) -> bool {
 // Parlett–Reinsch balancing with radix 2 and 2-norms (as nalgebra's
 // balance_parlett_reinsch): A ← D⁻¹ A D, returning diag(D). Column i is scaled by
 // f and row i by 1/f while that reduces ‖col‖² + ‖row‖² by at least 5 %.
+// The norms are formed as m·‖x/m‖ (m = max |x_j|) and compared relative to
+// the larger one, so nothing is squared at its own scale: entries of 1e30 and
+// 1e-30 side by side (a badly scaled similarity, exactly what balancing is
+// for) neither overflow nor underflow in f32.
 fn balance(h: ptr<function, array<array<REAL, N>, N>>) -> array<REAL, N> {
     var dsc: array<REAL, N>;
     //#unroll
@@ -198,18 +202,30 @@ fn balance(h: ptr<function, array<array<REAL, N>, N>>) -> array<REAL, N> {
         var converged = true;
         //#unroll
         for (var i = 0u; i < N; i++) {
-            var c2 = REAL(0.0);
-            var r2 = REAL(0.0);
+            var cm = REAL(0.0);
+            var rm = REAL(0.0);
             //#unroll
             for (var j = 0u; j < N; j++) {
-                c2 = c2 + (*h)[j][i] * (*h)[j][i];
-                r2 = r2 + (*h)[i][j] * (*h)[i][j];
+                cm = max(cm, abs((*h)[j][i]));
+                rm = max(rm, abs((*h)[i][j]));
             }
-            let s = c2 + r2;
-            var c = sqrt(c2);
-            var r = sqrt(r2);
-            var f = REAL(1.0);
-            if (c > REAL(0.0) && r > REAL(0.0)) {
+            if (cm > REAL(0.0) && rm > REAL(0.0)) {
+                let icm = REAL(1.0) / cm;
+                let irm = REAL(1.0) / rm;
+                var c2 = REAL(0.0);
+                var r2 = REAL(0.0);
+                //#unroll
+                for (var j = 0u; j < N; j++) {
+                    let x = (*h)[j][i] * icm;
+                    let y = (*h)[i][j] * irm;
+                    c2 = c2 + x * x;
+                    r2 = r2 + y * y;
+                }
+                let c0 = cm * sqrt(c2);
+                let r0 = rm * sqrt(r2);
+                var c = c0;
+                var r = r0;
+                var f = REAL(1.0);
                 for (var it = 0u; it < 64u; it++) {
                     if (!(c < r * REAL(0.5))) {
                         break;
@@ -226,7 +242,13 @@ fn balance(h: ptr<function, array<array<REAL, N>, N>>) -> array<REAL, N> {
                     r = r * REAL(2.0);
                     f = f * REAL(0.5);
                 }
-                if (c * c + r * r < REAL(0.95) * s) {
+                // (c² + r²) < 0.95 (c0² + r0²), relative to g = max(c0, r0).
+                let ig = REAL(1.0) / max(c0, r0);
+                let cs = c * ig;
+                let rs = r * ig;
+                let c0s = c0 * ig;
+                let r0s = r0 * ig;
+                if (cs * cs + rs * rs < REAL(0.95) * (c0s * c0s + r0s * r0s)) {
                     converged = false;
                     dsc[i] = dsc[i] * f;
                     let g = REAL(1.0) / f;

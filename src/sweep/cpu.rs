@@ -138,13 +138,27 @@ macro_rules! fixed_size_point {
                 if !a.iter().all(|v| v.is_finite() && v.abs() <= MAX_ENTRY) {
                     return None;
                 }
-                let mut balanced = *a;
+                // Scale by an exact power of two to max |a_ij| ∈ [1, 2): nalgebra
+                // rescales T before `complex_eigenvalues`, whose h_{k+1,k}·h_{k,k+1}
+                // underflows (a complex pair of a 1e-170 matrix became a real
+                // double root) and whose balancing norms square the entries.
+                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let e = if amax > 0.0 {
+                    (amax.log2().floor() as i32).clamp(-1020, 1020)
+                } else {
+                    0
+                };
+                let mut balanced = a * 2f64.powi(-e);
+                let scale = 2f64.powi(e);
                 balance_parlett_reinsch(&mut balanced);
-                let schur =
-                    nalgebra::Schur::try_new(balanced, f64::EPSILON, max_iter.max(1) as usize)?;
+                // nalgebra gives up when its pass count *reaches* `max_niter`
+                // (even on the pass that converged): + 1 makes the cap "more
+                // than max_iter passes", as MetricSpec documents.
+                let cap = max_iter.max(1).saturating_add(1) as usize;
+                let schur = nalgebra::Schur::try_new(balanced, f64::EPSILON, cap)?;
                 let eig = schur.complex_eigenvalues();
                 for (slot, e) in out.iter_mut().zip(eig.iter()) {
-                    *slot = (e.re, e.im);
+                    *slot = (e.re * scale, e.im * scale);
                 }
                 out.iter()
                     .all(|e| e.0.is_finite() && e.1.is_finite())

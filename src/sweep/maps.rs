@@ -62,7 +62,10 @@ pub fn draw(
                 }
                 v
             };
-            let (x, y) = (increasing(axis_values(ax), flip_x), increasing(axis_values(ay), flip_y));
+            let (x, y) = (
+                increasing(axis_values(ax), flip_x),
+                increasing(axis_values(ay), flip_y),
+            );
             let (nx, ny) = (x.len(), y.len());
             let reorder = |values: &[f64]| -> Vec<f64> {
                 let mut out = Vec::with_capacity(values.len());

@@ -669,16 +669,29 @@ pub fn write_eigen_metrics(
         return false;
     };
     sort_eigenvalues(eigs);
-    // |λ| as √(re² + im²): eigenvalues are far from overflow (entries are
-    // capped at 1e150) and this is several times cheaper than `hypot`.
-    let modulus = |e: &(f64, f64)| (e.0 * e.0 + e.1 * e.1).sqrt();
+    // Damping and the oscillation threshold are scale invariant: work on λ/s,
+    // s = max_k max(|Re λ_k|, |Im λ_k|), so that |λ/s| = √(re² + im²) neither
+    // overflows nor underflows (a 1e-170 pair would otherwise have |λ| = 0 and
+    // damping ∞) and stays several times cheaper than `hypot`.
+    let s = eigs
+        .iter()
+        .fold(0.0f64, |m, e| m.max(e.0.abs()).max(e.1.abs()));
+    let inv_s = if s > 0.0 && s.is_finite() {
+        1.0 / s
+    } else {
+        1.0
+    };
+    let modulus = |e: &(f64, f64)| {
+        let (re, im) = (e.0 * inv_s, e.1 * inv_s);
+        (re * re + im * im).sqrt()
+    };
     let abscissa = eigs.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
     let radius = eigs.iter().map(modulus).fold(0.0, f64::max);
     let threshold = OSCILLATORY_REL * radius;
     let min_damping = eigs
         .iter()
-        .filter(|e| e.1.abs() > threshold)
-        .map(|e| -e.0 / modulus(e))
+        .filter(|e| e.1.abs() * inv_s > threshold)
+        .map(|e| -e.0 * inv_s / modulus(e))
         .fold(f64::NAN, f64::min);
     let stable = abscissa < 0.0;
     rec[RecordLayout::SPECTRAL_ABSCISSA] = abscissa;

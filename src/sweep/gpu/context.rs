@@ -715,7 +715,8 @@ impl GpuContext {
 
 /// The kernels write sentinels and indices, not NaN and frequencies: turn them
 /// into the record of [`crate::sweep::metrics`]. Non-converged → eigen columns
-/// NaN; min_damping sentinel 2.0 → NaN; not stable → ride columns NaN (never
+/// NaN; min_damping sentinel 2.0 → NaN; not stable, or rms_0 < 0 (output rows
+/// not finite) → ride columns NaN (never
 /// written by the GPU); peak frequency index → `freqs_hz[index]` in f64.
 fn apply_absence_rules(layout: &RecordLayout, freqs_hz: &[f64], rec: &mut [f64]) {
     let converged = rec[RecordLayout::CONVERGED] != 0.0;
@@ -731,7 +732,10 @@ fn apply_absence_rules(layout: &RecordLayout, freqs_hz: &[f64], rec: &mut [f64])
     } else if rec[RecordLayout::MIN_DAMPING] > 1.5 {
         rec[RecordLayout::MIN_DAMPING] = f64::NAN;
     }
-    if !(stable && converged) {
+    // rms_0 < 0 (or NaN): the frequency kernel found the output rows not
+    // finite, so the point has no ride metrics.
+    let ride_ok = layout.rms.is_none_or(|off| rec[off] >= 0.0);
+    if !(stable && converged && ride_ok) {
         if let Some(start) = layout.ride_start() {
             rec[start..].fill(f64::NAN);
         }
