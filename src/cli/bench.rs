@@ -39,11 +39,11 @@ title = "bench: active closed loop"
 suspension = "active"
 [[axis]]
 param = "path.h_r"
-scale = [0.0, 2.0]
+scale = [0.9, 1.0]
 steps = 2048
 [[axis]]
 param = "path.th_r"
-scale = [0.0, 2.0]
+scale = [0.9, 1.0]
 steps = 2048
 [output]
 format = "npy"
@@ -66,7 +66,15 @@ spacing = "log"
 format = "npy"
 "#;
 
-fn measure(backend: &mut Backend, plan: &Plan, ride: bool, points: u64) -> Result<f64, CliError> {
+/// Points/s over `points` grid points, and the stable fraction (unstable points
+/// skip the ride metrics, so the grids are chosen stable: the active one is the
+/// corner of the stable region below the nominal gains).
+fn measure(
+    backend: &mut Backend,
+    plan: &Plan,
+    ride: bool,
+    points: u64,
+) -> Result<(f64, f64), CliError> {
     let sys = plan.family.parametric().map_err(CliError::other)?;
     let mut spec: MetricSpec = metric_spec(plan);
     if !ride {
@@ -92,12 +100,20 @@ fn measure(backend: &mut Backend, plan: &Plan, ride: bool, points: u64) -> Resul
     run(0, chunk.min(4096), &mut out)?; // warm-up: pipelines, buffers
     let t = Instant::now();
     let mut done = 0;
+    let mut stable = 0u64;
     while done < points {
         let n = chunk.min(points - done);
         run(done, n, &mut out)?;
+        stable += out[..n as usize * layout.len()]
+            .chunks(layout.len())
+            .filter(|r| r[RecordLayout::STABLE] == 1.0)
+            .count() as u64;
         done += n;
     }
-    Ok(points as f64 / t.elapsed().as_secs_f64())
+    Ok((
+        points as f64 / t.elapsed().as_secs_f64(),
+        stable as f64 / points as f64,
+    ))
 }
 
 pub fn run(args: BenchArgs) -> CliResult {
@@ -134,21 +150,22 @@ pub fn run(args: BenchArgs) -> CliResult {
                 } else {
                     args.points
                 };
-                let pps = measure(backend, plan, ride, n)?;
+                let (pps, stable) = measure(backend, plan, ride, n)?;
                 let metrics = if ride { "eigen+ride-256f" } else { "eigen" };
                 if !args.json {
                     println!(
-                        "{:<4} {:<28} {:<4} {:<16} {:<13} {:>12.4e} points/s",
+                        "{:<4} {:<28} {:<4} {:<16} {:<16} {:>12.4e} points/s  ({:.0} % stable)",
                         backend.name(),
                         backend.adapter(),
                         backend.precision(),
                         model,
                         metrics,
-                        pps
+                        pps,
+                        100.0 * stable
                     );
                 }
                 results.push(json!({"backend": backend.name(), "adapter": backend.adapter(), "precision": backend.precision(),
-                    "model": model, "metrics": metrics, "points": n, "points_per_s": pps}));
+                    "model": model, "metrics": metrics, "points": n, "points_per_s": pps, "stable_fraction": stable}));
             }
         }
     }
