@@ -31,40 +31,19 @@
 //!
 //! Without a GPU adapter the test prints "SKIPPED: no Vulkan adapter" on stderr
 //! and returns, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
+mod common;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
 use ridesweep::sweep::gpu::bench::{synthetic_axes, synthetic_ride, synthetic_system};
-use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
+use ridesweep::sweep::gpu::{GpuContext, GpuError, Precision};
 use ridesweep::sweep::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
 use ridesweep::sweep::parametric::{ParametricSystem, VarMap};
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 
-/// One context for the whole test binary (pipelines are cached in it).
 fn context() -> Option<&'static Mutex<GpuContext>> {
-    static CTX: OnceLock<Option<Mutex<GpuContext>>> = OnceLock::new();
-    CTX.get_or_init(|| match GpuContext::new(AdapterSelection::Default) {
-        Ok(ctx) => {
-            eprintln!(
-                "gpu_vs_cpu: adapter {} (f64: {})",
-                ctx.adapter_name(),
-                ctx.supports_f64()
-            );
-            Some(Mutex::new(ctx))
-        }
-        Err(GpuError::NoAdapter { wanted }) => {
-            if std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("RIDESWEEP_REQUIRE_GPU=1 but no GPU adapter was found ({wanted})");
-            }
-            // Straight to the process's stderr: the test harness captures
-            // `eprintln!` of passing tests, and this must be visible.
-            use std::io::Write;
-            let _ = writeln!(std::io::stderr(), "SKIPPED: no Vulkan adapter ({wanted})");
-            None
-        }
-        Err(e) => panic!("GPU context creation failed: {e}"),
-    })
-    .as_ref()
+    common::context("gpu_vs_cpu")
 }
 
 fn precisions(ctx: &GpuContext) -> Vec<Precision> {

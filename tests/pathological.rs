@@ -36,41 +36,22 @@
 //!
 //! Without a GPU adapter the GPU half prints "SKIPPED: no Vulkan adapter" and
 //! only the CPU half runs, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
+mod common;
+
 use ridesweep::sweep::cpu::evaluate_cpu;
-use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
+use ridesweep::sweep::gpu::{GpuContext, GpuError, Precision};
 use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
 use ridesweep::sweep::parametric::{ParametricSystem, Term, VarMap};
 use std::sync::mpsc;
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Longest any single evaluation may take (lavapipe compiles the kernels of a
 /// new size on first use, a few seconds).
 const TIMEOUT: Duration = Duration::from_secs(60);
 
-/// One context for the whole test binary (pipelines are cached in it).
 fn context() -> Option<&'static Mutex<GpuContext>> {
-    static CTX: OnceLock<Option<Mutex<GpuContext>>> = OnceLock::new();
-    CTX.get_or_init(|| match GpuContext::new(AdapterSelection::Default) {
-        Ok(ctx) => {
-            eprintln!(
-                "pathological: adapter {} (f64: {})",
-                ctx.adapter_name(),
-                ctx.supports_f64()
-            );
-            Some(Mutex::new(ctx))
-        }
-        Err(GpuError::NoAdapter { wanted }) => {
-            if std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("RIDESWEEP_REQUIRE_GPU=1 but no GPU adapter was found ({wanted})");
-            }
-            use std::io::Write;
-            let _ = writeln!(std::io::stderr(), "SKIPPED: no Vulkan adapter ({wanted})");
-            None
-        }
-        Err(e) => panic!("GPU context creation failed: {e}"),
-    })
-    .as_ref()
+    common::context("pathological")
 }
 
 /// Run `f` on its own thread; fail if it panics or does not return in time.

@@ -1,0 +1,34 @@
+//! Shared by the GPU test binaries: one GPU context per binary, and the rule
+//! for a machine without an adapter (a visible SKIPPED line, or a failure when
+//! `RIDESWEEP_REQUIRE_GPU=1`, as CI sets).
+use std::sync::{Mutex, OnceLock};
+
+use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError};
+
+/// One context for the whole test binary (pipelines are cached in it);
+/// `who` names the binary in the adapter line.
+pub fn context(who: &str) -> Option<&'static Mutex<GpuContext>> {
+    static CTX: OnceLock<Option<Mutex<GpuContext>>> = OnceLock::new();
+    CTX.get_or_init(|| match GpuContext::new(AdapterSelection::Default) {
+        Ok(ctx) => {
+            eprintln!(
+                "{who}: adapter {} (f64: {})",
+                ctx.adapter_name(),
+                ctx.supports_f64()
+            );
+            Some(Mutex::new(ctx))
+        }
+        Err(GpuError::NoAdapter { wanted }) => {
+            if std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("RIDESWEEP_REQUIRE_GPU=1 but no GPU adapter was found ({wanted})");
+            }
+            // Straight to the process's stderr: the test harness captures
+            // `eprintln!` of passing tests, and this must be visible.
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "SKIPPED: no Vulkan adapter ({wanted})");
+            None
+        }
+        Err(e) => panic!("GPU context creation failed: {e}"),
+    })
+    .as_ref()
+}
