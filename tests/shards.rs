@@ -6,6 +6,8 @@
 //! (`out`, under different working directories) from the same absolute sweep
 //! file path, so even the paths inside summary.json agree; only the timing keys
 //! (`elapsed_s`, `points_per_s`, `adapter`) may differ.
+mod common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -205,7 +207,11 @@ fn four_monte_carlo_shards_merge_to_the_single_run() {
 
 #[test]
 fn adapter_all_and_gpu_shards_equal_a_single_gpu_run() {
-    // Lavapipe (or any Vulkan GPU) must be present: this fails without one.
+    // Needs a Vulkan adapter (lavapipe will do): skipped visibly without one,
+    // a failure when RIDESWEEP_REQUIRE_GPU=1 (CI).
+    if common::context("shards").is_none() {
+        return;
+    }
     let f = fixture(&GRID.replace("steps = 24", "steps = 8"));
     let gpu = |wd: &str, args: &[&str]| {
         let mut all = vec!["sweep", f.sweep.as_str(), "--backend", "gpu"];
