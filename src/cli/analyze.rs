@@ -5,7 +5,7 @@ use serde_json::{json, Map, Value};
 
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
 use ridesweep::analysis::spectra::{log_grid, FrequencyResponse};
-use ridesweep::analysis::transient::{free_response, report_initial_state};
+use ridesweep::analysis::transient::{free_response, report_initial_state, History};
 use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension};
 use ridesweep::model::vehicle::{Station, Vehicle};
 use ridesweep::study::{study, Study, StudyOptions};
@@ -215,40 +215,46 @@ pub fn study_json(v: &Vehicle, s: &Study, args: &AnalyzeArgs) -> Value {
     if args.spectrum || args.history {
         let extra = extras(v, s);
         if args.spectrum {
-            obj["spectrum"] = extra.0;
+            let mut spec = Map::new();
+            spec.insert("f_hz".into(), json!(extra.f_hz));
+            for (name, values) in &extra.psd {
+                spec.insert(format!("psd_g2_per_hz_{name}"), json!(values));
+            }
+            obj["spectrum"] = Value::Object(spec);
         }
         if args.history {
-            obj["history"] = extra.1;
+            let h = &extra.history;
+            obj["history"] =
+                json!({"t_s": h.t_s, "h_r_chords": h.h_r(), "theta_r_rad": h.theta_r()});
         }
     }
     obj
 }
 
-fn extras(v: &Vehicle, s: &Study) -> (Value, Value) {
+/// The optional extras of `analyze`: seat PSDs on a log grid and the free response.
+struct Extras {
+    f_hz: Vec<f64>,
+    /// (seat name, one-sided PSD in g²/Hz at each frequency).
+    psd: Vec<(String, Vec<f64>)>,
+    history: History,
+}
+
+fn extras(v: &Vehicle, s: &Study) -> Extras {
     let tau = v.flight.tau_dynamic_s;
-    let freqs = log_grid(0.05, 80.0, 61);
+    let f_hz = log_grid(0.05, 80.0, 61);
     let fr = FrequencyResponse::new(&s.system, tau);
-    let mut spec = Map::new();
-    spec.insert("f_hz".into(), json!(freqs));
-    for o in s
+    let psd = s
         .outputs
         .iter()
         .filter(|o| matches!(o.quantity, Quantity::Accel(_)))
-    {
-        spec.insert(
-            format!("psd_g2_per_hz_{}", o.name.trim_start_matches("accel_g_")),
-            json!(freqs.iter().map(|&f| fr.psd(o, f)).collect::<Vec<_>>()),
-        );
-    }
-    let h = free_response(
-        &s.system,
-        &report_initial_state(s.system.n(), 0.1, -1.0),
-        tau,
-        20.0,
-        200,
-    );
-    let hist = json!({"t_s": h.t_s, "h_r_chords": h.h_r(), "theta_r_rad": h.theta_r()});
-    (Value::Object(spec), hist)
+        .map(|o| {
+            let name = o.name.trim_start_matches("accel_g_").to_string();
+            (name, f_hz.iter().map(|&f| fr.psd(o, f)).collect())
+        })
+        .collect();
+    let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
+    let history = free_response(&s.system, &x0, tau, 20.0, 200);
+    Extras { f_hz, psd, history }
 }
 
 fn print_tables(v: &Vehicle, s: &Study, opt: &StudyOptions, args: &AnalyzeArgs) {
@@ -362,42 +368,27 @@ fn print_tables(v: &Vehicle, s: &Study, opt: &StudyOptions, args: &AnalyzeArgs) 
         }
     }
     if args.spectrum || args.history {
-        let (spec, hist) = extras(v, s);
+        let extra = extras(v, s);
         if args.spectrum {
             println!("\nacceleration PSD (g²/Hz, one-sided):");
-            let keys: Vec<&String> = spec
-                .as_object()
-                .unwrap()
-                .keys()
-                .filter(|k| *k != "f_hz")
-                .collect();
-            println!(
-                "  {:>10}{}",
-                "f Hz",
-                keys.iter()
-                    .map(|k| format!("{:>16}", k.trim_start_matches("psd_g2_per_hz_")))
-                    .collect::<String>()
-            );
-            let f = spec["f_hz"].as_array().unwrap();
-            for (i, fv) in f.iter().enumerate() {
-                let row: String = keys
+            let names: String = extra.psd.iter().map(|(n, _)| format!("{n:>16}")).collect();
+            println!("  {:>10}{names}", "f Hz");
+            for (i, f) in extra.f_hz.iter().enumerate() {
+                let row: String = extra
+                    .psd
                     .iter()
-                    .map(|k| format!("{:>16}", num(spec[k.as_str()][i].as_f64().unwrap())))
+                    .map(|(_, p)| format!("{:>16}", num(p[i])))
                     .collect();
-                println!("  {:>10.4}{}", fv.as_f64().unwrap(), row);
+                println!("  {f:>10.4}{row}");
             }
         }
         if args.history {
+            let h = &extra.history;
             println!("\nfree response (theta_r0 = 0.1 rad, h_r0' = -1.0):");
             println!("  {:>8} {:>14} {:>14}", "t s", "h_r chords", "theta_r rad");
-            let t = hist["t_s"].as_array().unwrap();
-            for (i, tv) in t.iter().enumerate().step_by(5) {
-                println!(
-                    "  {:>8.2} {:>14} {:>14}",
-                    tv.as_f64().unwrap(),
-                    num(hist["h_r_chords"][i].as_f64().unwrap()),
-                    num(hist["theta_r_rad"][i].as_f64().unwrap())
-                );
+            let (hr, th) = (h.h_r(), h.theta_r());
+            for i in (0..h.t_s.len()).step_by(5) {
+                println!("  {:>8.2} {:>14} {:>14}", h.t_s[i], num(hr[i]), num(th[i]));
             }
         }
     }
