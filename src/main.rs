@@ -25,7 +25,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Modes, rms responses and ISO 2631 comparison of one suspension (or all).
+    /// Modes, rms responses and ISO 2631 comparison of one suspension.
     Analyze(cli::analyze::AnalyzeArgs),
     /// Design the active regulator (LQR) or optimise the passive springs and dampers.
     Design(cli::design::DesignArgs),
