@@ -379,6 +379,18 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
             p["samples_for_width_95"]["0.01"],
             p["samples_for_width_95"]["0.001"]
         );
+        if let Some(r) = p.get("requested_width") {
+            println!(
+                "  requested interval width {}: {} samples needed ({})",
+                r["width"],
+                r["samples_needed"],
+                if r["met"] == true {
+                    "met by this run"
+                } else {
+                    "not met by this run"
+                }
+            );
+        }
     }
     if let Some((i, p, a)) = &stats.worst {
         let params: Vec<String> = plan

@@ -14,6 +14,7 @@
 //! [samples]                      # or Monte Carlo instead of axes
 //! count = 1000000
 //! seed = 1
+//! interval_width = 0.01          # optional: samples a 95 % interval this wide needs
 //! [[samples.param]]
 //! param = "derivatives.CL_h"
 //! normal = 0.10                  # relative sigma; or uniform = [lo, hi] (scale)
@@ -107,6 +108,7 @@ struct RawAxis {
 struct RawSamples {
     count: Spanned<i64>,
     seed: Option<u64>,
+    interval_width: Option<Spanned<f64>>,
     param: Vec<RawSampleParam>,
 }
 
@@ -175,6 +177,9 @@ pub enum Distribution {
 pub struct Samples {
     pub count: u64,
     pub seed: u64,
+    /// Full width of the 95 % interval on P(unstable) the user wants: the summary
+    /// says how many samples that would need at the estimated probability.
+    pub interval_width: Option<f64>,
     /// One per parameter (the family's order).
     pub distributions: Vec<Distribution>,
 }
@@ -511,9 +516,21 @@ impl Plan {
                 };
                 distributions.push(dist);
             }
+            let interval_width = match &s.interval_width {
+                None => None,
+                Some(w) if *w.get_ref() > 0.0 && *w.get_ref() < 1.0 => Some(*w.get_ref()),
+                Some(w) => {
+                    return Err(err(
+                        w.span(),
+                        "samples.interval_width",
+                        format!("{}: write the full width of the 95 % interval, between 0 and 1 (e.g. 0.01)", w.get_ref()),
+                    ))
+                }
+            };
             Points::Samples(Samples {
                 count: count as u64,
                 seed: s.seed.unwrap_or(1),
+                interval_width,
                 distributions,
             })
         } else {
@@ -715,6 +732,9 @@ steps = 8
             .unwrap_err()
             .to_string()
             .contains("sigma"));
+        let w = mc.replace("count = 10\n", "count = 10\ninterval_width = 2.0\n");
+        let e = Plan::from_toml(&format!("{w}normal = 0.1\n"), "g", None).unwrap_err().to_string();
+        assert!(e.contains("samples.interval_width"), "{e}");
         let u = format!("{mc}uniform = [-1e308, 1e308]\n");
         assert!(Plan::from_toml(&u, "g", None)
             .unwrap_err()

@@ -258,6 +258,16 @@ pub fn summary_json(
             })
             .collect();
         s["probability_unstable"]["samples_for_width_95"] = json!(needed);
+        if let Points::Samples(samples) = &plan.points {
+            if let Some(w) = samples.interval_width {
+                let (lo, hi) = wilson_interval(unstable, n, 1.959964);
+                s["probability_unstable"]["requested_width"] = json!({
+                    "width": w,
+                    "samples_needed": samples_for_width(p, w, 1.959964).ok(),
+                    "met": hi - lo <= w,
+                });
+            }
+        }
     }
     if !boundaries.is_empty() {
         s["nominal_distance_to_boundary"] = json!(boundaries);
