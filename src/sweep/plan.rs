@@ -733,7 +733,9 @@ steps = 8
             .to_string()
             .contains("sigma"));
         let w = mc.replace("count = 10\n", "count = 10\ninterval_width = 2.0\n");
-        let e = Plan::from_toml(&format!("{w}normal = 0.1\n"), "g", None).unwrap_err().to_string();
+        let e = Plan::from_toml(&format!("{w}normal = 0.1\n"), "g", None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("samples.interval_width"), "{e}");
         let u = format!("{mc}uniform = [-1e308, 1e308]\n");
         assert!(Plan::from_toml(&u, "g", None)
