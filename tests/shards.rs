@@ -275,80 +275,37 @@ fn merge_refuses_what_cannot_be_joined() {
     refused(&dup, "given twice");
     refused(std::slice::from_ref(&f.root), "holds no shard");
 
+    // One CPU shard `shard` of `sweep` with `chunk` points per chunk, computed in
+    // `root/wd`, put in place of shard 2/4 of the good set.
+    let replace_second = |root: &Path, sweep: &str, wd: &str, shard: &str, chunk: &str| {
+        ok(&run_in(
+            &root.join(wd),
+            &[
+                "sweep",
+                sweep,
+                "--out",
+                "s",
+                "--shard",
+                shard,
+                "--backend",
+                "cpu",
+                "--chunk-points",
+                chunk,
+            ],
+        ));
+        let mut mixed = shards.clone();
+        mixed[1] = root.join(wd).join("s");
+        mixed
+    };
     // A shard of another plan.
     let other = fixture(&GRID.replace("steps = 32", "steps = 31"));
-    let o = run_in(
-        &other.root.join("w"),
-        &[
-            "sweep",
-            &other.sweep,
-            "--out",
-            "s",
-            "--shard",
-            "2/4",
-            "--backend",
-            "cpu",
-            "--chunk-points",
-            "200",
-        ],
-    );
-    ok(&o);
-    let mixed = vec![
-        shards[0].clone(),
-        other.root.join("w/s"),
-        shards[2].clone(),
-        shards[3].clone(),
-    ];
+    let mixed = replace_second(&other.root, &other.sweep, "w", "2/4", "200");
     refused(&mixed, "different sweep file");
-
     // Another chunk size.
-    let o = run_in(
-        &f.root.join("w9"),
-        &[
-            "sweep",
-            &f.sweep,
-            "--out",
-            "s",
-            "--shard",
-            "2/4",
-            "--backend",
-            "cpu",
-            "--chunk-points",
-            "100",
-        ],
-    );
-    ok(&o);
-    let mixed = vec![
-        shards[0].clone(),
-        f.root.join("w9/s"),
-        shards[2].clone(),
-        shards[3].clone(),
-    ];
+    let mixed = replace_second(&f.root, &f.sweep, "w9", "2/4", "100");
     refused(&mixed, "chunks of 100 points, not 200");
-
     // Another backend would be refused the same way; another N:
-    let o = run_in(
-        &f.root.join("w8"),
-        &[
-            "sweep",
-            &f.sweep,
-            "--out",
-            "s",
-            "--shard",
-            "2/3",
-            "--backend",
-            "cpu",
-            "--chunk-points",
-            "200",
-        ],
-    );
-    ok(&o);
-    let mixed = vec![
-        shards[0].clone(),
-        f.root.join("w8/s"),
-        shards[2].clone(),
-        shards[3].clone(),
-    ];
+    let mixed = replace_second(&f.root, &f.sweep, "w8", "2/3", "200");
     refused(&mixed, "different numbers of shards");
 
     // An incomplete shard (a chunk lost).
