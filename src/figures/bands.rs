@@ -149,13 +149,7 @@ pub fn band_plot(
             }
         }
         if any_label {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperMiddle)
-                .background_style(WHITE)
-                .border_style(BLACK)
-                .label_font(tick_font())
-                .draw()?;
+            super::draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle)?;
         }
         Ok(())
     })

@@ -139,13 +139,7 @@ pub fn histogram(
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2))
                 });
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE)
-                .border_style(BLACK)
-                .label_font(tick_font())
-                .draw()?;
+            super::draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
         Ok(())
     })

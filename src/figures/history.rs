@@ -10,9 +10,8 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::{
-    cell, column_name, csv_path, draw_lines_with_legend, extent, label_font, linear_tick_label,
-    padded_range, render_png, tick_font, title_font, write_csv, FigureError, Series, FIGURE_SIZE,
-    GRID_GREY,
+    column_name, draw_lines_with_legend, extent, label_font, linear_tick_label, padded_range,
+    render_png, tick_font, title_font, FigureError, Series, FIGURE_SIZE, GRID_GREY,
 };
 
 /// Label of the shared y axis (the units are in the legend).
@@ -43,20 +42,12 @@ pub fn time_history(
                 .collect()
         })
         .collect();
-    let header = vec![
+    let header = [
         "series".to_string(),
         column_name(x_label),
         "value".to_string(),
     ];
-    let rows: Vec<Vec<String>> = series
-        .iter()
-        .zip(&drawn)
-        .flat_map(|(s, pts)| {
-            pts.iter()
-                .map(move |&(x, y)| vec![s.label.clone(), cell(x), cell(y)])
-        })
-        .collect();
-    write_csv(&csv_path(path), &header, &rows)?;
+    super::write_series_csv(path, header, series, &drawn)?;
 
     let (x0, x1) = match extent(drawn.iter().flatten().map(|p| p.0)) {
         // Time axes start where the data start: no left margin.

@@ -378,14 +378,50 @@ where
         }
     }
     if any_label {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE)
-            .border_style(BLACK)
-            .label_font(tick_font())
-            .draw()?;
+        draw_legend(chart, SeriesLabelPosition::UpperRight)?;
     }
+    Ok(())
+}
+
+/// The CSV beside a multi-series figure, in long format: one row per drawn
+/// point, `first_column` (the series label), `x_column`, `y_column`.
+pub(crate) fn write_series_csv(
+    png_path: &Path,
+    [first_column, x_column, y_column]: [String; 3],
+    series: &[Series],
+    drawn: &[Vec<(f64, f64)>],
+) -> Result<(), FigureError> {
+    let rows: Vec<Vec<String>> = series
+        .iter()
+        .zip(drawn)
+        .flat_map(|(s, pts)| {
+            pts.iter()
+                .map(move |&(x, y)| vec![s.label.clone(), cell(x), cell(y)])
+        })
+        .collect();
+    write_csv(
+        &csv_path(png_path),
+        &[first_column, x_column, y_column],
+        &rows,
+    )
+}
+
+/// The legend of the labelled series, boxed, in the house style.
+pub(crate) fn draw_legend<'a, 'b: 'a, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
+    position: SeriesLabelPosition,
+) -> DrawResult
+where
+    X: Ranged,
+    Y: Ranged,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE)
+        .border_style(BLACK)
+        .label_font(tick_font())
+        .draw()?;
     Ok(())
 }
 

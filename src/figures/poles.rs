@@ -85,20 +85,12 @@ pub fn pole_map(path: &Path, title: &str, sets: &[Series]) -> Result<(), FigureE
                 .collect()
         })
         .collect();
-    let header = vec![
+    let header = [
         "set".to_string(),
         "re_per_tau_d".to_string(),
         "im_per_tau_d".to_string(),
     ];
-    let rows: Vec<Vec<String>> = sets
-        .iter()
-        .zip(&drawn)
-        .flat_map(|(s, pts)| {
-            pts.iter()
-                .map(move |&(x, y)| vec![s.label.clone(), cell(x), cell(y)])
-        })
-        .collect();
-    write_csv(&csv_path(path), &header, &rows)?;
+    super::write_series_csv(path, header, sets, &drawn)?;
     let (xr, yr) = ranges(drawn.iter().flatten().copied());
 
     render_png(path, FIGURE_SIZE, |root| -> DrawResult {
@@ -140,13 +132,7 @@ pub fn pole_map(path: &Path, title: &str, sets: &[Series]) -> Result<(), FigureE
             }
         }
         if any_label {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE)
-                .border_style(BLACK)
-                .label_font(tick_font())
-                .draw()?;
+            super::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
         Ok(())
     })

@@ -10,11 +10,10 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::cell;
 pub use super::Series;
 use super::{
-    column_name, csv_path, draw_lines_with_legend, extent, label_font, padded_range, render_png,
-    tick_font, tick_label, title_font, write_csv, FigureError, FIGURE_SIZE, GRID_GREY,
+    column_name, draw_lines_with_legend, extent, label_font, padded_range, render_png, tick_font,
+    tick_label, title_font, FigureError, FIGURE_SIZE, GRID_GREY,
 };
 
 /// Points of a series that can be drawn on log–log axes (finite, > 0).
@@ -46,20 +45,12 @@ pub fn psd_plot(
 ) -> Result<(), FigureError> {
     let drawn: Vec<Vec<(f64, f64)>> = series.iter().map(positive_points).collect();
 
-    let header = vec![
+    let header = [
         "series".to_string(),
         column_name(x_label),
         column_name(y_label),
     ];
-    let rows: Vec<Vec<String>> = series
-        .iter()
-        .zip(&drawn)
-        .flat_map(|(s, pts)| {
-            pts.iter()
-                .map(move |&(x, y)| vec![s.label.clone(), cell(x), cell(y)])
-        })
-        .collect();
-    write_csv(&csv_path(path), &header, &rows)?;
+    super::write_series_csv(path, header, series, &drawn)?;
 
     let (x0, x1) = padded_range(extent(drawn.iter().flatten().map(|p| p.0)), true);
     let (y0, y1) = padded_range(extent(drawn.iter().flatten().map(|p| p.1)), true);
