@@ -10,8 +10,8 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::{
-    column_name, draw_lines_with_legend, extent, label_font, linear_tick_label, padded_range,
-    render_png, tick_font, title_font, FigureError, Series, FIGURE_SIZE, GRID_GREY,
+    column_name, draw_lines_with_legend, extent, linear_chart, padded_range, render_png,
+    FigureError, Series, FIGURE_SIZE,
 };
 
 /// Label of the shared y axis (the units are in the legend).
@@ -57,23 +57,7 @@ pub fn time_history(
     let (y0, y1) = padded_range(extent(drawn.iter().flatten().map(|p| p.1)), false);
 
     render_png(path, FIGURE_SIZE, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, title_font())
-            .margin(15)
-            .x_label_area_size(50)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(Y_LABEL)
-            .axis_desc_style(label_font())
-            .label_style(tick_font())
-            .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
-            .y_label_formatter(&|v| linear_tick_label(*v, y1 - y0))
-            .light_line_style(WHITE)
-            .bold_line_style(GRID_GREY)
-            .draw()?;
+        let mut chart = linear_chart(root, title, (x_label, Y_LABEL), (x0, x1), (y0, y1))?;
         if y0 < 0.0 && y1 > 0.0 {
             chart.draw_series(std::iter::once(PathElement::new(
                 vec![(x0, 0.0), (x1, 0.0)],

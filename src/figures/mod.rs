@@ -356,8 +356,8 @@ pub(crate) fn extent(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)
 /// Caption, axis-description and tick fonts.
 /// Draw each series as a 2 px line in its palette colour, and a legend at the
 /// upper right for the labelled ones (shared by the spectrum and history plots).
-pub(crate) fn draw_lines_with_legend<'a, X, Y>(
-    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<X, Y>>,
+pub(crate) fn draw_lines_with_legend<'a, 'b: 'a, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
     series: &[Series],
     drawn: &[Vec<(f64, f64)>],
 ) -> DrawResult
@@ -404,6 +404,42 @@ pub(crate) fn write_series_csv(
         &[first_column, x_column, y_column],
         &rows,
     )
+}
+
+/// A chart with linear f64 axes on the bitmap backend.
+pub(crate) type LinearChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A titled chart with linear axes over the given ranges, its mesh drawn in the
+/// house style with the two axis descriptions.
+pub(crate) fn linear_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    title: &str,
+    (x_desc, y_desc): (&str, &str),
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> Result<LinearChart<'a, 'b>, Box<dyn std::error::Error + Send + Sync>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, title_font())
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .axis_desc_style(label_font())
+        .label_style(tick_font())
+        .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
+        .y_label_formatter(&|v| linear_tick_label(*v, y1 - y0))
+        .light_line_style(WHITE)
+        .bold_line_style(GRID_GREY)
+        .draw()?;
+    Ok(chart)
 }
 
 /// The legend of the labelled series, boxed, in the house style.

@@ -9,13 +9,12 @@
 
 use std::path::Path;
 
-use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::{
-    cell, csv_path, extent, label_font, linear_tick_label, padded_range, render_png, series_colour,
-    tick_font, title_font, write_csv, DrawResult, FigureError, Series, FIGURE_SIZE, GRID_GREY,
+    cell, csv_path, extent, linear_chart, padded_range, render_png, series_colour, write_csv,
+    DrawResult, FigureError, LinearChart, Series, FIGURE_SIZE,
 };
 
 const RE_LABEL: &str = "real part (1/τ_D)";
@@ -30,34 +29,14 @@ fn ranges(points: impl Iterator<Item = (f64, f64)> + Clone) -> ((f64, f64), (f64
     (xr, yr)
 }
 
-/// A chart with linear f64 axes on the bitmap backend.
-type PoleChart<'a, 'b> =
-    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
-
 /// Draws axes (mesh, zero lines) on a pole chart and returns it.
 fn pole_axes<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
     title: &str,
     (x0, x1): (f64, f64),
     (y0, y1): (f64, f64),
-) -> Result<PoleChart<'a, 'b>, Box<dyn std::error::Error + Send + Sync>> {
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, title_font())
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_desc(RE_LABEL)
-        .y_desc(IM_LABEL)
-        .axis_desc_style(label_font())
-        .label_style(tick_font())
-        .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
-        .y_label_formatter(&|v| linear_tick_label(*v, y1 - y0))
-        .light_line_style(WHITE)
-        .bold_line_style(GRID_GREY)
-        .draw()?;
+) -> Result<LinearChart<'a, 'b>, Box<dyn std::error::Error + Send + Sync>> {
+    let mut chart = linear_chart(root, title, (RE_LABEL, IM_LABEL), (x0, x1), (y0, y1))?;
     let axis = RGBColor(90, 90, 90).stroke_width(1);
     chart.draw_series([
         PathElement::new(vec![(x0, 0.0), (x1, 0.0)], axis),
