@@ -1,30 +1,283 @@
-// frequency_response.wgsl — ride metrics from output frequency responses, one
-// invocation per sweep point (runs after closed_loop_eigen.wgsl in the same
-// submission and skips points that kernel found not stable).
+// frequency_response.wgsl — ride metrics of one sweep point per invocation
+// (runs after closed_loop_eigen.wgsl in the same submission and skips points
+// that kernel found not stable; it reads the eigenvalues that kernel left in
+// the record's scratch columns).
 //
-// Why it exists: rms, peak PSD and ISO band margins need |y_i(jω̃)|² at a few
-// hundred frequencies per point; the Hessenberg form makes each frequency O(n²)
-// instead of the O(n³) of a dense solve. Its CPU twin is src/sweep/cpu.rs
-// (complex LU per frequency), compared in tests/gpu_vs_cpu.rs.
+// Why it exists: the ride columns are integrals of the point's PSD, whose
+// resonances can be as narrow as 2ζω with ζ = 1e-5. Totals come from the
+// Lyapunov equation (exact); band mean squares, the W_k-weighted rms and the
+// peak PSD from the pole-placed Gauss–Legendre rule of src/sweep/ride.rs (its
+// doc states the rule and the bound), with the tables uploaded by the host.
+// Its CPU twin is src/sweep/cpu.rs (nalgebra balancing, Hessenberg and LU),
+// compared in tests/gpu_vs_cpu.rs and tests/ride_exact.rs.
 //
-// Per point, once:
+// Per point:
 //   A ← D⁻¹ A D, d ← D⁻¹ d, C ← C D              (balancing)
 //   H = Qᵀ A Q, b = Qᵀ d, C ← C Q               (Householder Hessenberg)
-// per frequency ω̃_f:
-//   (jω̃ I − H) y = b                             (Gaussian elimination on the
-//                                                 Hessenberg matrix, pivoting
-//                                                 between rows k and k+1, then
-//                                                 back substitution: O(n²))
+//   H X + X Hᵀ + b bᵀ = 0                        (symmetric Kronecker form,
+//                                                 N(N+1)/2 unknowns, Gaussian
+//                                                 elimination with partial pivoting)
+//   rms_i = √(ms_scale_i · C_i X C_iᵀ)
+// then per quadrature node f (Hz), ω̃ = omega_scale·f:
+//   (jω̃ I − H) y = b                             (Hessenberg elimination, O(n²))
 //   PSD_i = psd_scale_i |Σ_j C_ij y_j|²
-//   ms_i += w_f PSD_i;  band_bi += W_bf PSD_i (judged bands of f only)
-// then rms_i = √ms_i, peak PSD and the index of its frequency (first arg-max;
-// the host writes the f64 frequency of that index), and
-// iso_margin_i = max_b √band_bi / limit_b. Flags: bit 1 = accel columns exist,
-// bit 2 = iso columns exist.
+//   band_bi += w PSD_i,  wk_i += w |W(f)|² PSD_i, peak tracking
+// and a golden-section refinement of each accel output's peak. Sentinels:
+// rms_0 = −1 (output rows not finite or the Lyapunov solve failed: no ride),
+// iso/wk = −1 (the quadrature reached its limits: those columns absent).
 
 //#include parametric_system.wgsl
 
 const MAX_BAND_ACC: u32 = 256u;
+const NL: u32 = N * (N + 1u) / 2u;   // unknowns of the symmetric Lyapunov equation
+const MAX_POLES: u32 = N + 8u;       // eigenvalue poles + weighting poles
+const MAX_STACK: u32 = 64u;
+const MAX_DEPTH: u32 = 60u;          // ride::MAX_DEPTH
+const MAX_INTERVALS: u32 = 4096u;    // ride::MAX_INTERVALS
+const GOLDEN: REAL = REAL(0.6180339887498949);
+
+var<private> hh: array<array<REAL, N>, N>;
+var<private> hb: array<REAL, N>;
+var<private> hc: array<array<REAL, N>, M>;
+
+// |C_r (jw I − H)⁻¹ b|² for every output r (Hessenberg elimination, pivoting
+// between rows k and k+1, then back substitution).
+fn response(w: REAL) -> array<REAL, M> {
+    // Current pivot row (cr + j ci) and its right-hand side.
+    var cr: array<REAL, N>;
+    var ci: array<REAL, N>;
+    //#unroll
+    for (var j = 0u; j < N; j++) {
+        cr[j] = -hh[0][j];
+        ci[j] = REAL(0.0);
+    }
+    ci[0] = w;
+    var rhs_r = hb[0];
+    var rhs_i = REAL(0.0);
+    var ur: array<array<REAL, N>, N>;
+    var ui: array<array<REAL, N>, N>;
+    var yr: array<REAL, N>;   // right-hand sides of U, then the solution
+    var yi: array<REAL, N>;
+    var dr: array<REAL, N>;   // 1/U_kk
+    var di: array<REAL, N>;
+    //#unroll
+    for (var k = 0u; k < N; k++) {
+      if (k + 1u < N) {
+        let k1 = min(k + 1u, N - 1u);
+        var nr: array<REAL, N>;
+        var ni: array<REAL, N>;
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            nr[j] = -hh[k1][j];
+            ni[j] = REAL(0.0);
+        }
+        ni[k1] = w;
+        var nrhs_r = hb[k1];
+        var nrhs_i = REAL(0.0);
+        let swap = nr[k] * nr[k] > cr[k] * cr[k] + ci[k] * ci[k];
+        if (swap) {
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                if (j >= k) {
+                    let tr = cr[j];
+                    let ti = ci[j];
+                    cr[j] = nr[j];
+                    ci[j] = ni[j];
+                    nr[j] = tr;
+                    ni[j] = ti;
+                }
+            }
+            let tr = rhs_r;
+            let ti = rhs_i;
+            rhs_r = nrhs_r;
+            rhs_i = nrhs_i;
+            nrhs_r = tr;
+            nrhs_i = ti;
+        }
+        // inv = 1/c_k, μ = n_k · inv; row k+1 ← row k+1 − μ row k.
+        let den = REAL(1.0) / (cr[k] * cr[k] + ci[k] * ci[k]);
+        let inv_r = cr[k] * den;
+        let inv_i = -ci[k] * den;
+        let mu_r = nr[k] * inv_r - ni[k] * inv_i;
+        let mu_i = nr[k] * inv_i + ni[k] * inv_r;
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            if (j > k) {
+                nr[j] = nr[j] - (mu_r * cr[j] - mu_i * ci[j]);
+                ni[j] = ni[j] - (mu_r * ci[j] + mu_i * cr[j]);
+            }
+            if (j >= k) {
+                ur[k][j] = cr[j];
+                ui[k][j] = ci[j];
+            }
+        }
+        nrhs_r = nrhs_r - (mu_r * rhs_r - mu_i * rhs_i);
+        nrhs_i = nrhs_i - (mu_r * rhs_i + mu_i * rhs_r);
+        yr[k] = rhs_r;
+        yi[k] = rhs_i;
+        dr[k] = inv_r;
+        di[k] = inv_i;
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            cr[j] = nr[j];
+            ci[j] = ni[j];
+        }
+        rhs_r = nrhs_r;
+        rhs_i = nrhs_i;
+      }
+    }
+    {
+        let k = N - 1u;
+        ur[k][k] = cr[k];
+        ui[k][k] = ci[k];
+        let den = REAL(1.0) / (cr[k] * cr[k] + ci[k] * ci[k]);
+        dr[k] = cr[k] * den;
+        di[k] = -ci[k] * den;
+        yr[k] = rhs_r;
+        yi[k] = rhs_i;
+    }
+    // Back substitution, bottom up: y_k = (rhs_k − Σ_{j>k} U_kj y_j) / U_kk.
+    //#unroll
+    for (var kk = 0u; kk < N; kk++) {
+        let k = N - 1u - kk;
+        var tr = yr[k];
+        var ti = yi[k];
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            if (j > k) {
+                tr = tr - (ur[k][j] * yr[j] - ui[k][j] * yi[j]);
+                ti = ti - (ur[k][j] * yi[j] + ui[k][j] * yr[j]);
+            }
+        }
+        yr[k] = tr * dr[k] - ti * di[k];
+        yi[k] = tr * di[k] + ti * dr[k];
+    }
+
+    var g: array<REAL, M>;
+    //#unroll
+    for (var r = 0u; r < M; r++) {
+        var zr = REAL(0.0);
+        var zi = REAL(0.0);
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            zr = zr + hc[r][j] * yr[j];
+            zi = zi + hc[r][j] * yi[j];
+        }
+        g[r] = zr * zr + zi * zi;
+    }
+    return g;
+}
+
+// PSD of every output at f Hz (units²/Hz).
+fn psd_at(f: REAL) -> array<REAL, M> {
+    var g = response(data[P.d_consts] * f);
+    //#unroll
+    for (var r = 0u; r < M; r++) {
+        g[r] = g[r] * data[P.d_psd_scale + r];
+    }
+    return g;
+}
+
+// |W(f)|² from the uploaded biquads (coefficients of powers of jf).
+fn weighting_sq(f: REAL) -> REAL {
+    var g = REAL(1.0);
+    for (var q = 0u; q < P.n_wk; q++) {
+        let o = P.d_wk + 6u * q;
+        let f2 = f * f;
+        let nr = data[o] - data[o + 2u] * f2;
+        let ni = data[o + 1u] * f;
+        let dr = data[o + 3u] - data[o + 5u] * f2;
+        let di = data[o + 4u] * f;
+        g = g * ((nr * nr + ni * ni) / (dr * dr + di * di));
+    }
+    return g;
+}
+
+fn sym_index(i: u32, j: u32) -> u32 {
+    let a = min(i, j);
+    let b = max(i, j);
+    return a * N - (a * (a + 1u)) / 2u + b;
+}
+
+// Solve H X + X Hᵀ + b bᵀ = 0 (X symmetric, unknowns x_ij, i ≤ j) and return
+// C_r X C_rᵀ per output; ok = false if a pivot vanished or a value is not finite.
+struct Lyap {
+    q: array<REAL, M>,
+    ok: bool,
+}
+
+fn lyapunov_outputs() -> Lyap {
+    var lm: array<REAL, NL * NL>;
+    var x: array<REAL, NL>;
+    for (var i = 0u; i < N; i++) {
+        for (var j = i; j < N; j++) {
+            let r = sym_index(i, j);
+            for (var k = 0u; k < N; k++) {
+                let c1 = r * NL + sym_index(k, j);
+                lm[c1] = lm[c1] + hh[i][k];
+                let c2 = r * NL + sym_index(i, k);
+                lm[c2] = lm[c2] + hh[j][k];
+            }
+            x[r] = -hb[i] * hb[j];
+        }
+    }
+    var res: Lyap;
+    res.ok = true;
+    for (var col = 0u; col < NL; col++) {
+        var piv = col;
+        var best = abs(lm[col * NL + col]);
+        for (var r = col + 1u; r < NL; r++) {
+            let v = abs(lm[r * NL + col]);
+            if (v > best) {
+                best = v;
+                piv = r;
+            }
+        }
+        if (!(best > REAL(0.0))) {
+            res.ok = false;
+            return res;
+        }
+        if (piv != col) {
+            for (var j = col; j < NL; j++) {
+                let t = lm[col * NL + j];
+                lm[col * NL + j] = lm[piv * NL + j];
+                lm[piv * NL + j] = t;
+            }
+            let t = x[col];
+            x[col] = x[piv];
+            x[piv] = t;
+        }
+        let inv = REAL(1.0) / lm[col * NL + col];
+        for (var r = col + 1u; r < NL; r++) {
+            let fct = lm[r * NL + col] * inv;
+            if (fct != REAL(0.0)) {
+                for (var j = col + 1u; j < NL; j++) {
+                    lm[r * NL + j] = lm[r * NL + j] - fct * lm[col * NL + j];
+                }
+                x[r] = x[r] - fct * x[col];
+            }
+        }
+    }
+    for (var kk = 0u; kk < NL; kk++) {
+        let k = NL - 1u - kk;
+        var t = x[k];
+        for (var j = k + 1u; j < NL; j++) {
+            t = t - lm[k * NL + j] * x[j];
+        }
+        x[k] = t / lm[k * NL + k];
+    }
+    for (var r = 0u; r < M; r++) {
+        var q = REAL(0.0);
+        for (var i = 0u; i < N; i++) {
+            for (var j = 0u; j < N; j++) {
+                q = q + hc[r][i] * x[sym_index(i, j)] * hc[r][j];
+            }
+        }
+        res.q[r] = q;
+        res.ok = res.ok && is_finite_real(q);
+    }
+    return res;
+}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -62,8 +315,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     if (!c_finite) {
-        // Output rows not finite: no ride. rms_0 = −1 tells the host to
-        // write every ride column absent (NaN).
         records[rec + P.rms_off] = -REAL(1.0);
         return;
     }
@@ -77,189 +328,238 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     hessenberg(&h, &b, &c, true);
+    hh = h;
+    hb = b;
+    hc = c;
 
-    let has_accel = (P.flags & 2u) != 0u;
-    let has_iso = (P.flags & 4u) != 0u;
-    var ms: array<REAL, M>;
-    var peak: array<REAL, NA>;
-    var peak_k: array<u32, NA>;   // index of the (first) peak frequency
-    var band: array<REAL, MAX_BAND_ACC>;
-    //#unroll
-    for (var i = 0u; i < NA; i++) {
-        peak[i] = -REAL(1.0);
+    // ---- totals: the Lyapunov equation ----
+    var ly = lyapunov_outputs();
+    if (!ly.ok) {
+        records[rec + P.rms_off] = -REAL(1.0);
+        return;
     }
-
-    for (var f = 0u; f < P.n_freq; f++) {
-        let w = data[P.d_omega + f];
-        // Current pivot row (cr + j ci) and its right-hand side.
-        var cr: array<REAL, N>;
-        var ci: array<REAL, N>;
-        //#unroll
-        for (var j = 0u; j < N; j++) {
-            cr[j] = -h[0][j];
-            ci[j] = REAL(0.0);
-        }
-        ci[0] = w;
-        var rhs_r = b[0];
-        var rhs_i = REAL(0.0);
-        var ur: array<array<REAL, N>, N>;
-        var ui: array<array<REAL, N>, N>;
-        var yr: array<REAL, N>;   // right-hand sides of U, then the solution
-        var yi: array<REAL, N>;
-        var dr: array<REAL, N>;   // 1/U_kk
-        var di: array<REAL, N>;
-        //#unroll
-        for (var k = 0u; k < N; k++) {
-          if (k + 1u < N) {
-            let k1 = min(k + 1u, N - 1u);
-            var nr: array<REAL, N>;
-            var ni: array<REAL, N>;
-            //#unroll
-            for (var j = 0u; j < N; j++) {
-                nr[j] = -h[k1][j];
-                ni[j] = REAL(0.0);
-            }
-            ni[k1] = w;
-            var nrhs_r = b[k1];
-            var nrhs_i = REAL(0.0);
-            let swap = nr[k] * nr[k] > cr[k] * cr[k] + ci[k] * ci[k];
-            if (swap) {
-                //#unroll
-                for (var j = 0u; j < N; j++) {
-                    if (j >= k) {
-                        let tr = cr[j];
-                        let ti = ci[j];
-                        cr[j] = nr[j];
-                        ci[j] = ni[j];
-                        nr[j] = tr;
-                        ni[j] = ti;
-                    }
-                }
-                let tr = rhs_r;
-                let ti = rhs_i;
-                rhs_r = nrhs_r;
-                rhs_i = nrhs_i;
-                nrhs_r = tr;
-                nrhs_i = ti;
-            }
-            // inv = 1/c_k, μ = n_k · inv; row k+1 ← row k+1 − μ row k.
-            let den = REAL(1.0) / (cr[k] * cr[k] + ci[k] * ci[k]);
-            let inv_r = cr[k] * den;
-            let inv_i = -ci[k] * den;
-            let mu_r = nr[k] * inv_r - ni[k] * inv_i;
-            let mu_i = nr[k] * inv_i + ni[k] * inv_r;
-            //#unroll
-            for (var j = 0u; j < N; j++) {
-                if (j > k) {
-                    nr[j] = nr[j] - (mu_r * cr[j] - mu_i * ci[j]);
-                    ni[j] = ni[j] - (mu_r * ci[j] + mu_i * cr[j]);
-                }
-                if (j >= k) {
-                    ur[k][j] = cr[j];
-                    ui[k][j] = ci[j];
-                }
-            }
-            nrhs_r = nrhs_r - (mu_r * rhs_r - mu_i * rhs_i);
-            nrhs_i = nrhs_i - (mu_r * rhs_i + mu_i * rhs_r);
-            yr[k] = rhs_r;
-            yi[k] = rhs_i;
-            dr[k] = inv_r;
-            di[k] = inv_i;
-            //#unroll
-            for (var j = 0u; j < N; j++) {
-                cr[j] = nr[j];
-                ci[j] = ni[j];
-            }
-            rhs_r = nrhs_r;
-            rhs_i = nrhs_i;
-          }
-        }
-        {
-            let k = N - 1u;
-            ur[k][k] = cr[k];
-            ui[k][k] = ci[k];
-            let den = REAL(1.0) / (cr[k] * cr[k] + ci[k] * ci[k]);
-            dr[k] = cr[k] * den;
-            di[k] = -ci[k] * den;
-            yr[k] = rhs_r;
-            yi[k] = rhs_i;
-        }
-        // Back substitution, bottom up: y_k = (rhs_k − Σ_{j>k} U_kj y_j) / U_kk.
-        //#unroll
-        for (var kk = 0u; kk < N; kk++) {
-            let k = N - 1u - kk;
-            var tr = yr[k];
-            var ti = yi[k];
-            //#unroll
-            for (var j = 0u; j < N; j++) {
-                if (j > k) {
-                    tr = tr - (ur[k][j] * yr[j] - ui[k][j] * yi[j]);
-                    ti = ti - (ur[k][j] * yi[j] + ui[k][j] * yr[j]);
-                }
-            }
-            yr[k] = tr * dr[k] - ti * di[k];
-            yi[k] = tr * di[k] + ti * dr[k];
-        }
-
-        let wf = data[P.d_weight + f];
-        var psd: array<REAL, M>;
-        //#unroll
-        for (var r = 0u; r < M; r++) {
-            var zr = REAL(0.0);
-            var zi = REAL(0.0);
-            //#unroll
-            for (var j = 0u; j < N; j++) {
-                zr = zr + c[r][j] * yr[j];
-                zi = zi + c[r][j] * yi[j];
-            }
-            psd[r] = data[P.d_psd_scale + r] * (zr * zr + zi * zi);
-            ms[r] = ms[r] + wf * psd[r];
-        }
-        if (has_accel) {
-            //#unroll
-            for (var i = 0u; i < NA; i++) {
-                let v = psd[min(i, M - 1u)];
-                if (v > peak[i]) {
-                    peak[i] = v;
-                    peak_k[i] = f;
-                }
-            }
-            if (has_iso) {
-                let e0 = index[P.i_band_ptr + f];
-                let e1 = index[P.i_band_ptr + f + 1u];
-                for (var e = e0; e < e1; e++) {
-                    let jb = index[P.i_band_idx + e];
-                    let wb = data[P.d_band_w + e];
-                    //#unroll
-                    for (var i = 0u; i < NA; i++) {
-                        let slot = jb * NA + i;
-                        band[slot] = band[slot] + wb * psd[min(i, M - 1u)];
-                    }
-                }
-            }
-        }
-    }
-
     //#unroll
     for (var r = 0u; r < M; r++) {
-        records[rec + P.rms_off + r] = sqrt(ms[r]);
+        records[rec + P.rms_off + r] = sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0)));
     }
-    if (has_accel) {
-        //#unroll
-        for (var i = 0u; i < NA; i++) {
-            records[rec + P.peak_off + i] = peak[i];
-            records[rec + P.peak_freq_off + i] = REAL(peak_k[i]);
+    if ((P.flags & 2u) == 0u) {
+        return;
+    }
+
+    // ---- poles in the f-plane: eigenvalues, then the weighting's ----
+    let omega_scale = data[P.d_consts];
+    var pre: array<REAL, MAX_POLES>;
+    var pim: array<REAL, MAX_POLES>;
+    var np = 0u;
+    for (var k = 0u; k < N; k++) {
+        let er = records[rec + P.scratch_off + 2u * k];
+        let ei = records[rec + P.scratch_off + 2u * k + 1u];
+        if (ei >= REAL(0.0)) {
+            pre[np] = abs(ei) / omega_scale;
+            pim[np] = abs(er) / omega_scale;
+            np = np + 1u;
         }
-        if (has_iso) {
-            //#unroll
-            for (var i = 0u; i < NA; i++) {
-                var margin = REAL(0.0);
-                for (var jb = 0u; jb < P.n_judged; jb++) {
-                    let v = sqrt(band[jb * NA + i]) / data[P.d_limit + jb];
-                    margin = max(margin, v);
-                }
-                records[rec + P.iso_off + i] = margin;
+    }
+    for (var k = 0u; k < P.n_extra_poles; k++) {
+        if (np < MAX_POLES) {
+            pre[np] = data[P.d_extra_poles + 2u * k];
+            pim[np] = data[P.d_extra_poles + 2u * k + 1u];
+            np = np + 1u;
+        }
+    }
+
+    // ---- pole-placed quadrature over the segments ----
+    var band: array<REAL, MAX_BAND_ACC>;
+    var wk: array<REAL, NA>;
+    var pk_val: array<REAL, NA>;
+    var pk_f: array<REAL, NA>;
+    var pk_lo: array<REAL, NA>;
+    var pk_hi: array<REAL, NA>;
+    var pk_pending: array<bool, NA>;
+    let peak_lo = data[P.d_consts + 1u];
+    let peak_hi = data[P.d_consts + 2u];
+    //#unroll
+    for (var i = 0u; i < NA; i++) {
+        pk_val[i] = -REAL(1.0);
+        pk_f[i] = peak_lo;
+        pk_lo[i] = peak_lo;
+        pk_hi[i] = peak_lo;
+    }
+    var prev_peak = peak_lo;
+    var exact = true;
+    var intervals = 0u;
+    var st_u: array<REAL, MAX_STACK>;
+    var st_v: array<REAL, MAX_STACK>;
+    var st_d: array<u32, MAX_STACK>;
+    let last_tier = P.n_tiers - 1u;
+    for (var si = 0u; si < P.n_seg; si++) {
+        let code = index[P.i_seg + si];
+        let band_of = code & 0xFFFFu;
+        let in_w = (code & 0x10000u) != 0u;
+        let in_p = (code & 0x20000u) != 0u;
+        var sp = 1u;
+        st_u[0] = data[P.d_seg + 2u * si];
+        st_v[0] = data[P.d_seg + 2u * si + 1u];
+        st_d[0] = 0u;
+        loop {
+            if (sp == 0u) {
+                break;
             }
+            sp = sp - 1u;
+            let u = st_u[sp];
+            let v = st_v[sp];
+            let depth = st_d[sp];
+            let cen = REAL(0.5) * (u + v);
+            let hw = REAL(0.5) * (v - u);
+            let inv_h = REAL(1.0) / hw;
+            var alpha = HUGE;
+            var split_at = cen;
+            for (var k = 0u; k < np; k++) {
+                let y = pim[k] * inv_h;
+                let y2 = y * y;
+                for (var sgn = 0u; sgn < 2u; sgn++) {
+                    var pr = pre[k];
+                    if (sgn == 1u) {
+                        pr = -pr;
+                    }
+                    let x = (pr - cen) * inv_h;
+                    let a = REAL(0.5) * (sqrt((x - REAL(1.0)) * (x - REAL(1.0)) + y2)
+                        + sqrt((x + REAL(1.0)) * (x + REAL(1.0)) + y2));
+                    if (a < alpha) {
+                        alpha = a;
+                        split_at = pr;
+                    }
+                }
+            }
+            var tier = P.n_tiers;
+            for (var t = 0u; t < P.n_tiers; t++) {
+                if (tier == P.n_tiers && alpha >= data[P.d_tier_alpha + t]) {
+                    tier = t;
+                }
+            }
+            let give_up = depth >= MAX_DEPTH || intervals >= MAX_INTERVALS || sp + 2u > MAX_STACK;
+            if (tier == P.n_tiers) {
+                if (!give_up) {
+                    let wdt = v - u;
+                    var mid = u + REAL(0.5) * wdt;
+                    if (split_at > u + REAL(0.05) * wdt && split_at < v - REAL(0.05) * wdt) {
+                        mid = split_at;
+                    }
+                    st_u[sp] = mid;
+                    st_v[sp] = v;
+                    st_d[sp] = depth + 1u;
+                    st_u[sp + 1u] = u;
+                    st_v[sp + 1u] = mid;
+                    st_d[sp + 1u] = depth + 1u;
+                    sp = sp + 2u;
+                    continue;
+                }
+                exact = false;
+                tier = last_tier;
+            }
+            if (intervals >= MAX_INTERVALS) {
+                exact = false;
+                continue;
+            }
+            intervals = intervals + 1u;
+            let nn = index[P.i_tiers + 2u * tier];
+            let off = index[P.i_tiers + 2u * tier + 1u];
+            for (var k = 0u; k < nn; k++) {
+                let f = cen + hw * data[off + k];
+                let wt = hw * data[off + nn + k];
+                var g = psd_at(f);
+                if (band_of != 0xFFFFu) {
+                    //#unroll
+                    for (var i = 0u; i < NA; i++) {
+                        let slot = band_of * NA + i;
+                        band[slot] = band[slot] + wt * g[min(i, M - 1u)];
+                    }
+                }
+                if (in_w) {
+                    let ww = wt * weighting_sq(f);
+                    //#unroll
+                    for (var i = 0u; i < NA; i++) {
+                        wk[i] = wk[i] + ww * g[min(i, M - 1u)];
+                    }
+                }
+                if (in_p) {
+                    //#unroll
+                    for (var i = 0u; i < NA; i++) {
+                        let gi = g[min(i, M - 1u)];
+                        if (pk_pending[i]) {
+                            pk_hi[i] = f;
+                            pk_pending[i] = false;
+                        }
+                        if (gi > pk_val[i]) {
+                            pk_val[i] = gi;
+                            pk_f[i] = f;
+                            pk_lo[i] = prev_peak;
+                            pk_pending[i] = true;
+                        }
+                    }
+                    prev_peak = f;
+                }
+            }
+        }
+    }
+
+    // ---- peaks: golden-section refinement inside each bracket ----
+    for (var i = 0u; i < NA; i++) {
+        if (pk_pending[i]) {
+            pk_hi[i] = peak_hi;
+        }
+        var a = pk_lo[i];
+        var bb = pk_hi[i];
+        var x1 = bb - GOLDEN * (bb - a);
+        var x2 = a + GOLDEN * (bb - a);
+        var ga = psd_at(x1);
+        var g1 = ga[min(i, M - 1u)];
+        ga = psd_at(x2);
+        var g2 = ga[min(i, M - 1u)];
+        for (var it = 0u; it < P.peak_iters; it++) {
+            if (g1 >= g2) {
+                bb = x2;
+                x2 = x1;
+                g2 = g1;
+                x1 = bb - GOLDEN * (bb - a);
+                ga = psd_at(x1);
+                g1 = ga[min(i, M - 1u)];
+            } else {
+                a = x1;
+                x1 = x2;
+                g1 = g2;
+                x2 = a + GOLDEN * (bb - a);
+                ga = psd_at(x2);
+                g2 = ga[min(i, M - 1u)];
+            }
+        }
+        var fbest = x2;
+        var gbest = g2;
+        if (g1 >= g2) {
+            fbest = x1;
+            gbest = g1;
+        }
+        if (!(gbest > pk_val[i])) {
+            fbest = pk_f[i];
+            gbest = pk_val[i];
+        }
+        records[rec + P.peak_off + i] = gbest;
+        records[rec + P.peak_freq_off + i] = fbest;
+    }
+    if ((P.flags & 4u) != 0u) {
+        for (var i = 0u; i < NA; i++) {
+            var margin = REAL(0.0);
+            for (var jb = 0u; jb < P.n_judged; jb++) {
+                let v = sqrt(band[jb * NA + i]) / data[P.d_limit + jb];
+                margin = max(margin, v);
+            }
+            records[rec + P.iso_off + i] = select(-REAL(1.0), margin, exact);
+        }
+    }
+    if ((P.flags & 16u) != 0u) {
+        let unit = data[P.d_consts + 3u];
+        for (var i = 0u; i < NA; i++) {
+            records[rec + P.wk_off + i] = select(-REAL(1.0), unit * sqrt(wk[i]), exact);
         }
     }
 }

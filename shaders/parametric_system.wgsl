@@ -37,16 +37,24 @@ struct Params {
     n_vars: u32,
     n_terms: u32,
     n_axes: u32,
-    stride: u32,       // record length (REAL values per point)
+    stride: u32,       // device record length (REAL values per point, with scratch)
     max_iter: u32,     // QR iteration cap
-    flags: u32,        // bit 0: write eigenvalue columns
+    flags: u32,        // bit 0 eigenvalue columns, 1 accel, 2 iso, 3 scratch, 4 weighted rms
     eig_off: u32,
-    n_freq: u32,
+    scratch_off: u32,  // 2N scratch eigenvalues (re, im) for the ride kernel
+    n_seg: u32,        // quadrature segments
     n_judged: u32,
     rms_off: u32,
     peak_off: u32,
     peak_freq_off: u32,
     iso_off: u32,
+    wk_off: u32,
+    n_tiers: u32,
+    n_wk: u32,         // weighting biquads
+    n_extra_poles: u32,
+    peak_iters: u32,   // golden-section steps
+    pad0: u32,
+    pad1: u32,
     // offsets into `data` (REAL)
     d_nominal: u32,
     d_noise: u32,
@@ -54,20 +62,20 @@ struct Params {
     d_coef: u32,
     d_axis: u32,       // per axis: lo, hi, then 32 powers q^(2^b) (log axes)
     d_grid_nominal: u32,
-    d_omega: u32,      // ω̃_f = omega_scale · f_f
-    pad3: u32,
-    d_weight: u32,     // quadrature weights w_f
+    d_seg: u32,        // per segment: lo, hi (Hz)
+    d_ms_scale: u32,   // per output: psd_scale·π/omega_scale
     d_psd_scale: u32,
-    d_band_w: u32,     // band weight W_bf of each (f, judged band) entry
     d_limit: u32,      // limit of each judged band
+    d_tier_alpha: u32, // per tier: semi-major axis threshold α_n
+    d_wk: u32,         // weighting biquads: n0 n1 n2 d0 d1 d2 in powers of jf
+    d_extra_poles: u32,// (|Re|, |Im|) Hz per weighting pole
+    d_consts: u32,     // omega_scale, peak lo, peak hi, weighted-rms unit factor
     // offsets into `index` (u32)
     i_varmap: u32,     // 0 = identity, 1 = reciprocal
     i_terms: u32,      // entry, a, b per term
     i_axes: u32,       // param, steps, log, base digit per axis
-    i_band_ptr: u32,   // n_freq + 1 offsets into the band entries
-    i_band_idx: u32,   // judged band of each entry
-    pad0: u32,
-    pad1: u32,
+    i_seg: u32,        // per segment: band (0xFFFF none) | weighted<<16 | peak<<17
+    i_tiers: u32,      // per tier: n, data offset of nodes (weights follow)
     pad2: u32,
 }
 

@@ -41,7 +41,6 @@ eigenvalues = true
 stations = ["cg", "rear", 0.25, 1]
 f_min_hz = 0.1
 f_max_hz = 40.0
-frequencies = 32
 boundary = "reduced-comfort"
 exposure = "1h"
 max_qr_iterations = 200

@@ -28,7 +28,6 @@ scale = [0.0, 2.0]
 steps = 24
 [metrics]
 ride = true
-frequencies = 64
 "#;
 
 const MONTE_CARLO: &str = r#"

@@ -436,6 +436,39 @@ pub fn weighting(w: Weighting, f_hz: f64) -> Complex<f64> {
     h_h * h_l * h_t * h_s
 }
 
+/// The weighting as four biquads in s, [n0, n1, n2, d0, d1, d2] each:
+/// (n0 + n1 s + n2 s²)/(d0 + d1 s + d2 s²), whose product at s = j2πf is
+/// [`weighting`] (H_h, H_l, H_t, H_s in that order; H_s = 1 for W_d). The
+/// kernels evaluate W from these (only + − × ÷), and their denominators give
+/// the poles the ride quadrature places nodes around.
+pub fn biquads(w: Weighting) -> Vec<[f64; 6]> {
+    let p = match w {
+        Weighting::Wk => &WK,
+        Weighting::Wd => &WD,
+    };
+    let two_pi = std::f64::consts::TAU;
+    let sqrt2 = std::f64::consts::SQRT_2;
+    let (w1, w2, w3, w4) = (two_pi * p.f1, two_pi * p.f2, two_pi * p.f3, two_pi * p.f4);
+    let mut q = vec![
+        [0.0, 0.0, 1.0, w1 * w1, sqrt2 * w1, 1.0],
+        [w2 * w2, 0.0, 0.0, w2 * w2, sqrt2 * w2, 1.0],
+        [1.0, 1.0 / w3, 0.0, 1.0, 1.0 / (p.q4 * w4), 1.0 / (w4 * w4)],
+    ];
+    if let Some((f5, q5, f6, q6)) = p.step {
+        let (w5, w6) = (two_pi * f5, two_pi * f6);
+        let g = (w5 / w6) * (w5 / w6);
+        q.push([
+            g,
+            g / (q5 * w5),
+            g / (w5 * w5),
+            1.0,
+            1.0 / (q6 * w6),
+            1.0 / (w6 * w6),
+        ]);
+    }
+    q
+}
+
 /// |W(j2πf)|, dimensionless (see [`weighting`]).
 pub fn weighting_magnitude(w: Weighting, f_hz: f64) -> f64 {
     weighting(w, f_hz).norm()

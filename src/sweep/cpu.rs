@@ -20,6 +20,7 @@ use super::metrics::{
     check_inputs, clear_ride_metrics, write_eigen_metrics, MetricSpec, PointSet, RecordLayout,
     RideSpec, SweepError,
 };
+use super::ride::{for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, PeakTracker};
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
 use nalgebra::{Complex, SMatrix, SVector};
@@ -182,82 +183,240 @@ macro_rules! fixed_size_point {
                     clear_ride_metrics(layout, rec);
                     return;
                 }
-                ride_metrics(sys, ride, layout, &a, &s[N * N..], rec);
+                ride_metrics(sys, ride, layout, &a, &s[N * N..], &eigs[..N], rec);
             }
 
-            /// Ride metrics of a stable point: per frequency, solve
-            /// (jω̃I − A) x = d by complex LU and accumulate
-            /// PSD_i = psd_scale_i |C_i x|² into the quadrature sums.
+            /// Ride metrics of a stable point (see `metrics` and `ride`):
+            /// balance (nalgebra), Hessenberg form H = Qᵀ A_b Q (nalgebra),
+            /// the Lyapunov equation for the totals, and the pole-placed
+            /// quadrature with one Hessenberg solve per node.
             fn ride_metrics(
                 sys: &ParametricSystem,
                 ride: &RideSpec,
                 layout: &RecordLayout,
                 a: &SMatrix<f64, N, N>,
                 c: &[f64],
+                eigs: &[(f64, f64)],
                 rec: &mut [f64],
             ) {
+                // Balance on a copy scaled by a power of two (D is scale
+                // invariant; the norms of the unscaled matrix could overflow).
+                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let e = if amax > 0.0 {
+                    (amax.log2().floor() as i32).clamp(-1020, 1020)
+                } else {
+                    0
+                };
+                let mut scaled = a * 2f64.powi(-e);
+                let dsc = balance_parlett_reinsch(&mut scaled);
+                let a_b = scaled * 2f64.powi(e);
                 let m = sys.n_outputs;
-                let na = layout.n_accel;
-                let nf = ride.n_freq();
-                let d = SVector::<Complex<f64>, N>::from_fn(|i, _| Complex::new(sys.noise[i], 0.0));
-                let minus_a = a.map(|v| Complex::new(-v, 0.0));
-                let judged: Vec<usize> = (0..ride.n_bands())
-                    .filter(|&b| ride.band_limits[b] > 0.0)
-                    .collect();
-                let mut ms = [0.0f64; MAX_OUTPUTS];
-                let mut peak = [f64::NEG_INFINITY; MAX_OUTPUTS];
-                let mut peak_f = [0.0f64; MAX_OUTPUTS];
-                let mut band_ms = vec![0.0f64; judged.len() * na];
-                for f in 0..nf {
-                    let omega = ride.omega_scale * ride.freqs_hz[f];
-                    let mut mat = minus_a;
-                    for i in 0..N {
-                        mat[(i, i)].im += omega;
-                    }
-                    let x = mat.lu().solve(&d);
-                    for i in 0..m {
-                        let psd = match &x {
-                            Some(x) => {
-                                let y: Complex<f64> = (0..N).map(|j| x[j] * c[i * N + j]).sum();
-                                ride.psd_scale[i] * y.norm_sqr()
-                            }
-                            None => f64::INFINITY,
-                        };
-                        ms[i] += ride.weights[f] * psd;
-                        if i < na {
-                            if psd > peak[i] {
-                                peak[i] = psd;
-                                peak_f[i] = ride.freqs_hz[f];
-                            }
-                            for (jb, &b) in judged.iter().enumerate() {
-                                band_ms[jb * na + i] += ride.band_weights[b * nf + f] * psd;
-                            }
-                        }
+                let b_b = SVector::<f64, N>::from_fn(|i, _| sys.noise[i] / dsc[i]);
+                let c_b = nalgebra::DMatrix::<f64>::from_fn(m, N, |r, j| c[r * N + j] * dsc[j]);
+                let q = nalgebra::linalg::Hessenberg::new(a_b).q();
+                let mut h = q.transpose() * a_b * q;
+                for i in 0..N {
+                    for j in 0..i.saturating_sub(1) {
+                        h[(i, j)] = 0.0;
                     }
                 }
-                if let Some(off) = layout.rms {
-                    for i in 0..m {
-                        rec[off + i] = ms[i].sqrt();
-                    }
-                }
-                if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
-                    for i in 0..na {
-                        rec[op + i] = peak[i];
-                        rec[of + i] = peak_f[i];
-                    }
-                }
-                if let Some(off) = layout.iso_margin {
-                    for i in 0..na {
-                        rec[off + i] = judged
-                            .iter()
-                            .enumerate()
-                            .map(|(jb, &b)| band_ms[jb * na + i].sqrt() / ride.band_limits[b])
-                            .fold(f64::NEG_INFINITY, f64::max);
-                    }
-                }
+                let hb = q.transpose() * b_b;
+                let hc = &c_b * q;
+                let hess = HessenbergSystem {
+                    n: N,
+                    h: std::array::from_fn(|i| std::array::from_fn(|j| if i < N && j < N { h[(i, j)] } else { 0.0 })),
+                    b: std::array::from_fn(|i| if i < N { hb[i] } else { 0.0 }),
+                    c: std::array::from_fn(|r| std::array::from_fn(|j| if r < m && j < N { hc[(r, j)] } else { 0.0 })),
+                    m,
+                };
+                let x = lyapunov_symmetric(&a_b, &b_b);
+                write_ride_metrics(ride, layout, &hess, x.as_ref().map(|x| (x, &c_b)), eigs, rec);
             }
         }
     };
+}
+
+/// A point's system in Hessenberg coordinates: H upper Hessenberg, b = Qᵀ D⁻¹ d,
+/// C ← C D Q (first `n` rows/columns and `m` outputs used).
+struct HessenbergSystem {
+    n: usize,
+    m: usize,
+    h: [[f64; MAX_STATES]; MAX_STATES],
+    b: [f64; MAX_STATES],
+    c: [[f64; MAX_STATES]; MAX_OUTPUTS],
+}
+
+impl HessenbergSystem {
+    /// |y_r(jω̃)|² for every output r: (jω̃ I − H) y = b by Gaussian
+    /// elimination with partial pivoting between neighbouring rows (O(n²)),
+    /// then y_r = C_r y. Infinite where the matrix is singular.
+    fn response(&self, omega: f64, out: &mut [f64; MAX_OUTPUTS]) {
+        let n = self.n;
+        let mut u = [[Complex::new(0.0, 0.0); MAX_STATES]; MAX_STATES];
+        for i in 0..n {
+            for j in 0..n {
+                u[i][j] = Complex::new(-self.h[i][j], if i == j { omega } else { 0.0 });
+            }
+        }
+        let mut y: [Complex<f64>; MAX_STATES] =
+            std::array::from_fn(|i| Complex::new(self.b[i], 0.0));
+        for k in 0..n.saturating_sub(1) {
+            if u[k + 1][k].norm_sqr() > u[k][k].norm_sqr() {
+                u.swap(k, k + 1);
+                y.swap(k, k + 1);
+            }
+            if u[k][k].norm_sqr() == 0.0 {
+                continue;
+            }
+            let mu = u[k + 1][k] / u[k][k];
+            for j in k..n {
+                let t = u[k][j];
+                u[k + 1][j] -= mu * t;
+            }
+            let t = y[k];
+            y[k + 1] -= mu * t;
+        }
+        for k in (0..n).rev() {
+            let mut t = y[k];
+            for j in k + 1..n {
+                t -= u[k][j] * y[j];
+            }
+            y[k] = t / u[k][k];
+        }
+        for (r, slot) in out.iter_mut().enumerate().take(self.m) {
+            let z: Complex<f64> = (0..n).map(|j| y[j] * self.c[r][j]).sum();
+            let v = z.norm_sqr();
+            *slot = if v.is_finite() { v } else { f64::INFINITY };
+        }
+    }
+}
+
+/// Solve A X + X Aᵀ + b bᵀ = 0 for symmetric X in its n(n+1)/2 unknowns
+/// x_ij (i ≤ j) by nalgebra's LU: row (i, j) holds Σ_k a_ik x_kj + Σ_k a_jk x_ik.
+/// `None` if singular or not finite (not for a stable A).
+fn lyapunov_symmetric<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+) -> Option<nalgebra::DMatrix<f64>> {
+    let idx = |i: usize, j: usize| {
+        let (i, j) = if i <= j { (i, j) } else { (j, i) };
+        i * N - i * (i + 1) / 2 + j
+    };
+    let nl = N * (N + 1) / 2;
+    let mut l = nalgebra::DMatrix::<f64>::zeros(nl, nl);
+    let mut rhs = nalgebra::DVector::<f64>::zeros(nl);
+    for i in 0..N {
+        for j in i..N {
+            let r = idx(i, j);
+            for k in 0..N {
+                l[(r, idx(k, j))] += a[(i, k)];
+                l[(r, idx(i, k))] += a[(j, k)];
+            }
+            rhs[r] = -b[i] * b[j];
+        }
+    }
+    let x = l.lu().solve(&rhs)?;
+    let full = nalgebra::DMatrix::from_fn(N, N, |i, j| x[idx(i, j)]);
+    full.iter().all(|v| v.is_finite()).then_some(full)
+}
+
+/// Write the ride columns of one stable point from its Hessenberg system, its
+/// covariance X with the (balanced) output rows, and its eigenvalues.
+fn write_ride_metrics(
+    ride: &RideSpec,
+    layout: &RecordLayout,
+    sys: &HessenbergSystem,
+    cov: Option<(&nalgebra::DMatrix<f64>, &nalgebra::DMatrix<f64>)>,
+    eigs: &[(f64, f64)],
+    rec: &mut [f64],
+) {
+    let m = sys.m;
+    let na = layout.n_accel;
+    if let Some(off) = layout.rms {
+        for i in 0..m {
+            rec[off + i] = match cov {
+                Some((x, c)) => {
+                    let row = c.row(i);
+                    let q = (row * x * row.transpose())[(0, 0)];
+                    (ride.mean_square_scale(i) * q.max(0.0)).sqrt()
+                }
+                None => f64::NAN,
+            };
+        }
+    }
+    if na == 0 {
+        return;
+    }
+    let extra: &[(f64, f64)] = ride.weighted.as_ref().map_or(&[], |w| &w.poles_hz);
+    let poles = ride_poles(eigs, ride.omega_scale, extra);
+    let psd = |f: f64, out: &mut [f64; MAX_OUTPUTS]| {
+        sys.response(ride.omega_scale * f, out);
+        for (i, v) in out.iter_mut().enumerate().take(m) {
+            *v *= ride.psd_scale[i];
+        }
+    };
+    let nb = ride.n_bands();
+    let mut band = vec![0.0f64; nb * na];
+    let mut wk = [0.0f64; MAX_OUTPUTS];
+    let start = ride.peak_range_hz.0;
+    let mut peaks = [PeakTracker::new(start); MAX_OUTPUTS];
+    let mut prev_peak_f = start;
+    let mut g = [0.0f64; MAX_OUTPUTS];
+    let exact = for_each_node(&ride.rule, &ride.segments, &poles, |si, f, w| {
+        let seg = &ride.segments[si];
+        psd(f, &mut g);
+        if let Some(b) = seg.band {
+            for i in 0..na {
+                band[b * na + i] += w * g[i];
+            }
+        }
+        if seg.weighted {
+            let ww = ride.weighted.as_ref().map_or(0.0, |s| s.magnitude_squared(f));
+            for i in 0..na {
+                wk[i] += w * ww * g[i];
+            }
+        }
+        if seg.peak {
+            for i in 0..na {
+                peaks[i].offer(prev_peak_f, f, g[i]);
+            }
+            prev_peak_f = f;
+        }
+    });
+    if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
+        let iters = peak_iterations(true);
+        for i in 0..na {
+            let t = &mut peaks[i];
+            t.finish(ride.peak_range_hz.1);
+            let (f, v) = golden_max(t.lo_hz, t.hi_hz, iters, |f| {
+                psd(f, &mut g);
+                g[i]
+            });
+            let (f, v) = if v > t.value { (f, v) } else { (t.f_hz, t.value) };
+            rec[op + i] = v;
+            rec[of + i] = f;
+        }
+    }
+    if let Some(off) = layout.iso_margin {
+        for i in 0..na {
+            rec[off + i] = if exact {
+                (0..nb)
+                    .map(|b| band[b * na + i].sqrt() / ride.bands[b].2)
+                    .fold(f64::NEG_INFINITY, f64::max)
+            } else {
+                f64::NAN
+            };
+        }
+    }
+    if let (Some(off), Some(w)) = (layout.wk_rms, &ride.weighted) {
+        for i in 0..na {
+            rec[off + i] = if exact {
+                w.unit_factor * wk[i].sqrt()
+            } else {
+                f64::NAN
+            };
+        }
+    }
 }
 
 fixed_size_point!(fixed1, 1);

@@ -8,15 +8,16 @@
 //! * [`PointSet`]: a chunk of sweep points, either a slice of a full-factorial
 //!   [`GridAxis`] grid (points computed from the global index, see [`grid_point`])
 //!   or explicit parameter vectors (samples).
-//! * [`RideSpec`]: the frequency grid, quadrature weights and ISO band weights for
-//!   ride metrics. The weights are *inputs* to both backends, so a band integral is
-//!   the same sum on the CPU and on the GPU.
+//! * [`RideSpec`]: which ride metrics (judged ISO bands, weighted rms, peak
+//!   range) and the quadrature segments and tables every backend uses (see
+//!   [`super::ride`] for the rule and its error bound).
 //! * [`MetricSpec`] and [`RecordLayout`]: which metrics, and which column of the
 //!   per-point record holds each.
 //!
 //! # Metric definitions
 //!
-//! With λ_k the eigenvalues of A(p) (dimensionless time), y = C x, x' = A x + d η:
+//! With λ_k the eigenvalues of A(p) (dimensionless time), y = C x, x' = A x + d η,
+//! η unit-intensity white noise:
 //!
 //! ```text
 //!   spectral_abscissa = max_k Re λ_k
@@ -24,10 +25,21 @@
 //!   stable            = 1 if converged and spectral_abscissa < 0, else 0
 //!   y_i(jω̃)           = C_i (jω̃ I − A)⁻¹ d,   ω̃ = omega_scale · f
 //!   PSD_i(f)          = psd_scale_i · |y_i(jω̃)|²              (one-sided, units²/Hz)
-//!   rms_i             = √( Σ_f w_f PSD_i(f) )
-//!   peak_psd_i        = max_f PSD_i(f),   peak_freq_hz_i its (first) arg-max
-//!   iso_margin_i      = max_{b judged} √( Σ_f W_bf PSD_i(f) ) / limit_b
+//!   rms_i             = √( ∫_0^∞ PSD_i df ) = √( psd_scale_i·π/omega_scale · C_i X C_iᵀ ),
+//!                       A X + X Aᵀ + d dᵀ = 0                  (exact: Lyapunov)
+//!   band_b,i          = ∫_{band b} PSD_i df                    (pole-placed Gauss–Legendre)
+//!   iso_margin_i      = max_{b judged} √band_b,i / limit_b
+//!   wk_rms_i          = unit · √( ∫_{0.5}^{80} |W_k(f)|² PSD_i df )   (m/s², ISO 2631-1:1997)
+//!   peak_psd_i        = max_{f ∈ [f_min, f_max]} PSD_i(f),  peak_freq_hz_i its arg-max
 //! ```
+//!
+//! Accuracy (f64; tested in `tests/ride_exact.rs`): rms to 1e-9 relative of the
+//! Lyapunov value of the f64 system; band mean squares, iso_margin and wk_rms to
+//! 1e-6 relative of an adaptive Gauss–Kronrod reference (the rule aims at 1e-10
+//! per interval) for damping ratios from 1e-5 to 1; peak_psd to 1e-6 relative
+//! for an isolated resonance of any width. In f32 kernels every value carries
+//! the f32 rounding of the system itself (≈ 1e-7 ‖A‖ in the eigenvalues), so a
+//! mode with damping ζ shifts by ~1e-7/ζ relative: 1e-3 is met for ζ ≳ 1e-3.
 //!
 //! # NaN means "absent", and nothing else
 //!
@@ -35,10 +47,13 @@
 //! no oscillatory eigenvalue; every eigenvalue column, `spectral_abscissa` and
 //! `min_damping` of a point whose QR iteration did not converge (then
 //! `converged = 0`, `stable = 0`); every ride column of a point that is not stable
-//! (a PSD of an unstable system is not a ride). The output writer prints NaN as an
+//! (a PSD of an unstable system is not a ride); `iso_margin` and `wk_rms` of a
+//! point whose band quadrature reached its depth or interval limit (see
+//! [`super::ride`]; only for ζ below ~1e-15). The output writer prints NaN as an
 //! empty field. A point whose matrices are not finite (for example a reciprocal
 //! parameter at p = 0) is reported as not converged rather than as NaN arithmetic.
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
+use super::ride::{QuadratureRule, Segment, WeightedRmsSpec};
 use thiserror::Error;
 
 /// Most swept parameters a [`ParametricSystem`] may have (the reference
@@ -255,151 +270,121 @@ impl PointSet<'_> {
     }
 }
 
-/// Frequency grid, PSD scaling and ISO band weights for ride metrics.
+/// What ride metrics a sweep computes and how (shared by every backend).
 ///
-/// Both backends evaluate exactly these sums (see the module doc):
-/// `∫ g df ≈ Σ_f weights[f] g(f)` and `∫_band b g df ≈ Σ_f band_weights[b·n_freq + f] g(f)`.
+/// The total mean square of each output is exact (Lyapunov). Band mean
+/// squares, the weighted rms and the peak PSD use the pole-placed quadrature
+/// of [`super::ride`] over [`RideSpec::segments`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct RideSpec {
-    /// Frequencies, Hz (increasing).
-    pub freqs_hz: Vec<f64>,
     /// ω̃ = omega_scale · f (= 2π τ_D for dimensionless time τ = t/τ_D).
     pub omega_scale: f64,
     /// Per output: one-sided PSD_i(f) = psd_scale_i · |y_i(jω̃)|², units²/Hz.
     pub psd_scale: Vec<f64>,
-    /// Outputs 0..n_accel are seat accelerations (g): they get peak and ISO metrics.
+    /// Outputs 0..n_accel are seat accelerations (g): they get peak, ISO and
+    /// weighted metrics.
     pub n_accel: usize,
-    /// Quadrature weights over `freqs_hz`.
-    pub weights: Vec<f64>,
-    /// n_bands × n_freq, row-major.
-    pub band_weights: Vec<f64>,
-    /// Per band: ISO boundary rms in the accel outputs' units, or 0 = not judged.
-    pub band_limits: Vec<f64>,
+    /// Judged bands (lo_hz, hi_hz, ISO boundary rms in the accel outputs' units).
+    pub bands: Vec<(f64, f64, f64)>,
+    /// Range of the peak-PSD search, Hz.
+    pub peak_range_hz: (f64, f64),
+    /// The frequency-weighted rms column (ISO 2631-1:1997 W_k), if any.
+    pub weighted: Option<WeightedRmsSpec>,
+    /// The frequency axis cut at every band, weighting and peak-range edge.
+    pub segments: Vec<Segment>,
+    /// Gauss–Legendre tiers of the quadrature.
+    pub rule: QuadratureRule,
 }
 
 impl RideSpec {
-    /// A log-spaced grid `f_k = f_lo (f_hi/f_lo)^(k/(n−1))` with trapezoid-in-f
-    /// weights
-    /// ```text
-    ///   w_0 = (f_1 − f_0)/2,  w_k = (f_{k+1} − f_{k−1})/2,  w_{n−1} = (f_{n−1} − f_{n−2})/2
-    /// ```
-    /// and, for each band [a, b] (clipped to the grid), the weights of the exact
-    /// integral of the piecewise-linear interpolant ĝ of the nodal values: on
-    /// interval [f_k, f_{k+1}] (h = f_{k+1} − f_k) overlapping the band on [u, v],
-    /// ```text
-    ///   W_bk     += ((f_{k+1} − u)² − (f_{k+1} − v)²) / (2h)
-    ///   W_b,k+1  += ((v − f_k)² − (u − f_k)²) / (2h)
-    /// ```
-    /// so bands that tile the grid sum to the trapezoid weights.
-    /// `bands` holds (lo_hz, hi_hz, limit), limit 0 meaning "not judged".
+    /// Ride metrics over the peak range [f_lo, f_hi] Hz, with `bands` =
+    /// (lo_hz, hi_hz, limit) where limit 0 means "not judged" (such bands are
+    /// dropped: only judged bands enter a metric), and an optional weighted
+    /// rms. Bands must not overlap.
     pub fn new(
-        f_lo: f64,
-        f_hi: f64,
-        n_freq: usize,
+        peak_range_hz: (f64, f64),
         omega_scale: f64,
         psd_scale: Vec<f64>,
         n_accel: usize,
         bands: &[(f64, f64, f64)],
+        weighted: Option<WeightedRmsSpec>,
     ) -> Result<RideSpec, SweepError> {
         let bad = |m: String| Err(SweepError::InvalidSpec(m));
+        let (f_lo, f_hi) = peak_range_hz;
         if !(f_lo.is_finite() && f_hi.is_finite() && f_lo > 0.0 && f_hi > f_lo) {
             return bad(format!(
                 "frequency range [{f_lo}, {f_hi}] Hz must satisfy 0 < f_lo < f_hi"
             ));
         }
-        if n_freq < 2 {
-            return bad(format!("{n_freq} frequencies; write at least 2"));
-        }
-        let ratio = f_hi / f_lo;
-        let last = (n_freq - 1) as f64;
-        let freqs: Vec<f64> = (0..n_freq)
-            .map(|k| {
-                if k + 1 == n_freq {
-                    f_hi
-                } else {
-                    f_lo * ratio.powf(k as f64 / last)
-                }
-            })
-            .collect();
-        let mut weights = vec![0.0; n_freq];
-        for k in 0..n_freq - 1 {
-            let h = freqs[k + 1] - freqs[k];
-            weights[k] += 0.5 * h;
-            weights[k + 1] += 0.5 * h;
-        }
-        let mut band_weights = vec![0.0; bands.len() * n_freq];
-        let mut band_limits = Vec::with_capacity(bands.len());
+        let mut judged = Vec::new();
         for (b, &(lo, hi, limit)) in bands.iter().enumerate() {
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return bad(format!("band {b} [{lo}, {hi}] Hz must have lo < hi"));
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
+                return bad(format!("band {b} [{lo}, {hi}] Hz must have 0 < lo < hi"));
             }
             if !(limit.is_finite() && limit >= 0.0) {
                 return bad(format!(
                     "band {b} limit {limit} must be >= 0 (0 = not judged)"
                 ));
             }
-            band_limits.push(limit);
-            let row = &mut band_weights[b * n_freq..(b + 1) * n_freq];
-            for k in 0..n_freq - 1 {
-                let (fa, fb) = (freqs[k], freqs[k + 1]);
-                let u = lo.max(fa);
-                let v = hi.min(fb);
-                if v <= u {
-                    continue;
-                }
-                let h = fb - fa;
-                row[k] += ((fb - u).powi(2) - (fb - v).powi(2)) / (2.0 * h);
-                row[k + 1] += ((v - fa).powi(2) - (u - fa).powi(2)) / (2.0 * h);
+            if limit > 0.0 {
+                judged.push((lo, hi, limit));
             }
         }
+        judged.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some(w) = judged.windows(2).find(|w| w[1].0 < w[0].1 * (1.0 - 1e-12)) {
+            return bad(format!(
+                "bands [{}, {}] and [{}, {}] Hz overlap",
+                w[0].0, w[0].1, w[1].0, w[1].1
+            ));
+        }
+        if let Some(w) = &weighted {
+            if !(w.lo_hz.is_finite() && w.hi_hz.is_finite() && w.lo_hz > 0.0 && w.hi_hz > w.lo_hz)
+            {
+                return bad(format!(
+                    "weighted rms range [{}, {}] Hz must satisfy 0 < lo < hi",
+                    w.lo_hz, w.hi_hz
+                ));
+            }
+        }
+        let segments = super::ride::segments(
+            &judged,
+            weighted.as_ref().map(|w| (w.lo_hz, w.hi_hz)),
+            peak_range_hz,
+        );
         let spec = RideSpec {
-            freqs_hz: freqs,
             omega_scale,
             psd_scale,
             n_accel,
-            weights,
-            band_weights,
-            band_limits,
+            bands: judged,
+            peak_range_hz,
+            weighted,
+            segments,
+            rule: QuadratureRule::new(),
         };
         spec.validate(spec.psd_scale.len())?;
         Ok(spec)
     }
 
-    /// Number of frequencies.
-    pub fn n_freq(&self) -> usize {
-        self.freqs_hz.len()
-    }
-
-    /// Number of bands (judged or not).
+    /// Number of judged bands.
     pub fn n_bands(&self) -> usize {
-        self.band_limits.len()
+        self.bands.len()
     }
 
-    /// Whether any band is judged (has a limit > 0), so `iso_margin_i` exists.
+    /// Whether any band is judged, so `iso_margin_i` exists.
     pub fn has_judged_bands(&self) -> bool {
-        self.n_accel > 0 && self.band_limits.iter().any(|&l| l > 0.0)
+        self.n_accel > 0 && !self.bands.is_empty()
+    }
+
+    /// Mean square of output i per unit of c_i X c_iᵀ, X the dimensionless
+    /// state covariance: ∫_0^∞ PSD_i df = psd_scale_i · π/omega_scale · c X cᵀ
+    /// (as (1/2π)∫|H(jω̃)|² dω̃ = c X cᵀ and df = dω̃/omega_scale).
+    pub fn mean_square_scale(&self, i: usize) -> f64 {
+        self.psd_scale[i] * std::f64::consts::PI / self.omega_scale
     }
 
     /// Check internal consistency against a system with `n_outputs` outputs.
     pub fn validate(&self, n_outputs: usize) -> Result<(), SweepError> {
         let bad = |m: String| Err(SweepError::InvalidSpec(m));
-        let nf = self.freqs_hz.len();
-        if nf == 0 {
-            return bad("ride metrics need at least one frequency".into());
-        }
-        if self.weights.len() != nf {
-            return bad(format!(
-                "{} weights for {nf} frequencies",
-                self.weights.len()
-            ));
-        }
-        if self.band_weights.len() != self.band_limits.len() * nf {
-            return bad(format!(
-                "{} band weights for {} bands × {nf} frequencies",
-                self.band_weights.len(),
-                self.band_limits.len()
-            ));
-        }
         if self.psd_scale.len() != n_outputs {
             return bad(format!(
                 "{} PSD scales for a system with {n_outputs} outputs",
@@ -412,25 +397,24 @@ impl RideSpec {
                 self.n_accel
             ));
         }
-        if !self.omega_scale.is_finite() {
-            return bad("omega_scale is not finite".into());
+        if !(self.omega_scale.is_finite() && self.omega_scale > 0.0) {
+            return bad(format!(
+                "omega_scale {} must be finite and > 0",
+                self.omega_scale
+            ));
         }
-        let all_finite = self
-            .freqs_hz
-            .iter()
-            .chain(&self.weights)
-            .chain(&self.band_weights)
-            .chain(&self.psd_scale)
-            .all(|v| v.is_finite());
-        if !all_finite {
-            return bad("frequencies, weights and PSD scales must be finite".into());
+        if !self.psd_scale.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return bad("PSD scales must be finite and >= 0".into());
         }
         if self
-            .band_limits
+            .bands
             .iter()
-            .any(|l| !(l.is_finite() && *l >= 0.0))
+            .any(|b| !(b.2.is_finite() && b.2 > 0.0 && b.0 > 0.0 && b.1 > b.0))
         {
-            return bad("band limits must be finite and >= 0".into());
+            return bad("judged bands need 0 < lo < hi and a finite limit > 0".into());
+        }
+        if self.segments.is_empty() {
+            return bad("ride metrics need a frequency range".into());
         }
         Ok(())
     }
@@ -546,6 +530,8 @@ pub struct RecordLayout {
     pub peak_freq_hz: Option<usize>,
     /// Offset of `iso_margin_0`.
     pub iso_margin: Option<usize>,
+    /// Offset of `wk_rms_0` (the weighted rms of each accel output).
+    pub wk_rms: Option<usize>,
 }
 
 impl RecordLayout {
@@ -569,6 +555,7 @@ impl RecordLayout {
             }
         }
         let (mut rms, mut peak_psd, mut peak_freq_hz, mut iso_margin) = (None, None, None, None);
+        let mut wk_rms = None;
         let mut n_accel = 0;
         if let Some(ride) = &spec.ride {
             n_accel = ride.n_accel.min(n_outputs);
@@ -582,6 +569,10 @@ impl RecordLayout {
                 iso_margin = Some(columns.len());
                 columns.extend((0..n_accel).map(|i| format!("iso_margin_{i}")));
             }
+            if ride.weighted.is_some() && n_accel > 0 {
+                wk_rms = Some(columns.len());
+                columns.extend((0..n_accel).map(|i| format!("wk_rms_{i}")));
+            }
         }
         RecordLayout {
             columns,
@@ -593,6 +584,7 @@ impl RecordLayout {
             peak_psd,
             peak_freq_hz,
             iso_margin,
+            wk_rms,
         }
     }
 
@@ -747,35 +739,37 @@ mod tests {
     }
 
     #[test]
-    fn band_weights_tile_the_trapezoid() {
+    fn ride_spec_drops_unjudged_bands_and_refuses_overlaps() {
         let spec = RideSpec::new(
-            0.1,
-            100.0,
-            64,
+            (0.1, 100.0),
             1.0,
             vec![1.0],
             1,
             &[(0.1, 1.0, 1.0), (1.0, 13.3, 0.0), (13.3, 100.0, 2.0)],
+            None,
         )
         .unwrap();
-        for f in 0..64 {
-            let s: f64 = (0..3).map(|b| spec.band_weights[b * 64 + f]).sum();
-            assert!((s - spec.weights[f]).abs() <= 1e-12 * spec.weights[f].max(1.0));
-        }
-        // Exact for a piecewise-linear integrand, g(f) = f: ∫_1^13.3 f df.
-        let band: f64 = (0..64)
-            .map(|f| spec.band_weights[64 + f] * spec.freqs_hz[f])
-            .sum();
-        let exact = 0.5 * (13.3f64.powi(2) - 1.0);
-        assert!((band - exact).abs() < 1e-9 * exact, "{band} vs {exact}");
+        assert_eq!(spec.n_bands(), 2);
         assert!(spec.has_judged_bands());
+        // Segments tile the peak range, cut at the band edges.
+        let tiles: f64 = spec.segments.iter().map(|s| s.hi_hz - s.lo_hz).sum();
+        assert!((tiles - 99.9).abs() < 1e-12);
+        assert!(RideSpec::new(
+            (0.1, 100.0),
+            1.0,
+            vec![1.0],
+            1,
+            &[(1.0, 3.0, 1.0), (2.0, 4.0, 1.0)],
+            None
+        )
+        .is_err());
     }
 
     #[test]
     fn bad_inputs_are_errors() {
-        assert!(RideSpec::new(0.0, 1.0, 10, 1.0, vec![1.0], 1, &[]).is_err());
-        assert!(RideSpec::new(1.0, 2.0, 1, 1.0, vec![1.0], 1, &[]).is_err());
-        assert!(RideSpec::new(1.0, 2.0, 4, 1.0, vec![1.0], 2, &[]).is_err());
+        assert!(RideSpec::new((0.0, 1.0), 1.0, vec![1.0], 1, &[], None).is_err());
+        assert!(RideSpec::new((1.0, 2.0), 0.0, vec![1.0], 1, &[], None).is_err());
+        assert!(RideSpec::new((1.0, 2.0), 1.0, vec![1.0], 2, &[], None).is_err());
         let axes = [GridAxis {
             param: 3,
             lo: 0.0,

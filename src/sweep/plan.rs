@@ -25,7 +25,6 @@
 //! stations = ["cg", "rear"]      # names in the vehicle file, or positions in chords
 //! f_min_hz = 0.05
 //! f_max_hz = 80.0
-//! frequencies = 256
 //! boundary = "reduced-comfort"
 //! exposure = "1h"
 //!
@@ -198,7 +197,6 @@ pub struct MetricChoice {
     pub eigenvalues: bool,
     pub f_min_hz: f64,
     pub f_max_hz: f64,
-    pub frequencies: usize,
     pub boundary: Boundary1978,
     pub exposure: Exposure,
     pub max_qr_iterations: u32,
@@ -328,20 +326,15 @@ impl Plan {
                 ),
             ));
         }
-        let frequencies = match &m.frequencies {
-            None => 256,
-            Some(n) if (16..=65536).contains(n.get_ref()) => *n.get_ref() as usize,
-            Some(n) => {
-                return Err(err(
-                    n.span(),
-                    "metrics.frequencies",
-                    format!(
-                        "{} frequencies: write 16 to 65536 (256 is the default)",
-                        n.get_ref()
-                    ),
-                ))
-            }
-        };
+        if let Some(n) = &m.frequencies {
+            return Err(err(
+                n.span(),
+                "metrics.frequencies",
+                "ride metrics no longer use a frequency grid (totals are exact Lyapunov values, \
+                 bands and peaks use nodes placed from each point's poles): delete this key"
+                    .to_string(),
+            ));
+        }
         let boundary = match &m.boundary {
             None => Boundary1978::ReducedComfort,
             Some(b) => b
@@ -639,7 +632,6 @@ impl Plan {
                 eigenvalues: m.eigenvalues.unwrap_or(false),
                 f_min_hz: f_min.0,
                 f_max_hz: f_max.0,
-                frequencies,
                 boundary,
                 exposure,
                 max_qr_iterations,

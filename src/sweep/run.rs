@@ -19,7 +19,9 @@ use super::gpu::{GpuContext, GpuError, Precision};
 use super::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec, SweepError};
 use super::parametric::ParametricSystem;
 use super::plan::{Distribution, Plan, Points};
-use crate::analysis::iso2631::{boundary_ms2, G_MS2};
+use super::ride::WeightedRmsSpec;
+use crate::analysis::iso2631::{boundary_ms2, Weighting, G_MS2};
+use crate::study;
 use crate::analysis::octave::third_octave_bands;
 
 /// Samples are drawn in blocks of this many points, each block from its own
@@ -123,14 +125,21 @@ pub fn try_metric_spec(plan: &Plan) -> Result<MetricSpec, SweepError> {
                     .map(|a| (b.lo_hz, b.hi_hz, a / G_MS2))
             })
             .collect();
+        // The W_k-weighted rms over the standard's 0.5–80 Hz, as `analyze`
+        // prints it (accelerations in g → m/s²).
+        let weighted = WeightedRmsSpec::new(
+            Weighting::Wk,
+            study::WEIGHTED_LO_HZ,
+            study::WEIGHTED_HI_HZ,
+            G_MS2,
+        );
         Some(RideSpec::new(
-            m.f_min_hz,
-            m.f_max_hz,
-            m.frequencies,
+            (m.f_min_hz, m.f_max_hz),
             2.0 * PI * tau,
             psd_scale,
             plan.family.stations.len(),
             &bands,
+            Some(weighted),
         )?)
     } else {
         None
@@ -177,6 +186,8 @@ pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<Str
                 format!("peak_freq_hz_{}", stations[i])
             } else if let Some(i) = idx("iso_margin_") {
                 format!("iso_margin_{}", stations[i])
+            } else if let Some(i) = idx("wk_rms_") {
+                format!("wk_rms_ms2_{}", stations[i])
             } else {
                 c.clone()
             }

@@ -15,7 +15,9 @@
 //! and C) and pair terms δ_k δ_l make S(p) a genuine degree-2 polynomial.
 use super::{GpuContext, GpuError, Precision};
 use crate::sweep::cpu::evaluate_cpu;
+use crate::analysis::iso2631::Weighting;
 use crate::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec};
+use crate::sweep::ride::WeightedRmsSpec;
 use crate::sweep::parametric::{ParametricSystem, Term, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -217,36 +219,31 @@ pub fn synthetic_system(n: usize, m: usize, n_params: usize, seed: u64) -> Param
     }
 }
 
-/// Ride metrics like the TRACV study's: `n_freq` log-spaced frequencies from
-/// 0.1 to 30 Hz (ω̃ = 2π f with τ_D = 1 s), all PSD scales 1, the first
-/// `n_accel` outputs accelerations judged in one-third-octave bands 0.5–25 Hz
-/// against a flat limit of 0.01.
-pub fn synthetic_ride(n_outputs: usize, n_accel: usize, n_freq: usize) -> RideSpec {
+/// Ride metrics like the TRACV study's: peak search over 0.1–30 Hz
+/// (ω̃ = 2π f with τ_D = 1 s), all PSD scales 1, the first `n_accel` outputs
+/// accelerations judged in one-third-octave bands 0.5–25 Hz against a flat
+/// limit of 0.01, and their W_k-weighted rms over 0.5–80 Hz.
+pub fn synthetic_ride(n_outputs: usize, n_accel: usize) -> RideSpec {
     let mut bands = Vec::new();
     let mut centre: f64 = 0.5;
+    let edge = 2f64.powf(1.0 / 6.0);
     while centre <= 25.0 {
-        let edge = 2f64.powf(1.0 / 6.0);
         bands.push((centre / edge, centre * edge, 0.01));
-        centre *= 2f64.powf(1.0 / 3.0);
+        centre *= edge * edge;
+    }
+    // Contiguous: each band starts exactly where the last ended.
+    for k in 1..bands.len() {
+        bands[k].0 = bands[k - 1].1;
     }
     RideSpec::new(
-        0.1,
-        30.0,
-        n_freq.max(2),
+        (0.1, 30.0),
         2.0 * std::f64::consts::PI,
         vec![1.0; n_outputs],
         n_accel.min(n_outputs),
         &bands,
+        Some(WeightedRmsSpec::new(Weighting::Wk, 0.5, 80.0, 1.0)),
     )
-    .unwrap_or_else(|_| RideSpec {
-        freqs_hz: vec![1.0],
-        omega_scale: 1.0,
-        psd_scale: vec![1.0; n_outputs],
-        n_accel: 0,
-        weights: vec![1.0],
-        band_weights: Vec::new(),
-        band_limits: Vec::new(),
-    })
+    .expect("the synthetic ride specification is valid")
 }
 
 /// User + system CPU seconds of this process so far (Linux only).

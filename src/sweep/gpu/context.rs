@@ -477,7 +477,7 @@ impl GpuContext {
         if count == 0 {
             return Ok(());
         }
-        let upload = SystemUpload::new(sys, spec, &layout, points);
+        let upload = SystemUpload::new(sys, spec, &layout, points, precision == Precision::F64);
         let n_accel = layout.n_accel.max(1);
         if layout.iso_margin.is_some() && upload.n_judged * n_accel > MAX_BAND_ACC {
             return Err(GpuError::Unsupported {
@@ -503,7 +503,9 @@ impl GpuContext {
 
         // Chunk size within the binding and buffer limits.
         let real = precision.size() as u64;
-        let stride = layout.len() as u64;
+        // Device records hold the layout's columns, then (with ride metrics)
+        // the scratch eigenvalues the frequency kernel reads.
+        let stride = u64::from(upload.params.stride);
         let n_params = sys.vars.len() as u64;
         let max_binding = self
             .limits
@@ -589,7 +591,7 @@ impl GpuContext {
         let freq = if ride { freq } else { None };
 
         let stride_us = layout.len();
-        let freqs_hz: &[f64] = spec.ride.as_ref().map_or(&[], |r| &r.freqs_hz);
+        let stride_dev = stride as usize;
         let mut done = 0u64;
         while done < count {
             let n = chunk.min(count - done);
@@ -676,14 +678,22 @@ impl GpuContext {
                     match precision {
                         Precision::F32 => {
                             let src: &[f32] = bytemuck::try_cast_slice(&view).map_err(bad)?;
-                            for (d, s) in dst.iter_mut().zip(src) {
-                                *d = f64::from(*s);
+                            for (d, s) in dst
+                                .chunks_mut(stride_us)
+                                .zip(src.chunks(stride_dev))
+                            {
+                                for (d, s) in d.iter_mut().zip(s) {
+                                    *d = f64::from(*s);
+                                }
                             }
                         }
                         Precision::F64 => {
                             let src: &[f64] = bytemuck::try_cast_slice(&view).map_err(bad)?;
-                            for (d, s) in dst.iter_mut().zip(src) {
-                                *d = *s;
+                            for (d, s) in dst
+                                .chunks_mut(stride_us)
+                                .zip(src.chunks(stride_dev))
+                            {
+                                d.copy_from_slice(&s[..stride_us]);
                             }
                         }
                     }
@@ -700,7 +710,7 @@ impl GpuContext {
             result.map_err(|m| self.device_error(m))?;
             let dst = &mut out[done as usize * stride_us..(done + n) as usize * stride_us];
             for rec in dst.chunks_mut(stride_us) {
-                apply_absence_rules(&layout, freqs_hz, rec);
+                apply_absence_rules(&layout, rec);
             }
             done += n;
         }
@@ -713,12 +723,12 @@ impl GpuContext {
     }
 }
 
-/// The kernels write sentinels and indices, not NaN and frequencies: turn them
-/// into the record of [`crate::sweep::metrics`]. Non-converged → eigen columns
-/// NaN; min_damping sentinel 2.0 → NaN; not stable, or rms_0 < 0 (output rows
-/// not finite) → ride columns NaN (never
-/// written by the GPU); peak frequency index → `freqs_hz[index]` in f64.
-fn apply_absence_rules(layout: &RecordLayout, freqs_hz: &[f64], rec: &mut [f64]) {
+/// The kernels write sentinels, not NaN: turn them into the record of
+/// [`crate::sweep::metrics`]. Non-converged → eigen columns NaN; min_damping
+/// sentinel 2.0 → NaN; not stable, or rms_0 < 0 (output rows not finite, or
+/// the Lyapunov solve failed) → ride columns NaN (never written by the GPU);
+/// iso_margin or wk_rms < 0 (the quadrature reached its limits) → NaN.
+fn apply_absence_rules(layout: &RecordLayout, rec: &mut [f64]) {
     let converged = rec[RecordLayout::CONVERGED] != 0.0;
     let stable = rec[RecordLayout::STABLE] != 0.0;
     rec[RecordLayout::CONVERGED] = if converged { 1.0 } else { 0.0 };
@@ -732,17 +742,18 @@ fn apply_absence_rules(layout: &RecordLayout, freqs_hz: &[f64], rec: &mut [f64])
     } else if rec[RecordLayout::MIN_DAMPING] > 1.5 {
         rec[RecordLayout::MIN_DAMPING] = f64::NAN;
     }
-    // rms_0 < 0 (or NaN): the frequency kernel found the output rows not
-    // finite, so the point has no ride metrics.
     let ride_ok = layout.rms.is_none_or(|off| rec[off] >= 0.0);
     if !(stable && converged && ride_ok) {
         if let Some(start) = layout.ride_start() {
             rec[start..].fill(f64::NAN);
         }
-    } else if let Some(off) = layout.peak_freq_hz {
+        return;
+    }
+    for off in [layout.iso_margin, layout.wk_rms].into_iter().flatten() {
         for v in &mut rec[off..off + layout.n_accel] {
-            // An index is exact in f32 up to 2^24 frequencies.
-            *v = freqs_hz.get(*v as usize).copied().unwrap_or(f64::NAN);
+            if *v < 0.0 {
+                *v = f64::NAN;
+            }
         }
     }
 }

@@ -9,6 +9,7 @@
 //! vectors) change.
 use super::super::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
 use super::super::parametric::{ParametricSystem, VarMap};
+use super::super::ride::peak_iterations;
 
 /// Values per axis in `data`: lo, hi, then q^(2^b) for b < 32.
 pub const AXIS_DATA: usize = 34;
@@ -28,35 +29,53 @@ pub struct Params {
     pub n_vars: u32,
     pub n_terms: u32,
     pub n_axes: u32,
+    /// Device record length: the layout's columns, then the scratch.
     pub stride: u32,
     pub max_iter: u32,
     pub flags: u32,
     pub eig_off: u32,
-    pub n_freq: u32,
+    /// Offset of the 2N scratch eigenvalues (re, im) the ride kernel reads.
+    pub scratch_off: u32,
+    pub n_seg: u32,
     pub n_judged: u32,
     pub rms_off: u32,
     pub peak_off: u32,
     pub peak_freq_off: u32,
     pub iso_off: u32,
+    pub wk_off: u32,
+    pub n_tiers: u32,
+    pub n_wk: u32,
+    pub n_extra_poles: u32,
+    pub peak_iters: u32,
+    pub pad0: u32,
+    pub pad1: u32,
     pub d_nominal: u32,
     pub d_noise: u32,
     pub d_centre: u32,
     pub d_coef: u32,
     pub d_axis: u32,
     pub d_grid_nominal: u32,
-    pub d_omega: u32,
-    pub pad3: u32,
-    pub d_weight: u32,
+    /// Per segment: lo, hi (Hz).
+    pub d_seg: u32,
+    /// Per output: psd_scale·π/omega_scale (mean square per unit c X cᵀ).
+    pub d_ms_scale: u32,
     pub d_psd_scale: u32,
-    pub d_band_w: u32,
     pub d_limit: u32,
+    /// Per tier: α_n (semi-major axis threshold).
+    pub d_tier_alpha: u32,
+    /// Weighting biquads, 6 values each (coefficients of (jf)^k).
+    pub d_wk: u32,
+    /// Extra poles (the weighting's), (|Re|, |Im|) Hz each.
+    pub d_extra_poles: u32,
+    /// omega_scale, peak range lo, peak range hi, weighted-rms unit factor.
+    pub d_consts: u32,
     pub i_varmap: u32,
     pub i_terms: u32,
     pub i_axes: u32,
-    pub i_band_ptr: u32,
-    pub i_band_idx: u32,
-    pub pad0: u32,
-    pub pad1: u32,
+    /// Per segment: band index (0xFFFF = none) | weighted << 16 | peak << 17.
+    pub i_seg: u32,
+    /// Per tier: n, data offset of its nodes (its weights follow them).
+    pub i_tiers: u32,
     pub pad2: u32,
 }
 
@@ -66,6 +85,15 @@ pub const FLAG_EIGENVALUES: u32 = 1;
 pub const FLAG_ACCEL: u32 = 2;
 /// Flags bit: judged bands exist (iso columns).
 pub const FLAG_ISO: u32 = 4;
+/// Flags bit: the eigen kernel writes the scratch eigenvalues (ride on).
+pub const FLAG_SCRATCH: u32 = 8;
+/// Flags bit: weighted-rms columns exist.
+pub const FLAG_WK: u32 = 16;
+/// Segment code: no band.
+pub const SEG_NO_BAND: u32 = 0xFFFF;
+/// Segment code bits.
+pub const SEG_WEIGHTED: u32 = 1 << 16;
+pub const SEG_PEAK: u32 = 1 << 17;
 
 /// The storage arrays of one evaluation, in f64 (converted to the kernel
 /// precision on upload), and the parameter block without per-chunk fields.
@@ -90,13 +118,13 @@ impl SystemUpload {
         spec: &MetricSpec,
         layout: &RecordLayout,
         points: &PointSet,
+        precision_f64: bool,
     ) -> SystemUpload {
         let mut data: Vec<f64> = Vec::new();
         let mut index: Vec<u32> = Vec::new();
         let mut p = Params {
             n_vars: off(sys.vars.len()),
             n_terms: off(sys.terms.len()),
-            stride: off(layout.len()),
             max_iter: spec.max_qr_iterations,
             ..Params::default()
         };
@@ -157,55 +185,82 @@ impl SystemUpload {
         };
         p.eig_off = layout.eigenvalues.map_or(0, off);
         let mut n_judged = 0;
+        p.stride = off(layout.len());
         if let Some(ride) = &spec.ride {
-            let nf = ride.n_freq();
-            p.n_freq = off(nf);
+            p.scratch_off = off(layout.len());
+            p.stride = off(layout.len() + 2 * sys.n_states);
+            p.flags |= FLAG_SCRATCH;
+            p.n_seg = off(ride.segments.len());
             p.rms_off = layout.rms.map_or(0, off);
             p.peak_off = layout.peak_psd.map_or(0, off);
             p.peak_freq_off = layout.peak_freq_hz.map_or(0, off);
             p.iso_off = layout.iso_margin.map_or(0, off);
+            p.wk_off = layout.wk_rms.map_or(0, off);
             if layout.n_accel > 0 {
                 p.flags |= FLAG_ACCEL;
             }
             if layout.iso_margin.is_some() {
                 p.flags |= FLAG_ISO;
             }
-            p.d_omega = off(data.len());
-            data.extend(ride.freqs_hz.iter().map(|f| ride.omega_scale * f));
-            p.d_weight = off(data.len());
-            data.extend_from_slice(&ride.weights);
+            if layout.wk_rms.is_some() {
+                p.flags |= FLAG_WK;
+            }
+            p.peak_iters = peak_iterations(precision_f64);
+            p.d_seg = off(data.len());
+            for sgm in &ride.segments {
+                data.push(sgm.lo_hz);
+                data.push(sgm.hi_hz);
+            }
+            p.i_seg = off(index.len());
+            for sgm in &ride.segments {
+                let band = sgm.band.map_or(SEG_NO_BAND, off);
+                let w = if sgm.weighted { SEG_WEIGHTED } else { 0 };
+                let pk = if sgm.peak { SEG_PEAK } else { 0 };
+                index.push(band | w | pk);
+            }
+            p.d_ms_scale = off(data.len());
+            data.extend((0..ride.psd_scale.len()).map(|i| ride.mean_square_scale(i)));
             p.d_psd_scale = off(data.len());
             data.extend_from_slice(&ride.psd_scale);
-            // Judged bands, and per frequency the (band, weight) entries with a
-            // nonzero weight: a compressed-row list, so each frequency touches
-            // only the one or two bands it lies in.
-            let judged: Vec<usize> = (0..ride.n_bands())
-                .filter(|&b| ride.band_limits[b] > 0.0)
-                .collect();
-            n_judged = judged.len();
+            n_judged = ride.n_bands();
             p.n_judged = off(n_judged);
-            let mut ptr = Vec::with_capacity(nf + 1);
-            let mut band_idx = Vec::new();
-            let mut band_w = Vec::new();
-            for f in 0..nf {
-                ptr.push(off(band_idx.len()));
-                for (jb, &b) in judged.iter().enumerate() {
-                    let w = ride.band_weights[b * nf + f];
-                    if w != 0.0 {
-                        band_idx.push(off(jb));
-                        band_w.push(w);
-                    }
-                }
-            }
-            ptr.push(off(band_idx.len()));
-            p.d_band_w = off(data.len());
-            data.extend_from_slice(&band_w);
             p.d_limit = off(data.len());
-            data.extend(judged.iter().map(|&b| ride.band_limits[b]));
-            p.i_band_ptr = off(index.len());
-            index.extend_from_slice(&ptr);
-            p.i_band_idx = off(index.len());
-            index.extend_from_slice(&band_idx);
+            data.extend(ride.bands.iter().map(|b| b.2));
+            // Quadrature tiers: thresholds, then each tier's nodes and weights.
+            let rule = &ride.rule;
+            p.n_tiers = off(rule.tiers.len());
+            p.d_tier_alpha = off(data.len());
+            data.extend(rule.tiers.iter().map(|t| t.1));
+            p.i_tiers = off(index.len());
+            for &(n, _, start) in &rule.tiers {
+                index.push(off(n));
+                index.push(off(data.len()));
+                data.extend_from_slice(&rule.nodes[start..start + n]);
+                data.extend_from_slice(&rule.weights[start..start + n]);
+            }
+            p.d_wk = off(data.len());
+            p.d_extra_poles = off(data.len());
+            let mut unit = 0.0;
+            if let Some(w) = &ride.weighted {
+                p.n_wk = off(w.biquads.len());
+                for q in &w.biquads {
+                    data.extend_from_slice(q);
+                }
+                p.d_extra_poles = off(data.len());
+                p.n_extra_poles = off(w.poles_hz.len());
+                for &(re, im) in &w.poles_hz {
+                    data.push(re);
+                    data.push(im);
+                }
+                unit = w.unit_factor;
+            }
+            p.d_consts = off(data.len());
+            data.extend_from_slice(&[
+                ride.omega_scale,
+                ride.peak_range_hz.0,
+                ride.peak_range_hz.1,
+                unit,
+            ]);
         }
         // Storage bindings may not be empty.
         while data.len() < 4 {
