@@ -350,11 +350,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     records[rec + 2u] = select(REAL(0.0), REAL(1.0), stable);
     records[rec + 3u] = select(REAL(0.0), REAL(1.0), converged);
     if ((P.flags & 8u) != 0u) {
-        // Scratch for the ride kernel (its quadrature nodes follow the poles).
+        // For the ride kernel (its quadrature nodes follow the poles).
+        let ws = workspace(local);
         //#unroll
         for (var k = 0u; k < N; k++) {
-            records[rec + P.scratch_off + 2u * k] = er[k];
-            records[rec + P.scratch_off + 2u * k + 1u] = ei[k];
+            records[ws + 2u * k] = er[k];
+            records[ws + 2u * k + 1u] = ei[k];
         }
     }
     if ((P.flags & 1u) != 0u) {

@@ -206,28 +206,34 @@ struct Lyap {
     ok: bool,
 }
 
-fn lyapunov_outputs() -> Lyap {
-    var lm: array<REAL, NL * NL>;
-    var x: array<REAL, NL>;
+fn lyapunov_outputs(ws: u32) -> Lyap {
+    // The NL × NL matrix and right-hand side live in the point's workspace
+    // (storage memory): a private array of that size is slow on some drivers.
+    let nl = P.n_lyap;   // = NL, but a run-time count: keeps these loops loops
+    let lm0 = ws + 2u * N;
+    let x0 = lm0 + nl * nl;
+    for (var k = 0u; k < nl * nl + nl; k++) {
+        records[lm0 + k] = REAL(0.0);
+    }
     for (var i = 0u; i < N; i++) {
         for (var j = i; j < N; j++) {
             let r = sym_index(i, j);
             for (var k = 0u; k < N; k++) {
-                let c1 = r * NL + sym_index(k, j);
-                lm[c1] = lm[c1] + hh[i][k];
-                let c2 = r * NL + sym_index(i, k);
-                lm[c2] = lm[c2] + hh[j][k];
+                let c1 = r * nl + sym_index(k, j);
+                records[lm0 + c1] = records[lm0 + c1] + hh[i][k];
+                let c2 = r * nl + sym_index(i, k);
+                records[lm0 + c2] = records[lm0 + c2] + hh[j][k];
             }
-            x[r] = -hb[i] * hb[j];
+            records[x0 + r] = -hb[i] * hb[j];
         }
     }
     var res: Lyap;
     res.ok = true;
-    for (var col = 0u; col < NL; col++) {
+    for (var col = 0u; col < nl; col++) {
         var piv = col;
-        var best = abs(lm[col * NL + col]);
-        for (var r = col + 1u; r < NL; r++) {
-            let v = abs(lm[r * NL + col]);
+        var best = abs(records[lm0 + col * nl + col]);
+        for (var r = col + 1u; r < nl; r++) {
+            let v = abs(records[lm0 + r * nl + col]);
             if (v > best) {
                 best = v;
                 piv = r;
@@ -238,39 +244,39 @@ fn lyapunov_outputs() -> Lyap {
             return res;
         }
         if (piv != col) {
-            for (var j = col; j < NL; j++) {
-                let t = lm[col * NL + j];
-                lm[col * NL + j] = lm[piv * NL + j];
-                lm[piv * NL + j] = t;
+            for (var j = col; j < nl; j++) {
+                let t = records[lm0 + col * nl + j];
+                records[lm0 + col * nl + j] = records[lm0 + piv * nl + j];
+                records[lm0 + piv * nl + j] = t;
             }
-            let t = x[col];
-            x[col] = x[piv];
-            x[piv] = t;
+            let t = records[x0 + col];
+            records[x0 + col] = records[x0 + piv];
+            records[x0 + piv] = t;
         }
-        let inv = REAL(1.0) / lm[col * NL + col];
-        for (var r = col + 1u; r < NL; r++) {
-            let fct = lm[r * NL + col] * inv;
+        let inv = REAL(1.0) / records[lm0 + col * nl + col];
+        for (var r = col + 1u; r < nl; r++) {
+            let fct = records[lm0 + r * nl + col] * inv;
             if (fct != REAL(0.0)) {
-                for (var j = col + 1u; j < NL; j++) {
-                    lm[r * NL + j] = lm[r * NL + j] - fct * lm[col * NL + j];
+                for (var j = col + 1u; j < nl; j++) {
+                    records[lm0 + r * nl + j] = records[lm0 + r * nl + j] - fct * records[lm0 + col * nl + j];
                 }
-                x[r] = x[r] - fct * x[col];
+                records[x0 + r] = records[x0 + r] - fct * records[x0 + col];
             }
         }
     }
-    for (var kk = 0u; kk < NL; kk++) {
-        let k = NL - 1u - kk;
-        var t = x[k];
-        for (var j = k + 1u; j < NL; j++) {
-            t = t - lm[k * NL + j] * x[j];
+    for (var kk = 0u; kk < nl; kk++) {
+        let k = nl - 1u - kk;
+        var t = records[x0 + k];
+        for (var j = k + 1u; j < nl; j++) {
+            t = t - records[lm0 + k * nl + j] * records[x0 + j];
         }
-        x[k] = t / lm[k * NL + k];
+        records[x0 + k] = t / records[lm0 + k * nl + k];
     }
     for (var r = 0u; r < M; r++) {
         var q = REAL(0.0);
         for (var i = 0u; i < N; i++) {
             for (var j = 0u; j < N; j++) {
-                q = q + hc[r][i] * x[sym_index(i, j)] * hc[r][j];
+                q = q + hc[r][i] * records[x0 + sym_index(i, j)] * hc[r][j];
             }
         }
         res.q[r] = q;
@@ -333,7 +339,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     hc = c;
 
     // ---- totals: the Lyapunov equation ----
-    var ly = lyapunov_outputs();
+    var ly = lyapunov_outputs(workspace(local));
     if (!ly.ok) {
         records[rec + P.rms_off] = -REAL(1.0);
         return;
@@ -352,8 +358,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var pim: array<REAL, MAX_POLES>;
     var np = 0u;
     for (var k = 0u; k < N; k++) {
-        let er = records[rec + P.scratch_off + 2u * k];
-        let ei = records[rec + P.scratch_off + 2u * k + 1u];
+        let er = records[workspace(local) + 2u * k];
+        let ei = records[workspace(local) + 2u * k + 1u];
         if (ei >= REAL(0.0)) {
             pre[np] = abs(ei) / omega_scale;
             pim[np] = abs(er) / omega_scale;
@@ -504,7 +510,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 
     // ---- peaks: golden-section refinement inside each bracket ----
-    for (var i = 0u; i < NA; i++) {
+    for (var i = 0u; i < min(P.n_accel, NA); i++) {
         if (pk_pending[i]) {
             pk_hi[i] = peak_hi;
         }
@@ -512,25 +518,38 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         var bb = pk_hi[i];
         var x1 = bb - GOLDEN * (bb - a);
         var x2 = a + GOLDEN * (bb - a);
-        var ga = psd_at(x1);
-        var g1 = ga[min(i, M - 1u)];
-        ga = psd_at(x2);
-        var g2 = ga[min(i, M - 1u)];
-        for (var it = 0u; it < P.peak_iters; it++) {
-            if (g1 >= g2) {
-                bb = x2;
-                x2 = x1;
-                g2 = g1;
-                x1 = bb - GOLDEN * (bb - a);
-                ga = psd_at(x1);
-                g1 = ga[min(i, M - 1u)];
+        var g1 = REAL(0.0);
+        var g2 = REAL(0.0);
+        // One evaluation per step (one call site keeps the kernel small):
+        // steps 0 and 1 evaluate x1 and x2, then each step moves one end.
+        for (var it = 0u; it < P.peak_iters + 2u; it++) {
+            var x = x1;
+            var into_first = true;
+            if (it == 1u) {
+                x = x2;
+                into_first = false;
+            } else if (it >= 2u) {
+                if (g1 >= g2) {
+                    bb = x2;
+                    x2 = x1;
+                    g2 = g1;
+                    x1 = bb - GOLDEN * (bb - a);
+                    x = x1;
+                } else {
+                    a = x1;
+                    x1 = x2;
+                    g1 = g2;
+                    x2 = a + GOLDEN * (bb - a);
+                    x = x2;
+                    into_first = false;
+                }
+            }
+            var ga = psd_at(x);
+            let gx = ga[min(i, M - 1u)];
+            if (into_first) {
+                g1 = gx;
             } else {
-                a = x1;
-                x1 = x2;
-                g1 = g2;
-                x2 = a + GOLDEN * (bb - a);
-                ga = psd_at(x2);
-                g2 = ga[min(i, M - 1u)];
+                g2 = gx;
             }
         }
         var fbest = x2;

@@ -37,11 +37,11 @@ struct Params {
     n_vars: u32,
     n_terms: u32,
     n_axes: u32,
-    stride: u32,       // device record length (REAL values per point, with scratch)
+    stride: u32,       // record length (REAL values per point)
     max_iter: u32,     // QR iteration cap
     flags: u32,        // bit 0 eigenvalue columns, 1 accel, 2 iso, 3 scratch, 4 weighted rms
     eig_off: u32,
-    scratch_off: u32,  // 2N scratch eigenvalues (re, im) for the ride kernel
+    scratch_len: u32,  // per-point workspace after the dispatch's records
     n_seg: u32,        // quadrature segments
     n_judged: u32,
     rms_off: u32,
@@ -53,8 +53,8 @@ struct Params {
     n_wk: u32,         // weighting biquads
     n_extra_poles: u32,
     peak_iters: u32,   // golden-section steps
-    pad0: u32,
-    pad1: u32,
+    n_lyap: u32,       // N(N+1)/2, run-time so that Mesa does not unroll those loops
+    n_accel: u32,      // NA, run-time (as n_lyap)
     // offsets into `data` (REAL)
     d_nominal: u32,
     d_noise: u32,
@@ -91,6 +91,12 @@ const AXIS_DATA: u32 = 34u;
 // keeps each dimension ≤ 65535 workgroups).
 fn local_index(gid: vec3<u32>) -> u32 {
     return gid.y * P.row_width + gid.x;
+}
+
+// Start of point `local`'s workspace in `records` (after the dispatch's
+// records): 2N eigenvalues, then the ride kernel's Lyapunov system.
+fn workspace(local: u32) -> u32 {
+    return P.count * P.stride + local * P.scratch_len;
 }
 
 // Value of grid axis `a` at step j:

@@ -257,8 +257,14 @@ fn compare(case: &Case, precision: Precision, gpu: &[f64], cpu: &[f64]) -> Vec<S
                 }
                 continue;
             }
+            // Quadrature columns may differ by the rule's own accuracy where
+            // rounding flips a tier or split decision between the backends.
+            let quadrature = ["peak_psd_", "iso_margin_", "wk_rms_"]
+                .iter()
+                .any(|p| name.starts_with(p));
+            let tol = if quadrature { rel.max(1e-8) } else { rel };
             let err = (g[k] - c[k]).abs() / c[k].abs().max(1e-300);
-            w_ride.note(err, rel, || {
+            w_ride.note(err, tol, || {
                 format!("point {i}: {name} cpu {} gpu {}", c[k], g[k])
             });
         }
@@ -312,10 +318,10 @@ fn run_case(ctx: &mut GpuContext, case: &Case, points: &PointSet) -> Vec<String>
     failures
 }
 
-fn spec_for(sys: &ParametricSystem, n_freq: usize) -> MetricSpec {
+fn spec_for(sys: &ParametricSystem) -> MetricSpec {
     MetricSpec {
         eigenvalues: true,
-        ride: Some(synthetic_ride(sys.n_outputs, sys.n_outputs.min(2), n_freq)),
+        ride: Some(synthetic_ride(sys.n_outputs, sys.n_outputs.min(2))),
         max_qr_iterations: 40 * sys.n_states as u32,
     }
 }
@@ -331,7 +337,7 @@ fn grid_chunks_match_the_cpu() {
         (8, 3, 4, 13, vec![7, 5, 5, 4]),
     ] {
         let sys = synthetic_system(n, m, n_params, seed);
-        let spec = spec_for(&sys, 96);
+        let spec = spec_for(&sys);
         let (axes, nominal): (Vec<GridAxis>, Vec<f64>) = synthetic_axes(n_params, &steps);
         let total: u64 = steps.iter().map(|&s| u64::from(s)).product();
         // A chunk that does not start at 0, evaluated in several GPU chunks so
@@ -378,7 +384,7 @@ fn random_samples_match_the_cpu() {
         (8, 8, 5, 23, 400),
     ] {
         let sys = synthetic_system(n, m, n_params, seed);
-        let spec = spec_for(&sys, 64);
+        let spec = spec_for(&sys);
         let params: Vec<Vec<f64>> = (0..count)
             .map(|_| {
                 (0..n_params)
@@ -472,7 +478,7 @@ fn tiny_iteration_cap_and_bad_input() {
     let sys = synthetic_system(6, 2, 2, 41);
     let spec = MetricSpec {
         eigenvalues: true,
-        ride: Some(synthetic_ride(2, 2, 16)),
+        ride: Some(synthetic_ride(2, 2)),
         max_qr_iterations: 1,
     };
     let layout = RecordLayout::new(6, 2, &spec);

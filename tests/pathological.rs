@@ -5,7 +5,7 @@
 //! (an identity variable whose terms, if any, shift or perturb A, or a
 //! reciprocal variable that makes an entry 1/0), evaluated at a few sample
 //! points on the CPU backend and on the GPU backend in f32 and f64 (when the
-//! adapter has SHADER_F64), with eigenvalues and ride metrics (32 frequencies)
+//! adapter has SHADER_F64), with eigenvalues and ride metrics
 //! on. Each evaluation runs on its own thread and must return within
 //! [`TIMEOUT`].
 //!
@@ -99,13 +99,12 @@ struct Case {
 
 fn ride_spec() -> RideSpec {
     RideSpec::new(
-        1e-6,
-        10.0,
-        32,
+        (1e-6, 10.0),
         2.0 * std::f64::consts::PI,
         vec![1.0],
         1,
         &[(1e-6, 1.0, 0.5), (1.0, 10.0, 0.0)],
+        None,
     )
     .unwrap()
 }

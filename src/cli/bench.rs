@@ -1,6 +1,6 @@
 //! `ridesweep bench`: points/s of each backend present (CPU nalgebra f64, GPU
 //! f32 and f64 where the adapter has it) on the TRACV's 6-state active and 8-state
-//! passive closed loops, eigen-only and with 256-frequency ride metrics. A
+//! passive closed loops, eigen-only and with the exact ride metrics. A
 //! benchmark, not a test: it asserts nothing.
 use std::time::Instant;
 
@@ -151,7 +151,7 @@ pub fn run(args: BenchArgs) -> CliResult {
                     args.points
                 };
                 let (pps, stable) = measure(backend, plan, ride, n)?;
-                let metrics = if ride { "eigen+ride-256f" } else { "eigen" };
+                let metrics = if ride { "eigen+ride" } else { "eigen" };
                 if !args.json {
                     println!(
                         "{:<4} {:<28} {:<4} {:<16} {:<16} {:>12.4e} points/s  ({:.0} % stable)",

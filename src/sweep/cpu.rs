@@ -564,13 +564,12 @@ mod tests {
         };
         let (f_lo, f_hi) = (1e-5, 1e4);
         let ride = RideSpec::new(
-            f_lo,
-            f_hi,
-            4000,
+            (f_lo, f_hi),
             2.0 * std::f64::consts::PI,
             vec![2.0],
             1,
             &[(1e-5, 1.0, 1.0), (1.0, 1e4, 0.0)],
+            None,
         )
         .unwrap();
         let spec = MetricSpec {
@@ -596,15 +595,13 @@ mod tests {
         let mut out = vec![0.0; 2 * layout.len()];
         evaluate_cpu(&sys, &spec, &pts, &mut out).unwrap();
         let rms = out[layout.rms.unwrap()];
-        // Truncation: tail beyond f_hi ≈ (1/π²)/(2 f_hi) (PSD ≈ 2/(2π f)²),
-        // head below f_lo ≈ 2 f_lo/a²; the log grid's trapezoid error is ~1e-6.
+        // The total is the Lyapunov value: exact, not a truncated integral.
         let exact = 1.0 / (2.0 * a);
-        let tail = 1.0 / (std::f64::consts::PI.powi(2) * 2.0 * f_hi) + 2.0 * f_lo / (a * a);
         let got = rms * rms;
-        assert!(
-            (got - exact).abs() < tail + 1e-5 * exact,
-            "ms {got} vs exact {exact}"
-        );
+        assert!((got - exact).abs() < 1e-12 * exact, "ms {got} vs exact {exact}");
+        // PSD 2/((2πf)² + a²) decreases: the peak is at the range start.
+        let peak = out[layout.peak_psd.unwrap()];
+        assert!((peak - 2.0 / (a * a + (2.0 * std::f64::consts::PI * f_lo).powi(2))).abs() < 1e-12 * peak);
         assert!((out[layout.peak_freq_hz.unwrap()] - f_lo).abs() < 1e-12);
         assert!(out[layout.iso_margin.unwrap()] > 0.0);
         // The unstable point: converged, not stable, ride metrics absent (NaN).

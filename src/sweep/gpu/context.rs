@@ -503,15 +503,16 @@ impl GpuContext {
 
         // Chunk size within the binding and buffer limits.
         let real = precision.size() as u64;
-        // Device records hold the layout's columns, then (with ride metrics)
-        // the scratch eigenvalues the frequency kernel reads.
-        let stride = u64::from(upload.params.stride);
+        // The records binding holds a dispatch's records, then (with ride
+        // metrics) each point's workspace; only the records are read back.
+        let stride = layout.len() as u64;
+        let per_point = stride + u64::from(upload.params.scratch_len);
         let n_params = sys.vars.len() as u64;
         let max_binding = self
             .limits
             .max_storage_buffer_binding_size
             .min(self.limits.max_buffer_size);
-        let by_records = max_binding / (stride * real);
+        let by_records = max_binding / (per_point * real);
         let by_samples = if matches!(points, PointSet::Samples { .. }) {
             max_binding / (n_params.max(1) * real)
         } else {
@@ -542,7 +543,7 @@ impl GpuContext {
             data_bytes.len() as u64,
             index_bytes.len() as u64,
             samples_bytes,
-            chunk * stride * real,
+            chunk * per_point * real,
         );
         let Some(buffers) = self.buffers.as_ref() else {
             return Err(self.device_error("buffers were not created".into()));
@@ -591,7 +592,6 @@ impl GpuContext {
         let freq = if ride { freq } else { None };
 
         let stride_us = layout.len();
-        let stride_dev = stride as usize;
         let mut done = 0u64;
         while done < count {
             let n = chunk.min(count - done);
@@ -678,23 +678,13 @@ impl GpuContext {
                     match precision {
                         Precision::F32 => {
                             let src: &[f32] = bytemuck::try_cast_slice(&view).map_err(bad)?;
-                            for (d, s) in dst
-                                .chunks_mut(stride_us)
-                                .zip(src.chunks(stride_dev))
-                            {
-                                for (d, s) in d.iter_mut().zip(s) {
-                                    *d = f64::from(*s);
-                                }
+                            for (d, s) in dst.iter_mut().zip(src) {
+                                *d = f64::from(*s);
                             }
                         }
                         Precision::F64 => {
                             let src: &[f64] = bytemuck::try_cast_slice(&view).map_err(bad)?;
-                            for (d, s) in dst
-                                .chunks_mut(stride_us)
-                                .zip(src.chunks(stride_dev))
-                            {
-                                d.copy_from_slice(&s[..stride_us]);
-                            }
+                            dst.copy_from_slice(src);
                         }
                     }
                     Ok(())

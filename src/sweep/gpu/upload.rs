@@ -29,13 +29,15 @@ pub struct Params {
     pub n_vars: u32,
     pub n_terms: u32,
     pub n_axes: u32,
-    /// Device record length: the layout's columns, then the scratch.
+    /// Record length (the layout's columns).
     pub stride: u32,
     pub max_iter: u32,
     pub flags: u32,
     pub eig_off: u32,
-    /// Offset of the 2N scratch eigenvalues (re, im) the ride kernel reads.
-    pub scratch_off: u32,
+    /// Per-point workspace length (REAL) after the dispatch's records: the
+    /// 2N eigenvalues (re, im) the ride kernel reads, then the Lyapunov
+    /// matrix (NL², NL = N(N+1)/2) and right-hand side (NL).
+    pub scratch_len: u32,
     pub n_seg: u32,
     pub n_judged: u32,
     pub rms_off: u32,
@@ -47,8 +49,12 @@ pub struct Params {
     pub n_wk: u32,
     pub n_extra_poles: u32,
     pub peak_iters: u32,
-    pub pad0: u32,
-    pub pad1: u32,
+    /// N(N+1)/2 as a run-time count: loops bounded by it stay loops (Mesa
+    /// unrolls constant-count loops, and an unrolled elimination takes
+    /// minutes to compile).
+    pub n_lyap: u32,
+    /// NA as a run-time count, for the same reason (the peak refinement).
+    pub n_accel: u32,
     pub d_nominal: u32,
     pub d_noise: u32,
     pub d_centre: u32,
@@ -77,6 +83,12 @@ pub struct Params {
     /// Per tier: n, data offset of its nodes (its weights follow them).
     pub i_tiers: u32,
     pub pad2: u32,
+}
+
+/// Per-point workspace of the ride kernels (see [`Params::scratch_len`]).
+pub fn scratch_len(n_states: usize) -> usize {
+    let nl = n_states * (n_states + 1) / 2;
+    2 * n_states + nl * nl + nl
 }
 
 /// Flags bit: write eigenvalue columns.
@@ -187,8 +199,9 @@ impl SystemUpload {
         let mut n_judged = 0;
         p.stride = off(layout.len());
         if let Some(ride) = &spec.ride {
-            p.scratch_off = off(layout.len());
-            p.stride = off(layout.len() + 2 * sys.n_states);
+            p.scratch_len = off(scratch_len(sys.n_states));
+            p.n_lyap = off(sys.n_states * (sys.n_states + 1) / 2);
+            p.n_accel = off(layout.n_accel);
             p.flags |= FLAG_SCRATCH;
             p.n_seg = off(ride.segments.len());
             p.rms_off = layout.rms.map_or(0, off);

@@ -1,0 +1,488 @@
+//! The ride columns are the quantities their names say, to the accuracy the
+//! docs state (src/sweep/metrics.rs, src/sweep/ride.rs), on both backends.
+//!
+//! This test exists because v0.1's ride columns were sums on a 256-point grid,
+//! off by up to 75 % near the stability boundary. It checks, on the CPU
+//! reference and on every GPU precision of the adapter (lavapipe in CI):
+//!
+//! * rms against closed forms: a damped oscillator x'' + 2ζω x' + ω² x = η has
+//!   displacement variance 1/(4ζω³) exactly, for ζ from 1e-5 to 1 (ζ = 1 is a
+//!   defective double root), in a similarity-transformed (non-Hessenberg)
+//!   basis; ≤ 1e-9 relative in f64, ≤ 1e-3 in f32 for ζ ≥ 1e-3;
+//! * peak PSD and its frequency against the closed form
+//!   2/(4ζ²ω⁴(1 − ζ²)) at ω√(1 − 2ζ²), ≤ 1e-6 relative (f64);
+//! * every one-third-octave band mean square (iso_margin with one judged band
+//!   at a time) and the W_k-weighted rms against an independent adaptive
+//!   Gauss–Kronrod reference on the full-matrix complex-LU frequency response,
+//!   for a four-state system with a resonance of ζ from 1e-5 to 1, placed inside
+//!   a band and exactly on a band edge: ≤ 1e-6 relative (f64);
+//! * bands summed plus the two tails (reference quadrature) = the Lyapunov
+//!   total, ≤ 1e-6 relative;
+//! * the real vehicle: rms of active and passive grids away from and up to the
+//!   stability boundary (a mode of ζ ≈ 1e-5) against the analysis path's
+//!   Lyapunov solve (`analysis::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64).
+mod common;
+
+use nalgebra::DMatrix;
+use ridesweep::analysis::iso2631::Weighting;
+use ridesweep::analysis::quadrature::{integrate, integrate_to_infinity};
+use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
+use ridesweep::sweep::gpu::{GpuContext, Precision};
+use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
+use ridesweep::sweep::parametric::ParametricSystem;
+use ridesweep::sweep::plan::Plan;
+use ridesweep::sweep::ride::WeightedRmsSpec;
+use ridesweep::sweep::run::{grid_axes, try_metric_spec};
+
+const TAU: f64 = std::f64::consts::TAU;
+
+/// Damping ratios of the hard points.
+const ZETAS: [f64; 7] = [1e-5, 1e-4, 1e-3, 1e-2, 0.1, 0.5, 1.0];
+
+fn context() -> Option<&'static std::sync::Mutex<GpuContext>> {
+    common::context("ride_exact")
+}
+
+/// A system with no swept parameters: S = [A; C], noise d.
+fn fixed_system(a: &DMatrix<f64>, c: &DMatrix<f64>, d: &[f64]) -> ParametricSystem {
+    let n = a.nrows();
+    let mut nominal: Vec<f64> = (0..n * n).map(|k| a[(k / n, k % n)]).collect();
+    nominal.extend((0..c.nrows() * n).map(|k| c[(k / n, k % n)]));
+    ParametricSystem {
+        n_states: n,
+        n_outputs: c.nrows(),
+        nominal,
+        noise: d.to_vec(),
+        vars: vec![],
+        terms: vec![],
+    }
+}
+
+/// A well-conditioned, non-triangular similarity T (so that A is not already in
+/// Hessenberg or block form).
+fn similarity(n: usize) -> DMatrix<f64> {
+    DMatrix::from_fn(n, n, |i, j| {
+        if i == j {
+            1.5
+        } else {
+            ((i * 5 + j * 3) % 7) as f64 * 0.1 - 0.3
+        }
+    })
+}
+
+/// Transform x = T z: A ← T⁻¹ A T, d ← T⁻¹ d, C ← C T.
+fn transformed(a: &DMatrix<f64>, c: &DMatrix<f64>, d: &[f64]) -> ParametricSystem {
+    let t = similarity(a.nrows());
+    let ti = t.clone().try_inverse().unwrap();
+    let a2 = &ti * a * &t;
+    let dv = &ti * nalgebra::DVector::from_column_slice(d);
+    let c2 = c * &t;
+    fixed_system(&a2, &c2, dv.as_slice())
+}
+
+/// One record of a parameter-free system on the CPU or a GPU precision.
+fn evaluate(
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    backend: Option<(&mut GpuContext, Precision)>,
+) -> (RecordLayout, Vec<f64>) {
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
+    let pts = PointSet::Grid {
+        axes: &[],
+        nominal: &[],
+        first: 0,
+        count: 1,
+    };
+    let mut out = vec![f64::NAN; layout.len()];
+    match backend {
+        None => evaluate_cpu(sys, spec, &pts, &mut out).expect("cpu"),
+        Some((ctx, p)) => ctx.evaluate(sys, spec, &pts, p, &mut out).expect("gpu"),
+    }
+    (layout, out)
+}
+
+/// The backends to check: the CPU, then each GPU precision (f64 first).
+fn backends() -> Vec<Option<Precision>> {
+    let mut b = vec![None];
+    if let Some(ctx) = context() {
+        let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+        if ctx.supports_f64() {
+            b.push(Some(Precision::F64));
+        }
+        b.push(Some(Precision::F32));
+    }
+    b
+}
+
+fn run(
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    backend: Option<Precision>,
+) -> (RecordLayout, Vec<f64>) {
+    match backend {
+        None => evaluate(sys, spec, None),
+        Some(p) => {
+            let ctx = context().expect("context");
+            let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+            evaluate(sys, spec, Some((&mut ctx, p)))
+        }
+    }
+}
+
+fn name(b: Option<Precision>) -> String {
+    b.map_or("cpu".into(), |p| format!("gpu {p}"))
+}
+
+/// The oscillator x'' + 2ζω x' + ω² x = η, output x, in a transformed basis.
+fn oscillator(zeta: f64, omega: f64) -> ParametricSystem {
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -omega * omega, -2.0 * zeta * omega]);
+    let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    transformed(&a, &c, &[0.0, 1.0])
+}
+
+fn spec_with(ride: RideSpec) -> MetricSpec {
+    MetricSpec {
+        eigenvalues: false,
+        ride: Some(ride),
+        max_qr_iterations: 200,
+    }
+}
+
+#[test]
+fn oscillator_rms_and_peak_are_the_closed_forms() {
+    let omega = 2.0; // dimensionless; f = ω/2π with omega_scale 2π
+    let mut failures = Vec::new();
+    for backend in backends() {
+        let (rms_tol, peak_tol) = match backend {
+            Some(Precision::F32) => (1e-3, 1e-3),
+            _ => (1e-9, 1e-6),
+        };
+        for &zeta in &ZETAS {
+            if backend == Some(Precision::F32) && zeta < 1e-3 {
+                continue; // f32 rounding of A alone moves such a mode by more (see metrics docs)
+            }
+            let sys = oscillator(zeta, omega);
+            let ride = RideSpec::new((0.01, 10.0), TAU, vec![2.0], 1, &[], None).unwrap();
+            let (layout, rec) = run(&sys, &spec_with(ride), backend);
+            let rms = rec[layout.rms.unwrap()];
+            let exact = (1.0 / (4.0 * zeta * omega.powi(3))).sqrt();
+            let err = (rms - exact).abs() / exact;
+            if !(err <= rms_tol) {
+                failures.push(format!(
+                    "{} ζ {zeta:e}: rms {rms} vs exact {exact} (rel {err:e})",
+                    name(backend)
+                ));
+            }
+            if zeta < 0.5 {
+                let peak = rec[layout.peak_psd.unwrap()];
+                let f_peak = rec[layout.peak_freq_hz.unwrap()];
+                let exact_peak = 2.0 / (4.0 * zeta * zeta * omega.powi(4) * (1.0 - zeta * zeta));
+                let exact_f = omega * (1.0 - 2.0 * zeta * zeta).sqrt() / TAU;
+                let ep = (peak - exact_peak).abs() / exact_peak;
+                // Near the top of a peak of half-width ζf the value is
+                // insensitive to the abscissa: judge f by the PSD it gives.
+                let ef = (f_peak - exact_f).abs() / (zeta * exact_f).max(1e-300);
+                if !(ep <= peak_tol) || !(ef <= 1e-2) {
+                    failures.push(format!(
+                        "{} ζ {zeta:e}: peak {peak:e} at {f_peak} Hz vs {exact_peak:e} at {exact_f} Hz (rel {ep:e}, {ef:e} half-widths)",
+                        name(backend)
+                    ));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Four states: an oscillator of damping ζ at f0 Hz driven through a
+/// first-order filter, plus a well-damped second mode; output: the
+/// oscillator's acceleration-like row (strictly proper).
+fn four_state(zeta: f64, f0: f64) -> ParametricSystem {
+    let w = TAU * f0; // dimensionless with omega_scale 2π
+    let w2 = TAU * 3.7;
+    let a = DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            0.0, 1.0, 0.0, 0.0, //
+            -w * w, -2.0 * zeta * w, 0.3 * w * w, 0.0, //
+            0.0, 0.0, 0.0, 1.0, //
+            0.2 * w2 * w2, 0.0, -w2 * w2, -2.0 * 0.4 * w2,
+        ],
+    );
+    let c = DMatrix::from_row_slice(1, 4, &[-w * w, -2.0 * zeta * w, 0.3 * w * w, 0.0]);
+    transformed(&a, &c, &[0.0, 1.0, 0.0, 0.5])
+}
+
+/// Reference ∫ PSD over [lo, hi] by adaptive Gauss–Kronrod, split at the
+/// resonances inside (an adaptive rule can miss a peak it never samples).
+fn reference_band(
+    psd: &dyn Fn(f64) -> f64,
+    lo: f64,
+    hi: f64,
+    resonances: &[f64],
+) -> f64 {
+    let mut cuts = vec![lo];
+    cuts.extend(resonances.iter().copied().filter(|&r| r > lo && r < hi));
+    cuts.push(hi);
+    cuts.windows(2)
+        .map(|w| integrate(psd, w[0], w[1], 1e-12).expect("reference quadrature"))
+        .sum()
+}
+
+fn third_octaves(first: i32, last: i32) -> Vec<(f64, f64)> {
+    (first..=last)
+        .map(|n| {
+            let n = f64::from(n);
+            (
+                10f64.powf((2.0 * n - 1.0) / 20.0),
+                10f64.powf((2.0 * n + 1.0) / 20.0),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn bands_and_weighted_rms_match_an_adaptive_reference() {
+    let bands = third_octaves(-3, 15); // 0.5 … 31.6 Hz
+    let edge = bands[5].1; // resonance exactly on a band edge
+    let mut failures = Vec::new();
+    let mut worst = (0.0f64, String::new());
+    for backend in backends() {
+        let tol = match backend {
+            Some(Precision::F32) => 1e-3,
+            _ => 1e-6,
+        };
+        for &zeta in &ZETAS {
+            if backend == Some(Precision::F32) && zeta < 1e-3 {
+                continue;
+            }
+            for &f0 in &[2.1, edge] {
+                let sys = four_state(zeta, f0);
+                let psd = |f: f64| {
+                    let y = frequency_response(&sys, &[], TAU * f).expect("response");
+                    2.0 * y[0].norm_sqr()
+                };
+                let res = [f0, 3.7];
+                let mut check = |what: String, got: f64, want: f64| {
+                    let err = (got - want).abs() / want.abs().max(1e-300);
+                    if err > worst.0 {
+                        worst = (err, what.clone());
+                    }
+                    if !(err <= tol) {
+                        failures.push(format!("{what}: {got:e} vs reference {want:e} (rel {err:e})"));
+                    }
+                };
+                // Each band alone as the only judged band (limit 1): iso_margin
+                // is then √(band mean square).
+                for (b, &(lo, hi)) in bands.iter().enumerate() {
+                    let ride =
+                        RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None).unwrap();
+                    let (layout, rec) = run(&sys, &spec_with(ride), backend);
+                    let got = rec[layout.iso_margin.unwrap()].powi(2);
+                    let want = reference_band(&psd, lo, hi, &res);
+                    check(
+                        format!("{} ζ {zeta:e} f0 {f0:.4} band {b} [{lo:.3}, {hi:.3}]", name(backend)),
+                        got,
+                        want,
+                    );
+                }
+                // W_k over 0.5–80 Hz (unit factor 1: output already in m/s²).
+                let wk = WeightedRmsSpec::new(Weighting::Wk, 0.5, 80.0, 1.0);
+                let wsq = |f: f64| wk.magnitude_squared(f) * psd(f);
+                let want = reference_band(&wsq, 0.5, 80.0, &res).sqrt();
+                let ride = RideSpec::new((0.1, 80.0), TAU, vec![2.0], 1, &[], Some(wk)).unwrap();
+                let (layout, rec) = run(&sys, &spec_with(ride), backend);
+                check(
+                    format!("{} ζ {zeta:e} f0 {f0:.4} wk_rms", name(backend)),
+                    rec[layout.wk_rms.unwrap()],
+                    want,
+                );
+                // Bands tiling 0.5–31.6 Hz, plus the tails, give the total.
+                if backend.is_none() {
+                    let mut sum = 0.0;
+                    for &(lo, hi) in &bands {
+                        let ride = RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None)
+                            .unwrap();
+                        let (layout, rec) = run(&sys, &spec_with(ride), backend);
+                        sum += rec[layout.iso_margin.unwrap()].powi(2);
+                    }
+                    let head = reference_band(&psd, 1e-12, bands[0].0, &res);
+                    let tail = integrate_to_infinity(psd, bands[bands.len() - 1].1, 1e-12)
+                        .expect("tail quadrature");
+                    let (layout, rec) = run(&sys, &spec_with(RideSpec::new((0.5, 1.0), TAU, vec![2.0], 1, &[], None).unwrap()), None);
+                    let total = rec[layout.rms.unwrap()].powi(2);
+                    check(
+                        format!("cpu ζ {zeta:e} f0 {f0:.4}: Σ bands + tails vs Lyapunov total"),
+                        head + sum + tail,
+                        total,
+                    );
+                }
+            }
+        }
+    }
+    eprintln!("worst relative error vs the reference: {:e} at {}", worst.0, worst.1);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The real vehicle on grids from a sweep file's text: rms against the
+/// analysis path's Lyapunov solve of the same system.
+fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> Vec<String> {
+    let plan = Plan::from_toml(toml, label, None).expect("plan");
+    let sys = plan.family.parametric().expect("parametric");
+    let spec = try_metric_spec(&plan).expect("spec");
+    let axes = grid_axes(&plan);
+    let nominal = plan.family.nominal();
+    let count = plan.count();
+    let pts = PointSet::Grid {
+        axes: &axes,
+        nominal: &nominal,
+        first: 0,
+        count,
+    };
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+    let scales = plan.family.output_scales();
+    let n = sys.n_states;
+    let mut failures = Vec::new();
+    let mut reference: Vec<Option<Vec<f64>>> = Vec::new();
+    let mut p = vec![0.0; nominal.len()];
+    let mut min_zeta = f64::INFINITY;
+    for i in 0..count {
+        pts.point(i, &mut p);
+        let system = plan.family.system(&p);
+        let Ok((cov, _)) = ridesweep::analysis::lyapunov::covariance(&system) else {
+            reference.push(None);
+            continue;
+        };
+        let (s, _) = plan.family.assemble(&p);
+        let rms: Vec<f64> = (0..sys.n_outputs)
+            .map(|r| {
+                let row = nalgebra::DVector::from_column_slice(&s[(n + r) * n..(n + r + 1) * n]);
+                scales[r] * (row.transpose() * &cov * &row)[(0, 0)].sqrt()
+            })
+            .collect();
+        reference.push(Some(rms));
+    }
+    for backend in backends() {
+        let mut out = vec![f64::NAN; count as usize * layout.len()];
+        match backend {
+            None => evaluate_cpu(&sys, &spec, &pts, &mut out).expect("cpu"),
+            Some(prec) => {
+                let ctx = context().expect("context");
+                let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+                ctx.evaluate(&sys, &spec, &pts, prec, &mut out).expect("gpu");
+            }
+        }
+        let mut worst = (0.0f64, 0u64);
+        let mut stable = 0;
+        for (i, rec) in out.chunks(layout.len()).enumerate() {
+            let zeta = rec[RecordLayout::MIN_DAMPING];
+            let Some(want) = &reference[i] else {
+                if rec[RecordLayout::STABLE] == 1.0 && rec[RecordLayout::SPECTRAL_ABSCISSA] < -1e-9 {
+                    failures.push(format!("{label} {} point {i}: stable here, unstable for the analysis path", name(backend)));
+                }
+                continue;
+            };
+            if rec[RecordLayout::STABLE] != 1.0 {
+                continue; // classification at the boundary is the eigen tests' business
+            }
+            stable += 1;
+            if backend.is_none() {
+                min_zeta = min_zeta.min(zeta);
+            }
+            let tol = match backend {
+                Some(Precision::F32) => {
+                    if !(zeta >= 1e-3) {
+                        continue;
+                    }
+                    1e-3
+                }
+                _ => 1e-9,
+            };
+            for (r, w) in want.iter().enumerate() {
+                let got = rec[layout.rms.unwrap() + r];
+                let err = (got - w).abs() / w;
+                if err > worst.0 {
+                    worst = (err, i as u64);
+                }
+                if !(err <= tol) {
+                    failures.push(format!(
+                        "{label} {} point {i} (ζ {zeta:e}) {}: rms {got} vs analysis {w} (rel {err:e})",
+                        name(backend),
+                        layout.columns[layout.rms.unwrap() + r]
+                    ));
+                }
+            }
+        }
+        eprintln!(
+            "{label} {}: {stable} stable points, worst rms error {:e} at point {}",
+            name(backend),
+            worst.0,
+            worst.1
+        );
+    }
+    if light_mode && !(min_zeta < 1e-4) {
+        failures.push(format!("{label}: least damping {min_zeta:e}: the grid does not reach a light mode"));
+    }
+    failures
+}
+
+#[test]
+fn real_vehicle_rms_equals_the_lyapunov_of_analyze() {
+    let mut failures = Vec::new();
+    // Toward the oscillatory boundary of C_L_Dh (crossing at 0.43428 × nominal).
+    failures.extend(vehicle_grid_against_analysis(
+        r#"
+suspension = "active"
+[[axis]]
+param = "derivatives.CL_Dh"
+scale = [0.43429, 0.7]
+steps = 24
+[metrics]
+ride = true
+stations = ["cg", "rear"]
+"#,
+        "active CL_Dh",
+        true,
+    ));
+    // The report's critical paths, across the boundary.
+    failures.extend(vehicle_grid_against_analysis(
+        r#"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 9
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 9
+[metrics]
+ride = true
+stations = ["cg", "rear"]
+"#,
+        "active paths",
+        false,
+    ));
+    failures.extend(vehicle_grid_against_analysis(
+        r#"
+suspension = "passive"
+[[axis]]
+param = "passive.K1_ftlb_per_rad"
+scale = [0.1, 10.0]
+steps = 6
+spacing = "log"
+[[axis]]
+param = "passive.B1_ftlbs_per_rad"
+scale = [0.001, 10.0]
+steps = 6
+spacing = "log"
+[metrics]
+ride = true
+stations = ["cg", "rear"]
+"#,
+        "passive K1 x B1",
+        false,
+    ));
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
