@@ -11,6 +11,7 @@
 
 pub mod analysis;
 pub mod design;
+pub mod error;
 pub mod figures;
 pub mod model;
 pub mod report;

@@ -78,8 +78,8 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {:#}", e.error);
-            ExitCode::from(e.code)
+            eprintln!("error: {e}");
+            ExitCode::from(cli::exit_code(e.kind()))
         }
     }
 }

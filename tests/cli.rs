@@ -1,7 +1,11 @@
 //! The real binary on good and bad input: exit codes, messages that name what to
-//! fix, and the JSON shapes the issues fix.
+//! fix, and the JSON shapes the issues fix. Every exit code of the README's
+//! table is produced here: 0, 1 (I/O), 2 (bad input), 3 (numerical), 4
+//! (device), 130 (Ctrl-C).
+use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
 const VEHICLE: &str = include_str!("../src/model/tracv-1977.toml");
@@ -80,9 +84,10 @@ fn bad_vehicle_files_exit_2_naming_key_and_line() {
         e.contains("geometry.chord_ft") && e.contains("greater than 0"),
         "{e}"
     );
-    // A missing file is not bad input but an I/O error.
+    // A missing vehicle file is bad input, as a missing sweep file is.
     let o = run(&["analyze", "-s", "rigid", "--vehicle", "/nonexistent/v.toml"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("/nonexistent/v.toml"), "{}", stderr(&o));
 }
 
 #[test]
@@ -206,5 +211,486 @@ fn report_json_lists_every_paper_id() {
         let bytes = std::fs::read(&png).unwrap_or_else(|_| panic!("{fig}.png missing"));
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         assert!(dir.path().join(format!("{fig}.csv")).exists());
+    }
+}
+
+/// Write a sweep file into `dir` and return its path.
+fn sweep_file(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+const SMALL: &str = r#"
+title = "small"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 8
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 4
+[metrics]
+ride = false
+"#;
+
+#[test]
+fn missing_input_files_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = run(&[
+        "sweep",
+        "/nonexistent/s.toml",
+        "--backend",
+        "cpu",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // A sweep file naming a missing vehicle file.
+    let s = sweep_file(
+        dir.path(),
+        "v.toml",
+        &SMALL.replace(
+            "suspension = \"active\"",
+            "suspension = \"active\"\nvehicle = \"/nonexistent/v.toml\"",
+        ),
+    );
+    let o = run(&[
+        "sweep",
+        &s,
+        "--backend",
+        "cpu",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!out.exists(), "nothing is written for bad input");
+}
+
+#[test]
+fn too_many_stations_are_refused_at_plan_time() {
+    // Seven stations + two gaps = nine output rows, more than MAX_OUTPUTS = 8.
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(
+        dir.path(),
+        "seven.toml",
+        &SMALL.replace(
+            "ride = false",
+            "ride = true\nstations = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6]",
+        ),
+    );
+    let out = dir.path().join("o");
+    for backend in ["cpu", "auto"] {
+        let o = run(&[
+            "sweep",
+            &s,
+            "--backend",
+            backend,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{backend}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains("metrics.stations") && e.contains("at most 6 stations"),
+            "{e}"
+        );
+        assert!(!out.exists(), "no output directory and no checkpoint");
+    }
+    // Six stations run.
+    let s6 = sweep_file(
+        dir.path(),
+        "six.toml",
+        &SMALL.replace(
+            "ride = false",
+            "ride = true\nfrequencies = 16\nstations = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]",
+        ),
+    );
+    let o = run(&[
+        "sweep",
+        &s6,
+        "--backend",
+        "cpu",
+        "--no-maps",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn an_adapter_index_that_does_not_exist_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(dir.path(), "s.toml", SMALL);
+    let out = dir.path().join("o");
+    let o = run(&[
+        "sweep",
+        &s,
+        "--adapter",
+        "7",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("--adapter 7") && e.contains("adapter"), "{e}");
+    assert!(
+        e.contains("the adapters") || e.contains("there is no adapter"),
+        "names what there is: {e}"
+    );
+    assert!(!out.join("checkpoint").exists());
+}
+
+#[test]
+fn bench_refuses_zero_points() {
+    let o = run(&["bench", "--points", "0", "--cpu-only"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("NaN"));
+}
+
+#[test]
+fn verify_on_the_cpu_backend_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(dir.path(), "s.toml", SMALL);
+    let out = dir.path().join("o");
+    let o = run(&[
+        "sweep",
+        &s,
+        "--backend",
+        "cpu",
+        "--verify",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no independent path"), "{}", stderr(&o));
+    assert!(!out.exists());
+}
+
+#[test]
+fn unwritable_output_exits_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(dir.path(), "s.toml", SMALL);
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let out = file.join("o");
+    let o = run(&[
+        "sweep",
+        &s,
+        "--backend",
+        "cpu",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+}
+
+#[test]
+fn an_unstable_nominal_design_exits_3() {
+    // Margins need a stable nominal design; the rigid vehicle with negative
+    // heave stiffness (C_L_h > 0) is not one.
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(&[
+        "margins",
+        "-s",
+        "rigid",
+        "--vehicle",
+        &unstable_vehicle(dir.path()),
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(stderr(&o).contains("unstable"), "{}", stderr(&o));
+}
+
+const UNSTABLE_FROM: &str = "CL_h = -192.81733053";
+const UNSTABLE_TO: &str = "CL_h = 192.81733053";
+
+/// The TRACV with negative heave stiffness: its rigid suspension is unstable.
+fn unstable_vehicle(dir: &Path) -> String {
+    let p = dir.join("unstable-vehicle.toml");
+    std::fs::write(&p, VEHICLE.replace(UNSTABLE_FROM, UNSTABLE_TO)).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn no_gpu_when_the_gpu_is_required_exits_4() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(dir.path(), "s.toml", SMALL);
+    let out = dir.path().join("o");
+    let o = Command::new(BIN)
+        .args([
+            "sweep",
+            &s,
+            "--backend",
+            "gpu",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("WGPU_ADAPTER_NAME", "no-such-adapter-anywhere")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no GPU adapter"), "{}", stderr(&o));
+}
+
+#[test]
+fn ctrl_c_exits_130_after_writing_partial_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    // 65536 ride points in chunks of 1024: long enough to interrupt.
+    let s = sweep_file(
+        dir.path(),
+        "big.toml",
+        r#"
+title = "interrupt"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 256
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 256
+"#,
+    );
+    let out = dir.path().join("o");
+    let mut child = Command::new(BIN)
+        .args([
+            "sweep",
+            &s,
+            "--backend",
+            "cpu",
+            "--chunk-points",
+            "1024",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The banner is printed after the Ctrl-C handler is installed; then wait
+    // for a stored chunk.
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert!(line.contains("65536 points"), "{line}");
+    let stored = || {
+        std::fs::read_dir(out.join("checkpoint")).map_or(0, |d| {
+            d.filter(|e| {
+                let n = e.as_ref().unwrap().file_name();
+                let n = n.to_string_lossy();
+                n.starts_with("chunk-") && n.ends_with(".bin")
+            })
+            .count()
+        })
+    };
+    let start = Instant::now();
+    while stored() < 2 {
+        assert!(start.elapsed() < Duration::from_secs(300), "no progress");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: sending SIGINT to the child this test started.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) },
+        0
+    );
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{rest}");
+    assert!(rest.contains("interrupted"), "{rest}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["interrupted"], true);
+    let evaluated = summary["evaluated"].as_u64().unwrap();
+    assert!(evaluated > 0 && evaluated < 65536, "{evaluated}");
+    let csv = std::fs::read_to_string(out.join("points.csv")).unwrap();
+    assert_eq!(csv.lines().count() as u64, evaluated + 1);
+    assert!(out.join("checkpoint").join("manifest.json").exists());
+}
+
+/// Parse a CSV file into its header and rows of fields.
+fn csv_file(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+fn value(field: &str) -> f64 {
+    if field.is_empty() {
+        f64::NAN
+    } else {
+        field.parse().unwrap()
+    }
+}
+
+#[test]
+fn three_axis_maps_hold_the_worst_value_of_each_cell() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(
+        dir.path(),
+        "three.toml",
+        r#"
+title = "three axes"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 5
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 4
+[[axis]]
+param = "derivatives.CL_h"
+scale = [0.6, 1.4]
+steps = 3
+[metrics]
+ride = true
+stations = ["cg"]
+frequencies = 32
+"#,
+    );
+    let out = dir.path().join("o");
+    let o = run(&[
+        "sweep",
+        &s,
+        "--backend",
+        "cpu",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (header, points) = csv_file(&out.join("points.csv"));
+    assert_eq!(points.len(), 60);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let cells = 5 * 4;
+    let max = |a: f64, b: f64| a.max(b);
+    let min = |a: f64, b: f64| a.min(b);
+    // (metric, the worse of two present values, the CSV's words, drawn as log10)
+    type Worse<'a> = &'a dyn Fn(f64, f64) -> f64;
+    let cases: [(&str, Worse, &str, bool); 4] = [
+        ("spectral_abscissa", &max, "worst_max", false),
+        ("min_damping", &min, "worst_min", false),
+        ("rms_accel_g_cg", &max, "worst_max", true),
+        ("iso_margin_cg", &max, "worst_max", true),
+    ];
+    for (metric, worse, words, log) in cases {
+        let k = col(metric);
+        let mut expected = vec![f64::NAN; cells];
+        for (i, row) in points.iter().enumerate() {
+            let v = value(&row[k]);
+            let c = i % cells;
+            if !v.is_nan() {
+                expected[c] = if expected[c].is_nan() {
+                    v
+                } else {
+                    worse(expected[c], v)
+                };
+            }
+        }
+        let (mh, map) = csv_file(&out.join(format!("{metric}.csv")));
+        assert!(
+            mh[2].contains(&format!("{words}_over_steps_of_axes_3_3")),
+            "{metric}: the CSV says how cells were reduced: {mh:?}"
+        );
+        assert_eq!(map.len(), cells);
+        for (c, row) in map.iter().enumerate() {
+            // Cell c is point c's (h_r, th_r) on the first two axes.
+            assert_eq!(row[0], points[c][0], "{metric} cell {c} x");
+            assert_eq!(row[1], points[c][1], "{metric} cell {c} y");
+            let want = if log {
+                expected[c].log10()
+            } else {
+                expected[c]
+            };
+            let got = value(&row[2]);
+            let same = (got.is_nan() && want.is_nan())
+                || (got - want).abs() <= 1e-12 * want.abs().max(1e-300);
+            assert!(same, "{metric} cell {c}: map {got}, points.csv {want}");
+        }
+    }
+    // The stable fraction per cell.
+    let st = col("stable");
+    let (fh, map) = csv_file(&out.join("stable_fraction.csv"));
+    assert!(fh[2].contains("fraction_stable_over_steps"), "{fh:?}");
+    let mut some_partial = false;
+    for (c, row) in map.iter().enumerate() {
+        let stable = (0..3)
+            .filter(|j| value(&points[c + j * cells][st]) == 1.0)
+            .count();
+        let f = value(&row[2]);
+        assert!(
+            (f - stable as f64 / 3.0).abs() < 1e-12,
+            "cell {c}: {f} vs {stable}/3"
+        );
+        some_partial |= stable == 1 || stable == 2;
+    }
+    assert!(
+        some_partial,
+        "the grid is chosen so that some cell is partly stable"
+    );
+    // min_damping's worst is the minimum: somewhere it differs from the maximum.
+    let k = col("min_damping");
+    let (_, map) = csv_file(&out.join("min_damping.csv"));
+    let differs = (0..cells).any(|c| {
+        let best = (0..3)
+            .map(|j| value(&points[c + j * cells][k]))
+            .filter(|v| !v.is_nan())
+            .fold(f64::NEG_INFINITY, f64::max);
+        value(&map[c][2]) < best
+    });
+    assert!(differs, "the grid is chosen so that min and max differ");
+}
+
+#[test]
+fn the_worst_point_ignores_absent_values() {
+    // One QR iteration: no point converges, so no point has a spectral abscissa.
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(
+        dir.path(),
+        "unconverged.toml",
+        &SMALL.replace("ride = false", "ride = false\nmax_qr_iterations = 1"),
+    );
+    let out = dir.path().join("o");
+    let o = run(&[
+        "sweep",
+        &s,
+        "--backend",
+        "cpu",
+        "--no-maps",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let evaluated = v["evaluated"].as_u64().unwrap();
+    if v["unconverged"].as_u64().unwrap() == evaluated {
+        assert!(v["worst_point"].is_null(), "{v}");
+        assert!(
+            v["worst_point_absent"]
+                .as_str()
+                .unwrap()
+                .contains("unconverged"),
+            "{v}"
+        );
+        assert!(String::from_utf8_lossy(&o.stdout).contains("worst point: none"));
+    } else {
+        let a = v["worst_point"]["spectral_abscissa"].as_f64();
+        assert!(a.is_some_and(f64::is_finite), "{v}");
     }
 }

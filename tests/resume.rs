@@ -249,9 +249,10 @@ fn ctrl_c_leaves_complete_readable_files_and_resume_finishes() {
     let r = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
     assert_eq!(r, 0);
     let o = child.wait_with_output().unwrap();
-    assert!(
-        o.status.success(),
-        "Ctrl-C ends the run normally: {:?}",
+    assert_eq!(
+        o.status.code(),
+        Some(130),
+        "Ctrl-C ends the run with 130 after writing the partial outputs: {:?}",
         o.status
     );
 

@@ -18,7 +18,7 @@ use super::{print_json, CliError, CliResult};
 #[derive(Args, Debug)]
 pub struct BenchArgs {
     /// Points per measurement for eigen-only metrics (ride metrics use a tenth).
-    #[arg(long, default_value_t = 1 << 21)]
+    #[arg(long, default_value_t = 1 << 21, value_parser = clap::value_parser!(u64).range(1..))]
     pub points: u64,
     /// Skip the GPU.
     #[arg(long)]
@@ -135,7 +135,7 @@ pub fn run(args: BenchArgs) -> CliResult {
     if !args.cpu_only {
         match open_backend(BackendChoice::Gpu, PrecisionChoice::F32, args.adapter) {
             Ok(b) => backends.push(b),
-            Err(e) => eprintln!("note: no GPU backend: {:#}", e.error),
+            Err(e) => eprintln!("note: no GPU backend: {e}"),
         }
         if let Ok(b) = open_backend(BackendChoice::Gpu, PrecisionChoice::F64, args.adapter) {
             backends.push(b);

@@ -8,9 +8,8 @@ use serde_json::{json, Value};
 use ridesweep::model::statespace::Suspension;
 use ridesweep::robust::margins::{all_margins, Margin, MarginOptions};
 use ridesweep::robust::{parameter_unit, RobustError};
-use ridesweep::sweep::run::RunError;
 
-use super::{load_vehicle, num, print_json, CliError, CliResult, EXIT_DEVICE, EXIT_NUMERICAL};
+use super::{load_vehicle, num, print_json, CliError, CliResult};
 use crate::Common;
 
 #[derive(Args, Debug)]
@@ -38,27 +37,9 @@ pub struct MarginsArgs {
     pub steps: usize,
 }
 
-/// Exit code of a robustness error: 2 bad input, 3 numerical, 4 device, 1 I/O.
+/// A robustness error as the command's error (its kind decides the exit code).
 pub fn robust_error(e: RobustError) -> CliError {
-    let code = match &e {
-        RobustError::BadInput(_) | RobustError::Family(_) => super::EXIT_BAD_INPUT,
-        RobustError::NominalUnstable { .. }
-        | RobustError::Analysis(_)
-        | RobustError::Optimiser(_) => EXIT_NUMERICAL,
-        RobustError::Run(r) => match r {
-            RunError::Gpu(_) => EXIT_DEVICE,
-            RunError::Family(_) => super::EXIT_BAD_INPUT,
-            RunError::Sweep(_) => EXIT_NUMERICAL,
-            // Whatever else a run may fail on (files): not ours to classify.
-            #[allow(unreachable_patterns)]
-            _ => super::EXIT_OTHER,
-        },
-        RobustError::Figure(_) => super::EXIT_OTHER,
-    };
-    CliError {
-        error: e.into(),
-        code,
-    }
+    CliError::from(e)
 }
 
 /// The options from the command line, validated.

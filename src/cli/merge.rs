@@ -145,7 +145,7 @@ pub fn run(args: MergeArgs) -> CliResult {
         )));
     }
     let sys = plan.family.parametric().map_err(CliError::bad_input)?;
-    let spec = sweep_spec(&plan)?;
+    let spec = sweep_spec(&plan, &sys)?;
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
     let (p, metrics) = column_names(&plan, &layout);
     let header: Vec<String> = p.into_iter().chain(metrics).collect();
@@ -153,6 +153,12 @@ pub fn run(args: MergeArgs) -> CliResult {
         return Err(refuse(format!(
             "the shards' columns differ from those of {} as this ridesweep builds it",
             m.sweep.file
+        )));
+    }
+    if args.verify > 0 && m.backend == "cpu" {
+        return Err(refuse(format!(
+            "--verify {} checks GPU shards against the CPU reference; these shards were computed on the CPU backend, and there is no independent path to check the CPU reference against: drop --verify",
+            args.verify
         )));
     }
     let mut adapters: Vec<String> = Vec::new();

@@ -1,10 +1,11 @@
 //! The binary's command modules: argument structs (clap) and human/JSON
-//! rendering of the library's results. Exit codes: 2 bad input, 3 numerical
-//! failure, 4 GPU/device failure, 1 anything else (I/O).
+//! rendering of the library's results. Every command returns the library's
+//! one error type ([`CliError`] = `ridesweep::error::Error`), and
+//! [`exit_code`] maps its kind: 2 bad input, 3 numerical failure, 4 GPU/device
+//! failure, 130 interrupted (Ctrl-C, partial outputs written), 1 anything else.
 use std::path::Path;
 
-use ridesweep::analysis::AnalysisError;
-use ridesweep::model::vehicle::{Vehicle, VehicleError};
+use ridesweep::model::vehicle::Vehicle;
 
 pub mod analyze;
 pub mod bench;
@@ -16,53 +17,25 @@ pub mod sensitivity;
 pub mod sweep;
 pub mod worst_case;
 
+pub use ridesweep::error::{Error as CliError, ErrorKind};
+
+pub const EXIT_OTHER: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 pub const EXIT_NUMERICAL: u8 = 3;
 pub const EXIT_DEVICE: u8 = 4;
-pub const EXIT_OTHER: u8 = 1;
-
-/// An error with the exit code it maps to.
-pub struct CliError {
-    pub error: anyhow::Error,
-    pub code: u8,
-}
+/// 128 + SIGINT, as a shell reports a process ended by Ctrl-C.
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 pub type CliResult = Result<(), CliError>;
 
-impl CliError {
-    pub fn bad_input(e: impl Into<anyhow::Error>) -> CliError {
-        CliError {
-            error: e.into(),
-            code: EXIT_BAD_INPUT,
-        }
-    }
-    pub fn other(e: impl Into<anyhow::Error>) -> CliError {
-        CliError {
-            error: e.into(),
-            code: EXIT_OTHER,
-        }
-    }
-}
-
-impl From<AnalysisError> for CliError {
-    fn from(e: AnalysisError) -> CliError {
-        CliError {
-            error: e.into(),
-            code: EXIT_NUMERICAL,
-        }
-    }
-}
-
-impl From<VehicleError> for CliError {
-    fn from(e: VehicleError) -> CliError {
-        let code = match e {
-            VehicleError::Io { .. } => EXIT_OTHER,
-            _ => EXIT_BAD_INPUT,
-        };
-        CliError {
-            error: e.into(),
-            code,
-        }
+/// The one mapping from an error's kind to the exit code (README, "Exit codes").
+pub fn exit_code(kind: ErrorKind) -> u8 {
+    match kind {
+        ErrorKind::BadInput => EXIT_BAD_INPUT,
+        ErrorKind::Numerical => EXIT_NUMERICAL,
+        ErrorKind::Device => EXIT_DEVICE,
+        ErrorKind::Interrupted => EXIT_INTERRUPTED,
+        ErrorKind::Io | ErrorKind::Other => EXIT_OTHER,
     }
 }
 

@@ -14,8 +14,9 @@ use clap::{Args, ValueEnum};
 use ridesweep::sweep::checkpoint::{
     self, Checkpoint, CheckpointError, Manifest, Progress, Session, SweepIdentity,
 };
+use ridesweep::sweep::gpu::context::list_adapters;
 use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
-use ridesweep::sweep::metrics::{MetricSpec, RecordLayout};
+use ridesweep::sweep::metrics::{validate_system, MetricSpec, RecordLayout};
 use ridesweep::sweep::output::{create_dir, write_atomic, PointFiles};
 use ridesweep::sweep::parametric::ParametricSystem;
 use ridesweep::sweep::plan::{Plan, PlanError, Points};
@@ -26,7 +27,7 @@ use ridesweep::sweep::run::{
 use ridesweep::sweep::shard::Shard;
 use ridesweep::sweep::{maps, summary};
 
-use super::{print_json, CliError, CliResult, EXIT_DEVICE, EXIT_OTHER};
+use super::{print_json, CliError, CliResult};
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum BackendChoice {
@@ -124,13 +125,10 @@ pub fn open_backend(
             let precision = match precision {
                 PrecisionChoice::F32 => Precision::F32,
                 PrecisionChoice::F64 if !ctx.supports_f64() => {
-                    return Err(CliError {
-                        error: anyhow::anyhow!(
-                            "adapter `{}` has no SHADER_F64: use --precision f32 or --backend cpu",
-                            ctx.adapter_name()
-                        ),
-                        code: EXIT_DEVICE,
-                    })
+                    return Err(CliError::device(anyhow::anyhow!(
+                        "adapter `{}` has no SHADER_F64: use --precision f32 or --backend cpu",
+                        ctx.adapter_name()
+                    )))
                 }
                 PrecisionChoice::F64 => Precision::F64,
                 PrecisionChoice::Auto if ctx.supports_f64() => Precision::F64,
@@ -141,14 +139,50 @@ pub fn open_backend(
                 precision,
             })
         }
+        Err(GpuError::NoAdapter { .. }) if adapter.is_some() => {
+            Err(CliError::bad_input(anyhow::anyhow!(
+                "--adapter {}: no such adapter; {}",
+                adapter.unwrap_or_default(),
+                available_adapters()
+            )))
+        }
         Err(e @ GpuError::NoAdapter { .. }) if choice == BackendChoice::Auto => {
             eprintln!("note: {e}; falling back to the CPU backend (nalgebra, f64)");
             Ok(Backend::Cpu)
         }
-        Err(e) => Err(CliError {
-            error: e.into(),
-            code: EXIT_DEVICE,
-        }),
+        Err(e) => Err(CliError::from(e)),
+    }
+}
+
+/// The adapters `--adapter INDEX` counts, for a message: "the adapters are
+/// 0: NAME (BACKEND, TYPE), ..." or "there is no adapter".
+fn available_adapters() -> String {
+    // `--adapter` counts among the adapters WGPU_ADAPTER_NAME keeps.
+    let filter = std::env::var("WGPU_ADAPTER_NAME")
+        .ok()
+        .map(|f| f.to_lowercase())
+        .filter(|f| !f.is_empty());
+    let names: Vec<String> = list_adapters()
+        .into_iter()
+        .filter(|a| {
+            filter
+                .as_ref()
+                .is_none_or(|f| a.name.to_lowercase().contains(f))
+        })
+        .enumerate()
+        .map(|(i, a)| format!("{i}: {} ({}, {})", a.name, a.backend, a.device_type))
+        .collect();
+    let scope = match &filter {
+        Some(f) => format!(" (those whose name contains `{f}`, WGPU_ADAPTER_NAME)"),
+        None => String::new(),
+    };
+    if names.is_empty() {
+        format!("there is no adapter{scope}: use --backend cpu")
+    } else {
+        format!(
+            "the adapters{scope} are {}; or use --backend cpu",
+            names.join(", ")
+        )
     }
 }
 
@@ -157,10 +191,7 @@ pub fn open_backend(
 /// adapters such as lavapipe only when there is nothing else. One precision
 /// for all of them.
 fn open_all(choice: BackendChoice, precision: PrecisionChoice) -> Result<Vec<Backend>, CliError> {
-    let device = |e: anyhow::Error| CliError {
-        error: e,
-        code: EXIT_DEVICE,
-    };
+    let device = CliError::device;
     let mut ctxs: Vec<GpuContext> = Vec::new();
     for i in 0..64 {
         match GpuContext::new(AdapterSelection::Index(i)) {
@@ -221,24 +252,14 @@ pub fn open_backends(
     }
 }
 
-/// Exit code of a failure while computing or assembling chunks: 1 for files,
-/// 4 for the device (or backend).
+/// A failure while computing or assembling chunks, with its kind (files: I/O;
+/// the backend: device, or bad input it refused).
 pub fn chunk_error(e: ChunkError) -> CliError {
-    let code = match e {
-        ChunkError::Io(_) | ChunkError::Checkpoint(_) => EXIT_OTHER,
-        ChunkError::Run(_) => EXIT_DEVICE,
-    };
-    CliError {
-        error: e.into(),
-        code,
-    }
+    CliError::from(e)
 }
 
 fn checkpoint_error(e: CheckpointError) -> CliError {
-    match e {
-        CheckpointError::Io(_) => CliError::other(e),
-        _ => CliError::bad_input(e),
-    }
+    CliError::from(e)
 }
 
 /// Everything needed to assemble a run's final files from stored chunks.
@@ -292,16 +313,14 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
     } else {
         summary::axis_boundaries(plan, sys).map_err(CliError::other)?
     };
-    let eps = if a.precision == "f32" {
-        f32::EPSILON as f64
-    } else {
-        f64::EPSILON
-    };
     let verification = if a.verify > 0 {
-        Some(
-            summary::verify(sys, spec, &metric_names, &stats.verify, eps)
-                .map_err(CliError::other)?,
-        )
+        Some(summary::verify(
+            sys,
+            spec,
+            &metric_names,
+            &stats.verify,
+            a.precision,
+        )?)
     } else {
         None
     };
@@ -336,9 +355,32 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
     )
     .map_err(io)?;
     written_hook()?;
+    // A failed verification ends the run with exit 3, after every output is
+    // written; stderr names the first disagreements (summary.json has them too).
+    let verdict = match &verification {
+        Some(v) if !v.passed => {
+            for d in &v.first_failures {
+                eprintln!(
+                    "verify: point {} {}: {} {} vs CPU reference {} (tolerance {:.3e})",
+                    d.index, d.column, a.backend, d.backend, d.reference, d.tolerance
+                );
+            }
+            Err(CliError::numerical(anyhow::anyhow!(
+                "--verify: {} disagreement(s) beyond tolerance between the {} backend ({}) and the CPU reference over {} points (first: point {}, {}); see `verify` in {}",
+                v.failures,
+                a.backend,
+                a.precision,
+                v.points,
+                v.first_failures.first().map_or(0, |d| d.index),
+                v.first_failures.first().map_or("", |d| d.column.as_str()),
+                summary_path.display()
+            )))
+        }
+        _ => Ok(()),
+    };
     if a.json {
         print_json(&s);
-        return Ok(());
+        return verdict;
     }
     println!(
         "{} of {} points in {:.2} s ({:.3e} points/s) on {} [{}, {}]{}",
@@ -392,6 +434,9 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
             );
         }
     }
+    if let Some(why) = s["worst_point_absent"].as_str() {
+        println!("worst point: none ({why})");
+    }
     if let Some((i, p, a)) = &stats.worst {
         let params: Vec<String> = plan
             .family
@@ -421,11 +466,28 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
     }
     if let Some(v) = &verification {
         println!(
-            "verify: {} points recomputed on the CPU; {} stability classifications differ ({} within {:.1e} of the boundary)",
-            v.points, v.classification_differences, v.within_tolerance, v.boundary_tolerance
+            "verify: {} points recomputed on the CPU: {}; {} classifications differ ({} within the boundary band, ≤ {:.1e})",
+            v.points,
+            if v.passed {
+                "all within tolerance".to_string()
+            } else {
+                format!("{} disagreement(s) beyond tolerance", v.failures)
+            },
+            v.classification_differences,
+            v.within_tolerance,
+            v.boundary_tolerance
         );
-        for (m, abs, rel, idx) in &v.worst {
-            println!("  {m:<28} worst |diff| {abs:.3e} (relative {rel:.3e}) at point {idx}");
+        for c in &v.columns {
+            println!(
+                "  {:<28} worst |diff| {:.3e} (relative {:.3e}), {:.2e} of its tolerance{}",
+                c.column,
+                c.worst_abs,
+                c.worst_rel,
+                c.worst_ratio,
+                c.worst_index
+                    .map(|i| format!(" at point {i}"))
+                    .unwrap_or_default()
+            );
         }
     }
     println!(
@@ -433,6 +495,17 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
         written.join(", "),
         summary_path.display()
     );
+    verdict
+}
+
+/// `--verify` recomputes points on the CPU reference: a CPU run has nothing
+/// independent to compare with.
+fn refuse_cpu_verify(verify: usize, backend: &str) -> CliResult {
+    if verify > 0 && backend == "cpu" {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--verify {verify} checks a GPU run against the CPU reference (nalgebra, f64); this run is on the CPU backend, and there is no independent path to check the CPU reference against: drop --verify, or run on the GPU (--backend gpu)"
+        )));
+    }
     Ok(())
 }
 
@@ -454,7 +527,7 @@ fn install_ctrlc(stop: Arc<AtomicBool>) {
 
 /// The metric specification of a user's plan, and a check that its Monte
 /// Carlo distributions can be sampled: bad input (exit 2) before any work.
-pub fn sweep_spec(plan: &Plan) -> Result<MetricSpec, CliError> {
+pub fn sweep_spec(plan: &Plan, sys: &ParametricSystem) -> Result<MetricSpec, CliError> {
     if let Points::Grid(axes) = &plan.points {
         for a in axes {
             let width = if a.log { a.hi / a.lo } else { a.hi - a.lo };
@@ -479,12 +552,18 @@ pub fn sweep_spec(plan: &Plan) -> Result<MetricSpec, CliError> {
             })?;
         }
     }
-    try_metric_spec(plan).map_err(|e| {
+    let spec = try_metric_spec(plan).map_err(|e| {
         CliError::bad_input(anyhow::anyhow!(
             "{}: [metrics]: {e}: use a narrower f_min_hz .. f_max_hz",
             plan.source
         ))
-    })
+    })?;
+    // What the backends would refuse at compute time (sizes, term indices,
+    // iteration cap), refused here instead: before any checkpoint exists.
+    validate_system(sys)
+        .and_then(|()| spec.validate(sys))
+        .map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", plan.source)))?;
+    Ok(spec)
 }
 
 /// The checkpoint a run continues (`--resume`, same plan, shard, backend and
@@ -584,7 +663,10 @@ pub fn run(args: SweepArgs) -> CliResult {
     })?;
     let plan = Plan::from_toml(&text, &origin, args.file.parent()).map_err(CliError::bad_input)?;
     let sys = plan.family.parametric().map_err(CliError::bad_input)?;
-    let spec = sweep_spec(&plan)?;
+    let spec = sweep_spec(&plan, &sys)?;
+    if args.backend == BackendChoice::Cpu {
+        refuse_cpu_verify(args.verify, "cpu")?;
+    }
     if args.shard.is_some() && args.verify > 0 {
         return Err(CliError::bad_input(anyhow::anyhow!(
             "--verify applies to whole runs: pass it to `ridesweep merge`, not to a --shard run"
@@ -611,6 +693,8 @@ pub fn run(args: SweepArgs) -> CliResult {
     }
     let existing = Checkpoint::open(&out).map_err(checkpoint_error)?;
     let mut backends = open_backends(args.backend, args.precision, args.adapter.as_ref())?;
+    // `--backend auto` may have fallen back to the CPU.
+    refuse_cpu_verify(args.verify, backends[0].name())?;
     let adapter = backends
         .iter()
         .map(|b| b.adapter())
@@ -751,6 +835,15 @@ pub fn run(args: SweepArgs) -> CliResult {
 
     if args.shard.is_some() {
         report_shard(&ckpt, &progress, args.json, &resume_cmd);
+        if progress.chunks_done < progress.chunks {
+            return Err(CliError::interrupted(anyhow::anyhow!(
+                "interrupted: {} of {} chunks of shard {} are stored in {}; continue with {resume_cmd}",
+                progress.chunks_done,
+                progress.chunks,
+                shard,
+                ckpt.dir.display()
+            )));
+        }
         return Ok(());
     }
 
@@ -783,5 +876,12 @@ pub fn run(args: SweepArgs) -> CliResult {
             ckpt.clone().remove().map_err(io)?;
         }
         Ok(())
-    })
+    })?;
+    if assembly.interrupted {
+        return Err(CliError::interrupted(anyhow::anyhow!(
+            "interrupted: {} holds the {prefix} of {n_chunks} completed chunks (points files and summary.json); continue with {resume_cmd}",
+            out.display()
+        )));
+    }
+    Ok(())
 }

@@ -1,12 +1,15 @@
 //! A sweep's pictures: for grids, maps of the spectral abscissa (stability
 //! boundary drawn as the zero contour), minimum damping, rms c.g. acceleration
 //! and ISO margin (contour at 1) over the first two axes, each cell the worst
-//! value over the remaining axes; for one-axis grids, line plots; for Monte
+//! value over the remaining axes in the metric's own direction (max abscissa,
+//! rms, margin; min damping) and, with three or more axes, the stable fraction
+//! per cell; titles and CSVs say how cells were reduced; for one-axis grids,
+//! line plots; for Monte
 //! Carlo runs, a pole cloud and histograms.
 use std::path::{Path, PathBuf};
 
 use super::plan::{Plan, Points};
-use super::run::RunStats;
+use super::run::{Reduction, RunStats, STABLE_FRACTION_MAP};
 use crate::figures::{self, FigureError, Series};
 
 /// How a metric is drawn: its label, whether the colour scale is log10 (for
@@ -19,6 +22,7 @@ fn label(metric: &str) -> (&'static str, bool, Option<f64>) {
         "iso_margin_cg" => ("log10 ISO 2631 margin at c.g.", true, Some(1.0)),
         "rms_gap_in_le" => ("log10 rms gap, leading edge (in)", true, None),
         "rms_gap_in_te" => ("log10 rms gap, trailing edge (in)", true, None),
+        STABLE_FRACTION_MAP => ("stable fraction", false, None),
         _ => ("value", false, None),
     }
 }
@@ -39,6 +43,26 @@ fn axis_values(a: &super::plan::Axis) -> Vec<f64> {
             }
         })
         .collect()
+}
+
+/// How the cells of a map over the first two axes were reduced, for grids of
+/// three or more axes: e.g. "worst (max) over steps of axes 3..3 (path.q)",
+/// or "fraction stable over steps of axes 3..4 (a, b)".
+pub fn reduction_note(axes: &[super::plan::Axis], metric: &str) -> Option<String> {
+    if axes.len() <= 2 {
+        return None;
+    }
+    let names: Vec<&str> = axes[2..].iter().map(|a| a.name.as_str()).collect();
+    let red = Reduction::of(metric);
+    let how = match red {
+        Reduction::Fraction => red.words().to_string(),
+        _ => format!("worst ({})", red.words()),
+    };
+    Some(format!(
+        "{how} over steps of axes 3..{} ({})",
+        axes.len(),
+        names.join(", ")
+    ))
 }
 
 /// Draw every picture of the run into `dir`; returns the PNG paths.
@@ -78,16 +102,18 @@ pub fn draw(
                 }
                 out
             };
-            let others = if axes.len() > 2 {
-                " (worst over the other axes)"
-            } else {
-                ""
-            };
             for (metric, values) in &stats.maps {
                 if values.iter().all(|v| v.is_nan()) {
                     continue;
                 }
                 let (what, log, level) = label(metric);
+                // Each cell holds the points of the other axes' steps: say how
+                // they were reduced, in the title and (through the colour
+                // label) in the CSV's value column.
+                let (title, colour) = match reduction_note(axes, metric) {
+                    Some(note) => (format!("{what}, {note}"), format!("{what} ({note})")),
+                    None => (what.to_string(), what.to_string()),
+                };
                 let path = dir.join(format!("{prefix}{metric}.png"));
                 let values = reorder(values);
                 let (values, level) = if log {
@@ -103,13 +129,13 @@ pub fn draw(
                 };
                 figures::maps::heat_map(
                     &path,
-                    &format!("{what}{others}"),
+                    &title,
                     &ax.name,
                     &ay.name,
                     &x,
                     &y,
                     &values,
-                    what,
+                    &colour,
                     level,
                     Some((nominal[ax.param], nominal[ay.param])),
                     ax.log,

@@ -295,6 +295,22 @@ impl Plan {
                     };
                     out.push(st);
                 }
+                // Each station is one output row (its acceleration) beside the
+                // two gaps; the backends hold at most MAX_OUTPUTS rows.
+                let rows = out.len() + 2;
+                if rows > super::parametric::MAX_OUTPUTS {
+                    return Err(err(
+                        list.span(),
+                        "metrics.stations",
+                        format!(
+                            "{} stations give {rows} output rows ({} accelerations and the 2 gaps); the backends hold at most {}: name at most {} stations (split the rest into another sweep file)",
+                            out.len(),
+                            out.len(),
+                            super::parametric::MAX_OUTPUTS,
+                            super::parametric::MAX_OUTPUTS - 2
+                        ),
+                    ));
+                }
                 out
             }
         };

@@ -273,9 +273,13 @@ pub struct RunStats {
     pub unconverged: u64,
     pub elapsed_s: f64,
     pub interrupted: bool,
-    /// Point with the largest spectral abscissa: (index, params, abscissa).
+    /// Point with the largest spectral abscissa: (index, params, abscissa),
+    /// among the points that have one (NaN = absent is ignored); `None` when
+    /// no point has one (none evaluated, or every one unconverged).
     pub worst: Option<(u64, Vec<f64>, f64)>,
-    /// Worst-over-the-other-axes value of each map metric on the first two axes.
+    /// Each map metric on the first two axes, each cell reduced over the
+    /// steps of the other axes as [`Reduction::of`] the metric says (the
+    /// worst value in its direction; [`STABLE_FRACTION_MAP`] as a fraction).
     pub maps: Vec<(String, Vec<f64>)>,
     /// Monte Carlo: (spectral abscissa, rms c.g.) per sample, up to a cap.
     pub histograms: Vec<(String, Vec<f64>)>,
@@ -300,6 +304,55 @@ pub const MAP_METRICS: [&str; 6] = [
     "rms_gap_in_le",
     "rms_gap_in_te",
 ];
+/// The map of the fraction of stable points per cell of the first two axes,
+/// drawn when a grid has three or more axes.
+pub const STABLE_FRACTION_MAP: &str = "stable_fraction";
+
+/// How a map cell of the first two axes reduces the points of the other axes:
+/// the worst value in the metric's own direction, or (stability) a fraction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reduction {
+    /// Larger is worse: spectral abscissa, rms, ISO margin, peak PSD.
+    Max,
+    /// Smaller is worse: minimum damping ratio.
+    Min,
+    /// The fraction of the cell's points that are stable.
+    Fraction,
+}
+
+impl Reduction {
+    /// The reduction of a map metric (by name; unknown metrics reduce by max).
+    pub fn of(metric: &str) -> Reduction {
+        match metric {
+            "min_damping" => Reduction::Min,
+            STABLE_FRACTION_MAP => Reduction::Fraction,
+            // spectral_abscissa, rms_*, iso_margin_*, peak_psd_*, wk_*: larger is worse.
+            _ => Reduction::Max,
+        }
+    }
+
+    /// Words for a figure and its CSV: "max", "min", "fraction stable".
+    pub fn words(self) -> &'static str {
+        match self {
+            Reduction::Max => "max",
+            Reduction::Min => "min",
+            Reduction::Fraction => "fraction stable",
+        }
+    }
+
+    /// Whether `x` is worse than the cell's value so far (NaN = absent: never
+    /// worse, and anything is worse than an absent value).
+    fn worse(self, x: f64, so_far: f64) -> bool {
+        !x.is_nan()
+            && (so_far.is_nan()
+                || match self {
+                    Reduction::Max => x > so_far,
+                    Reduction::Min => x < so_far,
+                    Reduction::Fraction => false,
+                })
+    }
+}
+
 const MAX_MAP_CELLS: u64 = 1 << 24;
 const MAX_HISTOGRAM: usize = 2_000_000;
 const MAX_POLE_SAMPLES: usize = 20_000;
@@ -447,7 +500,10 @@ pub struct Accumulator {
     stride: usize,
     next: u64,
     map_idx: Vec<usize>,
+    map_reductions: Vec<Reduction>,
     cells: Option<u64>,
+    /// Three or more axes: per cell, (stable points, points) for the stable fraction.
+    stable_cells: Option<Vec<(u64, u64)>>,
     samples: bool,
     eigenvalues: Option<(usize, usize)>,
     verify_idx: Vec<u64>,
@@ -471,6 +527,10 @@ impl Accumulator {
             [] => (0, 0),
         };
         let cells = (!axes.is_empty() && mx * my <= MAX_MAP_CELLS).then_some(mx * my);
+        let stable_cells = cells
+            .filter(|_| axes.len() > 2)
+            .map(|n| vec![(0u64, 0u64); n as usize]);
+        let map_reductions = map_names.iter().map(|m| Reduction::of(m)).collect();
         let samples = matches!(plan.points, Points::Samples(_));
         let named = |v: fn(u64) -> Vec<f64>, n: u64| -> Vec<(String, Vec<f64>)> {
             map_names.iter().map(|m| (m.to_string(), v(n))).collect()
@@ -490,7 +550,9 @@ impl Accumulator {
             stride: layout.len(),
             next: 0,
             map_idx,
+            map_reductions,
             cells,
+            stable_cells,
             samples,
             eigenvalues: layout.eigenvalues.map(|e| (e, layout.n_states)),
             verify_idx,
@@ -543,15 +605,27 @@ impl Accumulator {
             if rec[RecordLayout::CONVERGED] != 1.0 {
                 s.unconverged += 1;
             }
-            if s.worst.as_ref().is_none_or(|w| a > w.2) {
+            // NaN (absent: unconverged) is never the worst; the first of equals is.
+            if !a.is_nan() && s.worst.as_ref().is_none_or(|w| a > w.2) {
                 s.worst = Some((i, p.to_vec(), a));
             }
             if let Some(n) = self.cells {
                 let cell = (i % n) as usize;
-                for (col, (_, grid)) in self.map_idx.iter().zip(s.maps.iter_mut()) {
+                for ((col, red), (_, grid)) in self
+                    .map_idx
+                    .iter()
+                    .zip(&self.map_reductions)
+                    .zip(s.maps.iter_mut())
+                {
                     let x = rec[*col];
-                    if !x.is_nan() && (grid[cell].is_nan() || x > grid[cell]) {
+                    if red.worse(x, grid[cell]) {
                         grid[cell] = x;
+                    }
+                }
+                if let Some(sc) = &mut self.stable_cells {
+                    sc[cell].1 += 1;
+                    if rec[RecordLayout::STABLE] == 1.0 {
+                        sc[cell].0 += 1;
                     }
                 }
             }
@@ -579,11 +653,19 @@ impl Accumulator {
     }
 
     pub fn finish(self, elapsed_s: f64, interrupted: bool) -> RunStats {
-        RunStats {
+        let mut stats = RunStats {
             elapsed_s,
             interrupted,
             ..self.stats
+        };
+        if let Some(sc) = self.stable_cells {
+            let fraction = sc
+                .iter()
+                .map(|&(k, n)| if n > 0 { k as f64 / n as f64 } else { f64::NAN })
+                .collect();
+            stats.maps.push((STABLE_FRACTION_MAP.to_string(), fraction));
         }
+        stats
     }
 }
 
@@ -655,6 +737,90 @@ mod tests {
         let (lo, hi) = wilson_interval(1000, 1000, 1.959964);
         assert_eq!(hi, 1.0);
         assert!(lo < 1.0 && lo > 0.995);
+    }
+
+    const TWO_AXES: &str = r#"
+title = "t"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 3
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 1
+[metrics]
+ride = false
+"#;
+
+    /// Rows of points with these (spectral abscissa, converged) records.
+    fn rows(acc: &Accumulator, records: &[(f64, f64)]) -> Vec<f64> {
+        let mut out = Vec::new();
+        for &(a, conv) in records {
+            out.extend(std::iter::repeat_n(1.0, acc.np));
+            let mut rec = vec![f64::NAN; acc.stride];
+            rec[RecordLayout::SPECTRAL_ABSCISSA] = a;
+            rec[RecordLayout::MIN_DAMPING] = if a.is_nan() { f64::NAN } else { -a };
+            rec[RecordLayout::STABLE] = if a < 0.0 { 1.0 } else { 0.0 };
+            rec[RecordLayout::CONVERGED] = conv;
+            out.extend(rec);
+        }
+        out
+    }
+
+    #[test]
+    fn the_worst_point_ignores_an_unconverged_point_0() {
+        let plan = Plan::from_toml(TWO_AXES, "t", None).unwrap();
+        let sys = plan.family.parametric().unwrap();
+        let spec = metric_spec(&plan);
+        let mut acc = Accumulator::new(&plan, &sys, &spec, 0);
+        let r = rows(&acc, &[(f64::NAN, 0.0), (-0.5, 1.0), (-0.1, 1.0)]);
+        acc.add(0, &r).unwrap();
+        let stats = acc.finish(0.0, false);
+        let (i, _, a) = stats.worst.unwrap();
+        assert_eq!((i, a), (2, -0.1));
+        // The map cells: the absent point stays absent, min_damping is -a.
+        let map = |m: &str| &stats.maps.iter().find(|(n, _)| n == m).unwrap().1;
+        assert!(map("spectral_abscissa")[0].is_nan());
+        assert_eq!(map("min_damping")[1..], [0.5, 0.1]);
+
+        // Every point absent: no worst point at all.
+        let mut acc = Accumulator::new(&plan, &sys, &spec, 0);
+        let r = rows(&acc, &[(f64::NAN, 0.0); 3]);
+        acc.add(0, &r).unwrap();
+        assert!(acc.finish(0.0, false).worst.is_none());
+    }
+
+    #[test]
+    fn three_axis_cells_keep_the_worst_in_each_metrics_direction() {
+        let three = TWO_AXES.replace(
+            "steps = 1\n",
+            "steps = 1\n[[axis]]\nparam = \"derivatives.CL_h\"\nscale = [0.9, 1.1]\nsteps = 2\n",
+        );
+        let plan = Plan::from_toml(&three, "t", None).unwrap();
+        let sys = plan.family.parametric().unwrap();
+        let spec = metric_spec(&plan);
+        let mut acc = Accumulator::new(&plan, &sys, &spec, 0);
+        // Cells 0..3; points 3..6 are the second step of axis 3.
+        let r = rows(
+            &acc,
+            &[
+                (-0.5, 1.0),
+                (0.2, 1.0),
+                (f64::NAN, 0.0),
+                (-0.1, 1.0),
+                (-0.3, 1.0),
+                (-0.4, 1.0),
+            ],
+        );
+        acc.add(0, &r).unwrap();
+        let stats = acc.finish(0.0, false);
+        let map = |m: &str| stats.maps.iter().find(|(n, _)| n == m).unwrap().1.clone();
+        assert_eq!(map("spectral_abscissa"), [-0.1, 0.2, -0.4]);
+        // min_damping = -a here: the worst is the smallest.
+        assert_eq!(map("min_damping"), [0.1, -0.2, 0.4]);
+        assert_eq!(map(STABLE_FRACTION_MAP), [1.0, 0.5, 0.5]);
     }
 
     #[test]

@@ -122,27 +122,259 @@ pub fn axis_boundaries(
     Ok(out)
 }
 
-/// Worst difference per metric between backend records and the CPU reference.
+/// How a column's `--verify` tolerance scales with the point (see
+/// [`VERIFY_TOLERANCES`]). ρ is the point's spectral radius (max |λ|), α its
+/// spectral abscissa, |λ|min the smallest eigenvalue modulus, all from the
+/// CPU reference in f64.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ToleranceScale {
+    /// `factor · ε · ρ`: a backward-stable eigenvalue solver moves each
+    /// eigenvalue by about ε‖A‖ ≈ ε·ρ for a well-conditioned (balanced) matrix.
+    SpectralRadius,
+    /// `factor · ε · ρ / |λ|min`: a damping ratio ζ = −Re λ / |λ| moves by
+    /// δλ / |λ|, largest for the smallest eigenvalue.
+    Damping,
+    /// `factor · ε · |reference| · max(1, ρ / |α|)`: steady-state responses
+    /// (rms, PSD peaks, ISO margins) are relative quantities whose condition
+    /// grows like the resolvent norm, about 1 / (distance to the stability
+    /// boundary) = 1 / |α| in units of ρ.
+    Response,
+    /// `factor · (r − 1) · |reference|` with r the ratio of neighbouring
+    /// frequencies of the ride grid: the peak frequency is a grid node, and a
+    /// rounding difference may pick the neighbouring node of a flat peak.
+    GridStep,
+}
+
+/// One row of the `--verify` tolerance table.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct ColumnTolerance {
+    /// Column-name prefix (the first matching row applies).
+    pub prefix: &'static str,
+    pub scale: ToleranceScale,
+    /// Multiple of ε (or of the grid step for [`ToleranceScale::GridStep`]).
+    pub factor: f64,
+}
+
+/// The per-column tolerances of `--verify`: the one place they are written.
+///
+/// A backend value b fails against the CPU f64 reference r when
+/// `|b − r| > tolerance`, with the tolerance of the first row whose prefix
+/// starts the column's name, computed as [`ToleranceScale`] says with ε the
+/// machine epsilon of the backend's precision (f32: 1.19e-7, f64: 2.22e-16;
+/// the reference's own f64 rounding is negligible beside an f32 backend's and
+/// covered by the factor for an f64 one). Both NaN (absent: an unstable or
+/// unconverged point) agree; one NaN fails. Eigenvalue columns (`eig_…`) are
+/// compared with the reference eigenvalue nearest to the backend's, so that
+/// two modes with nearly equal real parts sorted the other way round agree.
+///
+/// The factors leave about ten times the worst |b − r| / (ε · scale) measured
+/// between lavapipe (f32 and f64) and the CPU with `--verify 300` on 24 × 24
+/// versions of the shipped grids and 1000 samples of the Monte Carlo sweep
+/// (worst seen: eigenvalues 27, spectral abscissa 22, damping 10, responses
+/// 2.8, peak frequency 0 grid steps); change them here. Columns no row matches (parameters, and
+/// `stable` / `converged`, which are classifications, not metrics) are not
+/// compared as metrics.
+///
+/// Ride columns are matched by prefix so that new ones (`wk_…`) and changed
+/// computations only need a row or a factor here.
+pub const VERIFY_TOLERANCES: &[ColumnTolerance] = &[
+    ColumnTolerance {
+        prefix: "spectral_abscissa",
+        scale: ToleranceScale::SpectralRadius,
+        factor: 300.0,
+    },
+    ColumnTolerance {
+        prefix: "min_damping",
+        scale: ToleranceScale::Damping,
+        factor: 100.0,
+    },
+    ColumnTolerance {
+        prefix: "eig_",
+        scale: ToleranceScale::SpectralRadius,
+        factor: 300.0,
+    },
+    ColumnTolerance {
+        prefix: "rms_",
+        scale: ToleranceScale::Response,
+        factor: 30.0,
+    },
+    ColumnTolerance {
+        prefix: "wk_",
+        scale: ToleranceScale::Response,
+        factor: 30.0,
+    },
+    ColumnTolerance {
+        prefix: "peak_psd_",
+        scale: ToleranceScale::Response,
+        factor: 30.0,
+    },
+    ColumnTolerance {
+        prefix: "iso_margin_",
+        scale: ToleranceScale::Response,
+        factor: 30.0,
+    },
+    ColumnTolerance {
+        prefix: "peak_freq_hz_",
+        scale: ToleranceScale::GridStep,
+        factor: 1.01,
+    },
+];
+
+/// Classifications (`stable`, `converged`) must agree except where the
+/// reference's |spectral abscissa| is within this many ε·ρ of the boundary
+/// (the same band as the `spectral_abscissa` tolerance: inside it, the sign
+/// of α is not determined at the backend's precision).
+pub const BOUNDARY_FACTOR: f64 = 300.0;
+
+/// The tolerance row of a column, if it is compared as a metric.
+pub fn column_tolerance(column: &str) -> Option<&'static ColumnTolerance> {
+    VERIFY_TOLERANCES
+        .iter()
+        .find(|t| column.starts_with(t.prefix))
+}
+
+/// Machine epsilon of a backend precision ("f32" or "f64").
+pub fn precision_epsilon(precision: &str) -> f64 {
+    if precision == "f32" {
+        f32::EPSILON as f64
+    } else {
+        f64::EPSILON
+    }
+}
+
+/// Worst difference of one column over the verification points.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ColumnCheck {
+    pub column: String,
+    pub scale: ToleranceScale,
+    pub factor: f64,
+    pub worst_abs: f64,
+    /// Worst |b − r| / |r| (over points with r ≠ 0).
+    pub worst_rel: f64,
+    /// Worst |b − r| / tolerance (> 1 fails), and where.
+    pub worst_ratio: f64,
+    pub worst_index: Option<u64>,
+    pub failures: usize,
+}
+
+/// One disagreement beyond tolerance.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Disagreement {
+    pub index: u64,
+    /// A metric column, or `stable` / `converged`.
+    pub column: String,
+    pub backend: f64,
+    pub reference: f64,
+    /// The tolerance it exceeded (for a classification: the boundary band,
+    /// which the reference's |spectral abscissa| lies outside).
+    pub tolerance: f64,
+}
+
+/// How many disagreements summary.json and stderr list (the first by index).
+pub const MAX_LISTED_DISAGREEMENTS: usize = 10;
+
+/// The `--verify` comparison of backend records with the CPU reference.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Verification {
     pub points: usize,
-    /// (metric, worst absolute difference, worst relative difference, at index).
-    pub worst: Vec<(String, f64, f64, u64)>,
-    /// Points whose stability classification differs.
+    pub precision: String,
+    pub epsilon: f64,
+    /// True when nothing disagrees beyond tolerance.
+    pub passed: bool,
+    /// Per compared column.
+    pub columns: Vec<ColumnCheck>,
+    /// Points whose stability or convergence classification differs.
     pub classification_differences: usize,
-    /// Of those, how many lie within `boundary_tolerance` of the boundary.
+    /// Of those, how many lie within the boundary band (allowed).
     pub within_tolerance: usize,
+    /// The band, as a multiple of ε·ρ ([`BOUNDARY_FACTOR`]).
+    pub boundary_factor: f64,
+    /// The widest band over the points (ε·ρ·factor), for the human summary.
     pub boundary_tolerance: f64,
+    /// All disagreements beyond tolerance (classifications and metrics).
+    pub failures: usize,
+    /// The first [`MAX_LISTED_DISAGREEMENTS`] of them, by point index.
+    pub first_failures: Vec<Disagreement>,
+    /// The tolerance table in force.
+    pub tolerances: &'static [ColumnTolerance],
 }
 
-/// Recompute the verification points on the CPU and compare.
+/// Spectral radius and smallest eigenvalue modulus of each point (CPU, f64);
+/// NaN where the eigenvalue iteration did not converge.
+fn spectral_scales(
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    params: &[f64],
+    count: usize,
+) -> Result<Vec<(f64, f64)>, SweepError> {
+    let eig_spec = MetricSpec {
+        eigenvalues: true,
+        ride: None,
+        max_qr_iterations: spec.max_qr_iterations,
+    };
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &eig_spec);
+    let stride = layout.len();
+    let mut rec = vec![0.0; count * stride];
+    if count > 0 {
+        evaluate_cpu(sys, &eig_spec, &PointSet::Samples { params }, &mut rec)?;
+    }
+    let e0 = layout.eigenvalues.expect("asked for eigenvalues");
+    Ok(rec
+        .chunks_exact(stride)
+        .map(|r| {
+            if r[RecordLayout::CONVERGED] != 1.0 {
+                return (f64::NAN, f64::NAN);
+            }
+            let moduli = (0..sys.n_states).map(|k| r[e0 + 2 * k].hypot(r[e0 + 2 * k + 1]));
+            moduli.fold((0.0f64, f64::INFINITY), |(hi, lo), m| {
+                (hi.max(m), lo.min(m))
+            })
+        })
+        .collect())
+}
+
+/// The reference record with each eigenvalue pair replaced by the reference
+/// eigenvalue nearest to the backend's pair in the same place: eigenvalues are
+/// sorted by real part, and rounding may order two nearly equal ones either way.
+fn nearest_eigenvalues(layout: &RecordLayout, backend: &[f64], reference: &[f64]) -> Vec<f64> {
+    let mut out = reference.to_vec();
+    if let Some(e0) = layout.eigenvalues {
+        let n = layout.n_states;
+        let pair = |r: &[f64], k: usize| (r[e0 + 2 * k], r[e0 + 2 * k + 1]);
+        for k in 0..n {
+            let (br, bi) = pair(backend, k);
+            if br.is_nan() || bi.is_nan() {
+                continue;
+            }
+            let nearest = (0..n)
+                .map(|j| pair(reference, j))
+                .filter(|(r, i)| !r.is_nan() && !i.is_nan())
+                .min_by(|a, b| {
+                    (a.0 - br)
+                        .hypot(a.1 - bi)
+                        .total_cmp(&(b.0 - br).hypot(b.1 - bi))
+                });
+            if let Some((r, i)) = nearest {
+                out[e0 + 2 * k] = r;
+                out[e0 + 2 * k + 1] = i;
+            }
+        }
+    }
+    out
+}
+
+/// Recompute the verification points on the CPU and compare them with the
+/// backend's records, column by column with [`VERIFY_TOLERANCES`] and the
+/// classifications with [`BOUNDARY_FACTOR`]. `precision` is the backend's.
 pub fn verify(
     sys: &ParametricSystem,
     spec: &MetricSpec,
     metric_names: &[String],
     points: &[(u64, Vec<f64>, Vec<f64>)],
-    precision_eps: f64,
+    precision: &str,
 ) -> Result<Verification, SweepError> {
+    let eps = precision_epsilon(precision);
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
     let stride = layout.len();
     let params: Vec<f64> = points.iter().flat_map(|p| p.1.iter().copied()).collect();
@@ -150,47 +382,141 @@ pub fn verify(
     if !points.is_empty() {
         evaluate_cpu(sys, spec, &PointSet::Samples { params: &params }, &mut cpu)?;
     }
-    let norm = sys.nominal.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-    let tol = 100.0 * precision_eps * norm * sys.n_states as f64;
-    let mut worst: Vec<(String, f64, f64, u64)> = metric_names
+    let scales = spectral_scales(sys, spec, &params, points.len())?;
+    let grid_step = spec
+        .ride
+        .as_ref()
+        .and_then(|r| {
+            r.freqs_hz
+                .windows(2)
+                .map(|w| w[1] / w[0] - 1.0)
+                .reduce(f64::max)
+        })
+        .unwrap_or(0.0);
+    let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
         .iter()
-        .map(|m| (m.clone(), 0.0, 0.0, 0))
+        .enumerate()
+        .filter_map(|(k, m)| column_tolerance(m).map(|t| (k, t)))
+        .collect();
+    let mut columns: Vec<ColumnCheck> = rows
+        .iter()
+        .map(|&(k, t)| ColumnCheck {
+            column: metric_names[k].clone(),
+            scale: t.scale,
+            factor: t.factor,
+            worst_abs: 0.0,
+            worst_rel: 0.0,
+            worst_ratio: 0.0,
+            worst_index: None,
+            failures: 0,
+        })
         .collect();
     let (mut differ, mut near) = (0, 0);
+    let mut widest_band = 0.0f64;
+    let mut failures: Vec<Disagreement> = Vec::new();
     for (j, (idx, _, rec)) in points.iter().enumerate() {
         let c = &cpu[j * stride..(j + 1) * stride];
-        for k in 0..stride {
-            let (a, b) = (rec[k], c[k]);
-            if a.is_nan() && b.is_nan() {
+        let (rho, min_mod) = scales[j];
+        // An unconverged reference has no scale: fall back to the nominal's size.
+        let rho = if rho.is_finite() && rho > 0.0 {
+            rho
+        } else {
+            sys.nominal.iter().fold(1.0f64, |a, x| a.max(x.abs()))
+        };
+        let alpha = c[RecordLayout::SPECTRAL_ABSCISSA];
+        let band = BOUNDARY_FACTOR * eps * rho;
+        widest_band = widest_band.max(band);
+        let mut classified_differently = false;
+        for (k, name) in [
+            (RecordLayout::STABLE, "stable"),
+            (RecordLayout::CONVERGED, "converged"),
+        ] {
+            if rec[k] == c[k] || (rec[k].is_nan() && c[k].is_nan()) {
                 continue;
             }
-            let abs = if a.is_nan() != b.is_nan() {
-                f64::INFINITY
+            classified_differently = true;
+            // Stability may flip inside the boundary band; convergence never
+            // silently differs (an unconverged iteration is a failure to report).
+            let allowed = k == RecordLayout::STABLE && alpha.abs() <= band;
+            if allowed {
+                near += 1;
             } else {
-                (a - b).abs()
-            };
-            let rel = abs / b.abs().max(1e-300);
-            if abs > worst[k].1 {
-                worst[k].1 = abs;
-                worst[k].3 = *idx;
-            }
-            if rel > worst[k].2 && b.abs() > tol {
-                worst[k].2 = rel;
+                failures.push(Disagreement {
+                    index: *idx,
+                    column: name.to_string(),
+                    backend: rec[k],
+                    reference: c[k],
+                    tolerance: band,
+                });
             }
         }
-        if rec[RecordLayout::STABLE] != c[RecordLayout::STABLE] {
+        if classified_differently {
             differ += 1;
-            if c[RecordLayout::SPECTRAL_ABSCISSA].abs() <= tol {
-                near += 1;
+            // The metrics of differently classified points are not comparable
+            // (absent on one side); the classification is what is reported.
+            continue;
+        }
+        let c = &nearest_eigenvalues(&layout, rec, c);
+        for (check, &(k, t)) in columns.iter_mut().zip(&rows) {
+            let (b, r) = (rec[k], c[k]);
+            if b.is_nan() && r.is_nan() {
+                continue;
+            }
+            let tol = match t.scale {
+                ToleranceScale::SpectralRadius => t.factor * eps * rho,
+                ToleranceScale::Damping => t.factor * eps * rho / min_mod.max(rho * f64::EPSILON),
+                ToleranceScale::Response => t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0),
+                ToleranceScale::GridStep => t.factor * grid_step * r.abs(),
+            };
+            let abs = if b.is_nan() != r.is_nan() {
+                f64::INFINITY
+            } else {
+                (b - r).abs()
+            };
+            if abs > check.worst_abs {
+                check.worst_abs = abs;
+            }
+            if r != 0.0 && r.is_finite() {
+                check.worst_rel = check.worst_rel.max(abs / r.abs());
+            }
+            let ratio = if abs == 0.0 {
+                0.0
+            } else if tol > 0.0 {
+                abs / tol
+            } else {
+                f64::INFINITY
+            };
+            if check.worst_index.is_none() || ratio > check.worst_ratio {
+                check.worst_ratio = ratio;
+                check.worst_index = Some(*idx);
+            }
+            if !(abs <= tol) {
+                check.failures += 1;
+                failures.push(Disagreement {
+                    index: *idx,
+                    column: check.column.clone(),
+                    backend: b,
+                    reference: r,
+                    tolerance: tol,
+                });
             }
         }
     }
+    let n_fail = failures.len();
+    failures.truncate(MAX_LISTED_DISAGREEMENTS);
     Ok(Verification {
         points: points.len(),
-        worst,
+        precision: precision.to_string(),
+        epsilon: eps,
+        passed: n_fail == 0,
+        columns,
         classification_differences: differ,
         within_tolerance: near,
-        boundary_tolerance: tol,
+        boundary_factor: BOUNDARY_FACTOR,
+        boundary_tolerance: widest_band,
+        failures: n_fail,
+        first_failures: failures,
+        tolerances: VERIFY_TOLERANCES,
     })
 }
 
@@ -232,6 +558,14 @@ pub fn summary_json(
         "nominal": plan.family.names.iter().zip(plan.family.nominal()).map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "files": files,
     });
+    if stats.worst.is_none() {
+        // Absent (NaN) abscissas are ignored; say why there is no worst point.
+        s["worst_point_absent"] = json!(if n == 0 {
+            "no point was evaluated".to_string()
+        } else {
+            format!("no point has a spectral abscissa: all {n} evaluated points are unconverged (absent values are ignored)")
+        });
+    }
     if matches!(plan.points, Points::Samples(_)) {
         let (lo, hi) = wilson_interval(unstable, n, 1.959964);
         s["probability_unstable"] = json!({
@@ -276,4 +610,107 @@ pub fn summary_json(
         s["verify"] = json!(v);
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sweep::metrics::grid_point;
+    use crate::sweep::run::{column_names, grid_axes, metric_spec};
+
+    const PLAN: &str = r#"
+title = "verify"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.2, 1.0]
+steps = 4
+[metrics]
+ride = true
+stations = ["cg"]
+frequencies = 32
+"#;
+
+    type Points = Vec<(u64, Vec<f64>, Vec<f64>)>;
+
+    /// The plan's system, spec, metric names and the CPU records of its 4 points.
+    fn setup() -> (ParametricSystem, MetricSpec, Vec<String>, Points) {
+        let plan = Plan::from_toml(PLAN, "verify", None).unwrap();
+        let sys = plan.family.parametric().unwrap();
+        let spec = metric_spec(&plan);
+        let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+        let (_, names) = column_names(&plan, &layout);
+        let (axes, nominal) = (grid_axes(&plan), plan.family.nominal());
+        let mut points = Vec::new();
+        for i in 0..4 {
+            let mut p = vec![0.0; sys.vars.len()];
+            grid_point(&axes, &nominal, i, &mut p);
+            let mut rec = vec![0.0; layout.len()];
+            evaluate_cpu(&sys, &spec, &PointSet::Samples { params: &p }, &mut rec).unwrap();
+            points.push((i, p, rec));
+        }
+        (sys, spec, names, points)
+    }
+
+    #[test]
+    fn identical_records_pass() {
+        let (sys, spec, names, points) = setup();
+        let v = verify(&sys, &spec, &names, &points, "f32").unwrap();
+        assert!(v.passed && v.failures == 0, "{v:?}");
+        assert!(v.columns.iter().any(|c| c.column == "rms_accel_g_cg"));
+        assert!(v.columns.iter().all(|c| c.column != "stable"));
+    }
+
+    #[test]
+    fn a_metric_beyond_its_tolerance_fails_naming_the_point() {
+        let (sys, spec, names, mut points) = setup();
+        let k = names.iter().position(|n| n == "rms_accel_g_cg").unwrap();
+        let r = points[2].2[k];
+        assert!(r > 0.0, "point 2 is stable and has an rms");
+        // Far inside the f32 tolerance: passes.
+        points[2].2[k] = r * (1.0 + 1e-6);
+        assert!(verify(&sys, &spec, &names, &points, "f32").unwrap().passed);
+        // The same difference is far outside the f64 tolerance.
+        let v = verify(&sys, &spec, &names, &points, "f64").unwrap();
+        assert!(!v.passed);
+        let d = &v.first_failures[0];
+        assert_eq!((d.index, d.column.as_str()), (2, "rms_accel_g_cg"));
+        assert_eq!((d.backend, d.reference), (r * (1.0 + 1e-6), r));
+        // 1 % is outside either.
+        points[2].2[k] = r * 1.01;
+        let v = verify(&sys, &spec, &names, &points, "f32").unwrap();
+        assert_eq!(v.failures, 1);
+        let c = v
+            .columns
+            .iter()
+            .find(|c| c.column == "rms_accel_g_cg")
+            .unwrap();
+        assert!(c.worst_ratio > 1.0 && c.worst_index == Some(2));
+    }
+
+    #[test]
+    fn a_classification_difference_away_from_the_boundary_fails() {
+        let (sys, spec, names, mut points) = setup();
+        let a = points[1].2[RecordLayout::SPECTRAL_ABSCISSA];
+        assert!(a < -1e-3, "point 1 is clearly stable: {a}");
+        points[1].2[RecordLayout::STABLE] = 0.0;
+        let v = verify(&sys, &spec, &names, &points, "f32").unwrap();
+        assert!(!v.passed);
+        assert_eq!(v.classification_differences, 1);
+        assert_eq!(v.within_tolerance, 0);
+        let d = &v.first_failures[0];
+        assert_eq!((d.index, d.column.as_str()), (1, "stable"));
+        assert_eq!((d.backend, d.reference), (0.0, 1.0));
+    }
+
+    #[test]
+    fn every_ride_column_has_a_tolerance() {
+        let (_, _, names, _) = setup();
+        for n in &names {
+            let compared = column_tolerance(n).is_some();
+            let classification = n == "stable" || n == "converged";
+            assert!(compared != classification, "{n}");
+        }
+        assert!(column_tolerance("wk_rms_cg").is_some());
+    }
 }
