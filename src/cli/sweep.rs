@@ -664,13 +664,13 @@ pub fn run(args: SweepArgs) -> CliResult {
     let plan = Plan::from_toml(&text, &origin, args.file.parent()).map_err(CliError::bad_input)?;
     let sys = plan.family.parametric().map_err(CliError::bad_input)?;
     let spec = sweep_spec(&plan, &sys)?;
-    if args.backend == BackendChoice::Cpu {
-        refuse_cpu_verify(args.verify, "cpu")?;
-    }
     if args.shard.is_some() && args.verify > 0 {
         return Err(CliError::bad_input(anyhow::anyhow!(
             "--verify applies to whole runs: pass it to `ridesweep merge`, not to a --shard run"
         )));
+    }
+    if args.backend == BackendChoice::Cpu {
+        refuse_cpu_verify(args.verify, "cpu")?;
     }
     let stem = args
         .file
