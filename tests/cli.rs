@@ -694,3 +694,66 @@ fn the_worst_point_ignores_absent_values() {
         assert!(a.is_some_and(f64::is_finite), "{v}");
     }
 }
+
+#[test]
+fn verify_on_the_gpu_passes_and_writes_its_section() {
+    // Exit 0 with every point within the tolerances of src/sweep/summary.rs;
+    // needs a Vulkan adapter (skipped without one unless RIDESWEEP_REQUIRE_GPU=1).
+    let dir = tempfile::tempdir().unwrap();
+    let s = sweep_file(
+        dir.path(),
+        "v.toml",
+        &SMALL.replace(
+            "ride = false",
+            "ride = true\nstations = [\"cg\"]\nfrequencies = 32",
+        ),
+    );
+    let out = dir.path().join("o");
+    let o = run(&[
+        "sweep",
+        &s,
+        "--backend",
+        "gpu",
+        "--precision",
+        "f32",
+        "--verify",
+        "12",
+        "--no-maps",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    if o.status.code() == Some(4) && stderr(&o).contains("no GPU adapter") {
+        assert_ne!(
+            std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref(),
+            Ok("1"),
+            "RIDESWEEP_REQUIRE_GPU=1 but no adapter: {}",
+            stderr(&o)
+        );
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "SKIPPED: no Vulkan adapter");
+        return;
+    }
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let ver = &v["verify"];
+    assert_eq!(ver["passed"], true, "{ver}");
+    assert_eq!(ver["failures"], 0);
+    assert_eq!(ver["precision"], "f32");
+    assert!(ver["first_failures"].as_array().unwrap().is_empty());
+    let cols: Vec<&str> = ver["columns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["column"].as_str().unwrap())
+        .collect();
+    for c in [
+        "spectral_abscissa",
+        "min_damping",
+        "rms_accel_g_cg",
+        "peak_freq_hz_cg",
+    ] {
+        assert!(cols.contains(&c), "{c} is compared: {cols:?}");
+    }
+    assert!(ver["tolerances"].as_array().unwrap().len() >= 5);
+}
