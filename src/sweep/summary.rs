@@ -140,10 +140,14 @@ pub enum ToleranceScale {
     /// grows like the resolvent norm, about 1 / (distance to the stability
     /// boundary) = 1 / |α| in units of ρ.
     Response,
-    /// `factor · (r − 1) · |reference|` with r the ratio of neighbouring
-    /// frequencies of the ride grid: the peak frequency is a grid node, and a
-    /// rounding difference may pick the neighbouring node of a flat peak.
-    GridStep,
+    /// As `Response`, plus [`QUADRATURE_REL`] · |reference|: band mean
+    /// squares, weighted rms and peaks come from the pole-placed quadrature
+    /// (src/sweep/ride.rs), whose tier and split decisions rounding may flip
+    /// between backends, changing the value by up to the rule's accuracy.
+    Quadrature,
+    /// `factor · √ε · |reference|`: the top of a peak fixes its abscissa only
+    /// to about √ε of the peak's width (the PSD is flat there to ε).
+    PeakAbscissa,
 }
 
 /// One row of the `--verify` tolerance table.
@@ -152,7 +156,7 @@ pub struct ColumnTolerance {
     /// Column-name prefix (the first matching row applies).
     pub prefix: &'static str,
     pub scale: ToleranceScale,
-    /// Multiple of ε (or of the grid step for [`ToleranceScale::GridStep`]).
+    /// Multiple of ε (of √ε for [`ToleranceScale::PeakAbscissa`]).
     pub factor: f64,
 }
 
@@ -201,25 +205,29 @@ pub const VERIFY_TOLERANCES: &[ColumnTolerance] = &[
     },
     ColumnTolerance {
         prefix: "wk_",
-        scale: ToleranceScale::Response,
+        scale: ToleranceScale::Quadrature,
         factor: 30.0,
     },
     ColumnTolerance {
         prefix: "peak_psd_",
-        scale: ToleranceScale::Response,
+        scale: ToleranceScale::Quadrature,
         factor: 30.0,
     },
     ColumnTolerance {
         prefix: "iso_margin_",
-        scale: ToleranceScale::Response,
+        scale: ToleranceScale::Quadrature,
         factor: 30.0,
     },
     ColumnTolerance {
         prefix: "peak_freq_hz_",
-        scale: ToleranceScale::GridStep,
-        factor: 1.01,
+        scale: ToleranceScale::PeakAbscissa,
+        factor: 100.0,
     },
 ];
+
+/// Relative accuracy allowance of the quadrature columns (the rule aims at
+/// 1e-10 per interval; a flipped tier changes a band by less than 1e-9).
+pub const QUADRATURE_REL: f64 = 1e-8;
 
 /// Classifications (`stable`, `converged`) must agree except where the
 /// reference's |spectral abscissa| is within this many ε·ρ of the boundary
@@ -383,16 +391,6 @@ pub fn verify(
         evaluate_cpu(sys, spec, &PointSet::Samples { params: &params }, &mut cpu)?;
     }
     let scales = spectral_scales(sys, spec, &params, points.len())?;
-    let grid_step = spec
-        .ride
-        .as_ref()
-        .and_then(|r| {
-            r.freqs_hz
-                .windows(2)
-                .map(|w| w[1] / w[0] - 1.0)
-                .reduce(f64::max)
-        })
-        .unwrap_or(0.0);
     let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
         .iter()
         .enumerate()
@@ -466,7 +464,11 @@ pub fn verify(
                 ToleranceScale::SpectralRadius => t.factor * eps * rho,
                 ToleranceScale::Damping => t.factor * eps * rho / min_mod.max(rho * f64::EPSILON),
                 ToleranceScale::Response => t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0),
-                ToleranceScale::GridStep => t.factor * grid_step * r.abs(),
+                ToleranceScale::Quadrature => {
+                    t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0)
+                        + QUADRATURE_REL * r.abs()
+                }
+                ToleranceScale::PeakAbscissa => t.factor * eps.sqrt() * r.abs(),
             };
             let abs = if b.is_nan() != r.is_nan() {
                 f64::INFINITY
