@@ -2,6 +2,7 @@
 //! one-third-octave bands, ISO 2631 criteria, time histories.
 use nalgebra::Complex;
 
+pub mod hqr;
 pub mod iso2631;
 pub mod lyapunov;
 pub mod modes;

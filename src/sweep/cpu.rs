@@ -14,6 +14,8 @@
 //!   S(p) = [A; C]                                   (ParametricSystem::evaluate)
 //!   A_b  = D⁻¹ A D                                  (Parlett–Reinsch balancing)
 //!   A_b  = Q T Qᵀ,  λ = eig of the 1×1 / 2×2 blocks of T   (nalgebra Schur, capped)
+//!          only if that fails: λ by Francis QR with exceptional shifts
+//!          (analysis::hqr, same cap) before the point is flagged
 //!   x(ω̃) = (jω̃ I − A)⁻¹ d,  y = C x                (complex LU, partial pivoting)
 //! ```
 use super::metrics::{
@@ -21,6 +23,7 @@ use super::metrics::{
     RideSpec, SweepError,
 };
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
+use crate::analysis::hqr::{self, HqrOptions};
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
 use nalgebra::{Complex, SMatrix, SVector};
 use rayon::prelude::*;
@@ -98,6 +101,26 @@ pub fn frequency_response(
     )
 }
 
+/// The second eigenvalue algorithm, tried only where nalgebra's Schur did not
+/// converge (it has no exceptional shifts) or gave a non-finite value: LAPACK
+/// `dlahqr`-style Francis QR with exceptional shifts ([`hqr`]) on the same
+/// scaled, balanced matrix, under the same cap of `max_iter` Francis steps.
+/// `None` here is what makes a point `converged = 0`.
+fn second_eigenvalue_algorithm(
+    balanced: &nalgebra::DMatrix<f64>,
+    max_iter: u32,
+    scale: f64,
+    out: &mut [(f64, f64)],
+) -> Option<()> {
+    let eig = hqr::eigenvalues(balanced, HqrOptions::capped(max_iter.max(1) as usize))?;
+    for (slot, e) in out.iter_mut().zip(&eig) {
+        *slot = (e.re * scale, e.im * scale);
+    }
+    out.iter()
+        .all(|e| e.0.is_finite() && e.1.is_finite())
+        .then_some(())
+}
+
 /// One point: dispatch on the state count to a fixed-size implementation.
 fn evaluate_point(
     sys: &ParametricSystem,
@@ -155,14 +178,17 @@ macro_rules! fixed_size_point {
                 // (even on the pass that converged): + 1 makes the cap "more
                 // than max_iter passes", as MetricSpec documents.
                 let cap = max_iter.max(1).saturating_add(1) as usize;
-                let schur = nalgebra::Schur::try_new(balanced, f64::EPSILON, cap)?;
-                let eig = schur.complex_eigenvalues();
-                for (slot, e) in out.iter_mut().zip(eig.iter()) {
-                    *slot = (e.re * scale, e.im * scale);
+                if let Some(schur) = nalgebra::Schur::try_new(balanced, f64::EPSILON, cap) {
+                    let eig = schur.complex_eigenvalues();
+                    for (slot, e) in out.iter_mut().zip(eig.iter()) {
+                        *slot = (e.re * scale, e.im * scale);
+                    }
+                    if out.iter().all(|e| e.0.is_finite() && e.1.is_finite()) {
+                        return Some(());
+                    }
                 }
-                out.iter()
-                    .all(|e| e.0.is_finite() && e.1.is_finite())
-                    .then_some(())
+                let balanced = nalgebra::DMatrix::from_fn(N, N, |i, j| balanced[(i, j)]);
+                second_eigenvalue_algorithm(&balanced, max_iter, scale, out)
             }
 
             pub(super) fn point(
