@@ -11,10 +11,14 @@
 //!
 //! Checks on every record:
 //! * the call returns Ok; `stable` and `converged` are 0 or 1;
+//! * each point says per backend (cpu, gpu f32, gpu f64) whether it must
+//!   converge, must be flagged or may do either ([`Conv`], default: every
+//!   backend must converge; the case comment says why where not): a flag where
+//!   convergence is due fails, and so does convergence where a flag is due
+//!   (matrices that are not finite, 1/0 and ∞ − ∞; entries beyond the caps;
+//!   more QR iterations needed than the cap);
 //! * `converged = 0` ⇒ `stable = 0`, and spectral_abscissa, min_damping, the
-//!   eigenvalue and ride columns are NaN; points whose matrix is not finite
-//!   (1/0, ∞ − ∞) and points that need more QR iterations than the cap must be
-//!   `converged = 0` on every backend;
+//!   eigenvalue and ride columns are NaN;
 //! * `converged = 1` ⇒ spectral_abscissa and eigenvalues are numbers,
 //!   `stable = (abscissa < 0)`, and each eigenvalue is within `tol` of the exact
 //!   one (matched as sets). With ε the precision's machine epsilon, n the
@@ -81,10 +85,54 @@ struct Truth {
     norm: f64,
     /// Eigenvector-basis conditioning factor κ (1 for orthogonal similarity).
     kappa: f64,
-    /// Must be `converged = 0` on every backend.
-    must_flag: bool,
+    /// What each backend must do with it (converge, flag, either).
+    conv: Conv,
     /// Ride columns must be absent (output rows not finite).
     ride_absent: bool,
+}
+
+/// What one backend must do with a point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Expect {
+    /// `converged = 1` (and then every check on the values).
+    Converge,
+    /// `converged = 0`.
+    Flag,
+    /// Either is honest (the case says why); a converged record is still
+    /// checked against the exact eigenvalues.
+    Either,
+}
+use Expect::{Converge, Either, Flag};
+
+/// [`Expect`] per backend: the CPU reference (f64, nalgebra Schur then the
+/// exceptional-shift QR of `analysis::hqr`), the GPU kernel in f32 and in f64.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Conv {
+    cpu: Expect,
+    f32: Expect,
+    f64: Expect,
+}
+
+impl Conv {
+    /// Every backend must converge.
+    const ALL: Conv = Conv {
+        cpu: Converge,
+        f32: Converge,
+        f64: Converge,
+    };
+    /// Every backend must flag.
+    const FLAG: Conv = Conv {
+        cpu: Flag,
+        f32: Flag,
+        f64: Flag,
+    };
+    fn of(self, backend: Backend) -> Expect {
+        match backend {
+            Backend::Cpu => self.cpu,
+            Backend::Gpu(Precision::F32) => self.f32,
+            Backend::Gpu(Precision::F64) => self.f64,
+        }
+    }
 }
 
 struct Case {
@@ -220,9 +268,15 @@ fn truth(eigs: Vec<(f64, f64)>, jordan: usize, norm: f64) -> Truth {
         jordan,
         norm,
         kappa: 1.0,
-        must_flag: false,
+        conv: Conv::ALL,
         ride_absent: false,
     }
+}
+
+/// `t` with the per-backend expectation `conv`.
+fn expect(mut t: Truth, conv: Conv) -> Truth {
+    t.conv = conv;
+    t
 }
 
 fn flagged() -> Truth {
@@ -231,7 +285,7 @@ fn flagged() -> Truth {
         jordan: 1,
         norm: 1.0,
         kappa: 1.0,
-        must_flag: true,
+        conv: Conv::FLAG,
         ride_absent: true,
     }
 }
@@ -375,23 +429,33 @@ fn cases() -> Vec<Case> {
         )],
         true,
     );
-    // Beyond the entry caps (f32 overflow; 1e150 on f64): flagged or exact.
+    // Beyond the entry caps: every backend flags an entry beyond 1e150 (the
+    // CPU's MAX_ENTRY and the f64 kernel's HUGE, whose squares still fit) and
+    // f32 cannot hold 1e200 at all.
     let a = [-1.0, 1e200, 0.0, -2.0];
     add(
         "[[-1,1e200],[0,-2]]",
         system(2, &a, VarMap::Identity, vec![]),
         0,
         vec![0.0],
-        vec![truth(real(&[-1.0, -2.0]), 1, 3.0)],
+        vec![expect(truth(real(&[-1.0, -2.0]), 1, 3.0), Conv::FLAG)],
         false,
     );
+    // 1e100 is within the f64 caps (must converge, exactly) but beyond f32's
+    // range (∞ in the f32 kernel's A: must flag).
     let a = [-1.0, 1e100, -1e-100, -1.0];
     add(
         "[[-1,1e100],[-1e-100,-1]]",
         system(2, &a, VarMap::Identity, vec![]),
         0,
         vec![0.0],
-        vec![truth(vec![(-1.0, 1.0), (-1.0, -1.0)], 1, 2.0)],
+        vec![expect(
+            truth(vec![(-1.0, 1.0), (-1.0, -1.0)], 1, 2.0),
+            Conv {
+                f32: Flag,
+                ..Conv::ALL
+            },
+        )],
         false,
     );
     // Uniformly tiny: every eigenvalue 1e-170·(−1 ± j), (−2): squares underflow.
@@ -486,11 +550,7 @@ fn cases() -> Vec<Case> {
         b: 0,
         coef: 1.0,
     }];
-    let fin = {
-        let mut t = truth(real(&[0.0, -2.0, -3.0]), 1, 4.0);
-        t.must_flag = false;
-        t
-    };
+    let fin = truth(real(&[0.0, -2.0, -3.0]), 1, 4.0);
     add(
         "A[0][0] += 1/p",
         system(3, &blk, VarMap::Reciprocal, terms),
@@ -541,6 +601,10 @@ fn cases() -> Vec<Case> {
     );
 
     // ---- QR stalls and iteration caps ----
+    // Plain Francis QR stalls on these (the standard shifts reproduce the
+    // matrix); every backend must converge: the kernel and `analysis::hqr`
+    // (the CPU's second algorithm, behind nalgebra's Schur) have exceptional
+    // shifts.
     let a = [0.0, 1.0, 1.0, 0.0];
     add(
         "[[0,1],[1,0]]",
@@ -603,14 +667,24 @@ fn cases() -> Vec<Case> {
         vec![truth(rot_eigs.clone(), 1, 2.0)],
         false,
     );
-    // max_qr_iterations = 1: block-diagonal needs no Francis step (either flag is
-    // honest); a general 6×6 needs several (must be flagged).
+    // max_qr_iterations = 1: block-diagonal needs no Francis step, but whether
+    // a backend deflates the exact zero subdiagonal before its first step
+    // (or counts a deflation pass as an iteration) is its own business: either
+    // is honest on every backend. A general 6×6 needs several steps (must be
+    // flagged everywhere).
     add(
         "two equal rotations, cap 1",
         system(4, &a, VarMap::Identity, vec![]),
         1,
         vec![0.0],
-        vec![truth(rot_eigs, 1, 2.0)],
+        vec![expect(
+            truth(rot_eigs, 1, 2.0),
+            Conv {
+                cpu: Either,
+                f32: Either,
+                f64: Either,
+            },
+        )],
         false,
     );
     let mut blk = diag(&[-1.0, -2.0, -0.5, -0.5, 0.3, -3.0]);
@@ -632,7 +706,7 @@ fn cases() -> Vec<Case> {
     let vi: Vec<f64> = (0..36).map(|k| vi[(k / 6, k % 6)]).collect();
     let a = matmul(6, &matmul(6, &v, &blk), &vi);
     let mut t = truth(vec![], 1, frobenius(&a));
-    t.must_flag = true;
+    t.conv = Conv::FLAG;
     t.eigs = None;
     t.ride_absent = true;
     add(
@@ -717,6 +791,12 @@ fn check(case: &Case, backend: Backend, i: usize, rec: &[f64], t: &Truth) -> Vec
     }
     let eig_off = layout.eigenvalues.expect("eigenvalues requested");
     let ride = layout.ride_start().expect("ride requested")..layout.len();
+    let want = t.conv.of(backend);
+    if converged == 0.0 && want == Converge {
+        fail(format!(
+            "converged = 0 where this backend must converge: {rec:?}"
+        ));
+    }
     if converged == 0.0 {
         if stable != 0.0 {
             fail("stable without convergence".into());
@@ -730,7 +810,7 @@ fn check(case: &Case, backend: Backend, i: usize, rec: &[f64], t: &Truth) -> Vec
         }
         return bad;
     }
-    if t.must_flag {
+    if want == Flag {
         fail(format!("converged = 1 where converged = 0 is due: {rec:?}"));
         return bad;
     }
