@@ -13,8 +13,10 @@
 //   A ← A/α, α = max|a_ij|             (keeps f32 products in range)
 //   H = Qᵀ A Q                          (Householder Hessenberg)
 //   Francis double-shift QR on the active window [l, hi] with deflation when
-//   |h_{k,k−1}| ≤ ε (|h_{k−1,k−1}| + |h_{kk}|), LAPACK's exceptional shifts at
-//   10 and 20 iterations without deflation, and a cap on the total iterations;
+//   |h_{k,k−1}| ≤ ε (|h_{k−1,k−1}| + |h_{kk}|), a real pair of shifts
+//   collapsed to the one nearer h_{hi,hi} (as dlahqr), LAPACK's exceptional
+//   shifts at 10 and 20 iterations without deflation, and a cap on the total
+//   iterations;
 //   λ from the 1×1 and 2×2 diagonal blocks, times α.
 //
 // The window [l, hi] differs from lane to lane, so instead of indexing with l
@@ -168,6 +170,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let d = h[k][k];
                 tr = a + d;
                 det = a * d - b * c;
+                // A real pair of shifts collapses to the one nearer d, used
+                // twice (LAPACK dlahqr): the two real eigenvalues of the
+                // trailing 2×2 as shifts converge very slowly on some TRACV
+                // closed loops (187 iterations in f32 against 4).
+                let half = REAL(0.5) * (a - d);
+                let disc = half * half + b * c;
+                if (disc > REAL(0.0)) {
+                    let r = sqrt(disc);
+                    let mid = REAL(0.5) * (a + d);
+                    var sigma = mid + r;
+                    if (abs(mid - r - d) < abs(mid + r - d)) {
+                        sigma = mid - r;
+                    }
+                    tr = REAL(2.0) * sigma;
+                    det = sigma * sigma;
+                }
                 if (its % 20u == 0u) {
                     var e2 = REAL(0.0);
                     if (k >= 2u) {
