@@ -305,7 +305,7 @@ pub fn write_figures(
         if let Some(fig) = hist_fig {
             let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
             let dur = history_duration_s(s);
-            let h = free_response(&s.system, &x0, tau, dur, 600);
+            let h = free_response(&s.system, &x0, tau, dur, 600)?;
             let series = vec![
                 Series {
                     label: "h_r (chords)".into(),

@@ -80,9 +80,10 @@ fn bad_vehicle_files_exit_2_naming_key_and_line() {
         e.contains("geometry.chord_ft") && e.contains("greater than 0"),
         "{e}"
     );
-    // A missing file is not bad input but an I/O error.
+    // A missing vehicle file is bad input, as a missing sweep file is.
     let o = run(&["analyze", "-s", "rigid", "--vehicle", "/nonexistent/v.toml"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/v.toml"), "{}", stderr(&o));
 }
 
 #[test]

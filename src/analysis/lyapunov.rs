@@ -30,6 +30,12 @@ pub fn solve_lyapunov(
     let x = DMatrix::from_column_slice(n, n, x.as_slice());
     let x = (&x + x.transpose()) * 0.5;
     let res = (a * &x + &x * a.transpose() + w).norm() / w.norm().max(f64::MIN_POSITIVE);
+    if !(x.iter().all(|v| v.is_finite()) && res.is_finite()) {
+        return Err(AnalysisError::Singular {
+            what: "Lyapunov",
+            detail: "the solution is not finite (the model is too badly scaled)".into(),
+        });
+    }
     Ok((x, res))
 }
 
@@ -42,8 +48,21 @@ pub fn covariance(sys: &System) -> Result<(DMatrix<f64>, f64), AnalysisError> {
         return Err(AnalysisError::Unstable { eigenvalues: bad });
     }
     let w = &sys.d * sys.d.transpose();
-    solve_lyapunov(&sys.a, &w)
+    let (x, res) = solve_lyapunov(&sys.a, &w)?;
+    if !(res <= MAX_COVARIANCE_RESIDUAL) {
+        return Err(AnalysisError::Singular {
+            what: "Lyapunov",
+            detail: format!(
+                "the solution's relative residual is {res:.2e} (above {MAX_COVARIANCE_RESIDUAL:e}): the model is too badly scaled for an rms"
+            ),
+        });
+    }
+    Ok((x, res))
 }
+
+/// A covariance whose Lyapunov residual is above this is not an answer (a badly
+/// scaled model), so no rms is given from it.
+pub const MAX_COVARIANCE_RESIDUAL: f64 = 1e-6;
 
 /// rms of an output in its unit: scale · √(cᵀ Σ c).
 pub fn rms(cov: &DMatrix<f64>, out: &Output) -> f64 {

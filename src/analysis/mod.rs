@@ -18,6 +18,12 @@ pub enum AnalysisError {
     #[error("the eigenvalue (Schur) iteration did not converge within {iterations} iterations")]
     NotConverged { iterations: usize },
     #[error(
+        "the system matrix has an entry {value:e}, beyond ±{limit:e} (or not finite): the model is too badly scaled to analyse; check the vehicle file's derivatives and constants"
+    )]
+    BadlyScaled { value: f64, limit: f64 },
+    #[error("{what} overflows f64 (a value {value}): the model is too badly scaled or too unstable to integrate")]
+    Overflow { what: &'static str, value: f64 },
+    #[error(
         "the system is unstable, so it has no steady-state rms; unstable eigenvalues (1/tau_D): {}",
         format_eigenvalues(.eigenvalues)
     )]

@@ -2,10 +2,13 @@
 //! damping ratio and the heave/pitch mode ratio h̄_r/θ_r of each oscillatory mode,
 //! time constants of the real ones.
 //!
-//! Eigenvalues come from nalgebra's Schur decomposition after Parlett–Reinsch
-//! balancing, with a capped iteration count; eigenvectors (nalgebra has none for
-//! general matrices) from the right singular vector of A − λI belonging to its
-//! smallest singular value.
+//! Eigenvalues come from nalgebra's Schur decomposition after an exact
+//! power-of-two scaling and a bounded Parlett–Reinsch balancing, with a capped
+//! iteration count; eigenvectors (nalgebra has none for general matrices) from the
+//! right singular vector of A − λI belonging to its smallest singular value, by a
+//! capped SVD. Every loop here is bounded: a badly scaled matrix is an error
+//! ([`AnalysisError::BadlyScaled`] or [`AnalysisError::NotConverged`]), never a
+//! hang.
 use nalgebra::{Complex, DMatrix, DVector};
 
 use super::AnalysisError;
@@ -16,15 +19,107 @@ pub fn schur_iteration_cap(n: usize) -> usize {
     30 * n.max(1)
 }
 
+/// Entries beyond this are refused, as the sweep's CPU reference does: no
+/// physical matrix comes near it, and the balancing norms of a matrix that does
+/// square it past f64.
+pub const MAX_ENTRY: f64 = 1e150;
+
+/// Cap on the balancing sweeps: each accepted rescaling lowers the row-plus-column
+/// norm by ≥ 5 %, so a finite matrix scaled to max |a_ij| ∈ [1, 2) needs far fewer.
+const BALANCE_SWEEPS: usize = 100;
+
+/// Refuse a matrix the eigenvalue path cannot judge: a non-finite entry, or one
+/// beyond ±[`MAX_ENTRY`].
+pub fn check_finite(a: &DMatrix<f64>) -> Result<(), AnalysisError> {
+    match a.iter().find(|x| !(x.is_finite() && x.abs() <= MAX_ENTRY)) {
+        None => Ok(()),
+        Some(&x) => Err(AnalysisError::BadlyScaled {
+            value: x,
+            limit: MAX_ENTRY,
+        }),
+    }
+}
+
+/// The exact power of two 2^e that brings max |a_ij| into [1, 2) (1 for a zero
+/// matrix): dividing by it changes no eigenvalue direction and no rounding.
+pub fn power_of_two_scale(a: &DMatrix<f64>) -> f64 {
+    let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if amax > 0.0 && amax.is_finite() {
+        2f64.powi((amax.log2().floor() as i32).clamp(-1020, 1020))
+    } else {
+        1.0
+    }
+}
+
+/// Parlett–Reinsch balancing D⁻¹AD with radix 2 (as nalgebra's
+/// `balance_parlett_reinsch`, which loops without end once a norm overflows),
+/// with a cap on the sweeps and no rescaling of a row or column whose norm is
+/// zero or not finite. Exact (powers of two): the eigenvalues do not change.
+fn balance_bounded(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for _ in 0..BALANCE_SWEEPS {
+        let mut converged = true;
+        for i in 0..n {
+            let c2 = m.column(i).norm_squared();
+            let r2 = m.row(i).norm_squared();
+            let (mut c, mut r) = (c2.sqrt(), r2.sqrt());
+            if !(c > 0.0 && r > 0.0 && c.is_finite() && r.is_finite()) {
+                continue;
+            }
+            let s = c2 + r2;
+            let mut f = 1.0f64;
+            // At most ~2100 halvings/doublings span the f64 exponent range.
+            for _ in 0..2100 {
+                if c >= r / 2.0 {
+                    break;
+                }
+                c *= 2.0;
+                r /= 2.0;
+                f *= 2.0;
+            }
+            for _ in 0..2100 {
+                if c < r * 2.0 {
+                    break;
+                }
+                c /= 2.0;
+                r *= 2.0;
+                f /= 2.0;
+            }
+            if c * c + r * r < 0.95 * s && f.is_finite() && f > 0.0 {
+                converged = false;
+                m.column_mut(i).scale_mut(f);
+                m.row_mut(i).unscale_mut(f);
+            }
+        }
+        if converged {
+            return;
+        }
+    }
+}
+
 /// Eigenvalues of a real square matrix, sorted by descending imaginary part then
 /// descending real part (conjugate pairs adjacent, +Im first).
+///
+/// As the sweep's CPU reference: entries beyond ±1e150 are refused, the matrix
+/// is scaled by an exact power of two to max |a_ij| ∈ [1, 2) (so no norm
+/// overflows or underflows), balanced with a bounded sweep count, and reduced by
+/// a capped Schur iteration; the eigenvalues are scaled back.
 pub fn eigenvalues(a: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, AnalysisError> {
-    let mut m = a.clone();
-    nalgebra::linalg::balancing::balance_parlett_reinsch(&mut m);
+    check_finite(a)?;
+    let scale = power_of_two_scale(a);
+    let mut m = a / scale;
+    balance_bounded(&mut m);
     let cap = schur_iteration_cap(a.nrows());
     let schur = nalgebra::Schur::try_new(m, f64::EPSILON, cap)
         .ok_or(AnalysisError::NotConverged { iterations: cap })?;
-    let mut ev: Vec<Complex<f64>> = schur.complex_eigenvalues().iter().copied().collect();
+    let mut ev: Vec<Complex<f64>> = schur
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z * scale)
+        .collect();
+    if ev.iter().any(|z| !(z.re.is_finite() && z.im.is_finite())) {
+        return Err(AnalysisError::NotConverged { iterations: cap });
+    }
     ev.sort_by(|x, y| y.im.total_cmp(&x.im).then(y.re.total_cmp(&x.re)));
     Ok(ev)
 }
@@ -40,8 +135,14 @@ pub fn unstable(ev: &[Complex<f64>]) -> Vec<Complex<f64>> {
 }
 
 /// Unit right eigenvector of `a` for eigenvalue `lambda`: the right singular
-/// vector of A − λI with the smallest singular value.
-pub fn eigenvector(a: &DMatrix<f64>, lambda: Complex<f64>) -> DVector<Complex<f64>> {
+/// vector of A − λI with the smallest singular value. A − λI is scaled by an
+/// exact power of two first, and the SVD iteration is capped: a failure is
+/// [`AnalysisError::NotConverged`], never an endless loop.
+pub fn eigenvector(
+    a: &DMatrix<f64>,
+    lambda: Complex<f64>,
+) -> Result<DVector<Complex<f64>>, AnalysisError> {
+    check_finite(a)?;
     let n = a.nrows();
     let m = DMatrix::from_fn(n, n, |r, c| {
         Complex::new(a[(r, c)], 0.0)
@@ -51,7 +152,16 @@ pub fn eigenvector(a: &DMatrix<f64>, lambda: Complex<f64>) -> DVector<Complex<f6
                 Complex::new(0.0, 0.0)
             }
     });
-    let svd = m.svd(false, true);
+    let amax = m.iter().fold(0.0f64, |x, z| x.max(z.norm()));
+    let scale = if amax > 0.0 && amax.is_finite() {
+        2f64.powi((amax.log2().floor() as i32).clamp(-1020, 1020))
+    } else {
+        1.0
+    };
+    let m = m.unscale(scale);
+    let cap = 100 * n.max(1);
+    let svd = nalgebra::SVD::try_new(m, false, true, 5.0 * f64::EPSILON, cap)
+        .ok_or(AnalysisError::NotConverged { iterations: cap })?;
     let v_t = svd.v_t.expect("v_t was requested");
     let k = svd
         .singular_values
@@ -60,7 +170,11 @@ pub fn eigenvector(a: &DMatrix<f64>, lambda: Complex<f64>) -> DVector<Complex<f6
         .min_by(|x, y| x.1.total_cmp(y.1))
         .map(|(i, _)| i)
         .unwrap_or(0);
-    v_t.row(k).transpose().map(|z| z.conj())
+    let v = v_t.row(k).transpose().map(|z| z.conj());
+    if v.iter().any(|z| !(z.re.is_finite() && z.im.is_finite())) {
+        return Err(AnalysisError::NotConverged { iterations: cap });
+    }
+    Ok(v)
 }
 
 /// One natural mode.
@@ -96,7 +210,7 @@ pub fn modes(sys: &System, tau_d: f64) -> Result<Vec<Mode>, AnalysisError> {
         }
         let damping = -z.re / z.norm();
         if oscillatory {
-            let v = eigenvector(&sys.a, z);
+            let v = eigenvector(&sys.a, z)?;
             let ratio = v[H_R] / v[TH_R];
             out.push(Mode {
                 re: z.re,
@@ -157,7 +271,7 @@ mod tests {
             assert!((g - w).norm() < 1e-10, "{g} vs {w}");
         }
         assert_eq!(unstable(&ev).len(), 1);
-        let v = eigenvector(&a, ev[0]);
+        let v = eigenvector(&a, ev[0]).unwrap();
         let r = &a.map(|x| Complex::new(x, 0.0)) * &v - &v * ev[0];
         assert!(r.norm() < 1e-10);
     }

@@ -13,7 +13,7 @@
 use nalgebra::{Complex, DMatrix};
 
 use super::lyapunov::solve_lyapunov;
-use super::modes::{eigenvalues, spectral_abscissa};
+use super::modes::{check_finite, eigenvalues, spectral_abscissa};
 use super::AnalysisError;
 
 /// The stabilising solution and its checks.
@@ -57,6 +57,10 @@ pub fn solve_care(
     h.view_mut((n, 0), (n, n)).copy_from(&(-&q_t));
     h.view_mut((n, n), (n, n)).copy_from(&(-a_t.transpose()));
 
+    // A Hamiltonian beyond ±1e150 (a badly scaled model) is refused as the
+    // eigenvalue path refuses it, before any iteration.
+    check_finite(&h)?;
+    check_finite(b)?;
     // Newton iteration for sign(H) with determinant scaling.
     let mut z = h;
     let mut iterations = 0;
@@ -96,9 +100,20 @@ pub fn solve_care(
         .copy_from(&(-(z.view((0, 0), (n, n)) + &eye)));
     rhs.view_mut((n, 0), (n, n))
         .copy_from(&(-z.view((n, 0), (n, n))));
-    let p = lhs.svd(true, true).solve(&rhs, 1e-14).map_err(|e| {
-        AnalysisError::NoStabilisingSolution(format!("least-squares step failed: {e}"))
-    })?;
+    // A capped SVD (nalgebra's `svd` iterates without a cap; same ε as `svd`).
+    let cap = 100 * 2 * n.max(1);
+    let p = nalgebra::SVD::try_new(lhs, true, true, 5.0 * f64::EPSILON, cap)
+        .ok_or(AnalysisError::NotConverged { iterations: cap })?
+        .solve(&rhs, 1e-14)
+        .map_err(|e| {
+            AnalysisError::NoStabilisingSolution(format!("least-squares step failed: {e}"))
+        })?;
+    if !p.iter().all(|x| x.is_finite()) {
+        return Err(AnalysisError::NoStabilisingSolution(
+            "the stable invariant subspace gives a non-finite solution (the model is too badly scaled)"
+                .into(),
+        ));
+    }
     let mut p = (&p + p.transpose()) * 0.5;
 
     // Newton–Kleinman polish: (Ã − S P_k)ᵀ P + P (Ã − S P_k) = −(Q̃ + P_k S P_k).

@@ -1,8 +1,11 @@
 //! Free response after an initial disturbance (report Figs. 4, 7, 10):
 //! x(t̃) = e^{A t̃} x₀, sampled by powers of the exact one-step transition matrix
-//! e^{A Δt̃} (nalgebra's Padé matrix exponential), not by a numerical integrator.
+//! e^{A Δt̃} (nalgebra's Padé matrix exponential, with a bounded scaling and
+//! squaring of our own for large ‖A Δt̃‖), not by a numerical integrator.
 use nalgebra::{DMatrix, DVector};
 
+use super::modes::check_finite;
+use super::AnalysisError;
 use crate::model::statespace::{System, H_R, TH_R};
 
 /// The report's initial condition: θ_r0 = 0.1, h̄_r0' = −1.0 (with the guideway at
@@ -34,25 +37,69 @@ impl History {
     }
 }
 
-/// Response from x0 over `duration_s` real seconds in `steps` equal steps.
+/// ‖·‖₁ above which [`expm`] scales by 2^s itself before calling nalgebra: its
+/// Padé choice takes ‖A⁴‖^¼ … ‖A¹⁰‖^⅒, which overflow for a large finite A and
+/// then ask for 2⁶⁴ squarings (a hang). Below it nalgebra's own choice is kept.
+const EXPM_DIRECT_NORM: f64 = 1e6;
+
+/// e^M by scaling and squaring, bounded: M/2^s has ‖·‖₁ ≤ 1 (s ≤ ~1100 for any
+/// finite M), and a square that overflows stops with an error.
+pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, AnalysisError> {
+    check_finite(m)?;
+    let norm1 = (0..m.ncols())
+        .map(|c| m.column(c).iter().map(|x| x.abs()).sum::<f64>())
+        .fold(0.0f64, f64::max);
+    if norm1 <= EXPM_DIRECT_NORM {
+        let e = m.exp();
+        return finite_or_overflow(e);
+    }
+    let s = norm1.log2().ceil().max(0.0) as i32;
+    let mut e = (m * 2f64.powi(-s)).exp();
+    for _ in 0..s {
+        e = &e * &e;
+        if !e.iter().all(|x| x.is_finite()) {
+            break;
+        }
+    }
+    finite_or_overflow(e)
+}
+
+fn finite_or_overflow(e: DMatrix<f64>) -> Result<DMatrix<f64>, AnalysisError> {
+    match e.iter().find(|x| !x.is_finite()) {
+        None => Ok(e),
+        Some(&x) => Err(AnalysisError::Overflow {
+            what: "the transition matrix e^(A dt)",
+            value: x,
+        }),
+    }
+}
+
+/// Response from x0 over `duration_s` real seconds in `steps` equal steps. An
+/// exponential or a state that overflows f64 is an error, not a history of inf.
 pub fn free_response(
     sys: &System,
     x0: &DVector<f64>,
     tau_d: f64,
     duration_s: f64,
     steps: usize,
-) -> History {
+) -> Result<History, AnalysisError> {
     let dt = duration_s / steps as f64;
-    let phi: DMatrix<f64> = (&sys.a * (dt / tau_d)).exp();
+    let phi = expm(&(&sys.a * (dt / tau_d)))?;
     let mut t_s = Vec::with_capacity(steps + 1);
     let mut x = Vec::with_capacity(steps + 1);
     let mut cur = x0.clone();
     for k in 0..=steps {
+        if let Some(&v) = cur.iter().find(|v| !v.is_finite()) {
+            return Err(AnalysisError::Overflow {
+                what: "the free response",
+                value: v,
+            });
+        }
         t_s.push(k as f64 * dt);
         x.push(cur.clone());
         cur = &phi * &cur;
     }
-    History { t_s, x }
+    Ok(History { t_s, x })
 }
 
 #[cfg(test)]
@@ -72,7 +119,7 @@ mod tests {
             gains: None,
         };
         let x0 = DVector::from_vec(vec![1.0, 0.0]);
-        let h = free_response(&sys, &x0, 1.0, 5.0, 500);
+        let h = free_response(&sys, &x0, 1.0, 5.0, 500).unwrap();
         let wd = w * (1.0f64 - z * z).sqrt();
         for (t, x) in h.t_s.iter().zip(&h.x) {
             let exact = (-z * w * t).exp() * ((wd * t).cos() + z * w / wd * (wd * t).sin());

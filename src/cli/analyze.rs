@@ -6,6 +6,7 @@ use serde_json::{json, Map, Value};
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
 use ridesweep::analysis::spectra::{log_grid, FrequencyResponse};
 use ridesweep::analysis::transient::{free_response, report_initial_state, History};
+use ridesweep::analysis::AnalysisError;
 use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension};
 use ridesweep::model::vehicle::{Station, Vehicle};
 use ridesweep::study::{study, Study, StudyOptions};
@@ -130,16 +131,21 @@ pub fn run(args: AnalyzeArgs) -> CliResult {
     }
     args.design.apply(&v, &mut opt)?;
     let s = study(&v, args.suspension, &opt)?;
-    if args.common.json {
-        print_json(&study_json(&v, &s, &args));
+    let extra = if args.spectrum || args.history {
+        Some(extras(&v, &s)?)
     } else {
-        print_tables(&v, &s, &opt, &args);
+        None
+    };
+    if args.common.json {
+        print_json(&study_json(&v, &s, &args, extra.as_ref()));
+    } else {
+        print_tables(&v, &s, &opt, &args, extra.as_ref());
     }
     Ok(())
 }
 
 /// The JSON object of one study (the shape the issue fixes, plus `iso`).
-pub fn study_json(v: &Vehicle, s: &Study, args: &AnalyzeArgs) -> Value {
+pub fn study_json(_v: &Vehicle, s: &Study, args: &AnalyzeArgs, extra: Option<&Extras>) -> Value {
     let eig: Vec<Value> = s
         .eigenvalues
         .iter()
@@ -212,8 +218,7 @@ pub fn study_json(v: &Vehicle, s: &Study, args: &AnalyzeArgs) -> Value {
         })
         .collect();
     obj["iso"] = json!(iso);
-    if args.spectrum || args.history {
-        let extra = extras(v, s);
+    if let Some(extra) = extra {
         if args.spectrum {
             let mut spec = Map::new();
             spec.insert("f_hz".into(), json!(extra.f_hz));
@@ -232,14 +237,14 @@ pub fn study_json(v: &Vehicle, s: &Study, args: &AnalyzeArgs) -> Value {
 }
 
 /// The optional extras of `analyze`: seat PSDs on a log grid and the free response.
-struct Extras {
+pub struct Extras {
     f_hz: Vec<f64>,
     /// (seat name, one-sided PSD in g²/Hz at each frequency).
     psd: Vec<(String, Vec<f64>)>,
     history: History,
 }
 
-fn extras(v: &Vehicle, s: &Study) -> Extras {
+fn extras(v: &Vehicle, s: &Study) -> Result<Extras, AnalysisError> {
     let tau = v.flight.tau_dynamic_s;
     let f_hz = log_grid(0.05, 80.0, 61);
     let fr = FrequencyResponse::new(&s.system, tau);
@@ -253,11 +258,17 @@ fn extras(v: &Vehicle, s: &Study) -> Extras {
         })
         .collect();
     let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
-    let history = free_response(&s.system, &x0, tau, 20.0, 200);
-    Extras { f_hz, psd, history }
+    let history = free_response(&s.system, &x0, tau, 20.0, 200)?;
+    Ok(Extras { f_hz, psd, history })
 }
 
-fn print_tables(v: &Vehicle, s: &Study, opt: &StudyOptions, args: &AnalyzeArgs) {
+fn print_tables(
+    v: &Vehicle,
+    s: &Study,
+    opt: &StudyOptions,
+    args: &AnalyzeArgs,
+    extra: Option<&Extras>,
+) {
     println!(
         "{} suspension of {} ({} states)",
         s.suspension,
@@ -367,8 +378,7 @@ fn print_tables(v: &Vehicle, s: &Study, opt: &StudyOptions, args: &AnalyzeArgs) 
             }
         }
     }
-    if args.spectrum || args.history {
-        let extra = extras(v, s);
+    if let Some(extra) = extra {
         if args.spectrum {
             println!("\nacceleration PSD (g²/Hz, one-sided):");
             let names: String = extra.psd.iter().map(|(n, _)| format!("{n:>16}")).collect();

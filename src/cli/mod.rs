@@ -53,16 +53,11 @@ impl From<AnalysisError> for CliError {
     }
 }
 
+/// Every vehicle-file error is bad input, an unreadable or missing file too (as
+/// a missing sweep file is).
 impl From<VehicleError> for CliError {
     fn from(e: VehicleError) -> CliError {
-        let code = match e {
-            VehicleError::Io { .. } => EXIT_OTHER,
-            _ => EXIT_BAD_INPUT,
-        };
-        CliError {
-            error: e.into(),
-            code,
-        }
+        CliError::bad_input(e)
     }
 }
 

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
+use ridesweep::figures::FigureError;
 use ridesweep::report::{reproduce, springs_text, write_figures, Row};
 use ridesweep::study::StudyOptions;
 
@@ -66,7 +67,10 @@ pub fn run(args: ReportArgs) -> CliResult {
         std::fs::create_dir_all(&args.out).map_err(|e| {
             CliError::other(anyhow::anyhow!("cannot create {}: {e}", args.out.display()))
         })?;
-        write_figures(&rep, &v, &opt, &args.out).map_err(CliError::other)?
+        write_figures(&rep, &v, &opt, &args.out).map_err(|e| match e {
+            FigureError::Analysis(a) => CliError::from(a),
+            e => CliError::other(e),
+        })?
     };
     if args.common.json {
         let row =

@@ -93,6 +93,10 @@ struct Problem<'a> {
     vehicle: &'a Vehicle,
     centre: [f64; 4],
     bounds: SearchBounds,
+    /// The first numerical failure of a cost evaluation. The cost itself is then
+    /// +∞: argmin's Nelder–Mead unwraps the costs of its initial simplex, so an
+    /// `Err` there would be a panic. `optimise` returns the failure after the run.
+    failure: &'a std::cell::RefCell<Option<AnalysisError>>,
 }
 
 fn springs_of(logp: &[f64]) -> Springs {
@@ -116,10 +120,13 @@ impl CostFunction for Problem<'_> {
             return Ok(f64::INFINITY);
         }
         let s = springs_of(p);
-        Ok(
-            passive_cost_within(self.vehicle, &s, self.bounds.max_time_constant_s)?
-                .unwrap_or(f64::INFINITY),
-        )
+        match passive_cost_within(self.vehicle, &s, self.bounds.max_time_constant_s) {
+            Ok(c) => Ok(c.unwrap_or(f64::INFINITY)),
+            Err(e) => {
+                self.failure.borrow_mut().get_or_insert(e);
+                Ok(f64::INFINITY)
+            }
+        }
     }
 }
 
@@ -177,6 +184,7 @@ pub fn optimise(
     let f = Springs::of(v);
     let centre = [f.k1.ln(), f.k2.ln(), f.b1.ln(), f.b2.ln()];
     let mut runs = Vec::new();
+    let failure = std::cell::RefCell::new(None);
     for start in starts {
         let x0 = vec![start.k1.ln(), start.k2.ln(), start.b1.ln(), start.b2.ln()];
         let mut simplex = vec![x0.clone()];
@@ -193,11 +201,15 @@ pub fn optimise(
                 vehicle: v,
                 centre,
                 bounds,
+                failure: &failure,
             },
             solver,
         )
         .configure(|s| s.max_iters(max_iters))
         .run();
+        if let Some(e) = failure.borrow_mut().take() {
+            return Err(e);
+        }
         let res = match res {
             Ok(r) => r,
             Err(e) => match e.downcast::<AnalysisError>() {

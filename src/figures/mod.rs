@@ -100,6 +100,9 @@ pub enum FigureError {
     /// The embedded font could not be parsed.
     #[error("the embedded DejaVu Sans font could not be registered")]
     Font,
+    /// The figure's data could not be computed (a numerical failure).
+    #[error(transparent)]
+    Analysis(#[from] crate::analysis::AnalysisError),
 }
 
 /// Result of a drawing closure; plotters' errors convert into it with `?`.
@@ -335,15 +338,25 @@ pub(crate) fn padded_range(extent: Option<(f64, f64)>, log: bool) -> (f64, f64) 
             }
         }
         (Some((lo, hi)), true) => {
-            if hi > lo {
+            let (lo, hi) = if hi > lo {
                 let pad = 10f64.powf(0.05 * (hi / lo).log10());
                 (lo / pad, hi * pad)
             } else {
                 (lo / 2.0, hi * 2.0)
-            }
+            };
+            // Kept within [1e-300, 1e300] and at most LOG_AXIS_DECADES decades
+            // (the lowest data then fall below the axis): plotters' tick search
+            // takes ln(hi/lo) and loops without end once hi/lo overflows.
+            let hi = hi.clamp(LOG_AXIS_MIN * 10.0, LOG_AXIS_MAX);
+            let lo = lo.clamp(hi * 10f64.powi(-LOG_AXIS_DECADES), hi / 10.0);
+            (lo, hi)
         }
     }
 }
+
+const LOG_AXIS_MIN: f64 = 1e-300;
+const LOG_AXIS_MAX: f64 = 1e300;
+const LOG_AXIS_DECADES: i32 = 200;
 
 /// Min and max of an iterator of finite values; `None` if empty.
 pub(crate) fn extent(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {

@@ -48,6 +48,7 @@ use super::bars::{bar_chart, Bar};
 use super::{cg_station, RobustError};
 use crate::analysis::lyapunov::solve_lyapunov;
 use crate::analysis::modes::{eigenvalues, eigenvector};
+use crate::analysis::AnalysisError;
 use crate::model::statespace::{Gains, Springs, Suspension};
 use crate::model::vehicle::Vehicle;
 use crate::sweep::family::Family;
@@ -131,7 +132,7 @@ struct EigenBasis {
 }
 
 impl EigenBasis {
-    fn new(a: &DMatrix<f64>, ev: &[Complex<f64>]) -> EigenBasis {
+    fn new(a: &DMatrix<f64>, ev: &[Complex<f64>]) -> Result<EigenBasis, AnalysisError> {
         let at = a.transpose();
         let mut b = EigenBasis {
             v: Vec::new(),
@@ -139,13 +140,13 @@ impl EigenBasis {
             wv: Vec::new(),
         };
         for &l in ev {
-            let v = eigenvector(a, l);
-            let w = eigenvector(&at, l.conj());
+            let v = eigenvector(a, l)?;
+            let w = eigenvector(&at, l.conj())?;
             b.wv.push(w.dotc(&v));
             b.v.push(v);
             b.w.push(w);
         }
-        b
+        Ok(b)
     }
 
     /// ∂λ_i/∂p = wᴴ A' v / (wᴴ v).
@@ -166,9 +167,9 @@ pub fn eigenvalue_derivatives(
     a: &DMatrix<f64>,
     da: &DMatrix<f64>,
     ev: &[Complex<f64>],
-) -> Vec<Complex<f64>> {
-    let b = EigenBasis::new(a, ev);
-    (0..ev.len()).map(|i| b.derivative(i, da)).collect()
+) -> Result<Vec<Complex<f64>>, AnalysisError> {
+    let b = EigenBasis::new(a, ev)?;
+    Ok((0..ev.len()).map(|i| b.derivative(i, da)).collect())
 }
 
 /// Σ' solving A Σ' + Σ' Aᵀ + (A' Σ + Σ A'ᵀ) = 0, the derivative of the
@@ -298,7 +299,7 @@ pub fn sensitivities_of(
                 .then(ev[i].im.total_cmp(&ev[j].im))
         })
         .unwrap_or(0);
-    let basis = EigenBasis::new(&sys.a, &ev);
+    let basis = EigenBasis::new(&sys.a, &ev)?;
     let stable = ev.iter().all(|z| z.re < 0.0);
     let sigma = if stable {
         let w = &sys.d * sys.d.transpose();
@@ -419,7 +420,7 @@ mod tests {
         let ev = eigenvalues(&a(0.0)).unwrap();
         let mut da = DMatrix::zeros(2, 2);
         da[(0, 0)] = 1.0;
-        let d = eigenvalue_derivatives(&a(0.0), &da, &ev);
+        let d = eigenvalue_derivatives(&a(0.0), &da, &ev).unwrap();
         let h = 1e-6;
         let want = (root(h) - root(-h)) / (2.0 * h);
         let i = ev.iter().position(|z| z.im > 0.0).unwrap();
