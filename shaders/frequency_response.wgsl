@@ -14,7 +14,7 @@
 // Per point:
 //   A ← D⁻¹ A D, d ← D⁻¹ d, C ← C D              (balancing)
 //   H = Qᵀ A Q, b = Qᵀ d, C ← C Q               (Householder Hessenberg)
-//   H X + X Hᵀ + b bᵀ = 0                        (symmetric Kronecker form,
+//   A X + X Aᵀ + d dᵀ = 0 (balanced A)          (symmetric Kronecker form,
 //                                                 N(N+1)/2 unknowns, Gaussian
 //                                                 elimination with partial pivoting)
 //   rms_i = √(ms_scale_i · C_i X C_iᵀ)
@@ -199,7 +199,7 @@ fn sym_index(i: u32, j: u32) -> u32 {
     return a * N - (a * (a + 1u)) / 2u + b;
 }
 
-// Solve H X + X Hᵀ + b bᵀ = 0 (X symmetric, unknowns x_ij, i ≤ j) and return
+// Solve A X + X Aᵀ + d dᵀ = 0 for the balanced system (X symmetric, unknowns x_ij, i ≤ j) and return
 // C_r X C_rᵀ per output; ok = false if a pivot vanished or a value is not finite.
 struct Lyap {
     q: array<REAL, M>,
@@ -212,6 +212,13 @@ fn lyapunov_outputs(ws: u32) -> Lyap {
     let nl = P.n_lyap;   // = NL, but a run-time count: keeps these loops loops
     let lm0 = ws + 2u * N;
     let x0 = lm0 + nl * nl;
+    // Balanced (not Hessenberg) A, d, C, stored by main: an orthogonal
+    // change of basis mixes the scales a graded system keeps apart, and the
+    // elimination loses accuracy on it (1e-8 instead of 1e-12 on the passive
+    // vehicle's slow modes).
+    let a0 = x0 + nl;
+    let b0 = a0 + N * N;
+    let c0 = b0 + N;
     for (var k = 0u; k < nl * nl + nl; k++) {
         records[lm0 + k] = REAL(0.0);
     }
@@ -220,11 +227,11 @@ fn lyapunov_outputs(ws: u32) -> Lyap {
             let r = sym_index(i, j);
             for (var k = 0u; k < N; k++) {
                 let c1 = r * nl + sym_index(k, j);
-                records[lm0 + c1] = records[lm0 + c1] + hh[i][k];
+                records[lm0 + c1] = records[lm0 + c1] + records[a0 + i * N + k];
                 let c2 = r * nl + sym_index(i, k);
-                records[lm0 + c2] = records[lm0 + c2] + hh[j][k];
+                records[lm0 + c2] = records[lm0 + c2] + records[a0 + j * N + k];
             }
-            records[x0 + r] = -hb[i] * hb[j];
+            records[x0 + r] = -records[b0 + i] * records[b0 + j];
         }
     }
     var res: Lyap;
@@ -276,7 +283,7 @@ fn lyapunov_outputs(ws: u32) -> Lyap {
         var q = REAL(0.0);
         for (var i = 0u; i < N; i++) {
             for (var j = 0u; j < N; j++) {
-                q = q + hc[r][i] * records[x0 + sym_index(i, j)] * hc[r][j];
+                q = q + records[c0 + r * N + i] * records[x0 + sym_index(i, j)] * records[c0 + r * N + j];
             }
         }
         res.q[r] = q;
@@ -331,6 +338,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         //#unroll
         for (var r = 0u; r < M; r++) {
             c[r][j] = c[r][j] * dsc[j];
+        }
+    }
+    // The balanced system, for the Lyapunov equation (see lyapunov_outputs).
+    let ws = workspace(local);
+    let a0 = ws + 2u * N + P.n_lyap * P.n_lyap + P.n_lyap;
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            records[a0 + i * N + j] = h[i][j];
+        }
+        records[a0 + N * N + i] = b[i];
+        //#unroll
+        for (var r = 0u; r < M; r++) {
+            records[a0 + N * N + N + r * N + i] = c[r][i];
         }
     }
     hessenberg(&h, &b, &c, true);

@@ -8,7 +8,7 @@
 //! * rms against closed forms: a damped oscillator x'' + 2ζω x' + ω² x = η has
 //!   displacement variance 1/(4ζω³) exactly, for ζ from 1e-5 to 1 (ζ = 1 is a
 //!   defective double root), in a similarity-transformed (non-Hessenberg)
-//!   basis; ≤ 1e-9 relative in f64, ≤ 1e-3 in f32 for ζ ≥ 1e-3;
+//!   basis; ≤ 1e-9 relative in f64, ≤ 1e-3 in f32 for ζ ≥ 1e-3 (κ ≤ 1e3, below);
 //! * peak PSD and its frequency against the closed form
 //!   2/(4ζ²ω⁴(1 − ζ²)) at ω√(1 − 2ζ²), ≤ 1e-6 relative (f64);
 //! * every one-third-octave band mean square (iso_margin with one judged band
@@ -20,7 +20,8 @@
 //!   total, ≤ 1e-6 relative;
 //! * the real vehicle: rms of active and passive grids away from and up to the
 //!   stability boundary (a mode of ζ ≈ 1e-5) against the analysis path's
-//!   Lyapunov solve (`analysis::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64).
+//!   Lyapunov solve (`analysis::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64),
+//!   ≤ 1e-3 (f32) where κ = ρ(A)/|max Re λ| ≤ 1e3 (the responses' condition).
 mod common;
 
 use nalgebra::DMatrix;
@@ -204,10 +205,22 @@ fn four_state(zeta: f64, f0: f64) -> ParametricSystem {
         4,
         4,
         &[
-            0.0, 1.0, 0.0, 0.0, //
-            -w * w, -2.0 * zeta * w, 0.3 * w * w, 0.0, //
-            0.0, 0.0, 0.0, 1.0, //
-            0.2 * w2 * w2, 0.0, -w2 * w2, -2.0 * 0.4 * w2,
+            0.0,
+            1.0,
+            0.0,
+            0.0, //
+            -w * w,
+            -2.0 * zeta * w,
+            0.3 * w * w,
+            0.0, //
+            0.0,
+            0.0,
+            0.0,
+            1.0, //
+            0.2 * w2 * w2,
+            0.0,
+            -w2 * w2,
+            -2.0 * 0.4 * w2,
         ],
     );
     let c = DMatrix::from_row_slice(1, 4, &[-w * w, -2.0 * zeta * w, 0.3 * w * w, 0.0]);
@@ -216,12 +229,7 @@ fn four_state(zeta: f64, f0: f64) -> ParametricSystem {
 
 /// Reference ∫ PSD over [lo, hi] by adaptive Gauss–Kronrod, split at the
 /// resonances inside (an adaptive rule can miss a peak it never samples).
-fn reference_band(
-    psd: &dyn Fn(f64) -> f64,
-    lo: f64,
-    hi: f64,
-    resonances: &[f64],
-) -> f64 {
+fn reference_band(psd: &dyn Fn(f64) -> f64, lo: f64, hi: f64, resonances: &[f64]) -> f64 {
     let mut cuts = vec![lo];
     cuts.extend(resonances.iter().copied().filter(|&r| r > lo && r < hi));
     cuts.push(hi);
@@ -270,7 +278,9 @@ fn bands_and_weighted_rms_match_an_adaptive_reference() {
                         worst = (err, what.clone());
                     }
                     if !(err <= tol) {
-                        failures.push(format!("{what}: {got:e} vs reference {want:e} (rel {err:e})"));
+                        failures.push(format!(
+                            "{what}: {got:e} vs reference {want:e} (rel {err:e})"
+                        ));
                     }
                 };
                 // Each band alone as the only judged band (limit 1): iso_margin
@@ -282,7 +292,10 @@ fn bands_and_weighted_rms_match_an_adaptive_reference() {
                     let got = rec[layout.iso_margin.unwrap()].powi(2);
                     let want = reference_band(&psd, lo, hi, &res);
                     check(
-                        format!("{} ζ {zeta:e} f0 {f0:.4} band {b} [{lo:.3}, {hi:.3}]", name(backend)),
+                        format!(
+                            "{} ζ {zeta:e} f0 {f0:.4} band {b} [{lo:.3}, {hi:.3}]",
+                            name(backend)
+                        ),
                         got,
                         want,
                     );
@@ -302,15 +315,22 @@ fn bands_and_weighted_rms_match_an_adaptive_reference() {
                 if backend.is_none() {
                     let mut sum = 0.0;
                     for &(lo, hi) in &bands {
-                        let ride = RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None)
-                            .unwrap();
+                        let ride =
+                            RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None)
+                                .unwrap();
                         let (layout, rec) = run(&sys, &spec_with(ride), backend);
                         sum += rec[layout.iso_margin.unwrap()].powi(2);
                     }
                     let head = reference_band(&psd, 1e-12, bands[0].0, &res);
                     let tail = integrate_to_infinity(psd, bands[bands.len() - 1].1, 1e-12)
                         .expect("tail quadrature");
-                    let (layout, rec) = run(&sys, &spec_with(RideSpec::new((0.5, 1.0), TAU, vec![2.0], 1, &[], None).unwrap()), None);
+                    let (layout, rec) = run(
+                        &sys,
+                        &spec_with(
+                            RideSpec::new((0.5, 1.0), TAU, vec![2.0], 1, &[], None).unwrap(),
+                        ),
+                        None,
+                    );
                     let total = rec[layout.rms.unwrap()].powi(2);
                     check(
                         format!("cpu ζ {zeta:e} f0 {f0:.4}: Σ bands + tails vs Lyapunov total"),
@@ -321,7 +341,10 @@ fn bands_and_weighted_rms_match_an_adaptive_reference() {
             }
         }
     }
-    eprintln!("worst relative error vs the reference: {:e} at {}", worst.0, worst.1);
+    eprintln!(
+        "worst relative error vs the reference: {:e} at {}",
+        worst.0, worst.1
+    );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
@@ -345,11 +368,18 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
     let n = sys.n_states;
     let mut failures = Vec::new();
     let mut reference: Vec<Option<Vec<f64>>> = Vec::new();
+    // κ = ρ(A)/|α(A)|: the condition of the responses (f32 is held to 1e-3
+    // only where κ ≤ 1e3).
+    let mut kappa: Vec<f64> = Vec::new();
     let mut p = vec![0.0; nominal.len()];
     let mut min_zeta = f64::INFINITY;
     for i in 0..count {
         pts.point(i, &mut p);
         let system = plan.family.system(&p);
+        let eig = system.a.complex_eigenvalues();
+        let rho = eig.iter().map(|e| e.norm()).fold(0.0, f64::max);
+        let alpha = eig.iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
+        kappa.push(rho / alpha.abs());
         let Ok((cov, _)) = ridesweep::analysis::lyapunov::covariance(&system) else {
             reference.push(None);
             continue;
@@ -370,7 +400,8 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
             Some(prec) => {
                 let ctx = context().expect("context");
                 let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-                ctx.evaluate(&sys, &spec, &pts, prec, &mut out).expect("gpu");
+                ctx.evaluate(&sys, &spec, &pts, prec, &mut out)
+                    .expect("gpu");
             }
         }
         let mut worst = (0.0f64, 0u64);
@@ -378,8 +409,12 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         for (i, rec) in out.chunks(layout.len()).enumerate() {
             let zeta = rec[RecordLayout::MIN_DAMPING];
             let Some(want) = &reference[i] else {
-                if rec[RecordLayout::STABLE] == 1.0 && rec[RecordLayout::SPECTRAL_ABSCISSA] < -1e-9 {
-                    failures.push(format!("{label} {} point {i}: stable here, unstable for the analysis path", name(backend)));
+                if rec[RecordLayout::STABLE] == 1.0 && rec[RecordLayout::SPECTRAL_ABSCISSA] < -1e-9
+                {
+                    failures.push(format!(
+                        "{label} {} point {i}: stable here, unstable for the analysis path",
+                        name(backend)
+                    ));
                 }
                 continue;
             };
@@ -392,7 +427,7 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
             }
             let tol = match backend {
                 Some(Precision::F32) => {
-                    if !(zeta >= 1e-3) {
+                    if !(kappa[i] <= 1e3) {
                         continue;
                     }
                     1e-3
@@ -422,7 +457,9 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         );
     }
     if light_mode && !(min_zeta < 1e-4) {
-        failures.push(format!("{label}: least damping {min_zeta:e}: the grid does not reach a light mode"));
+        failures.push(format!(
+            "{label}: least damping {min_zeta:e}: the grid does not reach a light mode"
+        ));
     }
     failures
 }

@@ -22,8 +22,10 @@ use super::metrics::{
     check_inputs, clear_ride_metrics, write_eigen_metrics, MetricSpec, PointSet, RecordLayout,
     RideSpec, SweepError,
 };
-use super::ride::{for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, PeakTracker};
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
+use super::ride::{
+    for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, PeakTracker,
+};
 use crate::analysis::hqr::{self, HqrOptions};
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
 use nalgebra::{Complex, SMatrix, SVector};
@@ -250,13 +252,24 @@ macro_rules! fixed_size_point {
                 let hc = &c_b * q;
                 let hess = HessenbergSystem {
                     n: N,
-                    h: std::array::from_fn(|i| std::array::from_fn(|j| if i < N && j < N { h[(i, j)] } else { 0.0 })),
+                    h: std::array::from_fn(|i| {
+                        std::array::from_fn(|j| if i < N && j < N { h[(i, j)] } else { 0.0 })
+                    }),
                     b: std::array::from_fn(|i| if i < N { hb[i] } else { 0.0 }),
-                    c: std::array::from_fn(|r| std::array::from_fn(|j| if r < m && j < N { hc[(r, j)] } else { 0.0 })),
+                    c: std::array::from_fn(|r| {
+                        std::array::from_fn(|j| if r < m && j < N { hc[(r, j)] } else { 0.0 })
+                    }),
                     m,
                 };
                 let x = lyapunov_symmetric(&a_b, &b_b);
-                write_ride_metrics(ride, layout, &hess, x.as_ref().map(|x| (x, &c_b)), eigs, rec);
+                write_ride_metrics(
+                    ride,
+                    layout,
+                    &hess,
+                    x.as_ref().map(|x| (x, &c_b)),
+                    eigs,
+                    rec,
+                );
             }
         }
     };
@@ -397,7 +410,10 @@ fn write_ride_metrics(
             }
         }
         if seg.weighted {
-            let ww = ride.weighted.as_ref().map_or(0.0, |s| s.magnitude_squared(f));
+            let ww = ride
+                .weighted
+                .as_ref()
+                .map_or(0.0, |s| s.magnitude_squared(f));
             for i in 0..na {
                 wk[i] += w * ww * g[i];
             }
@@ -418,7 +434,11 @@ fn write_ride_metrics(
                 psd(f, &mut g);
                 g[i]
             });
-            let (f, v) = if v > t.value { (f, v) } else { (t.f_hz, t.value) };
+            let (f, v) = if v > t.value {
+                (f, v)
+            } else {
+                (t.f_hz, t.value)
+            };
             rec[op + i] = v;
             rec[of + i] = f;
         }
@@ -624,10 +644,16 @@ mod tests {
         // The total is the Lyapunov value: exact, not a truncated integral.
         let exact = 1.0 / (2.0 * a);
         let got = rms * rms;
-        assert!((got - exact).abs() < 1e-12 * exact, "ms {got} vs exact {exact}");
+        assert!(
+            (got - exact).abs() < 1e-12 * exact,
+            "ms {got} vs exact {exact}"
+        );
         // PSD 2/((2πf)² + a²) decreases: the peak is at the range start.
         let peak = out[layout.peak_psd.unwrap()];
-        assert!((peak - 2.0 / (a * a + (2.0 * std::f64::consts::PI * f_lo).powi(2))).abs() < 1e-12 * peak);
+        assert!(
+            (peak - 2.0 / (a * a + (2.0 * std::f64::consts::PI * f_lo).powi(2))).abs()
+                < 1e-12 * peak
+        );
         assert!((out[layout.peak_freq_hz.unwrap()] - f_lo).abs() < 1e-12);
         assert!(out[layout.iso_margin.unwrap()] > 0.0);
         // The unstable point: converged, not stable, ride metrics absent (NaN).

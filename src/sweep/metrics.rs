@@ -38,8 +38,10 @@
 //! 1e-6 relative of an adaptive Gauss–Kronrod reference (the rule aims at 1e-10
 //! per interval) for damping ratios from 1e-5 to 1; peak_psd to 1e-6 relative
 //! for an isolated resonance of any width. In f32 kernels every value carries
-//! the f32 rounding of the system itself (≈ 1e-7 ‖A‖ in the eigenvalues), so a
-//! mode with damping ζ shifts by ~1e-7/ζ relative: 1e-3 is met for ζ ≳ 1e-3.
+//! the f32 rounding of the system itself (≈ 1e-7 ‖A‖), amplified by the
+//! condition κ = ρ(A)/|max Re λ| of the responses: 1e-3 relative is met where
+//! κ ≲ 1e3 (a mode of damping ζ alone gives κ ≈ 1/ζ; a slow real mode beside
+//! fast ones raises κ too, as on the passive vehicle with soft springs).
 //!
 //! # NaN means "absent", and nothing else
 //!
@@ -338,8 +340,7 @@ impl RideSpec {
             ));
         }
         if let Some(w) = &weighted {
-            if !(w.lo_hz.is_finite() && w.hi_hz.is_finite() && w.lo_hz > 0.0 && w.hi_hz > w.lo_hz)
-            {
+            if !(w.lo_hz.is_finite() && w.hi_hz.is_finite() && w.lo_hz > 0.0 && w.hi_hz > w.lo_hz) {
                 return bad(format!(
                     "weighted rms range [{}, {}] Hz must satisfy 0 < lo < hi",
                     w.lo_hz, w.hi_hz

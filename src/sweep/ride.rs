@@ -201,7 +201,8 @@ impl QuadratureRule {
         };
         for &(n, rho) in &TIERS {
             let (x, w) = gauss_legendre(n);
-            rule.tiers.push((n, 0.5 * (rho + 1.0 / rho), rule.nodes.len()));
+            rule.tiers
+                .push((n, 0.5 * (rho + 1.0 / rho), rule.nodes.len()));
             rule.nodes.extend(x);
             rule.weights.extend(w);
         }
@@ -275,7 +276,8 @@ fn min_alpha(u: f64, v: f64, poles: &[(f64, f64)]) -> (f64, f64) {
         let y2 = y * y;
         for sre in [re, -re] {
             let x = (sre - c) * inv_h;
-            let a = 0.5 * (((x - 1.0) * (x - 1.0) + y2).sqrt() + ((x + 1.0) * (x + 1.0) + y2).sqrt());
+            let a =
+                0.5 * (((x - 1.0) * (x - 1.0) + y2).sqrt() + ((x + 1.0) * (x + 1.0) + y2).sqrt());
             if a < best.0 {
                 best = (a, sre);
             }
@@ -471,7 +473,10 @@ mod tests {
                 } else {
                     2.0 / (deg as f64 + 1.0)
                 };
-                assert!((got - exact).abs() < 1e-14, "n {n} degree {deg}: {got} vs {exact}");
+                assert!(
+                    (got - exact).abs() < 1e-14,
+                    "n {n} degree {deg}: {got} vs {exact}"
+                );
             }
         }
     }
@@ -532,7 +537,11 @@ mod tests {
 
     #[test]
     fn segments_cut_at_every_endpoint() {
-        let s = segments(&[(1.0, 2.0, 1.0), (2.0, 4.0, 1.0)], Some((0.5, 3.0)), (0.1, 4.0));
+        let s = segments(
+            &[(1.0, 2.0, 1.0), (2.0, 4.0, 1.0)],
+            Some((0.5, 3.0)),
+            (0.1, 4.0),
+        );
         let cuts: Vec<(f64, f64)> = s.iter().map(|s| (s.lo_hz, s.hi_hz)).collect();
         assert_eq!(
             cuts,

@@ -21,8 +21,8 @@ use super::parametric::ParametricSystem;
 use super::plan::{Distribution, Plan, Points};
 use super::ride::WeightedRmsSpec;
 use crate::analysis::iso2631::{boundary_ms2, Weighting, G_MS2};
-use crate::study;
 use crate::analysis::octave::third_octave_bands;
+use crate::study;
 
 /// Samples are drawn in blocks of this many points, each block from its own
 /// random stream, so the same seed gives the same points whatever the chunking.

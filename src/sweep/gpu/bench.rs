@@ -14,11 +14,11 @@
 //! points. Further random linear terms (identity and reciprocal variables, on A
 //! and C) and pair terms δ_k δ_l make S(p) a genuine degree-2 polynomial.
 use super::{GpuContext, GpuError, Precision};
-use crate::sweep::cpu::evaluate_cpu;
 use crate::analysis::iso2631::Weighting;
+use crate::sweep::cpu::evaluate_cpu;
 use crate::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec};
-use crate::sweep::ride::WeightedRmsSpec;
 use crate::sweep::parametric::{ParametricSystem, Term, VarMap};
+use crate::sweep::ride::WeightedRmsSpec;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;

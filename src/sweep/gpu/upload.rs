@@ -34,9 +34,8 @@ pub struct Params {
     pub max_iter: u32,
     pub flags: u32,
     pub eig_off: u32,
-    /// Per-point workspace length (REAL) after the dispatch's records: the
-    /// 2N eigenvalues (re, im) the ride kernel reads, then the Lyapunov
-    /// matrix (NL², NL = N(N+1)/2) and right-hand side (NL).
+    /// Per-point workspace length (REAL) after the dispatch's records (see
+    /// [`scratch_len`]).
     pub scratch_len: u32,
     pub n_seg: u32,
     pub n_judged: u32,
@@ -85,10 +84,12 @@ pub struct Params {
     pub pad2: u32,
 }
 
-/// Per-point workspace of the ride kernels (see [`Params::scratch_len`]).
-pub fn scratch_len(n_states: usize) -> usize {
+/// Per-point workspace of the ride kernels (see [`Params::scratch_len`]):
+/// 2N eigenvalues, the Lyapunov matrix (NL²) and right-hand side (NL), then
+/// the balanced A (N²), d (N) and C (M·N) the Lyapunov equation is built from.
+pub fn scratch_len(n_states: usize, n_outputs: usize) -> usize {
     let nl = n_states * (n_states + 1) / 2;
-    2 * n_states + nl * nl + nl
+    2 * n_states + nl * nl + nl + n_states * n_states + n_states + n_outputs.max(1) * n_states
 }
 
 /// Flags bit: write eigenvalue columns.
@@ -199,7 +200,7 @@ impl SystemUpload {
         let mut n_judged = 0;
         p.stride = off(layout.len());
         if let Some(ride) = &spec.ride {
-            p.scratch_len = off(scratch_len(sys.n_states));
+            p.scratch_len = off(scratch_len(sys.n_states, sys.n_outputs));
             p.n_lyap = off(sys.n_states * (sys.n_states + 1) / 2);
             p.n_accel = off(layout.n_accel);
             p.flags |= FLAG_SCRATCH;
