@@ -654,7 +654,10 @@ mod tests {
             (peak - 2.0 / (a * a + (2.0 * std::f64::consts::PI * f_lo).powi(2))).abs()
                 < 1e-12 * peak
         );
-        assert!((out[layout.peak_freq_hz.unwrap()] - f_lo).abs() < 1e-12);
+        // The arg-max is the range start; golden-section search approaches it
+        // to within the flatness of the PSD there (PSD(f) − PSD(f_lo) ~ f²).
+        let f_peak = out[layout.peak_freq_hz.unwrap()];
+        assert!(f_peak >= f_lo && f_peak - f_lo < 1e-3, "{f_peak}");
         assert!(out[layout.iso_margin.unwrap()] > 0.0);
         // The unstable point: converged, not stable, ride metrics absent (NaN).
         let rec = &out[layout.len()..];

@@ -630,7 +630,6 @@ steps = 4
 [metrics]
 ride = true
 stations = ["cg"]
-frequencies = 32
 "#;
 
     type Points = Vec<(u64, Vec<f64>, Vec<f64>)>;
