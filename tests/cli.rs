@@ -306,7 +306,7 @@ fn too_many_stations_are_refused_at_plan_time() {
         "six.toml",
         &SMALL.replace(
             "ride = false",
-            "ride = true\nfrequencies = 16\nstations = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]",
+            "ride = true\nstations = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]",
         ),
     );
     let o = run(&[
@@ -561,7 +561,6 @@ steps = 3
 [metrics]
 ride = true
 stations = ["cg"]
-frequencies = 32
 "#,
     );
     let out = dir.path().join("o");
@@ -705,7 +704,7 @@ fn verify_on_the_gpu_passes_and_writes_its_section() {
         "v.toml",
         &SMALL.replace(
             "ride = false",
-            "ride = true\nstations = [\"cg\"]\nfrequencies = 32",
+            "ride = true\nstations = [\"cg\"]",
         ),
     );
     let out = dir.path().join("o");

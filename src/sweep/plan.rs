@@ -722,6 +722,18 @@ steps = 8
     }
 
     #[test]
+    fn the_removed_frequencies_key_is_refused_with_a_reason() {
+        let f = format!("{GRID}\n[metrics]\nfrequencies = 256\n");
+        let e = Plan::from_toml(&f, "g.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("metrics.frequencies") && e.contains("delete this key"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn overflowing_ranges_are_refused() {
         // Inputs the parser fuzz test found: each would overflow a later computation.
         let f = format!("{GRID}\n[metrics]\nf_min_hz = 1e-300\nf_max_hz = 1e308\n");
