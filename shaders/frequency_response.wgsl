@@ -340,19 +340,43 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             c[r][j] = c[r][j] * dsc[j];
         }
     }
-    // The balanced system, for the Lyapunov equation (see lyapunov_outputs).
+    // The balanced system, for the Lyapunov equation (see lyapunov_outputs),
+    // normalised: A/α, d/β, C_r/γ_r (max-entry scales), so that no product
+    // of a badly scaled system leaves the range; X = (β²/α) X', and
+    // C_r X C_rᵀ = (γ_r² β²/α) C_r' X' C_r'ᵀ.
     let ws = workspace(local);
     let a0 = ws + 2u * N + P.n_lyap * P.n_lyap + P.n_lyap;
+    var sa = REAL(0.0);
+    var sb = REAL(0.0);
+    var sc: array<REAL, M>;
     //#unroll
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            records[a0 + i * N + j] = h[i][j];
+            sa = max(sa, abs(h[i][j]));
         }
-        records[a0 + N * N + i] = b[i];
+        sb = max(sb, abs(b[i]));
         //#unroll
         for (var r = 0u; r < M; r++) {
-            records[a0 + N * N + N + r * N + i] = c[r][i];
+            sc[r] = max(sc[r], abs(c[r][i]));
+        }
+    }
+    sa = select(sa, REAL(1.0), sa == REAL(0.0));
+    sb = select(sb, REAL(1.0), sb == REAL(0.0));
+    //#unroll
+    for (var r = 0u; r < M; r++) {
+        sc[r] = select(sc[r], REAL(1.0), sc[r] == REAL(0.0));
+    }
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            records[a0 + i * N + j] = h[i][j] / sa;
+        }
+        records[a0 + N * N + i] = b[i] / sb;
+        //#unroll
+        for (var r = 0u; r < M; r++) {
+            records[a0 + N * N + N + r * N + i] = c[r][i] / sc[r];
         }
     }
     hessenberg(&h, &b, &c, true);
@@ -368,7 +392,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     //#unroll
     for (var r = 0u; r < M; r++) {
-        records[rec + P.rms_off + r] = sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0)));
+        records[rec + P.rms_off + r] =
+            sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0))) * (sc[r] * sb / sqrt(sa));
     }
     if ((P.flags & 2u) == 0u) {
         return;

@@ -702,10 +702,7 @@ fn verify_on_the_gpu_passes_and_writes_its_section() {
     let s = sweep_file(
         dir.path(),
         "v.toml",
-        &SMALL.replace(
-            "ride = false",
-            "ride = true\nstations = [\"cg\"]",
-        ),
+        &SMALL.replace("ride = false", "ride = true\nstations = [\"cg\"]"),
     );
     let out = dir.path().join("o");
     let o = run(&[

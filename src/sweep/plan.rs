@@ -724,9 +724,7 @@ steps = 8
     #[test]
     fn the_removed_frequencies_key_is_refused_with_a_reason() {
         let f = format!("{GRID}\n[metrics]\nfrequencies = 256\n");
-        let e = Plan::from_toml(&f, "g.toml", None)
-            .unwrap_err()
-            .to_string();
+        let e = Plan::from_toml(&f, "g.toml", None).unwrap_err().to_string();
         assert!(
             e.contains("metrics.frequencies") && e.contains("delete this key"),
             "{e}"
