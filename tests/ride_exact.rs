@@ -22,6 +22,9 @@
 //!   stability boundary (a mode of ζ ≈ 1e-5) against the analysis path's
 //!   Lyapunov solve (`analysis::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64),
 //!   ≤ 1e-3 (f32) where κ = ρ(A)/|max Re λ| ≤ 1e3 (the responses' condition).
+// `!(err <= tol)` on purpose: a NaN error must fail, not pass.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod common;
 
 use nalgebra::DMatrix;

@@ -292,9 +292,9 @@ impl HessenbergSystem {
     fn response(&self, omega: f64, out: &mut [f64; MAX_OUTPUTS]) {
         let n = self.n;
         let mut u = [[Complex::new(0.0, 0.0); MAX_STATES]; MAX_STATES];
-        for i in 0..n {
-            for j in 0..n {
-                u[i][j] = Complex::new(-self.h[i][j], if i == j { omega } else { 0.0 });
+        for (i, (row, hrow)) in u.iter_mut().zip(&self.h).enumerate().take(n) {
+            for (j, (v, &hv)) in row.iter_mut().zip(hrow).enumerate().take(n) {
+                *v = Complex::new(-hv, if i == j { omega } else { 0.0 });
             }
         }
         let mut y: [Complex<f64>; MAX_STATES] =
@@ -308,9 +308,9 @@ impl HessenbergSystem {
                 continue;
             }
             let mu = u[k + 1][k] / u[k][k];
-            for j in k..n {
-                let t = u[k][j];
-                u[k + 1][j] -= mu * t;
+            let (top, bottom) = u.split_at_mut(k + 1);
+            for (lower, &upper) in bottom[0][k..n].iter_mut().zip(&top[k][k..n]) {
+                *lower -= mu * upper;
             }
             let t = y[k];
             y[k + 1] -= mu * t;
