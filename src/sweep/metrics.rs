@@ -513,7 +513,8 @@ pub fn validate_system(sys: &ParametricSystem) -> Result<(), SweepError> {
 /// eigenvalues) `eig_re_0, eig_im_0, …, eig_re_{n−1}, eig_im_{n−1}` sorted by
 /// descending real part, then descending imaginary part; then (if ride)
 /// `rms_0 … rms_{m−1}`, `peak_psd_0 …`, `peak_freq_hz_0 …` for the accel outputs,
-/// and `iso_margin_0 …` if any band is judged.
+/// `iso_margin_0 …` if any band is judged, and `wk_rms_0 …` if the spec has a
+/// weighted rms.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RecordLayout {
     /// Column names, generic (`rms_0`, …); the caller renames.
