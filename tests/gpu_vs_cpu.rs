@@ -33,6 +33,8 @@
 //! and returns, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
 mod common;
 
+use common::Worst;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
@@ -52,27 +54,6 @@ fn precisions(ctx: &GpuContext) -> Vec<Precision> {
         p.push(Precision::F64);
     }
     p
-}
-
-/// The worst disagreement of one kind, relative to its tolerance.
-#[derive(Debug, Default)]
-struct Worst {
-    ratio: f64,
-    what: String,
-}
-
-impl Worst {
-    fn note(&mut self, err: f64, tol: f64, what: impl FnOnce() -> String) {
-        let ratio = if err.is_nan() {
-            f64::INFINITY
-        } else {
-            err / tol
-        };
-        if ratio > self.ratio {
-            self.ratio = ratio;
-            self.what = what();
-        }
-    }
 }
 
 struct Case<'a> {

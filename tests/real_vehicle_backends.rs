@@ -39,6 +39,8 @@
 //! `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
 mod common;
 
+use common::Worst;
+
 use nalgebra::DMatrix;
 use ridesweep::sweep::cpu::evaluate_cpu;
 use ridesweep::sweep::gpu::{GpuContext, Precision};
@@ -206,27 +208,6 @@ fn error_scale(sys: &ParametricSystem, p: &[f64]) -> f64 {
         })
         .sum();
     a.norm().max(formed.sqrt())
-}
-
-/// The worst disagreement of one kind, relative to its tolerance.
-#[derive(Default)]
-struct Worst {
-    ratio: f64,
-    what: String,
-}
-
-impl Worst {
-    fn note(&mut self, err: f64, tol: f64, what: impl FnOnce() -> String) {
-        let ratio = if err.is_nan() {
-            f64::INFINITY
-        } else {
-            err / tol
-        };
-        if ratio > self.ratio {
-            self.ratio = ratio;
-            self.what = what();
-        }
-    }
 }
 
 fn eigs(rec: &[f64], off: usize, n: usize) -> Vec<(f64, f64)> {

@@ -32,3 +32,28 @@ pub fn context(who: &str) -> Option<&'static Mutex<GpuContext>> {
     })
     .as_ref()
 }
+
+/// The worst disagreement of one kind, relative to its tolerance (the
+/// backend comparison tests keep one per kind of value).
+#[allow(dead_code)] // not every test binary that includes this module compares backends
+#[derive(Debug, Default)]
+pub struct Worst {
+    pub ratio: f64,
+    pub what: String,
+}
+
+#[allow(dead_code)]
+impl Worst {
+    /// Keep `what()` if err/tol is the worst so far (a NaN error is infinitely bad).
+    pub fn note(&mut self, err: f64, tol: f64, what: impl FnOnce() -> String) {
+        let ratio = if err.is_nan() {
+            f64::INFINITY
+        } else {
+            err / tol
+        };
+        if ratio > self.ratio {
+            self.ratio = ratio;
+            self.what = what();
+        }
+    }
+}
