@@ -65,11 +65,7 @@ pub fn eigenvalues(a: &DMatrix<f64>, opts: HqrOptions) -> Option<Vec<Complex<f64
         return Some(Vec::new());
     }
     let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let e = if amax > 0.0 {
-        (amax.log2().floor() as i32).clamp(-1020, 1020)
-    } else {
-        0
-    };
+    let e = super::power_of_two_exponent(amax);
     let h = nalgebra::linalg::Hessenberg::new(a * 2f64.powi(-e)).unpack_h();
     let mut rows: Vec<f64> = (0..n * n).map(|k| h[(k / n, k % n)]).collect();
     let scale = 2f64.powi(e);

@@ -44,3 +44,16 @@ pub fn format_eigenvalues(ev: &[Complex<f64>]) -> String {
         .collect::<Vec<_>>()
         .join(", ")
 }
+
+/// The exponent e of the exact power of two 2^e that brings a largest entry
+/// `amax` into [1, 2) (0 for zero or non-finite `amax`): dividing by 2^e
+/// rescales without any rounding, so every eigenvalue path scales with it
+/// before balancing (whose norms square the entries) and Schur or QR (whose
+/// products of subdiagonals underflow for tiny matrices).
+pub fn power_of_two_exponent(amax: f64) -> i32 {
+    if amax > 0.0 && amax.is_finite() {
+        (amax.log2().floor() as i32).clamp(-1020, 1020)
+    } else {
+        0
+    }
+}

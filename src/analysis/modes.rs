@@ -44,11 +44,7 @@ pub fn check_finite(a: &DMatrix<f64>) -> Result<(), AnalysisError> {
 /// matrix): dividing by it changes no eigenvalue direction and no rounding.
 pub fn power_of_two_scale(a: &DMatrix<f64>) -> f64 {
     let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    if amax > 0.0 && amax.is_finite() {
-        2f64.powi((amax.log2().floor() as i32).clamp(-1020, 1020))
-    } else {
-        1.0
-    }
+    2f64.powi(super::power_of_two_exponent(amax))
 }
 
 /// Parlett–Reinsch balancing D⁻¹AD with radix 2 (as nalgebra's
@@ -153,11 +149,7 @@ pub fn eigenvector(
             }
     });
     let amax = m.iter().fold(0.0f64, |x, z| x.max(z.norm()));
-    let scale = if amax > 0.0 && amax.is_finite() {
-        2f64.powi((amax.log2().floor() as i32).clamp(-1020, 1020))
-    } else {
-        1.0
-    };
+    let scale = 2f64.powi(super::power_of_two_exponent(amax));
     let m = m.unscale(scale);
     let cap = 100 * n.max(1);
     let svd = nalgebra::SVD::try_new(m, false, true, 5.0 * f64::EPSILON, cap)

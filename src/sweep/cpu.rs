@@ -27,6 +27,7 @@ use super::ride::{
     for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, PeakTracker,
 };
 use crate::analysis::hqr::{self, HqrOptions};
+use crate::analysis::power_of_two_exponent;
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
 use nalgebra::{Complex, SMatrix, SVector};
 use rayon::prelude::*;
@@ -169,11 +170,7 @@ macro_rules! fixed_size_point {
                 // underflows (a complex pair of a 1e-170 matrix became a real
                 // double root) and whose balancing norms square the entries.
                 let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                let e = if amax > 0.0 {
-                    (amax.log2().floor() as i32).clamp(-1020, 1020)
-                } else {
-                    0
-                };
+                let e = power_of_two_exponent(amax);
                 let mut balanced = a * 2f64.powi(-e);
                 let scale = 2f64.powi(e);
                 balance_parlett_reinsch(&mut balanced);
@@ -230,11 +227,7 @@ macro_rules! fixed_size_point {
                 // Balance on a copy scaled by a power of two (D is scale
                 // invariant; the norms of the unscaled matrix could overflow).
                 let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                let e = if amax > 0.0 {
-                    (amax.log2().floor() as i32).clamp(-1020, 1020)
-                } else {
-                    0
-                };
+                let e = power_of_two_exponent(amax);
                 let mut scaled = a * 2f64.powi(-e);
                 let dsc = balance_parlett_reinsch(&mut scaled);
                 let a_b = scaled * 2f64.powi(e);
