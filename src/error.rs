@@ -15,6 +15,7 @@ use crate::sweep::checkpoint::CheckpointError;
 use crate::sweep::family::FamilyError;
 use crate::sweep::gpu::GpuError;
 use crate::sweep::metrics::SweepError;
+use crate::sweep::output::LockError;
 use crate::sweep::plan::PlanError;
 use crate::sweep::run::{ChunkError, RunError};
 
@@ -156,6 +157,16 @@ impl CheckpointError {
     }
 }
 
+impl LockError {
+    /// Another run holding the directory is the user's to resolve (exit 2).
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            LockError::Held { .. } => ErrorKind::BadInput,
+            LockError::Io { .. } => ErrorKind::Io,
+        }
+    }
+}
+
 impl ChunkError {
     pub fn kind(&self) -> ErrorKind {
         match self {
@@ -221,6 +232,7 @@ from_kinded!(
     RunError,
     CheckpointError,
     ChunkError,
+    LockError,
     VehicleError,
     PlanError,
     FigureError,

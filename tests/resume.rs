@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
+mod common;
+use common::cli::{assert_same_outputs, ok, stderr, BIN};
 
 /// 65536 ride-metric points: a few seconds on the CPU backend, in 16 chunks.
 const BIG: &str = r#"
@@ -25,7 +26,6 @@ steps = 256
 "#;
 const CHUNK: u64 = 4096;
 const CHUNKS: usize = 16;
-const TIMING_KEYS: [&str; 3] = ["elapsed_s", "points_per_s", "adapter"];
 
 fn sweep_args<'a>(sweep: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec!["sweep", sweep, "--backend", "cpu", "--out", out];
@@ -47,19 +47,6 @@ fn spawn(args: &[&str]) -> Child {
         .stderr(Stdio::null())
         .spawn()
         .expect("the binary starts")
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "exit {:?}: {}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn chunk_files(out: &Path) -> Vec<PathBuf> {
@@ -93,7 +80,7 @@ fn kill_after_chunks(mut child: Child, out: &Path, n: usize) {
 }
 
 /// Every file in the checkpoint is the manifest, the progress file, a complete
-/// chunk (header and size agree with the manifest), or a temporary file; no
+/// chunk (header, size and checksum agree with the manifest), or a temporary file; no
 /// final points file exists yet.
 fn assert_only_complete_chunks(out: &Path) -> usize {
     let ck = out.join("checkpoint");
@@ -120,7 +107,7 @@ fn assert_only_complete_chunks(out: &Path) -> usize {
             .unwrap_or_else(|| panic!("unexpected file {name}"));
         let bytes = fs::read(&p).unwrap();
         let word = |k: usize| u64::from_le_bytes(bytes[8 * k..8 * k + 8].try_into().unwrap());
-        assert_eq!(&bytes[..8], b"RSWCHNK1", "{name}");
+        assert_eq!(&bytes[..8], b"RSWCHNK2", "{name}");
         let count = CHUNK.min(points - c * CHUNK);
         assert_eq!(
             (word(1), word(2), word(3)),
@@ -129,45 +116,17 @@ fn assert_only_complete_chunks(out: &Path) -> usize {
         );
         assert_eq!(
             bytes.len() as u64,
-            32 + count * cols * 8,
+            40 + count * cols * 8,
             "{name} is incomplete"
         );
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(&bytes[..32]);
+        crc.update(&bytes[40..]);
+        assert_eq!(word(4), u64::from(crc.finalize()), "{name}: checksum");
         complete += 1;
     }
     assert!(!out.join("points.csv").exists());
     complete
-}
-
-fn assert_same_outputs(a: &Path, b: &Path) {
-    let names = |d: &Path| {
-        let mut v: Vec<String> = fs::read_dir(d)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().into_string().unwrap())
-            .collect();
-        v.sort();
-        v
-    };
-    assert_eq!(names(a), names(b));
-    assert!(!names(b).contains(&"checkpoint".to_string()));
-    for name in names(a) {
-        let (x, y) = (
-            fs::read(a.join(&name)).unwrap(),
-            fs::read(b.join(&name)).unwrap(),
-        );
-        if name == "summary.json" {
-            let strip = |t: &[u8]| {
-                let mut v: serde_json::Value = serde_json::from_slice(t).unwrap();
-                for k in TIMING_KEYS {
-                    v.as_object_mut().unwrap().remove(k);
-                }
-                v.as_object_mut().unwrap().remove("files"); // paths of a and b
-                v
-            };
-            assert_eq!(strip(&x), strip(&y));
-        } else {
-            assert!(x == y, "{name} differs");
-        }
-    }
 }
 
 struct Dirs {

@@ -12,8 +12,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
-const TIMING_KEYS: [&str; 3] = ["elapsed_s", "points_per_s", "adapter"];
+use common::cli::{assert_same_outputs, ok, run_in, stderr, BIN};
 
 const GRID: &str = r#"
 title = "shard test grid"
@@ -48,76 +47,6 @@ eigenvalues = true
 [output]
 format = "both"
 "#;
-
-fn run_in(dir: &Path, args: &[&str]) -> Output {
-    fs::create_dir_all(dir).unwrap();
-    Command::new(BIN)
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(o: &Output) -> &Output {
-    assert!(
-        o.status.success(),
-        "exit {:?}\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Every file of `a` is in `b` with the same bytes (summary.json: the same
-/// bytes on every line that is not a timing key), and no other file is in `b`.
-fn assert_same_outputs(a: &Path, b: &Path) {
-    let names = |d: &Path| {
-        let mut v: Vec<String> = fs::read_dir(d)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().into_string().unwrap())
-            .collect();
-        v.sort();
-        v
-    };
-    assert_eq!(names(a), names(b), "{} vs {}", a.display(), b.display());
-    assert!(
-        names(a).contains(&"points.csv".to_string())
-            || names(a).contains(&"points.npy".to_string())
-    );
-    for name in names(a) {
-        let (x, y) = (
-            fs::read(a.join(&name)).unwrap(),
-            fs::read(b.join(&name)).unwrap(),
-        );
-        if name == "summary.json" {
-            let strip = |t: &[u8]| -> Vec<String> {
-                String::from_utf8_lossy(t)
-                    .lines()
-                    .filter(|l| {
-                        !TIMING_KEYS
-                            .iter()
-                            .any(|k| l.trim_start().starts_with(&format!("\"{k}\"")))
-                    })
-                    .map(str::to_string)
-                    .collect()
-            };
-            assert_eq!(strip(&x), strip(&y), "summary.json differs beyond timing");
-            let v: serde_json::Value = serde_json::from_slice(&y).unwrap();
-            assert_eq!(v["interrupted"], false);
-        } else {
-            assert!(
-                x == y,
-                "{name} differs between {} and {}",
-                a.display(),
-                b.display()
-            );
-        }
-    }
-}
 
 struct Fixture {
     _tmp: tempfile::TempDir,
@@ -187,6 +116,9 @@ fn check_shards_equal_single_run(text: &str, chunk: &str, extra: &[&str]) {
     order.reverse();
     ok(&merge(&f, &order));
     assert_same_outputs(&f.root.join("single/out"), &f.root.join("merged/out"));
+    let s: serde_json::Value =
+        serde_json::from_slice(&fs::read(f.root.join("merged/out/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["interrupted"], false);
     // The shards are left as they were.
     for s in &shards {
         assert!(s.join("checkpoint/manifest.json").exists());

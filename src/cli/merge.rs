@@ -17,7 +17,10 @@ use ridesweep::sweep::metrics::RecordLayout;
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::run::column_names;
 
-use super::sweep::{sweep_spec, write_outputs, Assembly};
+use ridesweep::sweep::output::DirLock;
+use ridesweep::sweep::reduce::Accumulator;
+
+use super::sweep::{sweep_spec, verify_count, write_outputs, Assembly, Source};
 use super::{CliError, CliResult};
 
 #[derive(Args, Debug)]
@@ -31,8 +34,8 @@ pub struct MergeArgs {
     /// Directory for the maps (default: the output directory).
     #[arg(long)]
     pub figures: Option<PathBuf>,
-    /// Recompute N random points on the CPU and report the worst differences.
-    #[arg(long, default_value_t = 0)]
+    /// Recompute N random points (at most 1000) on the CPU and report the worst differences.
+    #[arg(long, default_value_t = 0, value_parser = verify_count)]
     pub verify: usize,
     /// Do not draw maps.
     #[arg(long)]
@@ -177,13 +180,33 @@ pub fn run(args: MergeArgs) -> CliResult {
         .and_then(|s| s.to_str())
         .unwrap_or("sweep")
         .to_string();
+    let source = if m.rows {
+        Source::Chunks {
+            ckpts: &shards,
+            chunks: 0..m.n_chunks(),
+        }
+    } else {
+        let mut all = Accumulator::new(&plan, &sys, &spec);
+        for s in &shards {
+            let (_, bytes) = s
+                .read_reduction()
+                .map_err(CliError::bad_input)?
+                .ok_or_else(|| refuse(format!("{} has no reduction state", s.dir.display())))?;
+            let mut part = Accumulator::new(&plan, &sys, &spec);
+            part.load(&bytes)
+                .and_then(|()| all.merge(part))
+                .map_err(|why| refuse(format!("{}: {why}", s.reduction_path().display())))?;
+        }
+        Source::State(Box::new(all))
+    };
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| CliError::io(anyhow::anyhow!("{}: {e}", args.out.display())))?;
+    let _lock = DirLock::acquire(&args.out)?;
     write_outputs(
         &Assembly {
             plan: &plan,
             sys: &sys,
             spec: &spec,
-            ckpts: &shards,
-            chunks: 0..m.n_chunks(),
             out: &args.out,
             figures: args.figures.as_deref(),
             stem: &stem,
@@ -197,6 +220,7 @@ pub fn run(args: MergeArgs) -> CliResult {
             interrupted: false,
             resume_hint: String::new(),
         },
+        source,
         || Ok(()),
     )
 }

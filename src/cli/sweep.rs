@@ -12,22 +12,24 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 
 use ridesweep::sweep::checkpoint::{
-    self, Checkpoint, CheckpointError, Manifest, Progress, Session, SweepIdentity,
+    self, Checkpoint, CheckpointError, ChunkSet, Manifest, Progress, Session, SweepIdentity,
+    REDUCTION_SAVE_INTERVAL_S, REDUCTION_SMALL_BYTES,
 };
 use ridesweep::sweep::gpu::context::list_adapters;
 use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
 use ridesweep::sweep::metrics::{validate_system, MetricSpec, RecordLayout};
-use ridesweep::sweep::output::{create_dir, write_atomic, PointFiles};
+use ridesweep::sweep::output::{create_dir, write_atomic, DirLock, PointFiles};
 use ridesweep::sweep::parametric::ParametricSystem;
 use ridesweep::sweep::plan::{Plan, PlanError, Points};
+use ridesweep::sweep::reduce::{Accumulator, VERIFY_POOL};
 use ridesweep::sweep::run::{
     check_distribution, column_names, compute, default_chunk_points, replay, try_metric_spec,
-    Accumulator, Backend, ChunkError, MAX_CHUNK_POINTS,
+    Backend, ChunkError, MAX_CHUNK_POINTS,
 };
 use ridesweep::sweep::shard::Shard;
 use ridesweep::sweep::{maps, summary};
 
-use super::{print_json, CliError, CliResult};
+use super::{print_json, CliError, CliResult, ErrorKind};
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum BackendChoice {
@@ -81,8 +83,8 @@ pub struct SweepArgs {
     /// among every GPU of this host; default: the first suitable one.
     #[arg(long, value_parser = parse_adapter, value_name = "INDEX|all")]
     pub adapter: Option<AdapterArg>,
-    /// Recompute N random points on the CPU and report the worst differences.
-    #[arg(long, default_value_t = 0)]
+    /// Recompute N random points (at most 1000) on the CPU and report the worst differences.
+    #[arg(long, default_value_t = 0, value_parser = verify_count)]
     pub verify: usize,
     /// Do not draw maps.
     #[arg(long)]
@@ -105,6 +107,20 @@ pub struct SweepArgs {
     /// samples fastest). The records do not depend on it.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_CHUNK_POINTS))]
     pub chunk_points: Option<u64>,
+}
+
+/// `--verify N`: 0 ..= [`VERIFY_POOL`] (every run keeps the records of that
+/// many seeded points, so shards and reductions-only runs can be verified).
+pub fn verify_count(s: &str) -> Result<usize, String> {
+    let n: usize = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of points"))?;
+    if n > VERIFY_POOL {
+        return Err(format!(
+            "{n} points: --verify checks at most {VERIFY_POOL} (a seeded sample every run keeps)"
+        ));
+    }
+    Ok(n)
 }
 
 /// Open the backend the user asked for.
@@ -267,9 +283,6 @@ pub struct Assembly<'a> {
     pub plan: &'a Plan,
     pub sys: &'a ParametricSystem,
     pub spec: &'a MetricSpec,
-    pub ckpts: &'a [Checkpoint],
-    /// Chunks to assemble, in order (all of them, or the completed prefix).
-    pub chunks: Range<u64>,
     pub out: &'a Path,
     pub figures: Option<&'a Path>,
     /// File name stem for maps written to `figures`.
@@ -286,27 +299,49 @@ pub struct Assembly<'a> {
     pub resume_hint: String,
 }
 
+/// Where a run's conclusions come from.
+pub enum Source<'a> {
+    /// Rows mode: these chunks, in order, from whichever checkpoint holds
+    /// each (all of them, or the completed prefix); the points files are
+    /// written from them.
+    Chunks {
+        ckpts: &'a [Checkpoint],
+        chunks: Range<u64>,
+    },
+    /// Reductions mode: the folded state (no points files).
+    State(Box<Accumulator>),
+}
+
 /// Assemble the points files, maps and summary.json from the chunks, call
 /// `written` (which may delete the checkpoint: everything is on disk by then,
 /// and printing can still fail on a closed pipe), and print the summary. A
 /// single run and `ridesweep merge` both end here.
-pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> CliResult {
+pub fn write_outputs(
+    a: &Assembly,
+    source: Source,
+    written_hook: impl FnOnce() -> CliResult,
+) -> CliResult {
     let (plan, sys, spec, out) = (a.plan, a.sys, a.spec, a.out);
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
     let (param_names, metric_names) = column_names(plan, &layout);
     let header: Vec<String> = param_names.iter().chain(&metric_names).cloned().collect();
-    let io = |e: std::io::Error| CliError::other(anyhow::anyhow!("cannot write outputs: {e}"));
-    let mut files =
-        PointFiles::create(out, &header, plan.formats.csv, plan.formats.npy).map_err(io)?;
-    let mut acc = Accumulator::new(plan, sys, spec, a.verify);
-    replay(a.ckpts, a.chunks.clone(), &mut acc, &mut files).map_err(chunk_error)?;
-    let stats = acc.finish(a.elapsed_s, a.interrupted);
-    let mut written: Vec<String> = files
-        .finish()
-        .map_err(io)?
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect();
+    let io = |e: std::io::Error| CliError::io(anyhow::anyhow!("cannot write outputs: {e}"));
+    let (stats, mut written) = match source {
+        Source::Chunks { ckpts, chunks } => {
+            let mut files =
+                PointFiles::create(out, &header, plan.formats.csv, plan.formats.npy).map_err(io)?;
+            let mut acc = Accumulator::new(plan, sys, spec);
+            replay(ckpts, chunks, &mut acc, &mut files).map_err(chunk_error)?;
+            let written: Vec<String> = files
+                .finish()
+                .map_err(io)?
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
+            (acc.finish(a.elapsed_s, a.interrupted, a.verify), written)
+        }
+        Source::State(acc) => (acc.finish(a.elapsed_s, a.interrupted, a.verify), Vec::new()),
+    };
 
     let boundaries = if stats.interrupted {
         Vec::new()
@@ -405,6 +440,12 @@ pub fn write_outputs(a: &Assembly, written_hook: impl FnOnce() -> CliResult) -> 
         s["stable_fraction"].as_f64().unwrap_or(0.0),
         stats.unconverged
     );
+    if !plan.formats.rows {
+        println!(
+            "no per-point rows written ({} points; [output] points = true writes them): the reductions only",
+            plan.count()
+        );
+    }
     if let Some(p) = s.get("probability_unstable") {
         println!(
             "P(unstable) = {:.3e}, 95 % Wilson interval [{:.3e}, {:.3e}] ({} of {} samples)",
@@ -691,6 +732,8 @@ pub fn run(args: SweepArgs) -> CliResult {
     if let (Some(f), false, None) = (&args.figures, args.no_maps, args.shard) {
         create_dir(f).map_err(io)?;
     }
+    // One run per output directory, held until this function returns.
+    let _lock = DirLock::acquire(&out)?;
     let existing = Checkpoint::open(&out).map_err(checkpoint_error)?;
     let mut backends = open_backends(args.backend, args.precision, args.adapter.as_ref())?;
     // `--backend auto` may have fallen back to the CPU.
@@ -729,6 +772,7 @@ pub fn run(args: SweepArgs) -> CliResult {
         end_chunk: range.end,
         backend: backends[0].name().to_string(),
         precision: backends[0].precision().to_string(),
+        rows: plan.formats.rows,
     };
     let resume_cmd = format!(
         "`ridesweep sweep {} --out {}{} --backend {}{} --resume`",
@@ -745,7 +789,25 @@ pub fn run(args: SweepArgs) -> CliResult {
     );
     let ckpt = open_checkpoint(&out, existing, args.resume, manifest, args.json)?;
     ckpt.remove_temps().map_err(io)?;
-    let done = ckpt.completed().map_err(checkpoint_error)?;
+    // What is already stored, every byte checked: damaged chunk files (or a
+    // damaged reduction state) are deleted and recomputed.
+    let fold = if ckpt.manifest.rows {
+        None
+    } else {
+        Some(std::sync::Mutex::new(stored_reduction(
+            &ckpt, &plan, &sys, &spec,
+        )?))
+    };
+    let done: Vec<u64> = match &fold {
+        None => {
+            let (whole, damaged) = ckpt.check_chunks().map_err(checkpoint_error)?;
+            for (path, why) in &damaged {
+                eprintln!("note: {}: {why}: deleted, recomputing it", path.display());
+            }
+            whole
+        }
+        Some(m) => m.lock().expect("not poisoned").1.iter().collect(),
+    };
     let todo: Vec<u64> = ckpt
         .manifest
         .chunks()
@@ -778,7 +840,7 @@ pub fn run(args: SweepArgs) -> CliResult {
     );
     if !args.json {
         eprintln!(
-            "{}: {} points{}, {} suspension, backend {} ({}, {}){}",
+            "{}: {} points{}, {} suspension, backend {} ({}, {}){}{}",
             plan.title,
             plan.count(),
             args.shard
@@ -791,6 +853,11 @@ pub fn run(args: SweepArgs) -> CliResult {
             backends[0].name(),
             adapter,
             backends[0].precision(),
+            if plan.formats.rows {
+                ""
+            } else {
+                "; reductions only (no per-point rows)"
+            },
             if done.is_empty() {
                 String::new()
             } else {
@@ -803,14 +870,40 @@ pub fn run(args: SweepArgs) -> CliResult {
         );
     }
     let started = Instant::now();
+    // Reductions mode: the state is saved after every chunk while it is
+    // small, at most every REDUCTION_SAVE_INTERVAL_S when large, and at the end.
+    let small_state = fold.as_ref().is_some_and(|m| {
+        m.lock().expect("not poisoned").0.to_bytes().len() <= REDUCTION_SMALL_BYTES
+    });
+    let mut last_save = Instant::now();
+    // Chunks of the reduction state last written to disk.
+    let on_disk = std::cell::Cell::new(done.len() as u64);
+    let save_state = |m: &std::sync::Mutex<(Accumulator, ChunkSet)>| -> std::io::Result<()> {
+        let g = m.lock().expect("not poisoned");
+        ckpt.write_reduction(&g.1, &g.0.to_bytes())?;
+        on_disk.set(g.1.len());
+        Ok(())
+    };
+    let store = |c: u64, first: u64, rows: &[f64]| -> Result<(), ChunkError> {
+        match &fold {
+            None => Ok(ckpt.write_chunk(c, rows)?),
+            Some(m) => {
+                let mut g = m.lock().expect("not poisoned");
+                g.0.add(first, rows);
+                g.1.insert(c);
+                Ok(())
+            }
+        }
+    };
     let result = compute(
         &plan,
         &sys,
         &spec,
         &mut backends,
-        &ckpt,
+        &ckpt.manifest,
         &todo,
         &stop,
+        &store,
         &mut |_, count| {
             bar.inc(count);
             progress.chunks_done += 1;
@@ -819,10 +912,18 @@ pub fn run(args: SweepArgs) -> CliResult {
                 s.points += count;
                 s.elapsed_s = started.elapsed().as_secs_f64();
             }
-            ckpt.write_progress(&progress)
+            if let Some(m) = &fold {
+                if small_state || last_save.elapsed().as_secs_f64() >= REDUCTION_SAVE_INTERVAL_S {
+                    save_state(m)?;
+                    last_save = Instant::now();
+                }
+            }
+            Ok(ckpt.write_progress(&progress)?)
         },
     );
     bar.finish_and_clear();
+    // Whatever happened, keep every chunk that was folded in.
+    let saved = fold.as_ref().map_or(Ok(()), save_state);
     if let Some(s) = progress.sessions.last_mut() {
         s.elapsed_s = started.elapsed().as_secs_f64();
     }
@@ -830,8 +931,27 @@ pub fn run(args: SweepArgs) -> CliResult {
     if progress.sessions.last().is_some_and(|s| s.chunks == 0) {
         progress.sessions.pop();
     }
+    let stored = match &fold {
+        Some(_) => on_disk.get(),
+        None => ckpt.completed().map(|c| c.len() as u64).unwrap_or(0),
+    };
+    progress.chunks_done = stored;
+    let interrupted = match result {
+        Ok(interrupted) => interrupted,
+        Err(e) => {
+            let _ = ckpt.write_progress(&progress);
+            return Err(CliError::new(
+                e.kind(),
+                anyhow::anyhow!(
+                    "{e}\n{stored} of {} chunks of this run are stored in {} (the chunks in flight were lost); continue with {resume_cmd}",
+                    progress.chunks,
+                    ckpt.dir.display()
+                ),
+            ));
+        }
+    };
+    saved.map_err(io)?;
     ckpt.write_progress(&progress).map_err(io)?;
-    let interrupted = result.map_err(chunk_error)?;
 
     if args.shard.is_some() {
         report_shard(&ckpt, &progress, args.json, &resume_cmd);
@@ -847,17 +967,39 @@ pub fn run(args: SweepArgs) -> CliResult {
         return Ok(());
     }
 
-    // A whole run: assemble the completed prefix (all chunks unless interrupted).
-    let mut prefix = 0;
-    while prefix < n_chunks && ckpt.has_chunk(prefix).map_err(checkpoint_error)? {
-        prefix += 1;
-    }
+    // A whole run: assemble the completed prefix of chunk files (all chunks
+    // unless interrupted), or the folded state.
+    let (source, complete, what) = match fold {
+        None => {
+            let mut prefix = 0;
+            while prefix < n_chunks && ckpt.has_chunk(prefix).map_err(checkpoint_error)? {
+                prefix += 1;
+            }
+            (
+                Source::Chunks {
+                    ckpts: std::slice::from_ref(&ckpt),
+                    chunks: 0..prefix,
+                },
+                prefix == n_chunks,
+                format!(
+                    "the {prefix} of {n_chunks} completed chunks (points files and summary.json)"
+                ),
+            )
+        }
+        Some(m) => {
+            let (acc, set) = m.into_inner().expect("not poisoned");
+            let n = set.len();
+            (
+                Source::State(Box::new(acc)),
+                n == n_chunks,
+                format!("the reductions of {n} of {n_chunks} chunks (summary.json)"),
+            )
+        }
+    };
     let assembly = Assembly {
         plan: &plan,
         sys: &sys,
         spec: &spec,
-        ckpts: std::slice::from_ref(&ckpt),
-        chunks: 0..prefix,
         out: &out,
         figures: args.figures.as_deref(),
         stem: &stem,
@@ -868,20 +1010,69 @@ pub fn run(args: SweepArgs) -> CliResult {
         adapter: &progress.adapters().join("; "),
         precision: backends[0].precision(),
         elapsed_s: progress.elapsed_s(),
-        interrupted: interrupted || prefix < n_chunks,
+        interrupted: interrupted || !complete,
         resume_hint: format!("continue with {resume_cmd}"),
     };
-    write_outputs(&assembly, || {
+    write_outputs(&assembly, source, || {
         if !assembly.interrupted {
             ckpt.clone().remove().map_err(io)?;
         }
         Ok(())
+    })
+    .map_err(|e| match e.kind() {
+        // A full disk or an unwritable file: the checkpoint is intact.
+        ErrorKind::Io if ckpt.dir.exists() => CliError::io(anyhow::anyhow!(
+            "{e}\nevery completed chunk is kept in {}: make room and continue with {resume_cmd}",
+            ckpt.dir.display()
+        )),
+        _ => e,
     })?;
     if assembly.interrupted {
         return Err(CliError::interrupted(anyhow::anyhow!(
-            "interrupted: {} holds the {prefix} of {n_chunks} completed chunks (points files and summary.json); continue with {resume_cmd}",
+            "interrupted: {} holds {what}; continue with {resume_cmd}",
             out.display()
         )));
     }
     Ok(())
+}
+
+/// Reductions mode: the state stored in the checkpoint and the chunks it
+/// holds, or an empty one. A damaged, foreign or inconsistent
+/// `reduction.bin` is deleted (its chunks are recomputed), with a note.
+pub fn stored_reduction(
+    ckpt: &Checkpoint,
+    plan: &Plan,
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+) -> Result<(Accumulator, ChunkSet), CliError> {
+    let fresh = Accumulator::new(plan, sys, spec);
+    let why = match ckpt.read_reduction() {
+        Ok(None) => return Ok((fresh, ChunkSet::default())),
+        Ok(Some((set, bytes))) => {
+            let mut acc = fresh.clone();
+            match acc.load(&bytes) {
+                Ok(())
+                    if acc.evaluated()
+                        == set
+                            .iter()
+                            .map(|c| ckpt.manifest.chunk_span(c).1)
+                            .sum::<u64>() =>
+                {
+                    return Ok((acc, set))
+                }
+                Ok(()) => "its point count disagrees with its chunks".to_string(),
+                Err(e) => e,
+            }
+        }
+        Err(CheckpointError::Corrupt { message, .. }) => message,
+        Err(e) => return Err(checkpoint_error(e)),
+    };
+    let path = ckpt.reduction_path();
+    eprintln!(
+        "note: {}: {why}: deleted, recomputing every chunk of this run",
+        path.display()
+    );
+    std::fs::remove_file(&path)
+        .map_err(|e| CliError::io(anyhow::anyhow!("{}: {e}", path.display())))?;
+    Ok((fresh, ChunkSet::default()))
 }

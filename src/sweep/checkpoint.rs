@@ -1,28 +1,41 @@
-//! The checkpoint of a sweep: every completed chunk as its own file, so that a
-//! run killed at any moment (`kill -9`, a lost node, a full disk) loses at most
-//! the chunks in flight, and `--resume` or `ridesweep merge` can rebuild the
-//! outputs from what is on disk.
+//! The checkpoint of a sweep: every completed chunk on disk, so that a run
+//! killed at any moment (`kill -9`, a lost node or device, a full disk) loses
+//! at most the chunks in flight, and `--resume` or `ridesweep merge` can build
+//! the outputs from what is on disk.
 //!
 //! Layout, under the output directory:
 //!
 //! ```text
 //! checkpoint/manifest.json          what is being computed (written once, atomically)
-//! checkpoint/progress.json          chunks done, seconds spent, adapters (rewritten atomically per chunk)
-//! checkpoint/chunk-0000000042.bin   chunk 42: points 42·chunk_points .. (written to NAME.tmpPID, synced, renamed)
+//! checkpoint/progress.json          chunks done, seconds spent, adapters (rewritten atomically)
+//! checkpoint/chunk-0000000042.bin   rows mode: chunk 42, points 42·chunk_points .. (NAME.tmpPID, synced, renamed)
+//! checkpoint/reduction.bin          reductions mode: the folded state and which chunks it holds
 //! ```
 //!
-//! A chunk file is a 32-byte header — `RSWCHNK1`, then the first point, the
-//! number of points and the number of columns as little-endian u64 — and the
-//! rows: for each point its parameters then its record, f64 little-endian. The
-//! global index of row r is `first + r`; no index column is stored. A chunk
-//! file under its final name is complete by construction (rename after sync);
-//! its size and header are still checked whenever it is read, and leftovers
-//! under temporary names are deleted when a run resumes.
+//! **Rows mode** (`[output] points = true`): a chunk file is a 40-byte header —
+//! `RSWCHNK2`, then the first point, the number of points and the number of
+//! columns as little-endian u64, then the CRC-32 (IEEE) of the first 32 header
+//! bytes and the rows, as a u64 — and the rows: for each point its parameters
+//! then its record, f64 little-endian. The global index of row r is
+//! `first + r`.
+//!
+//! **Reductions mode** (`[output] points = false`, the default for large
+//! sweeps): no rows are stored. Each completed chunk is folded into one
+//! [`crate::sweep::reduce::Accumulator`], which is written to `reduction.bin`
+//! — `RSWREDU1`, the folded chunk ranges, the state, and a CRC-32 of all of it
+//! — atomically, after every chunk while the state is small and at most every
+//! [`REDUCTION_SAVE_INTERVAL_S`] seconds when it is large, and whenever the
+//! run stops. Disk and memory are then independent of the number of points.
+//!
+//! Every read checks the checksum: a flipped byte or a truncated file is found
+//! and named. `--resume` deletes a damaged chunk (or a damaged state) and
+//! recomputes it, saying so; `merge` refuses. Leftovers under temporary names
+//! are deleted when a run resumes.
 //!
 //! The manifest pins the plan (the sweep file's text and its FNV-1a hash, a hash
-//! of the parsed vehicle, the point count, chunk size and columns), the shard
-//! (K of N and its chunk range), the backend and the precision. A run resumes,
-//! and shards merge, only when all of these agree.
+//! of the parsed vehicle, the point count, chunk size, columns and mode), the
+//! shard (K of N and its chunk range), the backend and the precision. A run
+//! resumes, and shards merge, only when all of these agree.
 use std::fs::{self, File};
 use std::io::{self, Read, Write};
 use std::ops::Range;
@@ -34,10 +47,26 @@ use super::output::{create_dir, is_temp_name, path_error, write_atomic, write_at
 use super::plan::Plan;
 use super::shard::Shard;
 
-/// Version of the checkpoint layout.
-pub const FORMAT: u32 = 1;
-const MAGIC: &[u8; 8] = b"RSWCHNK1";
-const HEADER: u64 = 32;
+/// Version of the checkpoint layout (2: checksummed chunks, reductions mode).
+pub const FORMAT: u32 = 2;
+const MAGIC: &[u8; 8] = b"RSWCHNK2";
+/// Magic, first point, count, columns (the checksummed fields), then the CRC.
+const HEADER: u64 = 40;
+const REDUCTION_MAGIC: &[u8; 8] = b"RSWREDU1";
+/// A large reduction state (over [`REDUCTION_SMALL_BYTES`]) is saved at most
+/// this often; a kill loses at most this much work.
+pub const REDUCTION_SAVE_INTERVAL_S: f64 = 10.0;
+/// States up to this size are saved after every chunk.
+pub const REDUCTION_SMALL_BYTES: usize = 4 << 20;
+
+/// CRC-32 (IEEE) of the concatenation of `parts`.
+fn crc32(parts: &[&[u8]]) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    for p in parts {
+        h.update(p);
+    }
+    h.finalize()
+}
 
 /// Why a checkpoint could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -112,6 +141,8 @@ pub struct Manifest {
     pub end_chunk: u64,
     pub backend: String,
     pub precision: String,
+    /// Rows mode (chunk files of rows) or reductions mode (`reduction.bin`).
+    pub rows: bool,
 }
 
 impl Manifest {
@@ -228,6 +259,56 @@ impl Progress {
     }
 }
 
+/// What [`Checkpoint::check_chunks`] found: the whole chunks, and each
+/// deleted damaged file with what was wrong with it.
+pub type ChunkCheck = (Vec<u64>, Vec<(PathBuf, String)>);
+
+/// A set of chunk indices as sorted, disjoint, non-adjacent ranges (chunks
+/// complete roughly in order, so there are few).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ChunkSet {
+    pub ranges: Vec<Range<u64>>,
+}
+
+impl ChunkSet {
+    pub fn contains(&self, c: u64) -> bool {
+        let i = self.ranges.partition_point(|r| r.end <= c);
+        self.ranges.get(i).is_some_and(|r| r.start <= c)
+    }
+
+    /// Add chunk `c` (no-op if present).
+    pub fn insert(&mut self, c: u64) {
+        if self.contains(c) {
+            return;
+        }
+        let i = self.ranges.partition_point(|r| r.end < c);
+        let joins_left = self.ranges.get(i).is_some_and(|r| r.end == c);
+        if joins_left {
+            self.ranges[i].end = c + 1;
+            if self.ranges.get(i + 1).is_some_and(|r| r.start == c + 1) {
+                let next = self.ranges.remove(i + 1);
+                self.ranges[i].end = next.end;
+            }
+        } else if self.ranges.get(i).is_some_and(|r| r.start == c + 1) {
+            self.ranges[i].start = c;
+        } else {
+            self.ranges.insert(i, c..c + 1);
+        }
+    }
+
+    pub fn len(&self) -> u64 {
+        self.ranges.iter().map(|r| r.end - r.start).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ranges.is_empty()
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = u64> + '_ {
+        self.ranges.iter().flat_map(|r| r.clone())
+    }
+}
+
 /// A checkpoint directory and its manifest.
 #[derive(Clone, Debug)]
 pub struct Checkpoint {
@@ -299,10 +380,10 @@ impl Checkpoint {
         }
     }
 
-    /// Expected header of chunk `c`.
-    fn header(&self, c: u64) -> [u8; HEADER as usize] {
+    /// The checksummed header fields of chunk `c` (magic, first, count, columns).
+    fn header(&self, c: u64) -> [u8; 32] {
         let (first, count) = self.manifest.chunk_span(c);
-        let mut h = [0u8; HEADER as usize];
+        let mut h = [0u8; 32];
         h[..8].copy_from_slice(MAGIC);
         h[8..16].copy_from_slice(&first.to_le_bytes());
         h[16..24].copy_from_slice(&count.to_le_bytes());
@@ -316,7 +397,7 @@ impl Checkpoint {
         HEADER.saturating_add(count.saturating_mul(cols).saturating_mul(8))
     }
 
-    /// Write chunk `c` (its rows, row-major) atomically.
+    /// Write chunk `c` (its rows, row-major) atomically, with its checksum.
     pub fn write_chunk(&self, c: u64, rows: &[f64]) -> io::Result<()> {
         let want = (self.expected_len(c) - HEADER) / 8;
         if rows.len() as u64 != want {
@@ -326,21 +407,20 @@ impl Checkpoint {
             )));
         }
         let header = self.header(c);
+        let mut payload = Vec::with_capacity(rows.len() * 8);
+        for x in rows {
+            payload.extend_from_slice(&x.to_le_bytes());
+        }
+        let crc = u64::from(crc32(&[&header, &payload]));
         write_atomic_with(&self.chunk_path(c), |w| {
             w.write_all(&header)?;
-            let mut bytes = Vec::with_capacity(1 << 16);
-            for block in rows.chunks(8192) {
-                bytes.clear();
-                for x in block {
-                    bytes.extend_from_slice(&x.to_le_bytes());
-                }
-                w.write_all(&bytes)?;
-            }
-            Ok(())
+            w.write_all(&crc.to_le_bytes())?;
+            w.write_all(&payload)
         })
     }
 
-    /// Whether chunk `c` is on disk, complete: right size and header. A file of
+    /// Whether chunk `c` is on disk under its final name with the right size
+    /// and header (cheap: the checksum is checked when it is read). A file of
     /// the wrong size or header is an error, not a missing chunk.
     pub fn has_chunk(&self, c: u64) -> Result<bool, CheckpointError> {
         let path = self.chunk_path(c);
@@ -350,7 +430,7 @@ impl Checkpoint {
             Err(e) => return Err(path_error(&path, e).into()),
         };
         let len = f.metadata().map_err(|e| path_error(&path, e))?.len();
-        let mut h = [0u8; HEADER as usize];
+        let mut h = [0u8; 32];
         if len != self.expected_len(c) || f.read_exact(&mut h).is_err() || h != self.header(c) {
             return Err(self.corrupt(
                 &path,
@@ -363,8 +443,86 @@ impl Checkpoint {
         Ok(true)
     }
 
-    /// The chunks of this checkpoint's range that are complete on disk.
+    /// Chunk `c`'s rows, if its file is whole: `Err(why)` names what is wrong
+    /// (size, header or checksum).
+    fn load_chunk(&self, c: u64, bytes: &[u8]) -> Result<(), String> {
+        let n = HEADER as usize;
+        if bytes.len() as u64 != self.expected_len(c) {
+            return Err(format!(
+                "{} bytes, expected {} (truncated or not of this run)",
+                bytes.len(),
+                self.expected_len(c)
+            ));
+        }
+        if bytes[..32] != self.header(c) {
+            return Err(format!("its header is not that of chunk {c} of this run"));
+        }
+        let stored = u64::from_le_bytes(bytes[32..n].try_into().expect("8 bytes"));
+        let actual = u64::from(crc32(&[&bytes[..32], &bytes[n..]]));
+        if stored != actual {
+            return Err(format!(
+                "checksum mismatch (stored {stored:08x}, computed {actual:08x}): the file is damaged"
+            ));
+        }
+        Ok(())
+    }
+
+    /// Read chunk `c` into `rows`, checking size, header and checksum.
+    pub fn read_chunk(&self, c: u64, rows: &mut Vec<f64>) -> Result<(), CheckpointError> {
+        let path = self.chunk_path(c);
+        let bytes = fs::read(&path).map_err(|e| path_error(&path, e))?;
+        self.load_chunk(c, &bytes).map_err(|why| {
+            self.corrupt(
+                &path,
+                format!(
+                    "chunk {c}: {why}; `ridesweep sweep … --resume` in its directory recomputes it"
+                ),
+            )
+        })?;
+        rows.clear();
+        rows.extend(
+            bytes[HEADER as usize..]
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))),
+        );
+        Ok(())
+    }
+
+    /// Rows mode, for `--resume`: read every chunk file of the range in full,
+    /// delete the damaged ones (wrong size, header or checksum) so that they
+    /// are recomputed, and return the whole chunks and, per deleted file, its
+    /// path and what was wrong.
+    pub fn check_chunks(&self) -> Result<ChunkCheck, CheckpointError> {
+        let mut whole = Vec::new();
+        let mut damaged = Vec::new();
+        for c in self.manifest.chunks() {
+            let path = self.chunk_path(c);
+            let bytes = match fs::read(&path) {
+                Ok(b) => b,
+                Err(e) if e.kind() == io::ErrorKind::NotFound => continue,
+                Err(e) => return Err(path_error(&path, e).into()),
+            };
+            match self.load_chunk(c, &bytes) {
+                Ok(()) => whole.push(c),
+                Err(why) => {
+                    fs::remove_file(&path).map_err(|e| path_error(&path, e))?;
+                    damaged.push((path, why));
+                }
+            }
+        }
+        Ok((whole, damaged))
+    }
+
+    /// The chunks of this checkpoint's range that are complete on disk: chunk
+    /// files (rows mode, size and header checked) or the chunks folded into
+    /// `reduction.bin` (reductions mode, checksum checked).
     pub fn completed(&self) -> Result<Vec<u64>, CheckpointError> {
+        if !self.manifest.rows {
+            return Ok(match self.read_reduction()? {
+                Some((set, _)) => set.iter().collect(),
+                None => Vec::new(),
+            });
+        }
         let mut out = Vec::new();
         for c in self.manifest.chunks() {
             if self.has_chunk(c)? {
@@ -374,24 +532,79 @@ impl Checkpoint {
         Ok(out)
     }
 
-    /// Read chunk `c` into `rows` (checked against the manifest).
-    pub fn read_chunk(&self, c: u64, rows: &mut Vec<f64>) -> Result<(), CheckpointError> {
-        let path = self.chunk_path(c);
-        let bytes = fs::read(&path).map_err(|e| path_error(&path, e))?;
-        if bytes.len() as u64 != self.expected_len(c) || bytes[..HEADER as usize] != self.header(c)
-        {
-            return Err(self.corrupt(
-                &path,
-                format!("not chunk {c} of this run; delete it to recompute the chunk"),
+    pub fn reduction_path(&self) -> PathBuf {
+        self.dir.join("reduction.bin")
+    }
+
+    /// Write the reduction state `state` holding the chunks `folded`,
+    /// atomically, with its checksum.
+    pub fn write_reduction(&self, folded: &ChunkSet, state: &[u8]) -> io::Result<()> {
+        let mut head = Vec::with_capacity(32 + 16 * folded.ranges.len());
+        head.extend_from_slice(REDUCTION_MAGIC);
+        head.extend_from_slice(&(folded.ranges.len() as u64).to_le_bytes());
+        for r in &folded.ranges {
+            head.extend_from_slice(&r.start.to_le_bytes());
+            head.extend_from_slice(&r.end.to_le_bytes());
+        }
+        head.extend_from_slice(&(state.len() as u64).to_le_bytes());
+        let crc = u64::from(crc32(&[&head, state]));
+        write_atomic_with(&self.reduction_path(), |w| {
+            w.write_all(&head)?;
+            w.write_all(state)?;
+            w.write_all(&crc.to_le_bytes())
+        })
+    }
+
+    /// The reduction state and the chunks it holds, if `reduction.bin`
+    /// exists; a damaged or foreign file is [`CheckpointError::Corrupt`].
+    pub fn read_reduction(&self) -> Result<Option<(ChunkSet, Vec<u8>)>, CheckpointError> {
+        let path = self.reduction_path();
+        let bytes = match fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(path_error(&path, e).into()),
+        };
+        let bad = |why: String| self.corrupt(&path, why);
+        let u64_at = |at: usize| -> Option<u64> {
+            bytes
+                .get(at..at + 8)
+                .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        };
+        if bytes.len() < 32 || &bytes[..8] != REDUCTION_MAGIC {
+            return Err(bad(
+                "not a ridesweep reduction state (truncated or foreign)".into(),
             ));
         }
-        rows.clear();
-        rows.extend(
-            bytes[HEADER as usize..]
-                .chunks_exact(8)
-                .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))),
-        );
-        Ok(())
+        let body = bytes.len() - 8;
+        let stored = u64_at(body).expect("length checked");
+        let actual = u64::from(crc32(&[&bytes[..body]]));
+        if stored != actual {
+            return Err(bad(format!(
+                "checksum mismatch (stored {stored:08x}, computed {actual:08x}): the file is damaged or truncated"
+            )));
+        }
+        let n = u64_at(8).expect("length checked") as usize;
+        let mut set = ChunkSet::default();
+        let mut at = 16;
+        for _ in 0..n.min(body / 16) {
+            let (Some(a), Some(b)) = (u64_at(at), u64_at(at + 8)) else {
+                break;
+            };
+            set.ranges.push(a..b);
+            at += 16;
+        }
+        let len = u64_at(at).map(|l| l as usize);
+        let chunks = self.manifest.chunks();
+        let ranges_ok = set.ranges.len() == n
+            && set
+                .ranges
+                .iter()
+                .all(|r| r.start < r.end && r.start >= chunks.start && r.end <= chunks.end)
+            && set.ranges.windows(2).all(|w| w[0].end < w[1].start);
+        if !ranges_ok || len != Some(body.saturating_sub(at + 8)) {
+            return Err(bad("inconsistent chunk ranges or length".into()));
+        }
+        Ok(Some((set, bytes[at + 8..body].to_vec())))
     }
 
     /// Remove temporary files a killed run left behind.
@@ -446,6 +659,7 @@ mod tests {
             end_chunk: r.end,
             backend: "cpu".into(),
             precision: "f64".into(),
+            rows: true,
         }
     }
 
@@ -491,6 +705,77 @@ mod tests {
         ck.remove_temps().unwrap();
         assert!(!ck.dir.join("chunk-0000000002.bin.tmp77").exists());
         assert!(ck.chunk_path(2).exists());
+    }
+
+    #[test]
+    fn a_flipped_byte_is_found_and_resume_deletes_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let ck = Checkpoint::create(dir.path(), manifest(10, 4, Shard::WHOLE)).unwrap();
+        let rows: Vec<f64> = (0..8).map(f64::from).collect();
+        ck.write_chunk(0, &rows).unwrap();
+        ck.write_chunk(1, &rows).unwrap();
+        let p = ck.chunk_path(1);
+        let mut b = fs::read(&p).unwrap();
+        b[50] ^= 1;
+        fs::write(&p, b).unwrap();
+        // Size and header are right: only the checksum finds it.
+        assert!(ck.has_chunk(1).unwrap());
+        let e = ck.read_chunk(1, &mut Vec::new()).unwrap_err().to_string();
+        assert!(
+            e.contains("checksum") && e.contains("chunk-0000000001.bin"),
+            "{e}"
+        );
+        let (whole, damaged) = ck.check_chunks().unwrap();
+        assert_eq!(whole, vec![0]);
+        assert_eq!(damaged.len(), 1);
+        assert!(!p.exists());
+    }
+
+    #[test]
+    fn chunk_sets_merge_neighbours() {
+        let mut s = ChunkSet::default();
+        for c in [5, 3, 4, 9, 0, 1, 8, 4] {
+            s.insert(c);
+        }
+        assert_eq!(s.ranges, vec![0..2, 3..6, 8..10]);
+        s.insert(2);
+        s.insert(7);
+        s.insert(6);
+        assert_eq!(s.ranges, vec![0..10]);
+        assert_eq!(s.len(), 10);
+        assert!(s.contains(9) && !s.contains(10));
+    }
+
+    #[test]
+    fn reduction_states_round_trip_and_damage_is_found() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut m = manifest(100, 10, Shard { k: 2, n: 2 });
+        m.rows = false;
+        let ck = Checkpoint::create(dir.path(), m).unwrap();
+        assert!(ck.read_reduction().unwrap().is_none());
+        let mut set = ChunkSet::default();
+        set.insert(5);
+        set.insert(7);
+        ck.write_reduction(&set, b"state bytes").unwrap();
+        let (back, state) = ck.read_reduction().unwrap().unwrap();
+        assert_eq!((back.clone(), state.as_slice()), (set, &b"state bytes"[..]));
+        assert_eq!(ck.completed().unwrap(), vec![5, 7]);
+        let p = ck.reduction_path();
+        let b = fs::read(&p).unwrap();
+        for bad in [b[..b.len() - 1].to_vec(), {
+            let mut x = b.clone();
+            x[20] ^= 4;
+            x
+        }] {
+            fs::write(&p, bad).unwrap();
+            let e = ck.read_reduction().unwrap_err().to_string();
+            assert!(e.contains("reduction.bin"), "{e}");
+        }
+        // Chunks outside the shard's range are refused.
+        let mut outside = ChunkSet::default();
+        outside.insert(2);
+        ck.write_reduction(&outside, b"").unwrap();
+        assert!(ck.read_reduction().is_err());
     }
 
     #[test]

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use super::plan::{Plan, Points};
-use super::run::{Reduction, RunStats, STABLE_FRACTION_MAP};
+use super::reduce::{Reduction, RunStats, STABLE_FRACTION_MAP};
 use crate::figures::{self, FigureError, Series};
 
 /// How a metric is drawn: its label, whether the colour scale is log10 (for

@@ -208,9 +208,89 @@ pub fn write_atomic_with(
     r.map_err(|e| path_error(path, e))
 }
 
+/// Name of the lock file a run holds in its output directory.
+pub const LOCK_NAME: &str = ".ridesweep.lock";
+
+/// An exclusive lock on an output directory for the life of one run
+/// (`sweep`, `merge`), so that two runs never write into one directory. It is
+/// an advisory `flock` on `DIR/.ridesweep.lock`, which holds the owner's pid;
+/// the kernel releases it when the process ends, however it ends, so a
+/// killed run never leaves a stale lock. The file is removed when the lock is
+/// dropped.
+#[derive(Debug)]
+pub struct DirLock {
+    path: PathBuf,
+    _file: File,
+}
+
+/// Why an output directory could not be locked.
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    #[error("{dir} is in use by another ridesweep run (pid {pid}): wait for it to end, or use another --out")]
+    Held { dir: String, pid: String },
+    #[error("cannot lock {path}: {source}")]
+    Io { path: String, source: io::Error },
+}
+
+impl DirLock {
+    /// Lock `dir` (which must exist), or say which process holds it.
+    pub fn acquire(dir: &Path) -> Result<DirLock, LockError> {
+        let path = dir.join(LOCK_NAME);
+        let io_err = |source| LockError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let mut file = fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let pid = fs::read_to_string(&path)
+                    .ok()
+                    .map(|t| t.trim().to_string())
+                    .filter(|t| !t.is_empty())
+                    .unwrap_or_else(|| "unknown".into());
+                return Err(LockError::Held {
+                    dir: dir.display().to_string(),
+                    pid,
+                });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io_err(e)),
+        }
+        file.set_len(0).map_err(io_err)?;
+        file.seek(SeekFrom::Start(0)).map_err(io_err)?;
+        writeln!(file, "{}", std::process::id()).map_err(io_err)?;
+        file.sync_all().map_err(io_err)?;
+        Ok(DirLock { path, _file: file })
+    }
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        // Removed while still held; the lock itself goes with the descriptor.
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_locked_directory_refuses_a_second_lock_naming_the_pid() {
+        let dir = tempfile::tempdir().unwrap();
+        let lock = DirLock::acquire(dir.path()).unwrap();
+        let e = DirLock::acquire(dir.path()).unwrap_err().to_string();
+        assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
+        drop(lock);
+        assert!(!dir.path().join(LOCK_NAME).exists());
+        let _again = DirLock::acquire(dir.path()).unwrap();
+    }
 
     #[test]
     fn atomic_write_refuses_cleanly_and_keeps_old_file() {

@@ -30,6 +30,9 @@
 //!
 //! [output]
 //! format = "csv"                 # csv | npy | both
+//! points = true                  # write every point's row (default: up to
+//!                                # DEFAULT_ROWS_LIMIT points); false: only the
+//!                                # reductions (summary, maps, histograms)
 //! ```
 use std::path::{Path, PathBuf};
 
@@ -43,6 +46,10 @@ use crate::model::vehicle::{Station, Vehicle, VehicleError};
 
 /// Most points a sweep may have.
 pub const MAX_POINTS: u64 = 1_000_000_000;
+/// Above this many points a sweep writes no per-point rows unless its file
+/// says `[output] points = true`: only the reductions (`reduce.rs`), whose
+/// size does not depend on the number of points.
+pub const DEFAULT_ROWS_LIMIT: u64 = 10_000_000;
 /// Most points written as CSV (one text row each); beyond this use npy.
 pub const MAX_CSV_POINTS: u64 = 20_000_000;
 
@@ -148,6 +155,7 @@ struct RawMetrics {
 #[serde(deny_unknown_fields)]
 struct RawOutput {
     format: Option<Spanned<String>>,
+    points: Option<Spanned<bool>>,
 }
 
 /// One validated grid axis.
@@ -207,6 +215,9 @@ pub struct MetricChoice {
 pub struct Formats {
     pub csv: bool,
     pub npy: bool,
+    /// Write per-point rows (points files, rows-mode checkpoint); false:
+    /// reductions only.
+    pub rows: bool,
 }
 
 /// A validated sweep.
@@ -621,14 +632,17 @@ impl Plan {
             None | Some(("csv", _)) => Formats {
                 csv: true,
                 npy: false,
+                rows: true,
             },
             Some(("npy", _)) => Formats {
                 csv: false,
                 npy: true,
+                rows: true,
             },
             Some(("both", _)) => Formats {
                 csv: true,
                 npy: true,
+                rows: true,
             },
             Some((other, span)) => {
                 return Err(err(
@@ -637,6 +651,15 @@ impl Plan {
                     format!("`{other}`: write \"csv\", \"npy\" or \"both\""),
                 ))
             }
+        };
+        let count = match &points {
+            Points::Grid(axes) => axes.iter().map(|a| a.steps as u64).product(),
+            Points::Samples(s) => s.count,
+        };
+        let rows_asked = raw.output.points.as_ref().map(|p| *p.get_ref());
+        let formats = Formats {
+            rows: rows_asked.unwrap_or(count <= DEFAULT_ROWS_LIMIT),
+            ..formats
         };
         let plan = Plan {
             title: raw.title.unwrap_or_else(|| origin.to_string()),
@@ -654,9 +677,9 @@ impl Plan {
             },
             formats,
         };
-        if plan.formats.csv && plan.count() > MAX_CSV_POINTS {
+        if plan.formats.rows && plan.formats.csv && plan.count() > MAX_CSV_POINTS {
             return Err(err(0..0, "output.format", format!(
-                "{} points would make a CSV of about {} GB; write [output] format = \"npy\" (numpy reads it with np.load)",
+                "{} points would make a CSV of about {} GB; write [output] format = \"npy\" (numpy reads it with np.load), or points = false for the reductions only",
                 plan.count(),
                 plan.count() * 200 / 1_000_000_000
             )));
@@ -763,13 +786,21 @@ steps = 8
     }
 
     #[test]
-    fn huge_runs_need_npy() {
+    fn huge_runs_need_npy_or_write_reductions_only() {
         let big = GRID.replace("steps = 8", "steps = 400000");
-        let e = Plan::from_toml(&big, "g.toml", None)
+        let rows = format!("{big}\n[output]\npoints = true\n");
+        let e = Plan::from_toml(&rows, "g.toml", None)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("npy"), "{e}");
-        let ok = format!("{big}\n[output]\nformat = \"npy\"\n");
-        assert!(Plan::from_toml(&ok, "g.toml", None).is_ok());
+        assert!(e.contains("npy") && e.contains("points = false"), "{e}");
+        let ok = format!("{big}\n[output]\nformat = \"npy\"\npoints = true\n");
+        assert!(Plan::from_toml(&ok, "g.toml", None).unwrap().formats.rows);
+        // Above the default limit, no rows unless asked for.
+        let plan = Plan::from_toml(&big, "g.toml", None).unwrap();
+        assert!(plan.count() > DEFAULT_ROWS_LIMIT && !plan.formats.rows);
+        let small = Plan::from_toml(GRID, "g.toml", None).unwrap();
+        assert!(small.formats.rows);
+        let off = format!("{GRID}\n[output]\npoints = false\n");
+        assert!(!Plan::from_toml(&off, "g.toml", None).unwrap().formats.rows);
     }
 }

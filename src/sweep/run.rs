@@ -1,9 +1,8 @@
 //! Executing a [`Plan`]: the metric specification, the backends (GPU or CPU),
-//! the chunk loop that stores every completed chunk in the checkpoint
-//! (`checkpoint.rs`; one or several adapters, Ctrl-C), and the accumulators
-//! (stable fraction, worst point, map grids, histograms, verification sample)
-//! that are rebuilt from the stored chunks in index order, so that a single
-//! run, a resumed run and a merge of shards conclude the same to the bit.
+//! the chunk loop that hands every completed chunk to the checkpoint
+//! (`checkpoint.rs`: a chunk file of rows, or a fold into the reduction state
+//! of `reduce.rs`; one or several adapters, Ctrl-C), and the replay of stored
+//! chunk files into the point files and the reductions.
 use std::f64::consts::PI;
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -13,12 +12,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution as _, Normal};
 
-use super::checkpoint::{Checkpoint, CheckpointError};
+use super::checkpoint::{Checkpoint, CheckpointError, Manifest};
 use super::cpu::evaluate_cpu;
 use super::gpu::{GpuContext, GpuError, Precision};
 use super::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec, SweepError};
 use super::parametric::ParametricSystem;
 use super::plan::{Distribution, Plan, Points};
+use super::reduce::Accumulator;
 use super::ride::WeightedRmsSpec;
 use crate::analysis::iso2631::{boundary_ms2, Weighting, G_MS2};
 use crate::analysis::octave::third_octave_bands;
@@ -49,6 +49,15 @@ pub enum ChunkError {
     Io(#[from] std::io::Error),
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+}
+
+/// Fault injection for tests: with this environment variable set to N, each
+/// GPU backend destroys its device after computing N chunks, so that the next
+/// chunk fails as it would on a lost device (the real wgpu error path).
+pub const FAULT_DEVICE_LOST_AFTER: &str = "RIDESWEEP_FAULT_DEVICE_LOST_AFTER";
+
+fn device_loss_after() -> Option<u64> {
+    std::env::var(FAULT_DEVICE_LOST_AFTER).ok()?.parse().ok()
 }
 
 /// Which backend evaluates the points.
@@ -277,96 +286,11 @@ pub fn draw_samples(
     Ok(())
 }
 
-/// Everything a run concludes from its records.
-pub struct RunStats {
-    pub evaluated: u64,
-    pub stable: u64,
-    pub unconverged: u64,
-    pub elapsed_s: f64,
-    pub interrupted: bool,
-    /// Point with the largest spectral abscissa: (index, params, abscissa),
-    /// among the points that have one (NaN = absent is ignored); `None` when
-    /// no point has one (none evaluated, or every one unconverged).
-    pub worst: Option<(u64, Vec<f64>, f64)>,
-    /// Each map metric on the first two axes, each cell reduced over the
-    /// steps of the other axes as [`Reduction::of`] the metric says (the
-    /// worst value in its direction; [`STABLE_FRACTION_MAP`] as a fraction).
-    pub maps: Vec<(String, Vec<f64>)>,
-    /// Monte Carlo: (spectral abscissa, rms c.g.) per sample, up to a cap.
-    pub histograms: Vec<(String, Vec<f64>)>,
-    /// Monte Carlo: eigenvalues of the first samples, for the pole cloud.
-    pub poles: Vec<(f64, f64)>,
-    /// Records of the verification points: (index, params, record).
-    pub verify: Vec<(u64, Vec<f64>, Vec<f64>)>,
-}
-
 /// Where the rows go, in increasing index order, when a run is assembled.
 pub trait RecordSink {
     /// `rows`: count × (P parameters, then the record), points `first ..`.
     fn write(&mut self, first: u64, rows: &[f64]) -> std::io::Result<()>;
 }
-
-/// Metrics drawn as maps (grids) or histograms (samples), when present.
-pub const MAP_METRICS: [&str; 6] = [
-    "spectral_abscissa",
-    "min_damping",
-    "rms_accel_g_cg",
-    "iso_margin_cg",
-    "rms_gap_in_le",
-    "rms_gap_in_te",
-];
-/// The map of the fraction of stable points per cell of the first two axes,
-/// drawn when a grid has three or more axes.
-pub const STABLE_FRACTION_MAP: &str = "stable_fraction";
-
-/// How a map cell of the first two axes reduces the points of the other axes:
-/// the worst value in the metric's own direction, or (stability) a fraction.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reduction {
-    /// Larger is worse: spectral abscissa, rms, ISO margin, peak PSD.
-    Max,
-    /// Smaller is worse: minimum damping ratio.
-    Min,
-    /// The fraction of the cell's points that are stable.
-    Fraction,
-}
-
-impl Reduction {
-    /// The reduction of a map metric (by name; unknown metrics reduce by max).
-    pub fn of(metric: &str) -> Reduction {
-        match metric {
-            "min_damping" => Reduction::Min,
-            STABLE_FRACTION_MAP => Reduction::Fraction,
-            // spectral_abscissa, rms_*, iso_margin_*, peak_psd_*, wk_*: larger is worse.
-            _ => Reduction::Max,
-        }
-    }
-
-    /// Words for a figure and its CSV: "max", "min", "fraction stable".
-    pub fn words(self) -> &'static str {
-        match self {
-            Reduction::Max => "max",
-            Reduction::Min => "min",
-            Reduction::Fraction => "fraction stable",
-        }
-    }
-
-    /// Whether `x` is worse than the cell's value so far (NaN = absent: never
-    /// worse, and anything is worse than an absent value).
-    fn worse(self, x: f64, so_far: f64) -> bool {
-        !x.is_nan()
-            && (so_far.is_nan()
-                || match self {
-                    Reduction::Max => x > so_far,
-                    Reduction::Min => x < so_far,
-                    Reduction::Fraction => false,
-                })
-    }
-}
-
-const MAX_MAP_CELLS: u64 = 1 << 24;
-const MAX_HISTOGRAM: usize = 2_000_000;
-const MAX_POLE_SAMPLES: usize = 20_000;
 
 /// Most points per chunk `--chunk-points` accepts.
 pub const MAX_CHUNK_POINTS: u64 = 1 << 24;
@@ -432,25 +356,33 @@ fn chunk_rows(
     Ok(())
 }
 
-/// Compute the chunks `todo` of the plan and store each in `ckpt` as it
-/// completes. With several backends (`--adapter all`) each takes the next
-/// undone chunk when it is free, so fast adapters do more; the records do not
-/// depend on which adapter computed them beyond the adapter's own rounding.
+/// Where a computed chunk goes: `store(chunk, first point, rows)`.
+pub type StoreChunk<'a> = dyn Fn(u64, u64, &[f64]) -> Result<(), ChunkError> + Sync + 'a;
+
+/// Compute the chunks `todo` of the plan and hand each to `store` (on the
+/// worker thread that computed it: rows mode writes its chunk file, reductions
+/// mode folds it into the shared state). With several backends (`--adapter
+/// all`) each takes the next undone chunk when it is free, so fast adapters do
+/// more; the records do not depend on which adapter computed them beyond the
+/// adapter's own rounding.
 ///
 /// `on_chunk(chunk, points)` runs on the calling thread after each chunk is
-/// safely on disk (progress bar, `progress.json`). `stop` (Ctrl-C) lets the
-/// chunks in flight finish and starts no more. Returns whether it stopped
-/// early. On an error the chunks already stored stay valid for `--resume`.
+/// stored (progress bar, `progress.json`, saving the reduction state). `stop`
+/// (Ctrl-C) lets the chunks in flight finish and starts no more. Returns
+/// whether it stopped early. On an error (a device lost, a full disk) the
+/// other chunks in flight still finish and are stored, no more are started,
+/// and everything stored stays valid for `--resume`.
 #[allow(clippy::too_many_arguments)]
 pub fn compute(
     plan: &Plan,
     sys: &ParametricSystem,
     spec: &MetricSpec,
     backends: &mut [Backend],
-    ckpt: &Checkpoint,
+    manifest: &Manifest,
     todo: &[u64],
     stop: &AtomicBool,
-    on_chunk: &mut dyn FnMut(u64, u64) -> std::io::Result<()>,
+    store: &StoreChunk,
+    on_chunk: &mut dyn FnMut(u64, u64) -> Result<(), ChunkError>,
 ) -> Result<bool, ChunkError> {
     let next = AtomicUsize::new(0);
     let halt = AtomicBool::new(false);
@@ -464,19 +396,27 @@ pub fn compute(
             scope.spawn(move || {
                 let mut bufs = (Vec::new(), Vec::new());
                 let mut rows = Vec::new();
+                let lose_after = device_loss_after();
+                let mut computed = 0u64;
                 loop {
+                    if let (Some(n), Backend::Gpu { ctx, .. }) = (lose_after, &*backend) {
+                        if computed == n {
+                            ctx.destroy_device();
+                        }
+                    }
                     if stop.load(Ordering::SeqCst) || halt.load(Ordering::SeqCst) {
                         break;
                     }
                     let Some(&c) = todo.get(next.fetch_add(1, Ordering::SeqCst)) else {
                         break;
                     };
-                    let (first, count) = ckpt.manifest.chunk_span(c);
+                    let (first, count) = manifest.chunk_span(c);
                     let r =
                         chunk_rows(plan, sys, spec, backend, first, count, &mut bufs, &mut rows)
                             .map_err(ChunkError::from)
-                            .and_then(|()| Ok(ckpt.write_chunk(c, &rows)?))
+                            .and_then(|()| store(c, first, &rows))
                             .map(|()| (c, count));
+                    computed += 1;
                     let failed = r.is_err();
                     if tx.send(r).is_err() || failed {
                         break;
@@ -486,7 +426,7 @@ pub fn compute(
         }
         drop(tx);
         for msg in rx {
-            let r = msg.and_then(|(c, count)| Ok(on_chunk(c, count)?));
+            let r = msg.and_then(|(c, count)| on_chunk(c, count));
             match r {
                 Ok(()) => done += 1,
                 Err(e) => {
@@ -499,184 +439,6 @@ pub fn compute(
     match first_error {
         Some(e) => Err(e),
         None => Ok(done < todo.len()),
-    }
-}
-
-/// The per-run conclusions (counts, worst point, maps, histograms, pole cloud,
-/// verification records), built from the rows in increasing index order. A
-/// single run, a resumed run and a merge of shards all build them this way,
-/// from the chunk files, so they agree to the bit.
-pub struct Accumulator {
-    np: usize,
-    stride: usize,
-    next: u64,
-    map_idx: Vec<usize>,
-    map_reductions: Vec<Reduction>,
-    cells: Option<u64>,
-    /// Three or more axes: per cell, (stable points, points) for the stable fraction.
-    stable_cells: Option<Vec<(u64, u64)>>,
-    samples: bool,
-    eigenvalues: Option<(usize, usize)>,
-    verify_idx: Vec<u64>,
-    stats: RunStats,
-}
-
-impl Accumulator {
-    /// `verify`: how many random points to keep for `--verify`.
-    pub fn new(plan: &Plan, sys: &ParametricSystem, spec: &MetricSpec, verify: usize) -> Self {
-        let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
-        let (_, metric_names) = column_names(plan, &layout);
-        let total = plan.count();
-        let axes = grid_axes(plan);
-        let (map_idx, map_names): (Vec<usize>, Vec<&str>) = MAP_METRICS
-            .iter()
-            .filter_map(|m| metric_names.iter().position(|c| c == m).map(|i| (i, *m)))
-            .unzip();
-        let (mx, my) = match axes.as_slice() {
-            [a, b, ..] => (a.steps as u64, b.steps as u64),
-            [a] => (a.steps as u64, 1),
-            [] => (0, 0),
-        };
-        let cells = (!axes.is_empty() && mx * my <= MAX_MAP_CELLS).then_some(mx * my);
-        let stable_cells = cells
-            .filter(|_| axes.len() > 2)
-            .map(|n| vec![(0u64, 0u64); n as usize]);
-        let map_reductions = map_names.iter().map(|m| Reduction::of(m)).collect();
-        let samples = matches!(plan.points, Points::Samples(_));
-        let named = |v: fn(u64) -> Vec<f64>, n: u64| -> Vec<(String, Vec<f64>)> {
-            map_names.iter().map(|m| (m.to_string(), v(n))).collect()
-        };
-        let mut verify_idx: Vec<u64> = {
-            let mut rng = ChaCha8Rng::seed_from_u64(0x5EED);
-            let mut v: Vec<u64> = (0..verify)
-                .map(|_| rng.random_range(0..total.max(1)))
-                .collect();
-            v.sort_unstable();
-            v.dedup();
-            v
-        };
-        verify_idx.reverse(); // pop from the back in increasing order
-        Accumulator {
-            np: sys.vars.len(),
-            stride: layout.len(),
-            next: 0,
-            map_idx,
-            map_reductions,
-            cells,
-            stable_cells,
-            samples,
-            eigenvalues: layout.eigenvalues.map(|e| (e, layout.n_states)),
-            verify_idx,
-            stats: RunStats {
-                evaluated: 0,
-                stable: 0,
-                unconverged: 0,
-                elapsed_s: 0.0,
-                interrupted: false,
-                worst: None,
-                maps: match cells {
-                    Some(n) => named(|n| vec![f64::NAN; n as usize], n),
-                    None => Vec::new(),
-                },
-                histograms: if samples {
-                    named(|_| Vec::new(), 0)
-                } else {
-                    Vec::new()
-                },
-                poles: Vec::new(),
-                verify: Vec::new(),
-            },
-        }
-    }
-
-    /// Index of the next point `add` expects.
-    pub fn next_index(&self) -> u64 {
-        self.next
-    }
-
-    /// Take the rows of points `first ..` (which must be [`Self::next_index`]).
-    pub fn add(&mut self, first: u64, rows: &[f64]) -> Result<(), RunError> {
-        if first != self.next {
-            return Err(SweepError::InvalidPoints(format!(
-                "rows from point {first} given where point {} was expected",
-                self.next
-            ))
-            .into());
-        }
-        let s = &mut self.stats;
-        let np = self.np;
-        let width = np + self.stride;
-        for (j, row) in rows.chunks_exact(width).enumerate() {
-            let i = first + j as u64;
-            let (p, rec) = row.split_at(np);
-            let a = rec[RecordLayout::SPECTRAL_ABSCISSA];
-            if rec[RecordLayout::STABLE] == 1.0 {
-                s.stable += 1;
-            }
-            if rec[RecordLayout::CONVERGED] != 1.0 {
-                s.unconverged += 1;
-            }
-            // NaN (absent: unconverged) is never the worst; the first of equals is.
-            if !a.is_nan() && s.worst.as_ref().is_none_or(|w| a > w.2) {
-                s.worst = Some((i, p.to_vec(), a));
-            }
-            if let Some(n) = self.cells {
-                let cell = (i % n) as usize;
-                for ((col, red), (_, grid)) in self
-                    .map_idx
-                    .iter()
-                    .zip(&self.map_reductions)
-                    .zip(s.maps.iter_mut())
-                {
-                    let x = rec[*col];
-                    if red.worse(x, grid[cell]) {
-                        grid[cell] = x;
-                    }
-                }
-                if let Some(sc) = &mut self.stable_cells {
-                    sc[cell].1 += 1;
-                    if rec[RecordLayout::STABLE] == 1.0 {
-                        sc[cell].0 += 1;
-                    }
-                }
-            }
-            for (col, (_, h)) in self.map_idx.iter().zip(s.histograms.iter_mut()) {
-                if h.len() < MAX_HISTOGRAM && !rec[*col].is_nan() {
-                    h.push(rec[*col]);
-                }
-            }
-            if self.samples && i < MAX_POLE_SAMPLES as u64 {
-                if let Some((e, n)) = self.eigenvalues {
-                    for k in 0..n {
-                        s.poles.push((rec[e + 2 * k], rec[e + 2 * k + 1]));
-                    }
-                }
-            }
-            while self.verify_idx.last() == Some(&i) {
-                self.verify_idx.pop();
-                s.verify.push((i, p.to_vec(), rec.to_vec()));
-            }
-        }
-        let n = (rows.len() / width) as u64;
-        s.evaluated += n;
-        self.next += n;
-        Ok(())
-    }
-
-    pub fn finish(self, elapsed_s: f64, interrupted: bool) -> RunStats {
-        let mut stats = RunStats {
-            elapsed_s,
-            interrupted,
-            ..self.stats
-        };
-        if let Some(sc) = self.stable_cells {
-            let fraction = sc
-                .iter()
-                .map(|&(k, n)| if n > 0 { k as f64 / n as f64 } else { f64::NAN })
-                .collect();
-            stats.maps.push((STABLE_FRACTION_MAP.to_string(), fraction));
-        }
-        stats
     }
 }
 
@@ -701,7 +463,7 @@ pub fn replay(
         ck.read_chunk(c, &mut rows)?;
         let (first, _) = ck.manifest.chunk_span(c);
         sink.write(first, &rows)?;
-        acc.add(first, &rows)?;
+        acc.add(first, &rows);
     }
     Ok(())
 }
@@ -748,90 +510,6 @@ mod tests {
         let (lo, hi) = wilson_interval(1000, 1000, 1.959964);
         assert_eq!(hi, 1.0);
         assert!(lo < 1.0 && lo > 0.995);
-    }
-
-    const TWO_AXES: &str = r#"
-title = "t"
-suspension = "active"
-[[axis]]
-param = "path.h_r"
-scale = [0.0, 2.0]
-steps = 3
-[[axis]]
-param = "path.th_r"
-scale = [0.0, 2.0]
-steps = 1
-[metrics]
-ride = false
-"#;
-
-    /// Rows of points with these (spectral abscissa, converged) records.
-    fn rows(acc: &Accumulator, records: &[(f64, f64)]) -> Vec<f64> {
-        let mut out = Vec::new();
-        for &(a, conv) in records {
-            out.extend(std::iter::repeat_n(1.0, acc.np));
-            let mut rec = vec![f64::NAN; acc.stride];
-            rec[RecordLayout::SPECTRAL_ABSCISSA] = a;
-            rec[RecordLayout::MIN_DAMPING] = if a.is_nan() { f64::NAN } else { -a };
-            rec[RecordLayout::STABLE] = if a < 0.0 { 1.0 } else { 0.0 };
-            rec[RecordLayout::CONVERGED] = conv;
-            out.extend(rec);
-        }
-        out
-    }
-
-    #[test]
-    fn the_worst_point_ignores_an_unconverged_point_0() {
-        let plan = Plan::from_toml(TWO_AXES, "t", None).unwrap();
-        let sys = plan.family.parametric().unwrap();
-        let spec = metric_spec(&plan);
-        let mut acc = Accumulator::new(&plan, &sys, &spec, 0);
-        let r = rows(&acc, &[(f64::NAN, 0.0), (-0.5, 1.0), (-0.1, 1.0)]);
-        acc.add(0, &r).unwrap();
-        let stats = acc.finish(0.0, false);
-        let (i, _, a) = stats.worst.unwrap();
-        assert_eq!((i, a), (2, -0.1));
-        // The map cells: the absent point stays absent, min_damping is -a.
-        let map = |m: &str| &stats.maps.iter().find(|(n, _)| n == m).unwrap().1;
-        assert!(map("spectral_abscissa")[0].is_nan());
-        assert_eq!(map("min_damping")[1..], [0.5, 0.1]);
-
-        // Every point absent: no worst point at all.
-        let mut acc = Accumulator::new(&plan, &sys, &spec, 0);
-        let r = rows(&acc, &[(f64::NAN, 0.0); 3]);
-        acc.add(0, &r).unwrap();
-        assert!(acc.finish(0.0, false).worst.is_none());
-    }
-
-    #[test]
-    fn three_axis_cells_keep_the_worst_in_each_metrics_direction() {
-        let three = TWO_AXES.replace(
-            "steps = 1\n",
-            "steps = 1\n[[axis]]\nparam = \"derivatives.CL_h\"\nscale = [0.9, 1.1]\nsteps = 2\n",
-        );
-        let plan = Plan::from_toml(&three, "t", None).unwrap();
-        let sys = plan.family.parametric().unwrap();
-        let spec = metric_spec(&plan);
-        let mut acc = Accumulator::new(&plan, &sys, &spec, 0);
-        // Cells 0..3; points 3..6 are the second step of axis 3.
-        let r = rows(
-            &acc,
-            &[
-                (-0.5, 1.0),
-                (0.2, 1.0),
-                (f64::NAN, 0.0),
-                (-0.1, 1.0),
-                (-0.3, 1.0),
-                (-0.4, 1.0),
-            ],
-        );
-        acc.add(0, &r).unwrap();
-        let stats = acc.finish(0.0, false);
-        let map = |m: &str| stats.maps.iter().find(|(n, _)| n == m).unwrap().1.clone();
-        assert_eq!(map("spectral_abscissa"), [-0.1, 0.2, -0.4]);
-        // min_damping = -a here: the worst is the smallest.
-        assert_eq!(map("min_damping"), [0.1, -0.2, 0.4]);
-        assert_eq!(map(STABLE_FRACTION_MAP), [1.0, 0.5, 0.5]);
     }
 
     #[test]

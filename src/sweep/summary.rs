@@ -18,7 +18,8 @@ use super::cpu::evaluate_cpu;
 use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
 use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
-use super::run::{wilson_interval, RunStats};
+use super::reduce::RunStats;
+use super::run::wilson_interval;
 
 /// The keys of summary.json that depend on the machine and the moment, not on
 /// the plan: the only ones in which a merge of shards (or a resumed run) may

@@ -1,12 +1,16 @@
-//! Shared by the GPU test binaries: one GPU context per binary, and the rule
+//! Shared by the test binaries: one GPU context per binary, and the rule
 //! for a machine without an adapter (a visible SKIPPED line, or a failure when
-//! `RIDESWEEP_REQUIRE_GPU=1`, as CI sets).
+//! `RIDESWEEP_REQUIRE_GPU=1`, as CI sets); `cli` runs the binary and compares
+//! output directories.
 use std::sync::{Mutex, OnceLock};
+
+pub mod cli;
 
 use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError};
 
 /// One context for the whole test binary (pipelines are cached in it);
 /// `who` names the binary in the adapter line.
+#[allow(dead_code)] // not every binary uses the GPU
 pub fn context(who: &str) -> Option<&'static Mutex<GpuContext>> {
     static CTX: OnceLock<Option<Mutex<GpuContext>>> = OnceLock::new();
     CTX.get_or_init(|| match GpuContext::new(AdapterSelection::Default) {

@@ -292,6 +292,13 @@ impl GpuContext {
     }
 
     /// "name (backend)", as used in error messages.
+    /// Destroy the device, as a lost device would be: every later call on
+    /// this context fails with a device error. For fault-injection tests
+    /// (`run::FAULT_DEVICE_LOST_AFTER`).
+    pub fn destroy_device(&self) {
+        self.device.destroy();
+    }
+
     pub fn adapter_name(&self) -> String {
         format!("{} ({:?})", self.info.name, self.info.backend)
     }
