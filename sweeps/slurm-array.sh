@@ -21,7 +21,23 @@
 # system every node sees. BACKEND (gpu | cpu) and PRECISION (f32 | f64) must be
 # the same for every shard; RIDESWEEP names the binary.
 #
+# Optional environment of the submitting command:
+#   RIDESWEEP_SBATCH_OPTS  extra sbatch options for the array and the merge,
+#                          e.g. "--partition=gpu --account=proj". They follow
+#                          the #SBATCH lines and the merge's own options, so
+#                          they win: "--gpus-per-task=0" runs on nodes without
+#                          GPUs (with BACKEND=cpu), "--cpus-per-task=1" on
+#                          small nodes (as tests/slurm/cluster-test.sh does).
+#   TASKS                  the array tasks to submit (an sbatch --array list,
+#                          default 1-N), e.g. TASKS=3 resubmits a cancelled
+#                          shard 3, which resumes, and the merge after it.
+#   CHUNK_POINTS           points per chunk (sweep --chunk-points), the unit of
+#                          checkpoints and shards; default: ridesweep's. Keep
+#                          it the same for every shard and resubmission.
+#
+# (--gpus-per-task needs a task count: without --ntasks Slurm refuses the job.)
 #SBATCH --job-name=ridesweep
+#SBATCH --ntasks=1
 #SBATCH --gpus-per-task=1
 #SBATCH --cpus-per-task=4
 #SBATCH --time=04:00:00
@@ -35,14 +51,24 @@ OUT=${3:-out/$(basename "$SWEEP" .toml)}
 BACKEND=${BACKEND:-gpu}
 PRECISION=${PRECISION:-f64}
 RIDESWEEP=${RIDESWEEP:-ridesweep}
+TASKS=${TASKS:-1-$N}
+# Word-split on purpose: a list of options.
+read -r -a SBATCH_OPTS <<<"${RIDESWEEP_SBATCH_OPTS:-}"
+CHUNK=()
+if [ -n "${CHUNK_POINTS:-}" ]; then
+    CHUNK=(--chunk-points "$CHUNK_POINTS")
+fi
 
 if [ -z "${SLURM_ARRAY_TASK_ID:-}" ]; then
-    # Not inside the array: submit the N shards, then the merge after them.
-    jid=$(sbatch --parsable --array="1-$N" --export=ALL "$0" "$SWEEP" "$N" "$OUT")
-    sbatch --dependency="afterok:${jid%%;*}" --job-name=ridesweep-merge \
+    # Not inside the array: submit the shards, then the merge after them.
+    jid=$(sbatch --parsable --array="$TASKS" --export=ALL "${SBATCH_OPTS[@]}" \
+        "$0" "$SWEEP" "$N" "$OUT")
+    jid=${jid%%;*}
+    mid=$(sbatch --parsable --dependency="afterok:$jid" --job-name=ridesweep-merge \
         --time=01:00:00 --cpus-per-task=4 --output=ridesweep-%j-merge.log \
-        --wrap="$RIDESWEEP merge $OUT/shards/* --out $OUT"
-    echo "submitted shards 1..$N as job $jid and their merge into $OUT"
+        "${SBATCH_OPTS[@]}" \
+        --wrap="$RIDESWEEP merge $OUT/shards/* --out $OUT")
+    echo "submitted shards $TASKS of $N as job $jid and their merge into $OUT as job ${mid%%;*}"
     exit 0
 fi
 
@@ -52,4 +78,4 @@ K=$SLURM_ARRAY_TASK_ID
     --shard "$K/$N" \
     --out "$OUT/shards/$K" \
     --backend "$BACKEND" --precision "$PRECISION" \
-    --resume
+    "${CHUNK[@]}" --resume
