@@ -9,6 +9,7 @@ use std::fmt;
 
 use crate::analysis::AnalysisError;
 use crate::figures::FigureError;
+use crate::lti::model::ModelError;
 use crate::model::vehicle::VehicleError;
 use crate::robust::RobustError;
 use crate::sweep::checkpoint::CheckpointError;
@@ -157,6 +158,13 @@ impl CheckpointError {
     }
 }
 
+impl ModelError {
+    /// A model file that cannot be read or is wrong is the user's to fix.
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::BadInput
+    }
+}
+
 impl LockError {
     /// Another run holding the directory is the user's to resolve (exit 2).
     pub fn kind(&self) -> ErrorKind {
@@ -233,6 +241,7 @@ from_kinded!(
     CheckpointError,
     ChunkError,
     LockError,
+    ModelError,
     VehicleError,
     PlanError,
     FigureError,

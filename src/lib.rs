@@ -13,6 +13,7 @@ pub mod analysis;
 pub mod design;
 pub mod error;
 pub mod figures;
+pub mod lti;
 pub mod model;
 pub mod report;
 pub mod robust;

@@ -375,3 +375,31 @@ fn a_lost_device_fails_only_the_chunks_in_flight_and_the_run_resumes() {
     ok(&run_in(&d, &resume));
     assert_same_outputs(&whole.join("out"), &d.join("out"));
 }
+
+/// `--verify` works without rows: the records of the verification pool are
+/// part of the reduction state, of a single run and of merged shards alike.
+#[test]
+fn a_reductions_only_gpu_run_verifies_against_the_cpu() {
+    if common::context("faults").is_none() {
+        return;
+    }
+    let text = reductions_only(&GRID.replace("[metrics]\n", "[metrics]\nride = false\n"));
+    let tmp = tempfile::tempdir().unwrap();
+    let d = workdir(tmp.path(), "v", &text);
+    let args = [
+        "sweep",
+        "plan.toml",
+        "--out",
+        "out",
+        "--backend",
+        "gpu",
+        "--precision",
+        "f64",
+    ];
+    let mut with_verify = args.to_vec();
+    with_verify.extend(["--chunk-points", CHUNK, "--verify", "20"]);
+    ok(&run_in(&d, &with_verify));
+    let v = &summary(&d.join("out"))["verify"];
+    assert_eq!(v["passed"], true, "{v}");
+    assert!(v["points"].as_u64().unwrap() >= 19, "{v}");
+}

@@ -99,16 +99,9 @@ fn check_shards_equal_single_run(text: &str, chunk: &str, extra: &[&str]) {
     let shards = run_shards(&f, 4, &shard_args);
     // Every shard holds chunks (the test would prove little otherwise).
     for s in &shards {
-        let n = fs::read_dir(s.join("checkpoint"))
-            .unwrap()
-            .filter(|e| {
-                e.as_ref()
-                    .unwrap()
-                    .file_name()
-                    .to_string_lossy()
-                    .starts_with("chunk-")
-            })
-            .count();
+        let p: serde_json::Value =
+            serde_json::from_slice(&fs::read(s.join("checkpoint/progress.json")).unwrap()).unwrap();
+        let n = p["chunks_done"].as_u64().unwrap();
         assert!(n >= 2, "{} holds {n} chunks", s.display());
     }
     // In any order.
@@ -123,6 +116,14 @@ fn check_shards_equal_single_run(text: &str, chunk: &str, extra: &[&str]) {
     for s in &shards {
         assert!(s.join("checkpoint/manifest.json").exists());
     }
+}
+
+/// Reductions only: the shards' states merge to the single run's state.
+#[test]
+fn four_reductions_only_monte_carlo_shards_merge_to_the_single_run() {
+    let text = MONTE_CARLO.replace("format = \"both\"", "points = false");
+    assert!(text.contains("points = false"));
+    check_shards_equal_single_run(&text, "300", &["--backend", "cpu"]);
 }
 
 #[test]

@@ -19,8 +19,11 @@ pub struct AnalyzeArgs {
     #[command(flatten)]
     pub common: Common,
     /// Suspension: rigid, passive, active (full state feedback) or blind (position feedback only).
-    #[arg(long, short, value_name = "NAME")]
-    pub suspension: Suspension,
+    #[arg(long, short, value_name = "NAME", required_unless_present = "model")]
+    pub suspension: Option<Suspension>,
+    /// A model file (any linear system; README "Model files") instead of the vehicle.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["suspension", "stations", "rms_scale", "spectrum", "bands", "history"])]
+    pub model: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub design: DesignOverrides,
     /// Extra seat station, in chords from the nose (repeatable).
@@ -113,6 +116,17 @@ impl DesignOverrides {
 }
 
 pub fn run(args: AnalyzeArgs) -> CliResult {
+    if let Some(path) = &args.model {
+        if args.common.vehicle.is_some() {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--model and --vehicle: a model file is the whole system; give one of them"
+            )));
+        }
+        return super::model::analyze(path, args.common.json, args.boundary, args.exposure);
+    }
+    let suspension = args
+        .suspension
+        .expect("clap requires --suspension without --model");
     let mut v = load_vehicle(args.common.vehicle.as_deref())?;
     super::apply_rms_scale(&mut v, args.rms_scale)?;
     let mut opt = StudyOptions::defaults(&v);
@@ -130,7 +144,7 @@ pub fn run(args: AnalyzeArgs) -> CliResult {
         });
     }
     args.design.apply(&v, &mut opt)?;
-    let s = study(&v, args.suspension, &opt)?;
+    let s = study(&v, suspension, &opt)?;
     let extra = if args.spectrum || args.history {
         Some(extras(&v, &s)?)
     } else {

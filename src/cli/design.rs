@@ -25,6 +25,9 @@ pub struct DesignArgs {
     pub common: Common,
     /// What to design.
     pub what: What,
+    /// `lqr` only: design from a model file's [lqr] table instead of the vehicle.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<std::path::PathBuf>,
     /// Passive optimiser: iterations per start.
     #[arg(long, default_value_t = 2000)]
     pub max_iters: u64,
@@ -37,6 +40,14 @@ pub struct DesignArgs {
 }
 
 pub fn run(args: DesignArgs) -> CliResult {
+    if let Some(path) = &args.model {
+        if !matches!(args.what, What::Lqr) || args.common.vehicle.is_some() {
+            return Err(super::CliError::bad_input(anyhow::anyhow!(
+                "--model designs the model file's [lqr] regulator: use `design lqr --model FILE` (without --vehicle)"
+            )));
+        }
+        return super::model::design_lqr(path, args.common.json);
+    }
     let v = load_vehicle(args.common.vehicle.as_deref())?;
     match args.what {
         What::Lqr => {

@@ -12,6 +12,7 @@ pub mod bench;
 pub mod design;
 pub mod margins;
 pub mod merge;
+pub mod model;
 pub mod report;
 pub mod sensitivity;
 pub mod sweep;

@@ -1,0 +1,184 @@
+//! The analyses of a model file's closed loop, on the CPU in f64: modes, the
+//! rms of every output by the Lyapunov equation, the one-sided PSD, and for
+//! acceleration outputs the one-third-octave bands against ISO 2631:1978 and
+//! the ISO 2631-1:1997 W_k-weighted rms.
+//!
+//! This file exists so that `analyze --model` computes, for any model, what
+//! `analyze` computes for TRACV, with the conventions of the other tools
+//! (MATLAB `covar`/`lyap`, python-control `lyap`): A P + P Aᵀ + E Eᵀ = 0 on
+//! the closed loop, rms_i = √(C P Cᵀ)_ii, one-sided PSD per Hz
+//! G_i(f) = 2 T Σ_j |H_ij(j 2π f T)|² for a time unit of T seconds.
+use nalgebra::{Complex, DMatrix};
+
+use super::model::{acceleration_unit_ms2, ClosedLoop, Model};
+use crate::analysis::iso2631::{self, BandComparison, Boundary1978, Exposure, Weighting};
+use crate::analysis::lyapunov::{solve_lyapunov, MAX_COVARIANCE_RESIDUAL};
+use crate::analysis::modes::{eigenvalues, unstable};
+use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
+use crate::analysis::AnalysisError;
+
+/// One eigenvalue as a mode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModeInfo {
+    /// The eigenvalue, 1/time_unit.
+    pub re: f64,
+    pub im: f64,
+    /// Damped frequency |Im λ|/2π, Hz.
+    pub frequency_hz: f64,
+    /// 2π/|Im λ| in seconds; `None` for a real eigenvalue.
+    pub period_s: Option<f64>,
+    /// ζ = −Re λ / |λ| (1 for a real negative eigenvalue).
+    pub damping: f64,
+}
+
+/// An acceleration output against ISO 2631.
+#[derive(Clone, Debug)]
+pub struct OutputIso {
+    pub output: usize,
+    /// One-third-octave bands 1–80 Hz and their rms, m/s².
+    pub bands: Vec<Band>,
+    pub band_rms_ms2: Vec<f64>,
+    pub comparison: BandComparison,
+    /// ISO 2631-1:1997 W_k-weighted rms over 0.5–80 Hz, m/s².
+    pub weighted_rms_ms2: f64,
+}
+
+/// Everything `analyze --model` reports.
+#[derive(Clone, Debug)]
+pub struct ModelAnalysis {
+    pub closed: ClosedLoop,
+    pub eigenvalues: Vec<Complex<f64>>,
+    pub modes: Vec<ModeInfo>,
+    /// rms of each output in its own unit; `None` without noises, or when the
+    /// closed loop is unstable (see `unstable`).
+    pub rms: Option<Vec<f64>>,
+    pub lyapunov_residual: Option<f64>,
+    /// Eigenvalues with Re λ ≥ 0.
+    pub unstable: Vec<Complex<f64>>,
+    pub iso: Vec<OutputIso>,
+}
+
+/// The modes of eigenvalues `ev` (1/time unit of `seconds_per_unit` s).
+pub fn modes(ev: &[Complex<f64>], seconds_per_unit: f64) -> Vec<ModeInfo> {
+    ev.iter()
+        .map(|z| {
+            let w = z.im.abs() / seconds_per_unit;
+            ModeInfo {
+                re: z.re,
+                im: z.im,
+                frequency_hz: w / (2.0 * std::f64::consts::PI),
+                period_s: (z.im != 0.0).then(|| 2.0 * std::f64::consts::PI / w),
+                damping: if z.norm() > 0.0 {
+                    -z.re / z.norm()
+                } else {
+                    0.0
+                },
+            }
+        })
+        .collect()
+}
+
+/// One-sided PSD per Hz of every output at `f_hz` (output unit²/Hz).
+pub fn psd(cl: &ClosedLoop, seconds_per_unit: f64, f_hz: f64) -> Vec<f64> {
+    let n = cl.a.nrows();
+    let omega = 2.0 * std::f64::consts::PI * f_hz * seconds_per_unit;
+    let m = DMatrix::<Complex<f64>>::from_fn(n, n, |i, j| {
+        Complex::new(-cl.a[(i, j)], if i == j { omega } else { 0.0 })
+    });
+    let e = cl.e.map(|x| Complex::new(x, 0.0));
+    let c = cl.c.map(|x| Complex::new(x, 0.0));
+    match m.lu().solve(&e) {
+        Some(x) => {
+            let h = c * x;
+            (0..h.nrows())
+                .map(|i| {
+                    2.0 * seconds_per_unit * h.row(i).iter().map(|z| z.norm_sqr()).sum::<f64>()
+                })
+                .collect()
+        }
+        None => vec![f64::INFINITY; cl.c.nrows()],
+    }
+}
+
+/// Analyse `model` at parameter values `p`.
+pub fn analyze(
+    model: &Model,
+    p: &[f64],
+    boundary: Boundary1978,
+    exposure: Exposure,
+) -> Result<ModelAnalysis, AnalysisError> {
+    let closed = model.closed_loop(p)?;
+    let ev = eigenvalues(&closed.a)?;
+    let bad = unstable(&ev);
+    let mut out = ModelAnalysis {
+        modes: modes(&ev, model.seconds_per_unit),
+        eigenvalues: ev,
+        rms: None,
+        lyapunov_residual: None,
+        unstable: bad,
+        iso: Vec::new(),
+        closed,
+    };
+    if !out.unstable.is_empty() || model.noises.is_empty() {
+        return Ok(out);
+    }
+    let cl = &out.closed;
+    let w = &cl.e * cl.e.transpose();
+    let (x, res) = solve_lyapunov(&cl.a, &w)?;
+    if !(res <= MAX_COVARIANCE_RESIDUAL) {
+        return Err(AnalysisError::Singular {
+            what: "Lyapunov",
+            detail: format!(
+                "the solution's relative residual is {res:.2e} (above {MAX_COVARIANCE_RESIDUAL:e}): the model is too badly scaled for an rms"
+            ),
+        });
+    }
+    let y = &cl.c * &x * cl.c.transpose();
+    out.rms = Some((0..y.nrows()).map(|i| y[(i, i)].max(0.0).sqrt()).collect());
+    out.lyapunov_residual = Some(res);
+    let bands = third_octave_bands(1.0, 80.0);
+    for (i, unit) in model.output_units.iter().enumerate() {
+        let Some(k) = acceleration_unit_ms2(unit) else {
+            continue;
+        };
+        let g = |f: f64| k * k * psd(cl, model.seconds_per_unit, f)[i];
+        let ms = band_mean_squares(g, &bands)?;
+        let band_rms_ms2: Vec<f64> = ms.iter().map(|v| v.max(0.0).sqrt()).collect();
+        let comparison = iso2631::compare_bands(&bands, &band_rms_ms2, boundary, exposure);
+        let weighted_rms_ms2 = iso2631::weighted_rms_ms2(g, Weighting::Wk, 0.5, 80.0)?;
+        out.iso.push(OutputIso {
+            output: i,
+            bands: bands.clone(),
+            band_rms_ms2,
+            comparison,
+            weighted_rms_ms2,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::quadrature::{integrate_log, integrate_to_infinity};
+
+    /// x' = −a x + √(2a) σ w: variance σ² for any a, in any time unit; the
+    /// one-sided PSD integrates to it.
+    #[test]
+    fn a_first_order_lag_has_its_closed_form_rms_and_psd() {
+        for unit in ["s", "ms"] {
+            let text = format!(
+                "time_unit = \"{unit}\"\n[parameters]\na = 3.0\nsigma = 0.7\n[system]\nstates = [\"x\"]\nnoises = [\"w\"]\noutputs = [\"x\"]\nA = [[\"-a\"]]\nE = [[\"sqrt(2*a)*sigma\"]]\nC = [[1]]\n"
+            );
+            let m = Model::from_toml(&text, "lag.toml").unwrap();
+            let r = analyze(&m, &m.nominal, Boundary1978::ReducedComfort, Exposure::H1).unwrap();
+            let rms = r.rms.unwrap()[0];
+            assert!((rms - 0.7).abs() < 1e-12, "{unit}: {rms}");
+            let g = |f: f64| psd(&r.closed, m.seconds_per_unit, f)[0];
+            let total = integrate_log(g, 1e-12, 1.0, 1e-10).unwrap()
+                + integrate_to_infinity(g, 1.0, 1e-10).unwrap();
+            assert!((total / 0.49 - 1.0).abs() < 1e-6, "{unit}: ∫G = {total}");
+            assert_eq!(r.modes[0].damping, 1.0);
+        }
+    }
+}

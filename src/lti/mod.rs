@@ -1,0 +1,7 @@
+//! Any linear time-invariant system from a model file: expressions of named
+//! parameters (`expr`), the file and its closed loop (`model`), and its
+//! analyses (`analysis`). TRACV's own assembly stays in `model/`; this is the
+//! general path that `analyze --model` and `design lqr --model` take.
+pub mod analysis;
+pub mod expr;
+pub mod model;
