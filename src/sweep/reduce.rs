@@ -35,6 +35,10 @@ pub struct RunStats {
     /// among the points that have one (NaN = absent is ignored; of equal
     /// values the smallest index); `None` when no point has one.
     pub worst: Option<(u64, Vec<f64>, f64)>,
+    /// Per map metric, the worst point in the metric's own direction
+    /// ([`Reduction::of`]: max, or min for `min_damping`): (index, params,
+    /// value), absent values ignored, ties to the smaller index.
+    pub worst_by_metric: Vec<(String, Option<(u64, Vec<f64>, f64)>)>,
     /// Each map metric on the first two axes, each cell reduced over the
     /// steps of the other axes as [`Reduction::of`] the metric says (the
     /// worst value in its direction; [`STABLE_FRACTION_MAP`] as a fraction).
@@ -161,6 +165,8 @@ pub struct Accumulator {
     stable: u64,
     unconverged: u64,
     worst: Option<(u64, Vec<f64>, f64)>,
+    /// Per map metric (as `map_idx`), the worst point in its direction.
+    worst_by_metric: Vec<Option<(u64, Vec<f64>, f64)>>,
 }
 
 impl Accumulator {
@@ -196,6 +202,7 @@ impl Accumulator {
             _ => 0,
         };
         let n_eig = eigenvalues.map_or(0, |e| e.1);
+        let n_maps = map_idx.len();
         Accumulator {
             np: sys.vars.len(),
             stride: layout.len(),
@@ -225,6 +232,7 @@ impl Accumulator {
             stable: 0,
             unconverged: 0,
             worst: None,
+            worst_by_metric: vec![None; n_maps],
         }
     }
 
@@ -252,6 +260,17 @@ impl Accumulator {
             self.unconverged += u64::from(rec[RecordLayout::CONVERGED] != 1.0);
             if !a.is_nan() && self.worst.as_ref().is_none_or(|w| worse_point(i, a, w)) {
                 self.worst = Some((i, p.to_vec(), a));
+            }
+            for ((col, red), w) in self
+                .map_idx
+                .iter()
+                .zip(&self.map_reductions)
+                .zip(self.worst_by_metric.iter_mut())
+            {
+                let x = rec[*col];
+                if !x.is_nan() && w.as_ref().is_none_or(|w| worse_in(*red, i, x, w)) {
+                    *w = Some((i, p.to_vec(), x));
+                }
             }
             if let Some(n) = self.cells {
                 let cell = (i % n) as usize;
@@ -304,6 +323,18 @@ impl Accumulator {
         if let Some((i, p, a)) = other.worst {
             if self.worst.as_ref().is_none_or(|w| worse_point(i, a, w)) {
                 self.worst = Some((i, p, a));
+            }
+        }
+        for ((red, mine), theirs) in self
+            .map_reductions
+            .iter()
+            .zip(self.worst_by_metric.iter_mut())
+            .zip(other.worst_by_metric)
+        {
+            if let Some((i, p, x)) = theirs {
+                if mine.as_ref().is_none_or(|w| worse_in(*red, i, x, w)) {
+                    *mine = Some((i, p, x));
+                }
             }
         }
         for ((red, mine), theirs) in self
@@ -391,6 +422,12 @@ impl Accumulator {
             elapsed_s,
             interrupted,
             worst: self.worst,
+            worst_by_metric: self
+                .map_names
+                .iter()
+                .cloned()
+                .zip(self.worst_by_metric)
+                .collect(),
             maps,
             histograms,
             poles,
@@ -404,14 +441,16 @@ impl Accumulator {
         w.u64(self.evaluated);
         w.u64(self.stable);
         w.u64(self.unconverged);
-        match &self.worst {
-            Some((i, p, a)) => {
-                w.u64(1);
-                w.u64(*i);
-                w.f64s(p);
-                w.f64s(&[*a]);
+        for worst in std::iter::once(&self.worst).chain(&self.worst_by_metric) {
+            match worst {
+                Some((i, p, a)) => {
+                    w.u64(1);
+                    w.u64(*i);
+                    w.f64s(p);
+                    w.f64s(&[*a]);
+                }
+                None => w.u64(0),
             }
-            None => w.u64(0),
         }
         for m in &self.maps {
             w.f64s(m);
@@ -443,16 +482,22 @@ impl Accumulator {
         s.evaluated = r.u64()?;
         s.stable = r.u64()?;
         s.unconverged = r.u64()?;
-        s.worst = match r.u64()? {
-            0 => None,
-            1 => {
-                let i = r.u64()?;
-                let p = r.f64s(self.np)?;
-                let a = r.f64s(1)?[0];
-                Some((i, p, a))
+        let mut worst = || -> Result<Option<(u64, Vec<f64>, f64)>, String> {
+            match r.u64()? {
+                0 => Ok(None),
+                1 => {
+                    let i = r.u64()?;
+                    let p = r.f64s(self.np)?;
+                    let a = r.f64s(1)?[0];
+                    Ok(Some((i, p, a)))
+                }
+                _ => Err("bad worst-point flag".into()),
             }
-            _ => return Err("bad worst-point flag".into()),
         };
+        s.worst = worst()?;
+        for w in s.worst_by_metric.iter_mut() {
+            *w = worst()?;
+        }
         for m in &mut s.maps {
             *m = r.f64s(m.len())?;
         }
@@ -490,6 +535,12 @@ impl Accumulator {
 /// larger, or equal and earlier (so the result does not depend on order).
 fn worse_point(i: u64, a: f64, w: &(u64, Vec<f64>, f64)) -> bool {
     a > w.2 || (a == w.2 && i < w.0)
+}
+
+/// Whether point `i` with value `x` replaces `w` as the worst in direction
+/// `red`: strictly worse, or equal and earlier.
+fn worse_in(red: Reduction, i: u64, x: f64, w: &(u64, Vec<f64>, f64)) -> bool {
+    red.worse(x, w.2) || (x.total_cmp(&w.2) == std::cmp::Ordering::Equal && i < w.0)
 }
 
 /// Copy the present (non-NaN) values of `theirs` into `mine` (disjoint points).
@@ -594,8 +645,15 @@ ride = false
         let r = rows(&acc, &[(f64::NAN, 0.0), (-0.5, 1.0), (-0.1, 1.0)]);
         acc.add(0, &r);
         let stats = acc.finish(0.0, false, 0);
-        let (i, _, a) = stats.worst.unwrap();
+        let (i, _, a) = stats.worst.clone().unwrap();
         assert_eq!((i, a), (2, -0.1));
+        // Per metric, in its own direction: the least damping is the worst.
+        let by = |m: &str| {
+            let w = stats.worst_by_metric.iter().find(|(n, _)| n == m).unwrap();
+            w.1.as_ref().map(|w| (w.0, w.2)).unwrap()
+        };
+        assert_eq!(by("min_damping"), (2, 0.1));
+        assert_eq!(by("spectral_abscissa"), (2, -0.1));
         // The map cells: the absent point stays absent, min_damping is -a.
         let map = |m: &str| &stats.maps.iter().find(|(n, _)| n == m).unwrap().1;
         assert!(map("spectral_abscissa")[0].is_nan());

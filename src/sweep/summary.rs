@@ -18,7 +18,7 @@ use super::cpu::evaluate_cpu;
 use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
 use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
-use super::reduce::RunStats;
+use super::reduce::{Reduction, RunStats};
 use super::run::wilson_interval;
 
 /// The keys of summary.json that depend on the machine and the moment, not on
@@ -558,6 +558,12 @@ pub fn summary_json(
             "params": plan.family.names.iter().zip(p).map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
             "spectral_abscissa": a,
         })),
+        "worst_points": stats.worst_by_metric.iter().map(|(m, w)| (m.clone(), w.as_ref().map(|(i, p, v)| json!({
+            "index": i,
+            "params": plan.family.names.iter().zip(p).map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+            "value": v,
+            "worst_is": Reduction::of(m).words(),
+        })).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
         "nominal": plan.family.names.iter().zip(plan.family.nominal()).map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "files": files,
     });
