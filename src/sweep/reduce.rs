@@ -24,6 +24,9 @@ use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
 use super::run::{column_names, grid_axes};
 
+/// A point singled out by a reduction: (index, params, value).
+pub type WorstPoint = (u64, Vec<f64>, f64);
+
 /// Everything a run concludes from its records.
 pub struct RunStats {
     pub evaluated: u64,
@@ -38,7 +41,7 @@ pub struct RunStats {
     /// Per map metric, the worst point in the metric's own direction
     /// ([`Reduction::of`]: max, or min for `min_damping`): (index, params,
     /// value), absent values ignored, ties to the smaller index.
-    pub worst_by_metric: Vec<(String, Option<(u64, Vec<f64>, f64)>)>,
+    pub worst_by_metric: Vec<(String, Option<WorstPoint>)>,
     /// Each map metric on the first two axes, each cell reduced over the
     /// steps of the other axes as [`Reduction::of`] the metric says (the
     /// worst value in its direction; [`STABLE_FRACTION_MAP`] as a fraction).
@@ -166,7 +169,7 @@ pub struct Accumulator {
     unconverged: u64,
     worst: Option<(u64, Vec<f64>, f64)>,
     /// Per map metric (as `map_idx`), the worst point in its direction.
-    worst_by_metric: Vec<Option<(u64, Vec<f64>, f64)>>,
+    worst_by_metric: Vec<Option<WorstPoint>>,
 }
 
 impl Accumulator {
@@ -482,7 +485,7 @@ impl Accumulator {
         s.evaluated = r.u64()?;
         s.stable = r.u64()?;
         s.unconverged = r.u64()?;
-        let mut worst = || -> Result<Option<(u64, Vec<f64>, f64)>, String> {
+        let mut worst = || -> Result<Option<WorstPoint>, String> {
             match r.u64()? {
                 0 => Ok(None),
                 1 => {
