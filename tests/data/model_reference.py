@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Reference numbers for tests/models.rs from a second implementation.
 
-python-control (lqr, lyap) and numpy/scipy compute, for the shipped model
-files, the closed-loop eigenvalues, the LQR gain (with the cross term
+python-control (lqr, lyap, pade) and numpy/scipy compute, for the shipped
+model files, the closed-loop eigenvalues, the LQR gain (with the cross term
 N = C' Qy D of output weights) and the rms of every output, from matrices
-written out here by hand (not parsed from the TOML files). It also writes
+written out here by hand (not parsed from the TOML files; the half car from
+its mass, stiffness and damping matrices and python-control's Pade delay). It also writes
 continuous Riccati benchmark problems whose exact solution X is known in
 closed form (CAREX, Abels & Benner 1999, Example 1.1; scalar families over
 twelve decades of scaling, with and without a cross term).
@@ -49,8 +50,55 @@ def quarter_car(active):
     return A + B @ K, E, C + D @ K, K
 
 
+def half_car():
+    """The half car from mass, stiffness and damping matrices, with the rear
+    wheel's delay from python-control's own Pade approximation (control.pade,
+    realised by control.tf2ss): another realisation than the model file's,
+    with the same eigenvalues and rms."""
+    m, I, a, b, muf, mur = 1200.0, 2100.0, 1.2, 1.5, 40.0, 45.0
+    ksf, ksr, csf, csr, ktf, ktr = 20000.0, 22000.0, 1500.0, 1600.0, 200000.0, 200000.0
+    V, road_class, n0, nc = 20.0, 1.0, 0.1, 0.01
+    # q = (zb, th, zuf, zur); suspension deflections s = T q, T = [[1, a, -1, 0], [1, -b, 0, -1]].
+    Tm = np.array([[1, a, -1, 0], [1, -b, 0, -1]])
+    M = np.diag([m, I, muf, mur])
+    Ks = Tm.T @ np.diag([ksf, ksr]) @ Tm + np.diag([0, 0, ktf, ktr])
+    Cs = Tm.T @ np.diag([csf, csr]) @ Tm
+    Fr = np.array([[0, 0], [0, 0], [ktf, 0], [0, ktr]])  # road heights (front, rear) -> forces
+    Mi = np.linalg.inv(M)
+    Am = np.block([[np.zeros((4, 4)), np.eye(4)], [-Mi @ Ks, -Mi @ Cs]])
+    Bm = np.vstack([np.zeros((4, 2)), Mi @ Fr])
+    # Road height: zr' = -ac zr + g w.
+    ac = 2 * PI * nc * V
+    g = PI * n0 * math.sqrt(2 * 16e-6 * 4**road_class * V)
+    # Delay (2,2) Pade from python-control.
+    num, den = control.pade((a + b) / V, 2)
+    sp = control.tf2ss(num, den)
+    Ap, Bp, Cp, Dp = (np.asarray(x, float) for x in (sp.A, sp.B, sp.C, sp.D))
+    # State x = (q, q', zr, xp): rear road = Cp xp + Dp zr.
+    n = 8 + 1 + Ap.shape[0]
+    A = np.zeros((n, n))
+    A[:8, :8] = Am
+    A[:8, 8] = Bm[:, 0] + Bm[:, 1] * Dp[0, 0]
+    A[:8, 9:] = np.outer(Bm[:, 1], Cp[0])
+    A[8, 8] = -ac
+    A[9:, 8] = Bp[:, 0]
+    A[9:, 9:] = Ap
+    E = np.zeros((n, 1))
+    E[8, 0] = g
+    acc = A[4:6, :]  # body heave and pitch accelerations
+    C = np.zeros((6, n))
+    C[0:2] = acc
+    C[2, :4] = Tm[0]
+    C[3, :4] = Tm[1]
+    C[4, 2], C[4, 8] = 1, -1
+    C[5, 3] = 1
+    C[5, 8] = -Dp[0, 0]
+    C[5, 9:] = -Cp[0]
+    return A, E, C
+
+
 def model_case(file, active):
-    A, E, C, K = quarter_car(active)
+    A, E, C, K = quarter_car(active) if active is not None else (*half_car(), None)
     P = control.lyap(A, E @ E.T)
     rms = np.sqrt(np.diag(C @ P @ C.T))
     ev = np.linalg.eigvals(A)
@@ -58,7 +106,9 @@ def model_case(file, active):
     out = {
         "file": file,
         "eigenvalues": [[z.real, z.imag] for z in ev],
-        "rms": {name: float(v) for name, v in zip(["body_accel", "travel", "tyre_defl"], rms)},
+        "rms": {name: float(v) for name, v in zip(
+            ["body_accel", "travel", "tyre_defl"] if active is not None
+            else ["body_accel", "pitch_accel", "travel_f", "travel_r", "tyre_f", "tyre_r"], rms)},
     }
     if K is not None:
         out["gains"] = K.tolist()
@@ -112,6 +162,7 @@ def carex():
 print(json.dumps({
     "generator": f"python-control {control.__version__}, scipy {scipy.__version__}, numpy {np.__version__}",
     "models": [model_case("sweeps/models/quarter-car.toml", False),
-               model_case("sweeps/models/quarter-car-lqr.toml", True)],
+               model_case("sweeps/models/quarter-car-lqr.toml", True),
+               model_case("sweeps/models/half-car.toml", None)],
     "carex": carex(),
 }, indent=1))
