@@ -43,6 +43,8 @@ enum Command {
     Sensitivity(cli::sensitivity::SensitivityArgs),
     /// Worst spectral abscissa (or ISO margin) over a grid sweep file's box: coarse grid + Nelder-Mead.
     WorstCase(cli::worst_case::WorstCaseArgs),
+    /// Disk margins (balanced) at the plant input and output: loop at a time and all loops at once.
+    DiskMargins(cli::disk::DiskArgs),
 }
 
 /// Options every analysis command shares.
@@ -74,6 +76,7 @@ fn main() -> ExitCode {
         Command::Margins(a) => cli::margins::run(a),
         Command::Sensitivity(a) => cli::sensitivity::run(a),
         Command::WorstCase(a) => cli::worst_case::run(a),
+        Command::DiskMargins(a) => cli::disk::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -252,7 +252,8 @@ fn damaged_chunks_and_states_are_refused_by_merge_and_recomputed_by_resume() {
 #[test]
 fn a_second_run_into_a_directory_in_use_refuses_with_the_first_runs_pid() {
     let tmp = tempfile::tempdir().unwrap();
-    let d = workdir(tmp.path(), "w", GRID);
+    // 65536 ride points: several seconds, long enough to be caught running.
+    let d = workdir(tmp.path(), "w", &GRID.replace("steps = 4", "steps = 16"));
     let first = spawn_sweep(&d, &[]);
     let pid = first.id();
     let lock = d.join("out/.ridesweep.lock");

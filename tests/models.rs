@@ -149,4 +149,74 @@ fn analyze_and_design_run_on_a_model_file() {
         2,
     );
     assert!(e.contains("missing.toml"), "{e}");
+
+    // Disk margins of the file's LQR loop, as the JSON names them.
+    let o = run_in(tmp.path(), &["disk-margins", "--model", &lqr, "--json"]);
+    let v: Value = serde_json::from_slice(&ok(&o).stdout).unwrap();
+    for side in ["input", "output"] {
+        let l = &v[side]["loops"][0];
+        for key in [
+            "loop",
+            "disk_margin",
+            "gain_margin_db",
+            "phase_margin_deg",
+            "frequency_hz",
+        ] {
+            assert!(!l[key].is_null(), "{side} {key}: {v}");
+        }
+        assert!(v[side]["multiloop"]["disk_margin"].as_f64().unwrap() > 0.0);
+    }
+    assert_eq!(v["output"]["loops"].as_array().unwrap().len(), 5);
+    let e = exits(
+        &run_in(tmp.path(), &["disk-margins", "--model", "unstable.toml"]),
+        2,
+    );
+    assert!(e.contains("feedback law"), "{e}");
+}
+
+/// Disk margins against python-control's `disk_margins` (slycot's μ bound for
+/// the multiloop ones) on a grid of 20001 frequencies: the built-in active
+/// TRACV design (two controls, six states) and the LQR quarter car.
+#[test]
+fn disk_margins_match_python_control() {
+    use ridesweep::robust::disk::{disk_margins, DiskMargin};
+    for case in reference()["disk_margins"].as_array().unwrap() {
+        let name = case["name"].as_str().unwrap();
+        let [a, b, k] = ["A", "B", "K"].map(|key| matrix(&case[key]));
+        let (input, output) = disk_margins(&a, &b, &k).unwrap();
+        let check = |what: &str, got: &DiskMargin, want: &Value| {
+            let w = want["disk_margin"].as_f64().unwrap();
+            // A grid can only miss the peak: ours (refined) is never larger
+            // than the grid's beyond rounding, and within 1e-3 of it.
+            assert!(
+                got.disk_margin <= w * (1.0 + 1e-9) && got.disk_margin >= w * (1.0 - 1e-3),
+                "{name} {what}: {} vs python-control {w}",
+                got.disk_margin
+            );
+            let pm = want["phase_margin_deg"].as_f64().unwrap();
+            assert!(
+                (got.phase_margin_deg - pm).abs() <= 1e-3 * pm.max(1.0),
+                "{name} {what}: phase {} vs {pm}",
+                got.phase_margin_deg
+            );
+        };
+        for (side, got, want) in [
+            ("input", &input, &case["input"]),
+            ("output", &output, &case["output"]),
+        ] {
+            check(
+                &format!("{side} multiloop"),
+                &got.multiloop,
+                &want["multiloop"],
+            );
+            for (i, (g, w)) in got
+                .loops
+                .iter()
+                .zip(want["loops"].as_array().unwrap())
+                .enumerate()
+            {
+                check(&format!("{side} loop {i}"), g, w);
+            }
+        }
+    }
 }

@@ -10,6 +10,7 @@ use ridesweep::model::vehicle::Vehicle;
 pub mod analyze;
 pub mod bench;
 pub mod design;
+pub mod disk;
 pub mod margins;
 pub mod merge;
 pub mod model;

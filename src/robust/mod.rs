@@ -22,6 +22,7 @@ use crate::model::vehicle::{Station, Vehicle};
 use crate::sweep::family::{parameter_names, Family, FamilyError};
 
 pub mod bars;
+pub mod disk;
 pub mod margins;
 pub mod sensitivity;
 pub mod worst_case;

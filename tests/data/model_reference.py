@@ -11,7 +11,12 @@ closed form (CAREX, Abels & Benner 1999, Example 1.1; scalar families over
 twelve decades of scaling, with and without a cross term).
 
     python3 -m venv /tmp/pyctl && /tmp/pyctl/bin/pip install control scipy numpy
+    /tmp/pyctl/bin/pip install slycot   # python-control's MIMO disk margins
     /tmp/pyctl/bin/python tests/data/model_reference.py > tests/data/model_reference.json
+
+(tests/data/tracv_active_loop.json, the built-in active design's A, B and K,
+comes from `cargo test --release --lib print_tracv_active_loop -- --ignored
+--nocapture`.)
 """
 import json
 import math
@@ -159,10 +164,51 @@ def carex():
     return cases
 
 
+def disk_case(name, A, B, K):
+    """Balanced disk margins of u = K x around (A, B) by python-control's
+    disk_margins (slycot's mu bound for the multiloop ones) on a dense grid:
+    loop at a time (the others closed) and all loops at once, at the plant
+    input (L = -K (sI - A)^-1 B) and output (L = -(sI - A)^-1 B K)."""
+    A, B, K = (np.array(x, float) for x in (A, B, K))
+    n, m = B.shape
+    cl = A + B @ K
+    mags = [abs(z) for z in np.concatenate([np.linalg.eigvals(cl), np.linalg.eigvals(A)]) if abs(z) > 0]
+    lo, hi = 1e-3 * min(min(mags), 1.0), 1e3 * max(max(mags), 1.0)
+    omega = np.concatenate([[0.0], np.logspace(math.log10(lo), math.log10(hi), 20001)])
+
+    def dm(L):
+        d, g, p = control.disk_margins(L, omega, skew=0.0)
+        # An infinite gain margin (disk radius 2) is null: JSON has no Infinity.
+        return {"disk_margin": float(d), "gain_margin_db": float(g) if math.isfinite(g) else None,
+                "phase_margin_deg": float(p)}
+
+    out = {"name": name, "A": A.tolist(), "B": B.tolist(), "K": K.tolist()}
+    inp = [dm(control.ss(cl - np.outer(B[:, i], K[i]), B[:, [i]], -K[[i]], 0)) for i in range(m)]
+    outp = []
+    BK = B @ K
+    for j in range(n):
+        e = np.zeros((1, n))
+        e[0, j] = 1
+        outp.append(dm(control.ss(cl - np.outer(BK[:, j], e), BK[:, [j]], -e, 0)))
+    out["input"] = {"loops": inp, "multiloop": dm(control.ss(A, B, -K, 0))}
+    out["output"] = {"loops": outp, "multiloop": dm(control.ss(A, -BK, np.eye(n), 0))}
+    return out
+
+
+def disk():
+    tracv = json.load(open("tests/data/tracv_active_loop.json"))
+    A, E, C, K = quarter_car(True)
+    qc_A = A - np.array([[0], [0], [1 / 250.0], [-1 / 35.0], [0]]) @ K
+    qc_B = np.array([[0], [0], [1 / 250.0], [-1 / 35.0], [0]])
+    return [disk_case("tracv active", tracv["A"], tracv["B"], tracv["K"]),
+            disk_case("quarter-car-lqr", qc_A, qc_B, K)]
+
+
 print(json.dumps({
     "generator": f"python-control {control.__version__}, scipy {scipy.__version__}, numpy {np.__version__}",
     "models": [model_case("sweeps/models/quarter-car.toml", False),
                model_case("sweeps/models/quarter-car-lqr.toml", True),
                model_case("sweeps/models/half-car.toml", None)],
     "carex": carex(),
+    "disk_margins": disk(),
 }, indent=1))

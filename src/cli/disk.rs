@@ -1,0 +1,133 @@
+//! `ridesweep disk-margins`: loop-at-a-time and multiloop disk margins at the
+//! plant input and output of the active TRACV design, or of a model file's
+//! feedback law (`robust::disk`).
+use std::path::PathBuf;
+
+use clap::Args;
+use nalgebra::DMatrix;
+use serde_json::{json, Value};
+
+use ridesweep::design::lqr;
+use ridesweep::lti::model::{ControlLaw, Model};
+use ridesweep::model::statespace::{plant, RIGID_STATES};
+use ridesweep::robust::disk::{disk_margins, DiskMargin, DiskMargins};
+
+use super::{load_vehicle, print_json, CliError, CliResult};
+use crate::Common;
+
+#[derive(Args, Debug)]
+pub struct DiskArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// A model file with a [feedback] or [lqr] law, instead of the vehicle's active design.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+}
+
+/// The loop (A, B, K with u = K x), its input and state names, and the
+/// seconds per time unit.
+type Loop = (
+    DMatrix<f64>,
+    DMatrix<f64>,
+    DMatrix<f64>,
+    Vec<String>,
+    Vec<String>,
+    f64,
+);
+
+fn model_loop(path: &std::path::Path) -> Result<Loop, CliError> {
+    let m = Model::load(path)?;
+    if matches!(m.law, ControlLaw::Open) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "{}: disk margins need a feedback law: add [feedback] K or [lqr]",
+            m.source
+        )));
+    }
+    let cl = m.closed_loop(&m.nominal)?;
+    let k = cl.gain.expect("a feedback law has a gain");
+    Ok((
+        m.a.eval(&m.nominal),
+        m.b.eval(&m.nominal),
+        k,
+        m.inputs.clone(),
+        m.states.clone(),
+        m.seconds_per_unit,
+    ))
+}
+
+fn margin_json(label: &str, name: &str, d: &DiskMargin, seconds: f64) -> Value {
+    json!({
+        label: name,
+        "disk_margin": d.disk_margin,
+        "gain_margin_db": if d.gain_margin_db.is_finite() { json!(d.gain_margin_db) } else { Value::Null },
+        "phase_margin_deg": d.phase_margin_deg,
+        "frequency_hz": d.omega / (2.0 * std::f64::consts::PI * seconds),
+    })
+}
+
+fn side_json(d: &DiskMargins, names: &[String], seconds: f64) -> Value {
+    json!({
+        "loops": d.loops.iter().zip(names).map(|(m, n)| margin_json("loop", n, m, seconds)).collect::<Vec<_>>(),
+        "multiloop": margin_json("loops", "all", &d.multiloop, seconds),
+    })
+}
+
+fn print_side(title: &str, d: &DiskMargins, names: &[String], seconds: f64) {
+    println!("{title}: disk margin α, disk-based gain margin (±dB) and phase margin (±deg), worst frequency");
+    let row = |n: &str, m: &DiskMargin| {
+        println!(
+            "  {n:>14}  α = {:>9.5}  gain {:>9}  phase {:>8.3}°  at {:.4} Hz",
+            m.disk_margin,
+            if m.gain_margin_db.is_finite() {
+                format!("{:.4} dB", m.gain_margin_db)
+            } else {
+                "inf".into()
+            },
+            m.phase_margin_deg,
+            m.omega / (2.0 * std::f64::consts::PI * seconds)
+        )
+    };
+    for (m, n) in d.loops.iter().zip(names) {
+        row(n, m);
+    }
+    row("all at once", &d.multiloop);
+}
+
+pub fn run(args: DiskArgs) -> CliResult {
+    let (a, b, k, inputs, states, seconds) = match &args.model {
+        Some(p) => {
+            if args.common.vehicle.is_some() {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "--model and --vehicle: give one of them"
+                )));
+            }
+            model_loop(p)?
+        }
+        None => {
+            let v = load_vehicle(args.common.vehicle.as_deref())?;
+            let p = plant(&v);
+            let g = lqr::vehicle_gains(&v)?;
+            let k = DMatrix::from_fn(2, 6, |r, c| g[(r, c)]);
+            (
+                p.a,
+                p.b,
+                k,
+                vec!["dw1".into(), "dw2".into()],
+                RIGID_STATES.iter().map(|s| s.to_string()).collect(),
+                v.flight.tau_dynamic_s,
+            )
+        }
+    };
+    let (input, output) = disk_margins(&a, &b, &k)?;
+    if args.common.json {
+        print_json(&json!({
+            "skew": 0.0,
+            "input": side_json(&input, &inputs, seconds),
+            "output": side_json(&output, &states, seconds),
+        }));
+    } else {
+        print_side("plant input (controls)", &input, &inputs, seconds);
+        print_side("plant output (states)", &output, &states, seconds);
+    }
+    Ok(())
+}

@@ -1,0 +1,357 @@
+//! Disk margins of a state-feedback loop u = K x around x' = A x + B u, as
+//! MATLAB's `diskmargin` and python-control's `disk_margins` define them
+//! (balanced, skew σ = 0).
+//!
+//! This file exists because the gain and phase margins of one loop at a time
+//! say little about a multivariable loop, and the 1977 design's robustness is
+//! exactly in question. With the loop transfer L (negative-feedback
+//! convention: the controller is −K, so L_in = −K (sI − A)⁻¹ B at the plant
+//! input and L_out = −(sI − A)⁻¹ B K at the plant output, the state), the
+//! sensitivity S = (I + L)⁻¹ and T = I − S, the balanced disk margin is
+//!
+//! ```text
+//!   α = 1 / max_ω μ_Δ( (S − T)/2 ),   gain margin (1 + α/2)/(1 − α/2) (∞ for α ≥ 2),
+//!   phase margin 2·atan(α/2)
+//! ```
+//!
+//! with μ over complex scalar perturbations of each channel: |·| for one loop
+//! broken at a time (the others closed), and for all channels at once the
+//! D-scaled upper bound min_D σ̄(D M D⁻¹) (exact for up to three channels).
+//! The maximum over ω is taken on a log grid spanning the eigenvalues'
+//! magnitudes, then refined by golden-section search around the worst grid
+//! points (the multiloop bound is scaled by Osborne balancing on the grid and
+//! by a coordinate search in log D at the refined points).
+use nalgebra::{Complex, DMatrix};
+
+use crate::analysis::modes::eigenvalues;
+use crate::analysis::AnalysisError;
+
+/// One disk margin and where it is attained.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct DiskMargin {
+    /// α (balanced disk radius).
+    pub disk_margin: f64,
+    /// Upper gain limit of the disk, dB (∞ for α ≥ 2).
+    pub gain_margin_db: f64,
+    /// Phase margin of the disk, degrees.
+    pub phase_margin_deg: f64,
+    /// Frequency of the worst case, in rad per time unit of the model.
+    pub omega: f64,
+}
+
+/// The margins at one loop-breaking point.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DiskMargins {
+    /// One per channel, the other channels closed.
+    pub loops: Vec<DiskMargin>,
+    /// All channels perturbed at once.
+    pub multiloop: DiskMargin,
+}
+
+/// Gain margin (dB) and phase margin (degrees) of a balanced disk of radius α.
+pub fn disk_gain_phase(alpha: f64) -> (f64, f64) {
+    let gm = if alpha >= 2.0 {
+        f64::INFINITY
+    } else {
+        20.0 * ((1.0 + alpha / 2.0) / (1.0 - alpha / 2.0)).log10()
+    };
+    let pm = if alpha >= 2.0 {
+        90.0
+    } else {
+        (2.0 * (alpha / 2.0).atan()).to_degrees()
+    };
+    (gm, pm)
+}
+
+fn margin(peak: f64, omega: f64) -> DiskMargin {
+    let alpha = if peak > 0.0 {
+        1.0 / peak
+    } else {
+        f64::INFINITY
+    };
+    let (gm, pm) = disk_gain_phase(alpha);
+    DiskMargin {
+        disk_margin: alpha,
+        gain_margin_db: gm,
+        phase_margin_deg: pm,
+        omega,
+    }
+}
+
+type CMat = DMatrix<Complex<f64>>;
+
+fn complex(m: &DMatrix<f64>) -> CMat {
+    m.map(|x| Complex::new(x, 0.0))
+}
+
+/// (jω I − A)⁻¹ X.
+fn resolvent(a: &DMatrix<f64>, x: &CMat, omega: f64) -> Option<CMat> {
+    let n = a.nrows();
+    let m = CMat::from_fn(n, n, |i, j| {
+        Complex::new(-a[(i, j)], if i == j { omega } else { 0.0 })
+    });
+    m.lu().solve(x)
+}
+
+/// (S − T)/2 = (I − L)(I + L)⁻¹/2 of a square loop transfer L.
+fn balanced_sensitivity(l: &CMat) -> Option<CMat> {
+    let k = l.nrows();
+    let eye = CMat::identity(k, k);
+    let s = (&eye + l).try_inverse()?;
+    Some((&eye - l) * s * Complex::new(0.5, 0.0))
+}
+
+/// σ̄ of a complex matrix.
+fn sigma_max(m: &CMat) -> f64 {
+    if m.nrows() == 1 && m.ncols() == 1 {
+        return m[(0, 0)].norm();
+    }
+    m.clone()
+        .svd(false, false)
+        .singular_values
+        .iter()
+        .fold(0.0, |a: f64, &b| a.max(b))
+}
+
+fn scaled(m: &CMat, logd: &[f64]) -> CMat {
+    CMat::from_fn(m.nrows(), m.ncols(), |i, j| {
+        m[(i, j)] * (logd[i] - logd[j]).exp()
+    })
+}
+
+/// Osborne balancing of |M| in log D (cheap, an upper bound when used).
+fn osborne(m: &CMat) -> Vec<f64> {
+    let k = m.nrows();
+    let mut logd = vec![0.0f64; k];
+    for _ in 0..50 {
+        for i in 0..k {
+            let (mut r, mut c) = (0.0f64, 0.0f64);
+            for j in 0..k {
+                if j != i {
+                    r += m[(i, j)].norm() * (logd[i] - logd[j]).exp();
+                    c += m[(j, i)].norm() * (logd[j] - logd[i]).exp();
+                }
+            }
+            if r > 0.0 && c > 0.0 {
+                logd[i] += 0.5 * (c / r).ln();
+            }
+        }
+    }
+    logd
+}
+
+/// min_D σ̄(D M D⁻¹): Osborne start, then coordinate golden-section search
+/// on each log d_i (d_0 fixed), until a sweep improves by less than 1e-10.
+fn mu_upper(m: &CMat, refine: bool) -> f64 {
+    let k = m.nrows();
+    if k == 1 {
+        return m[(0, 0)].norm();
+    }
+    let mut logd = osborne(m);
+    let mut best = sigma_max(&scaled(m, &logd));
+    if !refine {
+        return best;
+    }
+    for _ in 0..40 {
+        let before = best;
+        for i in 1..k {
+            let f = |x: f64| {
+                let mut d = logd.clone();
+                d[i] = x;
+                sigma_max(&scaled(m, &d))
+            };
+            let (x, v) = golden_min(logd[i] - 4.0, logd[i] + 4.0, 40, f);
+            if v < best {
+                best = v;
+                logd[i] = x;
+            }
+        }
+        if before - best <= 1e-10 * before {
+            break;
+        }
+    }
+    best
+}
+
+fn golden_min(mut a: f64, mut b: f64, iters: u32, f: impl Fn(f64) -> f64) -> (f64, f64) {
+    let g = 0.618_033_988_749_894_9;
+    let mut x1 = b - g * (b - a);
+    let mut x2 = a + g * (b - a);
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    for _ in 0..iters {
+        if f1 <= f2 {
+            b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - g * (b - a);
+            f1 = f(x1);
+        } else {
+            a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + g * (b - a);
+            f2 = f(x2);
+        }
+    }
+    if f1 <= f2 {
+        (x1, f1)
+    } else {
+        (x2, f2)
+    }
+}
+
+/// The peak over ω ≥ 0 of `value(ω)`: a log grid over [lo, hi] with ω = 0,
+/// then golden-section refinement (in log ω) around the `refine` best points,
+/// with `value_fine` there.
+fn peak(
+    lo: f64,
+    hi: f64,
+    value: impl Fn(f64) -> f64,
+    value_fine: impl Fn(f64) -> f64,
+) -> (f64, f64) {
+    const N: usize = 2000;
+    let grid: Vec<f64> = (0..N)
+        .map(|i| lo * (hi / lo).powf(i as f64 / (N - 1) as f64))
+        .collect();
+    let vals: Vec<f64> = grid.iter().map(|&w| value(w)).collect();
+    let mut order: Vec<usize> = (0..N).collect();
+    order.sort_by(|&a, &b| vals[b].total_cmp(&vals[a]));
+    let mut best = (value_fine(0.0), 0.0);
+    for &i in order.iter().take(4) {
+        let (l, h) = (grid[i.saturating_sub(1)], grid[(i + 1).min(N - 1)]);
+        let (x, v) = golden_min(l.ln(), h.ln(), 40, |x| -value_fine(x.exp()));
+        if -v > best.0 {
+            best = (-v, x.exp());
+        }
+        let at = value_fine(grid[i]);
+        if at > best.0 {
+            best = (at, grid[i]);
+        }
+    }
+    best
+}
+
+/// Loop-at-a-time and multiloop disk margins at the plant input and output of
+/// u = K x around (A, B). The closed loop A + BK must be stable.
+pub fn disk_margins(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+) -> Result<(DiskMargins, DiskMargins), AnalysisError> {
+    let cl = a + b * k;
+    let ev = eigenvalues(&cl)?;
+    let bad: Vec<_> = ev.iter().filter(|z| z.re >= 0.0).copied().collect();
+    if !bad.is_empty() {
+        return Err(AnalysisError::Unstable { eigenvalues: bad });
+    }
+    let ev_a = eigenvalues(a)?;
+    let mags: Vec<f64> = ev
+        .iter()
+        .chain(&ev_a)
+        .map(|z| z.norm())
+        .filter(|m| *m > 0.0)
+        .collect();
+    let lo = 1e-3 * mags.iter().copied().fold(f64::INFINITY, f64::min).min(1.0);
+    let hi = 1e3 * mags.iter().copied().fold(0.0, f64::max).max(1.0);
+    let (n, m) = (a.nrows(), b.ncols());
+    let bk = complex(&(b * k));
+    let kc = complex(k);
+    let bc = complex(b);
+    let l_in = |w: f64| resolvent(a, &bc, w).map(|x| -(&kc * x));
+    let l_out = |w: f64| resolvent(a, &bk, w).map(|x| -x);
+    let mu_of = |l: Option<CMat>, refine: bool| {
+        l.and_then(|l| balanced_sensitivity(&l))
+            .map_or(f64::INFINITY, |s| mu_upper(&s, refine))
+    };
+    let multi = |l: &dyn Fn(f64) -> Option<CMat>| {
+        let (v, w) = peak(lo, hi, |w| mu_of(l(w), false), |w| mu_of(l(w), true));
+        margin(v, w)
+    };
+    // One channel broken, the others closed: A_i = A + B K − b_i k_i at the
+    // input, A_j = A + B K − (B K)_{:, j} e_jᵀ at the output.
+    let loop_at = |ai: DMatrix<f64>, col: DMatrix<f64>, row: DMatrix<f64>| {
+        let colc = complex(&col);
+        let rowc = complex(&row);
+        let l = |w: f64| resolvent(&ai, &colc, w).map(|x| -(&rowc * x));
+        let (v, w) = peak(lo, hi, |w| mu_of(l(w), false), |w| mu_of(l(w), false));
+        margin(v, w)
+    };
+    let input = DiskMargins {
+        loops: (0..m)
+            .map(|i| {
+                let (bi, ki) = (b.columns(i, 1).into_owned(), k.rows(i, 1).into_owned());
+                loop_at(&cl - &bi * &ki, bi, ki)
+            })
+            .collect(),
+        multiloop: multi(&l_in),
+    };
+    let bkr = b * k;
+    let output = DiskMargins {
+        loops: (0..n)
+            .map(|j| {
+                let col = bkr.columns(j, 1).into_owned();
+                let mut ej = DMatrix::zeros(1, n);
+                ej[(0, j)] = 1.0;
+                loop_at(&cl - &col * &ej, col, ej)
+            })
+            .collect(),
+        multiloop: multi(&l_out),
+    };
+    Ok((input, output))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A first-order plant x' = −x + u with u = −k x: L = k/(s + 1), and
+    /// (S − T)/2 = (s + 1 − k)/(2(s + 1 + k)), whose peak over ω ≥ 0 is
+    /// max(|1 − k|/(1 + k), 1)/2: at ω = 0 for positive feedback (k < 0),
+    /// else approached as ω → ∞ (α → 2, the grid ends at 10³ × the poles).
+    #[test]
+    fn a_first_order_loop_has_its_closed_form_margin() {
+        for (kk, tol) in [(-0.5, 1e-12), (3.0, 1e-5)] {
+            let a = DMatrix::from_element(1, 1, -1.0);
+            let b = DMatrix::from_element(1, 1, 1.0);
+            let k = DMatrix::from_element(1, 1, -kk);
+            let (inp, out) = disk_margins(&a, &b, &k).unwrap();
+            let peak = (f64::abs(1.0 - kk) / (1.0 + kk)).max(1.0) / 2.0;
+            for m in [&inp.loops[0], &inp.multiloop, &out.loops[0], &out.multiloop] {
+                assert!(
+                    (m.disk_margin * peak - 1.0).abs() < tol,
+                    "{kk}: {m:?} vs {}",
+                    1.0 / peak
+                );
+            }
+        }
+        assert_eq!(disk_gain_phase(1.0).1, (2.0 * 0.5f64.atan()).to_degrees());
+    }
+}
+
+#[cfg(test)]
+mod data {
+    use crate::design::lqr;
+    use crate::model::statespace::plant;
+    use crate::model::vehicle::Vehicle;
+
+    /// Prints the built-in active design's loop (A, B, K; u = K x) as JSON,
+    /// the input of `tests/data/model_reference.py`'s disk margins:
+    /// `cargo test --release --lib print_tracv_active_loop -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn print_tracv_active_loop() {
+        let v = Vehicle::tracv_1977();
+        let p = plant(&v);
+        let g = lqr::vehicle_gains(&v).unwrap();
+        let rows = |m: &nalgebra::DMatrix<f64>| -> Vec<Vec<f64>> {
+            (0..m.nrows())
+                .map(|i| m.row(i).iter().copied().collect())
+                .collect()
+        };
+        let k = nalgebra::DMatrix::from_fn(2, 6, |r, c| g[(r, c)]);
+        println!(
+            "{}",
+            serde_json::json!({"A": rows(&p.a), "B": rows(&p.b), "K": rows(&k)})
+        );
+    }
+}
