@@ -20,6 +20,14 @@ fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// One line per input: its name and its row of K.
+fn print_gain_rows(model: &Model, k: &DMatrix<f64>) {
+    for (name, row) in model.inputs.iter().zip(rows(k)) {
+        let cells: String = row.iter().map(|v| format!(" {v:>13.6e}")).collect();
+        println!("  {name:>12}{cells}");
+    }
+}
+
 fn eig_json(ev: &[Complex<f64>]) -> Vec<Value> {
     ev.iter().map(|z| json!({"re": z.re, "im": z.im})).collect()
 }
@@ -140,14 +148,7 @@ fn print_analysis(model: &Model, r: &ModelAnalysis, boundary: Boundary1978, expo
             model.inputs.join(", "),
             model.states.join(", ")
         );
-        for (name, row) in model.inputs.iter().zip(rows(k)) {
-            println!(
-                "  {name:>12}{}",
-                row.iter()
-                    .map(|v| format!(" {v:>13.6e}"))
-                    .collect::<String>()
-            );
-        }
+        print_gain_rows(model, k);
     }
     println!(
         "modes (eigenvalues in 1/{}, frequency in Hz, period in s):",
@@ -234,14 +235,7 @@ pub fn design_lqr(path: &Path, json: bool) -> CliResult {
                 .map(|s| format!(" {s:>13}"))
                 .collect::<String>()
         );
-        for (name, row) in model.inputs.iter().zip(rows(k)) {
-            println!(
-                "  {name:>12}{}",
-                row.iter()
-                    .map(|v| format!(" {v:>13.6e}"))
-                    .collect::<String>()
-            );
-        }
+        print_gain_rows(&model, k);
         println!(
             "Riccati relative residual {:.2e} ({} sign-function iterations); closed loop max Re λ = {:.6} 1/{}",
             ric.relative_residual,

@@ -25,6 +25,7 @@ use nalgebra::{Complex, DMatrix};
 
 use crate::analysis::modes::eigenvalues;
 use crate::analysis::AnalysisError;
+use crate::sweep::ride::golden_max;
 
 /// One disk margin and where it is attained.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -173,31 +174,10 @@ fn mu_upper(m: &CMat, refine: bool) -> f64 {
     best
 }
 
-fn golden_min(mut a: f64, mut b: f64, iters: u32, f: impl Fn(f64) -> f64) -> (f64, f64) {
-    let g = 0.618_033_988_749_894_9;
-    let mut x1 = b - g * (b - a);
-    let mut x2 = a + g * (b - a);
-    let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..iters {
-        if f1 <= f2 {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - g * (b - a);
-            f1 = f(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + g * (b - a);
-            f2 = f(x2);
-        }
-    }
-    if f1 <= f2 {
-        (x1, f1)
-    } else {
-        (x2, f2)
-    }
+/// Golden-section minimum of `f` on [a, b]: (argmin, min).
+fn golden_min(a: f64, b: f64, iters: u32, f: impl Fn(f64) -> f64) -> (f64, f64) {
+    let (x, v) = golden_max(a, b, iters, |x| -f(x));
+    (x, -v)
 }
 
 /// The peak over ω ≥ 0 of `value(ω)`: a log grid over [lo, hi] with ω = 0,
