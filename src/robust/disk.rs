@@ -314,12 +314,12 @@ mod data {
     use crate::model::statespace::plant;
     use crate::model::vehicle::Vehicle;
 
-    /// Prints the built-in active design's loop (A, B, K; u = K x) as JSON,
-    /// the input of `tests/data/model_reference.py`'s disk margins:
-    /// `cargo test --release --lib print_tracv_active_loop -- --ignored --nocapture`.
+    /// `tests/data/tracv_active_loop.json` (the input of the disk-margin
+    /// reference in `tests/data/model_reference.py`) is the built-in active
+    /// design's loop (A, B, K; u = K x) as this build assembles it; on a
+    /// mismatch the message holds the file's new text.
     #[test]
-    #[ignore]
-    fn print_tracv_active_loop() {
+    fn the_disk_margin_reference_loop_is_the_built_in_design() {
         let v = Vehicle::tracv_1977();
         let p = plant(&v);
         let g = lqr::vehicle_gains(&v).unwrap();
@@ -329,9 +329,27 @@ mod data {
                 .collect()
         };
         let k = nalgebra::DMatrix::from_fn(2, 6, |r, c| g[(r, c)]);
-        println!(
-            "{}",
-            serde_json::json!({"A": rows(&p.a), "B": rows(&p.b), "K": rows(&k)})
+        let now = serde_json::json!({"A": rows(&p.a), "B": rows(&p.b), "K": rows(&k)});
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/tracv_active_loop.json"
         );
+        let stored: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+        for key in ["A", "B", "K"] {
+            let (a, b): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (
+                serde_json::from_value(stored[key].clone()).unwrap(),
+                serde_json::from_value(now[key].clone()).unwrap(),
+            );
+            let same = a
+                .iter()
+                .flatten()
+                .zip(b.iter().flatten())
+                .all(|(x, y)| (x - y).abs() <= 1e-13 * y.abs().max(1.0));
+            assert!(
+                same && a.len() == b.len(),
+                "{key} changed; write this to {path} and rerun model_reference.py:\n{now}"
+            );
+        }
     }
 }

@@ -14,9 +14,9 @@ twelve decades of scaling, with and without a cross term).
     /tmp/pyctl/bin/pip install slycot   # python-control's MIMO disk margins
     /tmp/pyctl/bin/python tests/data/model_reference.py > tests/data/model_reference.json
 
-(tests/data/tracv_active_loop.json, the built-in active design's A, B and K,
-comes from `cargo test --release --lib print_tracv_active_loop -- --ignored
---nocapture`.)
+(tests/data/tracv_active_loop.json holds the built-in active design's A, B
+and K; the unit test the_disk_margin_reference_loop_is_the_built_in_design
+checks it and prints the new text when the design changes.)
 """
 import json
 import math
