@@ -215,6 +215,15 @@ fn report_json_lists_every_paper_id() {
 }
 
 /// Write a sweep file into `dir` and return its path.
+/// `ridesweep sweep FILE --out DIR/o ARGS…`: the run and its output directory.
+fn sweep_in(dir: &Path, file: &str, args: &[&str]) -> (Output, std::path::PathBuf) {
+    let out = dir.join("o");
+    let mut all = vec!["sweep", file];
+    all.extend_from_slice(args);
+    all.extend(["--out", out.to_str().unwrap()]);
+    (run(&all), out)
+}
+
 fn sweep_file(dir: &Path, name: &str, text: &str) -> String {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -239,15 +248,7 @@ ride = false
 #[test]
 fn missing_input_files_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("o");
-    let o = run(&[
-        "sweep",
-        "/nonexistent/s.toml",
-        "--backend",
-        "cpu",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (o, out) = sweep_in(dir.path(), "/nonexistent/s.toml", &["--backend", "cpu"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     // A sweep file naming a missing vehicle file.
     let s = sweep_file(
@@ -325,15 +326,7 @@ fn too_many_stations_are_refused_at_plan_time() {
 fn an_adapter_index_that_does_not_exist_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let s = sweep_file(dir.path(), "s.toml", SMALL);
-    let out = dir.path().join("o");
-    let o = run(&[
-        "sweep",
-        &s,
-        "--adapter",
-        "7",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (o, out) = sweep_in(dir.path(), &s, &["--adapter", "7"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("--adapter 7") && e.contains("adapter"), "{e}");
@@ -355,17 +348,7 @@ fn bench_refuses_zero_points() {
 fn verify_on_the_cpu_backend_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let s = sweep_file(dir.path(), "s.toml", SMALL);
-    let out = dir.path().join("o");
-    let o = run(&[
-        "sweep",
-        &s,
-        "--backend",
-        "cpu",
-        "--verify",
-        "5",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (o, out) = sweep_in(dir.path(), &s, &["--backend", "cpu", "--verify", "5"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("no independent path"), "{}", stderr(&o));
     assert!(!out.exists());
@@ -563,15 +546,7 @@ ride = true
 stations = ["cg"]
 "#,
     );
-    let out = dir.path().join("o");
-    let o = run(&[
-        "sweep",
-        &s,
-        "--backend",
-        "cpu",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (o, out) = sweep_in(dir.path(), &s, &["--backend", "cpu"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (header, points) = csv_file(&out.join("points.csv"));
     assert_eq!(points.len(), 60);
@@ -664,16 +639,7 @@ fn the_worst_point_ignores_absent_values() {
         "unconverged.toml",
         &SMALL.replace("ride = false", "ride = false\nmax_qr_iterations = 1"),
     );
-    let out = dir.path().join("o");
-    let o = run(&[
-        "sweep",
-        &s,
-        "--backend",
-        "cpu",
-        "--no-maps",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (o, out) = sweep_in(dir.path(), &s, &["--backend", "cpu", "--no-maps"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
@@ -704,20 +670,19 @@ fn verify_on_the_gpu_passes_and_writes_its_section() {
         "v.toml",
         &SMALL.replace("ride = false", "ride = true\nstations = [\"cg\"]"),
     );
-    let out = dir.path().join("o");
-    let o = run(&[
-        "sweep",
+    let (o, out) = sweep_in(
+        dir.path(),
         &s,
-        "--backend",
-        "gpu",
-        "--precision",
-        "f32",
-        "--verify",
-        "12",
-        "--no-maps",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &[
+            "--backend",
+            "gpu",
+            "--precision",
+            "f32",
+            "--verify",
+            "12",
+            "--no-maps",
+        ],
+    );
     if o.status.code() == Some(4) && stderr(&o).contains("no GPU adapter") {
         assert_ne!(
             std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref(),
