@@ -45,6 +45,8 @@ enum Command {
     WorstCase(cli::worst_case::WorstCaseArgs),
     /// Disk margins (balanced) at the plant input and output: loop at a time and all loops at once.
     DiskMargins(cli::disk::DiskArgs),
+    /// Certified robust stability over a grid sweep file's box: a proof or a counterexample, and the margin.
+    Certify(cli::certify::CertifyArgs),
 }
 
 /// Options every analysis command shares.
@@ -77,6 +79,7 @@ fn main() -> ExitCode {
         Command::Sensitivity(a) => cli::sensitivity::run(a),
         Command::WorstCase(a) => cli::worst_case::run(a),
         Command::DiskMargins(a) => cli::disk::run(a),
+        Command::Certify(a) => cli::certify::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

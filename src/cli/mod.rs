@@ -9,6 +9,7 @@ use ridesweep::model::vehicle::Vehicle;
 
 pub mod analyze;
 pub mod bench;
+pub mod certify;
 pub mod design;
 pub mod disk;
 pub mod margins;

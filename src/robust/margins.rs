@@ -190,8 +190,18 @@ pub fn margin_along(
     dir: Direction,
     opts: &MarginOptions,
 ) -> Result<Margin, RobustError> {
+    margin_along_at(family, &family.nominal(), k, dir, opts)
+}
+
+/// [`margin_along`] from the parameter vector `nominal` instead of the family's.
+pub fn margin_along_at(
+    family: &Family,
+    nominal: &[f64],
+    k: usize,
+    dir: Direction,
+    opts: &MarginOptions,
+) -> Result<Margin, RobustError> {
     opts.validate()?;
-    let nominal = family.nominal();
     let tau = family.vehicle.flight.tau_dynamic_s;
     let x0 = nominal[k];
     let end = match dir {
@@ -216,7 +226,7 @@ pub fn margin_along(
     let evaluations = std::cell::Cell::new(0usize);
     let eval = |s: f64| {
         evaluations.set(evaluations.get() + 1);
-        abscissa_at(family, &nominal, k, s)
+        abscissa_at(family, nominal, k, s)
     };
     match eval(1.0) {
         Some((a, _)) if a < 0.0 => {}

@@ -22,9 +22,13 @@ use crate::model::vehicle::{Station, Vehicle};
 use crate::sweep::family::{parameter_names, Family, FamilyError};
 
 pub mod bars;
+pub mod certify;
+pub mod certify_figures;
+pub mod certify_gpu;
 pub mod disk;
 pub mod margins;
 pub mod sensitivity;
+pub mod subbox;
 pub mod worst_case;
 
 /// Why a robustness analysis could not be carried out. Numerical trouble at one

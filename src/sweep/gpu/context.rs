@@ -344,7 +344,7 @@ impl GpuContext {
 
     /// Run `f` inside out-of-memory, validation and internal error scopes and
     /// return the first error any of them (or the uncaptured handler) caught.
-    fn scoped<T>(&self, f: impl FnOnce() -> T) -> (T, Option<String>) {
+    pub(crate) fn scoped<T>(&self, f: impl FnOnce() -> T) -> (T, Option<String>) {
         let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -364,7 +364,7 @@ impl GpuContext {
         (value, message)
     }
 
-    fn device_error(&self, message: String) -> GpuError {
+    pub(crate) fn device_error(&self, message: String) -> GpuError {
         GpuError::Device {
             adapter: self.adapter_name(),
             message,
@@ -712,6 +712,11 @@ impl GpuContext {
             done += n;
         }
         Ok(())
+    }
+
+    /// The device and queue, for kernels with their own pipeline (`vertices`).
+    pub(crate) fn device_and_queue(&self) -> (&wgpu::Device, &wgpu::Queue) {
+        (&self.device, &self.queue)
     }
 
     /// The adapter (for callers that want to inspect features).

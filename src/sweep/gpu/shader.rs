@@ -25,6 +25,8 @@ pub enum Kernel {
     ClosedLoopEigen,
     /// `shaders/frequency_response.wgsl`: ride metrics.
     FrequencyResponse,
+    /// `shaders/subbox_vertices.wgsl`: certify's vertex checks (f64 only).
+    SubboxVertices,
 }
 
 impl Kernel {
@@ -33,6 +35,7 @@ impl Kernel {
         match self {
             Kernel::ClosedLoopEigen => "closed_loop_eigen.wgsl",
             Kernel::FrequencyResponse => "frequency_response.wgsl",
+            Kernel::SubboxVertices => "subbox_vertices.wgsl",
         }
     }
 
@@ -55,6 +58,10 @@ pub const SOURCES: &[(&str, &str)] = &[
     (
         "frequency_response.wgsl",
         include_str!("../../../shaders/frequency_response.wgsl"),
+    ),
+    (
+        "subbox_vertices.wgsl",
+        include_str!("../../../shaders/subbox_vertices.wgsl"),
     ),
 ];
 

@@ -1,0 +1,243 @@
+//! `ridesweep certify --sweep FILE`: a proof that every point of a grid sweep
+//! file's box is stable, or a confirmed counterexample, and the certified robust
+//! stability margin [lower, upper]. The search is `ridesweep::robust::certify`;
+//! this file parses the options, draws the progress bar and renders the answer.
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, ValueEnum};
+use serde_json::{json, Value};
+
+use ridesweep::robust::certify::{
+    certify_plan, CertifyOptions, CpuVertices, PlanCertificate, VertexBackend,
+};
+use ridesweep::robust::certify_figures::{margin_bars, partition_figure};
+use ridesweep::robust::frequency_hz;
+use ridesweep::sweep::plan::Plan;
+
+use super::{num, print_json, CliError, CliResult};
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum CertifyBackend {
+    /// The GPU vertex kernel (f64) where an adapter has f64, else the CPU.
+    Auto,
+    /// The GPU vertex kernel in f64; an error without an f64 adapter.
+    Gpu,
+    /// The CPU twin (rayon), everywhere.
+    Cpu,
+}
+
+#[derive(Args, Debug)]
+pub struct CertifyArgs {
+    /// Grid sweep file (TOML, sweeps/*.toml format); its axes' ranges are the box.
+    #[arg(long, value_name = "FILE")]
+    pub sweep: PathBuf,
+    /// Relative width (upper − lower)/upper at which the margin interval is good enough.
+    #[arg(long, default_value_t = 1e-3)]
+    pub width: f64,
+    /// Scale of the searched region: margins up to this factor on the box are bracketed.
+    #[arg(long, default_value_t = 2.0)]
+    pub max_scale: f64,
+    /// Stop after this many seconds with the interval reached so far.
+    #[arg(long, value_name = "SECONDS")]
+    pub time_limit: Option<f64>,
+    /// Stop after this many sub-boxes tested.
+    #[arg(long, default_value_t = 100_000_000)]
+    pub max_boxes: u64,
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: CertifyBackend,
+    /// Write the figures here: the margin bar chart, and the partition for a 2-D box.
+    #[arg(long, value_name = "DIR")]
+    pub figures: Option<PathBuf>,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn open_vertex_backend(choice: CertifyBackend) -> Result<Box<dyn VertexBackend>, CliError> {
+    match choice {
+        CertifyBackend::Cpu => Ok(Box::new(CpuVertices)),
+        CertifyBackend::Gpu | CertifyBackend::Auto => {
+            match ridesweep::robust::certify_gpu::GpuVertices::open() {
+                Ok(g) => Ok(Box::new(g)),
+                Err(e) if choice == CertifyBackend::Auto => {
+                    eprintln!("certify: no f64 GPU adapter ({e}); using the CPU twin");
+                    Ok(Box::new(CpuVertices))
+                }
+                Err(e) => Err(CliError::from(ridesweep::sweep::run::RunError::Gpu(e))),
+            }
+        }
+    }
+}
+
+pub fn run(args: CertifyArgs) -> CliResult {
+    let plan = Plan::from_file(&args.sweep).map_err(CliError::bad_input)?;
+    let time_limit = match args.time_limit {
+        None => None,
+        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--time-limit {t}: write a positive number of seconds, e.g. 60"
+            )))
+        }
+    };
+    let keep = if args.figures.is_some() { 200_000 } else { 0 };
+    let opts = CertifyOptions {
+        width: args.width,
+        max_scale: args.max_scale,
+        time_limit,
+        max_boxes: args.max_boxes,
+        keep_boxes: keep,
+        ..CertifyOptions::default()
+    };
+    let mut backend = open_vertex_backend(args.backend)?;
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").expect("template"),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut progress = |p: &ridesweep::robust::certify::CertifyProgress| {
+        bar.set_message(format!(
+            "margin in [{}, {}]  {} sub-boxes tested, {} proven, {} queued",
+            num(p.lower),
+            p.upper.map_or("-".into(), num),
+            p.tested,
+            p.proven,
+            p.queued
+        ));
+        bar.tick();
+    };
+    let pc = certify_plan(&plan, &opts, backend.as_mut(), &mut progress).map_err(CliError::from)?;
+    bar.finish_and_clear();
+    if let Some(dir) = &args.figures {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            CliError::bad_input(anyhow::anyhow!("--figures {}: {e}", dir.display()))
+        })?;
+        let stem = args
+            .sweep
+            .file_stem()
+            .map_or("certify".into(), |s| s.to_string_lossy().to_string());
+        margin_bars(
+            &dir.join(format!("{stem}_certify_margins.png")),
+            &plan.title,
+            &pc,
+        )
+        .map_err(CliError::from)?;
+        if pc.axes.len() == 2 {
+            partition_figure(
+                &dir.join(format!("{stem}_certify_partition.png")),
+                &plan.title,
+                &plan.family,
+                &pc,
+            )
+            .map_err(CliError::from)?;
+        }
+    }
+    if args.json {
+        print_json(&certificate_json(&plan, &pc, &opts));
+    } else {
+        print_summary(&plan, &pc, &opts);
+    }
+    Ok(())
+}
+
+fn params_json(pc: &PlanCertificate, p: &[f64]) -> Value {
+    json!(pc
+        .axes
+        .iter()
+        .map(|a| (a.name.clone(), json!(p[a.param])))
+        .collect::<serde_json::Map<_, _>>())
+}
+
+fn certificate_json(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) -> Value {
+    let c = &pc.certificate;
+    json!({
+        "sweep_file": plan.source,
+        "suspension": plan.family.suspension.name(),
+        "stable_for_all": c.stable_for_all,
+        "margin": {"lower": c.lower, "upper": c.upper, "width": opts.width, "max_scale": opts.max_scale,
+                   "unit": "x the box's half-widths about the nominal"},
+        "counterexample": c.counterexample.as_ref().map(|x| json!({
+            "params": params_json(pc, &x.params),
+            "scale": x.scale,
+            "eigenvalue": {"re": x.eigenvalue.re, "im": x.eigenvalue.im},
+            "eigenvalue_unit": "1/tau_D",
+            "frequency_hz": frequency_hz(x.eigenvalue, pc.tau_d_s),
+        })),
+        "boxes": c.boxes,
+        "tested": c.tested,
+        "boxes_per_s": c.boxes_per_s,
+        "elapsed_s": c.elapsed_s,
+        "stopped": c.stopped,
+        "backend": c.backend,
+        "axes": pc.axes,
+        "axis_margins": pc.axis_margins,
+        "expansion_error": pc.expansion_error,
+    })
+}
+
+fn print_summary(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) {
+    let c = &pc.certificate;
+    println!(
+        "{}: certified robust stability of the {} suspension over the box of {}",
+        plan.title, plan.family.suspension, plan.source
+    );
+    for a in &pc.axes {
+        println!(
+            "  {:<34} {} in [{}, {}]",
+            a.name,
+            num(a.nominal),
+            num(a.nominal - a.below),
+            num(a.nominal + a.above)
+        );
+    }
+    let verdict = match c.stable_for_all {
+        Some(true) => "PROVEN: every point of the box is stable".to_string(),
+        Some(false) => "NOT STABLE: the box holds a confirmed unstable point".to_string(),
+        None => "UNDECIDED at the limit".to_string(),
+    };
+    println!("{verdict}");
+    println!(
+        "robust stability margin (x the box about the nominal): [{}, {}]  (target width {:.0e}, region up to {}x)",
+        num(c.lower),
+        c.upper.map_or(format!("> {}", num(opts.max_scale)), num),
+        opts.width,
+        num(opts.max_scale)
+    );
+    if let Some(x) = &c.counterexample {
+        println!(
+            "counterexample at scale {}: max Re λ = {} 1/tau_D ({} Hz)",
+            num(x.scale),
+            num(x.eigenvalue.re),
+            num(frequency_hz(x.eigenvalue, pc.tau_d_s))
+        );
+        for a in &pc.axes {
+            println!("  {:<34} {}", a.name, num(x.params[a.param]));
+        }
+    }
+    println!("each parameter alone (x the box):");
+    for m in &pc.axis_margins {
+        println!(
+            "  {:<34} below {}  above {}",
+            m.name,
+            m.below.map_or("-".into(), num),
+            m.above.map_or("-".into(), num)
+        );
+    }
+    println!(
+        "sub-boxes: {} proven, {} split, {} open, {} pruned; {} tested in {:.2} s ({:.0}/s, {})",
+        c.boxes.proven,
+        c.boxes.split,
+        c.boxes.open,
+        c.boxes.pruned,
+        c.tested,
+        c.elapsed_s,
+        c.boxes_per_s,
+        c.backend
+    );
+    if let Some(s) = &c.stopped {
+        println!("stopped early: {s}");
+    }
+}

@@ -1,0 +1,354 @@
+//! certify's vertex checks on the GPU (the sweeper's device setup, its own
+//! pipeline): `shaders/subbox_vertices.wgsl`, one
+//! invocation per (sub-box, vertex), f64 only. The CPU twin and the statement of
+//! the test are in [`crate::robust::subbox`]; `tests/certify.rs` compares the two
+//! on seeded random systems and boxes.
+//!
+//! Per batch the host uploads the expansion (Ā, coefficients, z̄, variable maps,
+//! terms), and per sub-box its lo, hi, P and free axes: the sub-box data the
+//! test needs, no per-vertex matrices. The result per sub-box is the smallest
+//! failing vertex index (atomicMin), or `u32::MAX` when every vertex passed.
+use super::certify::VertexBackend;
+use super::subbox::{CertSystem, VertexJob, MAX_FREE_AXES, PIVOT_MAX};
+use super::RobustError;
+use crate::sweep::gpu::shader::{expand_includes, specialize, Kernel, Specialization};
+use crate::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
+use crate::sweep::run::RunError;
+
+/// Invocations per workgroup.
+const WG: u32 = 64;
+/// u32 values per job in the index buffer (first vertex, free count, 20 axes).
+const JOB_INDEX: usize = 22;
+/// Most invocations per dispatch.
+const MAX_DISPATCH: u64 = 1 << 22;
+
+/// The uniform block (must match `struct Params` in the kernel).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct VertexParams {
+    n_jobs: u32,
+    n_vars: u32,
+    n_terms: u32,
+    total: u32,
+    base: u32,
+    row_width: u32,
+    d_centre: u32,
+    d_consts: u32,
+    d_jobs: u32,
+    i_terms: u32,
+    i_per_entry: u32,
+    i_jobs: u32,
+}
+
+/// The GPU vertex backend: a device with f64 and the kernel's pipelines (one per
+/// state count).
+pub struct GpuVertices {
+    ctx: GpuContext,
+    layout: wgpu::BindGroupLayout,
+    pipelines: std::collections::HashMap<usize, wgpu::ComputePipeline>,
+}
+
+impl GpuVertices {
+    /// Open the best adapter (`WGPU_ADAPTER_NAME` and `WGPU_BACKEND` apply);
+    /// refused when it has no f64.
+    pub fn open() -> Result<GpuVertices, GpuError> {
+        let ctx = GpuContext::new(AdapterSelection::Default)?;
+        if !ctx.supports_f64() {
+            return Err(GpuError::PrecisionUnsupported {
+                adapter: ctx.adapter_name(),
+            });
+        }
+        let (device, _) = ctx.device_and_queue();
+        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        use wgpu::BufferBindingType as B;
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("certify vertices"),
+            entries: &[
+                entry(0, B::Uniform),
+                entry(1, B::Storage { read_only: true }),
+                entry(2, B::Storage { read_only: true }),
+                entry(3, B::Storage { read_only: false }),
+            ],
+        });
+        Ok(GpuVertices {
+            ctx,
+            layout,
+            pipelines: Default::default(),
+        })
+    }
+
+    /// "name (backend)".
+    pub fn adapter_name(&self) -> String {
+        self.ctx.adapter_name()
+    }
+
+    fn pipeline(&mut self, n: usize) -> Result<(), GpuError> {
+        if self.pipelines.contains_key(&n) {
+            return Ok(());
+        }
+        let spec = Specialization {
+            precision: Precision::F64,
+            n_states: n as u32,
+            n_outputs: 1,
+            n_accel: 1,
+            workgroup_size: WG,
+        };
+        let name = Kernel::SubboxVertices.file_name();
+        let shader_error = |message: String| GpuError::Shader {
+            adapter: self.ctx.adapter_name(),
+            kernel: name.to_string(),
+            precision: Precision::F64,
+            message,
+        };
+        let source = expand_includes(Kernel::SubboxVertices.source(), &|_| None)
+            .and_then(|s| specialize(&s, &spec))
+            .map_err(shader_error)?;
+        let (device, _) = self.ctx.device_and_queue();
+        let (pipeline, err) = self.ctx.scoped(|| {
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("certify vertices"),
+                bind_group_layouts: &[Some(&self.layout)],
+                immediate_size: 0,
+            });
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: Some(&layout),
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        });
+        if let Some(message) = err {
+            return Err(shader_error(message));
+        }
+        self.pipelines.insert(n, pipeline);
+        Ok(())
+    }
+
+    /// The first failing vertex of every job (module doc).
+    pub fn first_failing_vertices(
+        &mut self,
+        sys: &CertSystem,
+        jobs: &[VertexJob],
+    ) -> Result<Vec<Option<u64>>, GpuError> {
+        if jobs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let n = sys.n;
+        let nn = n * n;
+        let nv = sys.vars.len();
+        let unsupported = |message: String| GpuError::Unsupported {
+            adapter: self.ctx.adapter_name(),
+            message,
+        };
+        // Data (f64) and index (u32) arrays.
+        let mut data: Vec<f64> = sys.nominal.clone();
+        data.extend(sys.terms.iter().map(|t| t.coef));
+        let d_centre = data.len();
+        data.extend(sys.vars.iter().map(|v| v.1));
+        let d_consts = data.len();
+        data.extend([sys.model_tol, 1e-280, PIVOT_MAX]);
+        let d_jobs = data.len();
+        let mut index: Vec<u32> = sys
+            .vars
+            .iter()
+            .map(|v| u32::from(v.0 == crate::sweep::parametric::VarMap::Reciprocal))
+            .collect();
+        let i_terms = index.len();
+        for t in &sys.terms {
+            index.extend([t.entry, t.a, t.b]);
+        }
+        let i_per_entry = index.len();
+        index.extend(&sys.terms_per_entry);
+        let i_jobs = index.len();
+        let mut total = 0u64;
+        for job in jobs {
+            let free = job.bx.free_axes();
+            if free.len() > MAX_FREE_AXES {
+                return Err(unsupported(format!("{} free axes", free.len())));
+            }
+            data.extend(&job.bx.lo);
+            data.extend(&job.bx.hi);
+            data.extend(&job.p);
+            let mut entry = [0u32; JOB_INDEX];
+            entry[0] = u32::try_from(total)
+                .map_err(|_| unsupported("more than 2^32 vertices in one batch".into()))?;
+            entry[1] = free.len() as u32;
+            for (j, &k) in free.iter().enumerate() {
+                entry[2 + j] = k as u32;
+            }
+            index.extend(entry);
+            total += 1u64 << free.len();
+        }
+        if total > u64::from(u32::MAX) {
+            return Err(unsupported("more than 2^32 vertices in one batch".into()));
+        }
+        debug_assert_eq!(data.len(), d_jobs + jobs.len() * (2 * nv + nn));
+        self.pipeline(n)?;
+        let pipeline = &self.pipelines[&n];
+        let (device, queue) = self.ctx.device_and_queue();
+        let max_dim = u64::from(self.ctx.limits().max_compute_workgroups_per_dimension);
+        let mut params = VertexParams {
+            n_jobs: jobs.len() as u32,
+            n_vars: nv as u32,
+            n_terms: sys.terms.len() as u32,
+            total: total as u32,
+            d_centre: d_centre as u32,
+            d_consts: d_consts as u32,
+            d_jobs: d_jobs as u32,
+            i_terms: i_terms as u32,
+            i_per_entry: i_per_entry as u32,
+            i_jobs: i_jobs as u32,
+            ..VertexParams::default()
+        };
+        let (out, err) = self.ctx.scoped(|| -> Result<Vec<u32>, String> {
+            use wgpu::util::DeviceExt;
+            use wgpu::BufferUsages as U;
+            let make = |label: &str, bytes: &[u8], usage: wgpu::BufferUsages| {
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents: bytes,
+                    usage,
+                })
+            };
+            let data_buf = make("certify data", bytemuck::cast_slice(&data), U::STORAGE);
+            let index_buf = make("certify index", bytemuck::cast_slice(&index), U::STORAGE);
+            let init = vec![u32::MAX; jobs.len()];
+            let result_buf = make(
+                "certify result",
+                bytemuck::cast_slice(&init),
+                U::STORAGE | U::COPY_SRC,
+            );
+            let size = (jobs.len() * 4) as u64;
+            let readback = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("certify readback"),
+                size,
+                usage: U::MAP_READ | U::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("certify params"),
+                size: std::mem::size_of::<VertexParams>() as u64,
+                usage: U::UNIFORM | U::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("certify vertices"),
+                layout: &self.layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: uniform.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: data_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: index_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: result_buf.as_entire_binding(),
+                    },
+                ],
+            });
+            let mut base = 0u64;
+            while base < total {
+                let count = MAX_DISPATCH.min(total - base);
+                let groups = count.div_ceil(u64::from(WG));
+                let gx = groups.min(max_dim);
+                let gy = groups.div_ceil(gx);
+                params.base = base as u32;
+                params.row_width = (gx * u64::from(WG)) as u32;
+                queue.write_buffer(&uniform, 0, bytemuck::bytes_of(&params));
+                let mut encoder = device.create_command_encoder(&Default::default());
+                {
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    pass.set_pipeline(pipeline);
+                    pass.set_bind_group(0, &bind, &[]);
+                    pass.dispatch_workgroups(gx as u32, gy as u32, 1);
+                }
+                queue.submit([encoder.finish()]);
+                base += count;
+            }
+            let mut encoder = device.create_command_encoder(&Default::default());
+            encoder.copy_buffer_to_buffer(&result_buf, 0, &readback, 0, size);
+            queue.submit([encoder.finish()]);
+            let slice = readback.slice(..);
+            let (tx, rx) = std::sync::mpsc::channel();
+            slice.map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| format!("waiting for the device: {e}"))?;
+            rx.try_recv()
+                .map_err(|_| "the readback buffer was not mapped after the wait".to_string())?
+                .map_err(|e| format!("mapping the readback buffer: {e}"))?;
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| format!("reading the readback buffer: {e:?}"))?;
+            let out: Vec<u32> = bytemuck::cast_slice(&view).to_vec();
+            drop(view);
+            readback.unmap();
+            Ok(out)
+        });
+        if let Some(message) = err {
+            return Err(self.ctx.device_error(message));
+        }
+        let out = out.map_err(|m| self.ctx.device_error(m))?;
+        Ok(out
+            .into_iter()
+            .map(|v| (v != u32::MAX).then_some(u64::from(v)))
+            .collect())
+    }
+}
+
+impl VertexBackend for GpuVertices {
+    fn check(
+        &mut self,
+        sys: &CertSystem,
+        jobs: &[VertexJob],
+    ) -> Result<Vec<Option<u64>>, RobustError> {
+        // Jobs whose vertices would exceed one batch's u32 count go in pieces.
+        let mut out = Vec::with_capacity(jobs.len());
+        let mut start = 0;
+        while start < jobs.len() {
+            let mut end = start;
+            let mut total = 0u64;
+            while end < jobs.len() {
+                let v = 1u64 << jobs[end].bx.free_axes().len();
+                if end > start && total + v > 1 << 30 {
+                    break;
+                }
+                total += v;
+                end += 1;
+            }
+            out.extend(
+                self.first_failing_vertices(sys, &jobs[start..end])
+                    .map_err(|e| RobustError::Run(RunError::Gpu(e)))?,
+            );
+            start = end;
+        }
+        Ok(out)
+    }
+    fn name(&self) -> String {
+        format!("gpu f64 ({})", self.adapter_name())
+    }
+}
