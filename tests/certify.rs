@@ -21,6 +21,12 @@ use ridesweep::sweep::plan::Plan;
 mod common;
 use common::cli::BIN;
 
+/// A shipped sweep file, `sweeps/<name>.toml`.
+fn shipped_plan(name: &str) -> Plan {
+    let path = format!("{}/sweeps/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    Plan::from_file(std::path::Path::new(&path)).unwrap()
+}
+
 /// Whether the monic polynomial s^n + c[n-1] s^(n-1) + … + c[0] is Hurwitz
 /// (Routh array: every first-column entry positive).
 fn hurwitz(c: &[f64]) -> bool {
@@ -177,11 +183,7 @@ fn interval_polynomials_get_kharitonovs_margin() {
 
 #[test]
 fn the_vehicles_critical_paths_box_agrees_with_a_dense_grid() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sweeps/active-critical-gains.toml"
-    );
-    let plan = Plan::from_file(std::path::Path::new(path)).unwrap();
+    let plan = shipped_plan("active-critical-gains");
     let pc = certify_plan(
         &plan,
         &CertifyOptions::default(),
@@ -453,11 +455,7 @@ fn the_command_prints_the_certificate_and_refuses_bad_boxes() {
 
 #[test]
 fn a_time_limit_gives_the_interval_reached_so_far() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sweeps/certify-stability-derivatives.toml"
-    );
-    let plan = Plan::from_file(std::path::Path::new(path)).unwrap();
+    let plan = shipped_plan("certify-stability-derivatives");
     let opts = CertifyOptions {
         width: 1e-6,
         max_boxes: 2000,

@@ -176,14 +176,16 @@ fn analyze_and_design_run_on_a_model_file() {
 
 /// Disk margins against python-control's `disk_margins` (slycot's μ bound for
 /// the multiloop ones) on a grid of 20001 frequencies: the built-in active
-/// TRACV design (two controls, six states) and the LQR quarter car.
+/// TRACV design (two controls, six states) balanced and with skew ±0.5, and
+/// the LQR quarter car balanced and with skew 1 (the sensitivity S).
 #[test]
 fn disk_margins_match_python_control() {
     use ridesweep::robust::disk::{disk_margins, DiskMargin};
     for case in reference()["disk_margins"].as_array().unwrap() {
         let name = case["name"].as_str().unwrap();
         let [a, b, k] = ["A", "B", "K"].map(|key| matrix(&case[key]));
-        let (input, output) = disk_margins(&a, &b, &k).unwrap();
+        let skew = case["skew"].as_f64().unwrap_or(0.0);
+        let (input, output) = disk_margins(&a, &b, &k, skew).unwrap();
         let check = |what: &str, got: &DiskMargin, want: &Value| {
             let w = want["disk_margin"].as_f64().unwrap();
             // A grid can only miss the peak: ours (refined) is never larger
@@ -193,6 +195,13 @@ fn disk_margins_match_python_control() {
                 "{name} {what}: {} vs python-control {w}",
                 got.disk_margin
             );
+            if let Some(gm) = want["gain_margin_db"].as_f64() {
+                assert!(
+                    (got.gain_margin_db - gm).abs() <= 1e-3 * gm.max(1.0),
+                    "{name} {what}: gain {} dB vs {gm}",
+                    got.gain_margin_db
+                );
+            }
             let pm = want["phase_margin_deg"].as_f64().unwrap();
             assert!(
                 (got.phase_margin_deg - pm).abs() <= 1e-3 * pm.max(1.0),

@@ -22,6 +22,10 @@ pub struct DiskArgs {
     /// A model file with a [feedback] or [lqr] law, instead of the vehicle's active design.
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
+    /// Skew σ of the disk: 0 balanced (S − T)/2, 1 the sensitivity S, −1 the
+    /// complementary sensitivity T (MATLAB diskmargin, python-control disk_margins).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub skew: f64,
 }
 
 /// The loop (A, B, K with u = K x), its input and state names, and the
@@ -118,10 +122,16 @@ pub fn run(args: DiskArgs) -> CliResult {
             )
         }
     };
-    let (input, output) = disk_margins(&a, &b, &k)?;
+    if !args.skew.is_finite() {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--skew {}: write a finite skew (0 balanced, 1 the sensitivity S, -1 the complementary T)",
+            args.skew
+        )));
+    }
+    let (input, output) = disk_margins(&a, &b, &k, args.skew)?;
     if args.common.json {
         print_json(&json!({
-            "skew": 0.0,
+            "skew": args.skew,
             "input": side_json(&input, &inputs, seconds),
             "output": side_json(&output, &states, seconds),
         }));

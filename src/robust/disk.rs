@@ -1,6 +1,6 @@
 //! Disk margins of a state-feedback loop u = K x around x' = A x + B u, as
 //! MATLAB's `diskmargin` and python-control's `disk_margins` define them
-//! (balanced, skew σ = 0).
+//! (balanced, skew σ = 0, or any skew σ: the disk of S + (σ − 1)/2 I).
 //!
 //! This file exists because the gain and phase margins of one loop at a time
 //! say little about a multivariable loop, and the 1977 design's robustness is
@@ -64,13 +64,52 @@ pub fn disk_gain_phase(alpha: f64) -> (f64, f64) {
     (gm, pm)
 }
 
-fn margin(peak: f64, omega: f64) -> DiskMargin {
+/// Gain margin (dB) and phase margin (degrees) of the disk of radius α and
+/// skew σ, exactly as python-control's `disk_margins` computes them: the disk
+/// meets the real axis at γ_min = (1 − α(1 − σ)/2)/(1 + α(1 + σ)/2) and γ_max =
+/// (1 + α(1 − σ)/2)/(1 − α(1 + σ)/2) (∞ when the denominator is 0, which is
+/// taken as |1 − α(1 + σ)/2| ≤ 1e-9 so that a peak reached at ω → ∞ lands
+/// there despite rounding); the gain margin is min(1/γ_min, γ_max) in dB (∞ when
+/// that is not a positive number), the phase margin 90° when γ_max = ∞, else
+/// acos((1 + γ_min γ_max)/(γ_min + γ_max)) (∞ beyond ±1). σ = 0 is
+/// [`disk_gain_phase`].
+pub fn disk_gain_phase_skewed(alpha: f64, skew: f64) -> (f64, f64) {
+    if skew == 0.0 {
+        return disk_gain_phase(alpha);
+    }
+    let den_max = 1.0 - 0.5 * alpha * (1.0 + skew);
+    let g_min = (1.0 - 0.5 * alpha * (1.0 - skew)) / (1.0 + 0.5 * alpha * (1.0 + skew));
+    let g_max = if den_max.abs() <= 1e-9 {
+        f64::INFINITY
+    } else {
+        (1.0 + 0.5 * alpha * (1.0 - skew)) / den_max
+    };
+    let g = (1.0 / g_min).min(g_max);
+    let gm = if g > 0.0 && g.is_finite() {
+        20.0 * g.log10()
+    } else {
+        f64::INFINITY
+    };
+    let pm = if g_max.is_infinite() {
+        90.0
+    } else {
+        let c = (1.0 + g_min * g_max) / (g_min + g_max);
+        if c.abs() >= 1.0 {
+            f64::INFINITY
+        } else {
+            c.acos().to_degrees()
+        }
+    };
+    (gm, pm)
+}
+
+fn margin(peak: f64, omega: f64, skew: f64) -> DiskMargin {
     let alpha = if peak > 0.0 {
         1.0 / peak
     } else {
         f64::INFINITY
     };
-    let (gm, pm) = disk_gain_phase(alpha);
+    let (gm, pm) = disk_gain_phase_skewed(alpha, skew);
     DiskMargin {
         disk_margin: alpha,
         gain_margin_db: gm,
@@ -94,12 +133,16 @@ fn resolvent(a: &DMatrix<f64>, x: &CMat, omega: f64) -> Option<CMat> {
     m.lu().solve(x)
 }
 
-/// (S − T)/2 = (I − L)(I + L)⁻¹/2 of a square loop transfer L.
-fn balanced_sensitivity(l: &CMat) -> Option<CMat> {
+/// S + (σ − 1)/2 I of a square loop transfer L, S = (I + L)⁻¹; for σ = 0 the
+/// balanced (S − T)/2 = (I − L)(I + L)⁻¹/2.
+fn skewed_sensitivity(l: &CMat, skew: f64) -> Option<CMat> {
     let k = l.nrows();
     let eye = CMat::identity(k, k);
     let s = (&eye + l).try_inverse()?;
-    Some((&eye - l) * s * Complex::new(0.5, 0.0))
+    if skew == 0.0 {
+        return Some((&eye - l) * s * Complex::new(0.5, 0.0));
+    }
+    Some(s + eye * Complex::new(0.5 * (skew - 1.0), 0.0))
 }
 
 /// σ̄ of a complex matrix.
@@ -211,12 +254,14 @@ fn peak(
     best
 }
 
-/// Loop-at-a-time and multiloop disk margins at the plant input and output of
-/// u = K x around (A, B). The closed loop A + BK must be stable.
+/// Loop-at-a-time and multiloop disk margins of skew σ (0: balanced) at the
+/// plant input and output of u = K x around (A, B). The closed loop A + BK must
+/// be stable; σ must be finite (the caller checks).
 pub fn disk_margins(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     k: &DMatrix<f64>,
+    skew: f64,
 ) -> Result<(DiskMargins, DiskMargins), AnalysisError> {
     let cl = a + b * k;
     let ev = eigenvalues(&cl)?;
@@ -240,12 +285,12 @@ pub fn disk_margins(
     let l_in = |w: f64| resolvent(a, &bc, w).map(|x| -(&kc * x));
     let l_out = |w: f64| resolvent(a, &bk, w).map(|x| -x);
     let mu_of = |l: Option<CMat>, refine: bool| {
-        l.and_then(|l| balanced_sensitivity(&l))
+        l.and_then(|l| skewed_sensitivity(&l, skew))
             .map_or(f64::INFINITY, |s| mu_upper(&s, refine))
     };
     let multi = |l: &dyn Fn(f64) -> Option<CMat>| {
         let (v, w) = peak(lo, hi, |w| mu_of(l(w), false), |w| mu_of(l(w), true));
-        margin(v, w)
+        margin(v, w, skew)
     };
     // One channel broken, the others closed: A_i = A + B K − b_i k_i at the
     // input, A_j = A + B K − (B K)_{:, j} e_jᵀ at the output.
@@ -254,7 +299,7 @@ pub fn disk_margins(
         let rowc = complex(&row);
         let l = |w: f64| resolvent(&ai, &colc, w).map(|x| -(&rowc * x));
         let (v, w) = peak(lo, hi, |w| mu_of(l(w), false), |w| mu_of(l(w), false));
-        margin(v, w)
+        margin(v, w, skew)
     };
     let input = DiskMargins {
         loops: (0..m)
@@ -294,7 +339,7 @@ mod tests {
             let a = DMatrix::from_element(1, 1, -1.0);
             let b = DMatrix::from_element(1, 1, 1.0);
             let k = DMatrix::from_element(1, 1, -kk);
-            let (inp, out) = disk_margins(&a, &b, &k).unwrap();
+            let (inp, out) = disk_margins(&a, &b, &k, 0.0).unwrap();
             let peak = (f64::abs(1.0 - kk) / (1.0 + kk)).max(1.0) / 2.0;
             for m in [&inp.loops[0], &inp.multiloop, &out.loops[0], &out.multiloop] {
                 assert!(
@@ -305,6 +350,29 @@ mod tests {
             }
         }
         assert_eq!(disk_gain_phase(1.0).1, (2.0 * 0.5f64.atan()).to_degrees());
+    }
+
+    /// The skewed formulas tend to the balanced ones as σ → 0, and σ = 1 (the
+    /// sensitivity S) gives the geometry of |1 + L| ≥ α.
+    #[test]
+    fn skewed_gain_and_phase_margins_are_continuous_and_classical() {
+        for alpha in [0.01, 0.5, 1.0, 1.9] {
+            let (g0, p0) = disk_gain_phase(alpha);
+            let (g, p) = disk_gain_phase_skewed(alpha, 1e-9);
+            assert!(
+                (g - g0).abs() < 1e-6 * g0 && (p - p0).abs() < 1e-6 * p0,
+                "{alpha}"
+            );
+        }
+        // σ = 1, α = 0.5: |S| ≤ 2, i.e. |1 + L| ≥ 1/2, so the gain may fall to
+        // 2/3 or rise to 2 (margin min(3/2, 2)) and the phase may turn by
+        // 2 asin(1/4).
+        let (g, p) = disk_gain_phase_skewed(0.5, 1.0);
+        assert!((g - 20.0 * 1.5f64.log10()).abs() < 1e-12, "{g}");
+        assert!(
+            (p - (2.0 * 0.25f64.asin()).to_degrees()).abs() < 1e-12,
+            "{p}"
+        );
     }
 }
 

@@ -164,8 +164,8 @@ def carex():
     return cases
 
 
-def disk_case(name, A, B, K):
-    """Balanced disk margins of u = K x around (A, B) by python-control's
+def disk_case(name, A, B, K, skew=0.0):
+    """Disk margins of skew `skew` (0: balanced) of u = K x around (A, B) by python-control's
     disk_margins (slycot's mu bound for the multiloop ones) on a dense grid:
     loop at a time (the others closed) and all loops at once, at the plant
     input (L = -K (sI - A)^-1 B) and output (L = -(sI - A)^-1 B K)."""
@@ -177,12 +177,12 @@ def disk_case(name, A, B, K):
     omega = np.concatenate([[0.0], np.logspace(math.log10(lo), math.log10(hi), 20001)])
 
     def dm(L):
-        d, g, p = control.disk_margins(L, omega, skew=0.0)
+        d, g, p = control.disk_margins(L, omega, skew=skew)
         # An infinite gain margin (disk radius 2) is null: JSON has no Infinity.
         return {"disk_margin": float(d), "gain_margin_db": float(g) if math.isfinite(g) else None,
                 "phase_margin_deg": float(p)}
 
-    out = {"name": name, "A": A.tolist(), "B": B.tolist(), "K": K.tolist()}
+    out = {"name": name, "skew": skew, "A": A.tolist(), "B": B.tolist(), "K": K.tolist()}
     inp = [dm(control.ss(cl - np.outer(B[:, i], K[i]), B[:, [i]], -K[[i]], 0)) for i in range(m)]
     outp = []
     BK = B @ K
@@ -201,7 +201,10 @@ def disk():
     qc_A = A - np.array([[0], [0], [1 / 250.0], [-1 / 35.0], [0]]) @ K
     qc_B = np.array([[0], [0], [1 / 250.0], [-1 / 35.0], [0]])
     return [disk_case("tracv active", tracv["A"], tracv["B"], tracv["K"]),
-            disk_case("quarter-car-lqr", qc_A, qc_B, K)]
+            disk_case("quarter-car-lqr", qc_A, qc_B, K),
+            disk_case("tracv active, skew 0.5", tracv["A"], tracv["B"], tracv["K"], 0.5),
+            disk_case("tracv active, skew -0.5", tracv["A"], tracv["B"], tracv["K"], -0.5),
+            disk_case("quarter-car-lqr, skew 1", qc_A, qc_B, K, 1.0)]
 
 
 print(json.dumps({
