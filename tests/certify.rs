@@ -391,6 +391,22 @@ fn the_command_prints_the_certificate_and_refuses_bad_boxes() {
     }
     assert!(v["boxes"]["proven"].as_u64().unwrap() > 0);
 
+    // The same box on the command line gives the same certificate.
+    let (code, out, err) = run(&[
+        "certify",
+        "--box",
+        "path.h_r=0,2",
+        "--box",
+        "path.th_r=0,2",
+        "--backend",
+        "cpu",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let w: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(w["margin"], v["margin"]);
+    assert_eq!(w["counterexample"]["params"], v["counterexample"]["params"]);
+
     // Refusals: exit 2 and a message naming what to fix.
     let dir = tempfile::tempdir().unwrap();
     let off = dir.path().join("off-nominal.toml");
@@ -445,6 +461,27 @@ fn the_command_prints_the_certificate_and_refuses_bad_boxes() {
                 "0",
             ],
             "--time-limit",
+        ),
+        (
+            vec!["certify", "--box", "path.h_r=0.5", "--backend", "cpu"],
+            "NAME=LO,HI",
+        ),
+        (
+            vec!["certify", "--box", "nosuch.x=0.9,1.1", "--backend", "cpu"],
+            "unknown parameter",
+        ),
+        (vec!["certify", "--backend", "cpu"], "--sweep <FILE>|--box"),
+        (
+            vec![
+                "certify",
+                "-s",
+                "passive",
+                "--box",
+                "passive.B1_ftlbs_per_rad=0.5,1.5",
+                "--backend",
+                "cpu",
+            ],
+            "passive.B1_ftlbs_per_rad enters as its reciprocal",
         ),
     ] {
         let (code, _, err) = run(&args);

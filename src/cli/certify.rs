@@ -1,4 +1,4 @@
-//! `ridesweep certify --sweep FILE`: a proof that every point of a grid sweep
+//! `ridesweep certify --sweep FILE` (or `--box NAME=LO,HI ...`): a proof that every point of a grid sweep
 //! file's box is stable, or a confirmed counterexample, and the certified robust
 //! stability margin [lower, upper]. The search is `ridesweep::robust::certify`;
 //! this file parses the options, draws the progress bar and renders the answer.
@@ -28,10 +28,22 @@ pub enum CertifyBackend {
 }
 
 #[derive(Args, Debug)]
+#[command(group(clap::ArgGroup::new("the_box").required(true).args(["sweep", "box_axes"])))]
 pub struct CertifyArgs {
     /// Grid sweep file (TOML, sweeps/*.toml format); its axes' ranges are the box.
     #[arg(long, value_name = "FILE")]
-    pub sweep: PathBuf,
+    pub sweep: Option<PathBuf>,
+    /// The box on the command line instead: one axis per `--box NAME=LO,HI`
+    /// (scale factors on the nominal, as a sweep file's `scale`), e.g.
+    /// `--box derivatives.CM_theta=0.9,1.1`.
+    #[arg(long = "box", id = "box_axes", value_name = "NAME=LO,HI")]
+    pub box_axes: Vec<String>,
+    /// With --box: the suspension.
+    #[arg(long, short, value_name = "NAME", default_value = "active")]
+    pub suspension: ridesweep::model::statespace::Suspension,
+    /// With --box: a vehicle file instead of the built-in TRACV.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
     /// Relative width (upper − lower)/upper at which the margin interval is good enough.
     #[arg(long, default_value_t = 1e-3)]
     pub width: f64,
@@ -70,8 +82,53 @@ fn open_vertex_backend(choice: CertifyBackend) -> Result<Box<dyn VertexBackend>,
     }
 }
 
+/// The plan of a command-line box: a grid sweep file written from the
+/// `--box` entries (two steps per axis), parsed and validated as any sweep file.
+fn box_plan(args: &CertifyArgs) -> Result<Plan, CliError> {
+    let quote = |s: &str| toml::Value::String(s.to_string()).to_string();
+    let mut text = format!(
+        "title = \"command-line box\"\nsuspension = {}\n",
+        quote(args.suspension.name())
+    );
+    if let Some(v) = &args.vehicle {
+        let v = std::path::absolute(v).unwrap_or_else(|_| v.clone());
+        text += &format!("vehicle = {}\n", quote(&v.display().to_string()));
+    }
+    for entry in &args.box_axes {
+        let parsed = entry.split_once('=').and_then(|(name, range)| {
+            let (lo, hi) = range.split_once(',')?;
+            Some((
+                name.trim(),
+                lo.trim().parse::<f64>().ok()?,
+                hi.trim().parse::<f64>().ok()?,
+            ))
+        });
+        let Some((name, lo, hi)) = parsed.filter(|(_, lo, hi)| lo.is_finite() && hi.is_finite())
+        else {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--box {entry}: write NAME=LO,HI with two finite scale factors, e.g. --box derivatives.CM_theta=0.9,1.1"
+            )));
+        };
+        text += &format!(
+            "\n[[axis]]\nparam = {}\nscale = [{lo:?}, {hi:?}]\nsteps = 2\n",
+            quote(name)
+        );
+    }
+    Plan::from_toml(&text, "--box", None).map_err(CliError::bad_input)
+}
+
 pub fn run(args: CertifyArgs) -> CliResult {
-    let plan = Plan::from_file(&args.sweep).map_err(CliError::bad_input)?;
+    let plan = match &args.sweep {
+        Some(path) => {
+            if args.vehicle.is_some() {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "--vehicle goes with --box; a sweep file names its vehicle itself"
+                )));
+            }
+            Plan::from_file(path).map_err(CliError::bad_input)?
+        }
+        None => box_plan(&args)?,
+    };
     let time_limit = match args.time_limit {
         None => None,
         Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
@@ -117,8 +174,9 @@ pub fn run(args: CertifyArgs) -> CliResult {
         })?;
         let stem = args
             .sweep
-            .file_stem()
-            .map_or("certify".into(), |s| s.to_string_lossy().to_string());
+            .as_ref()
+            .and_then(|p| p.file_stem())
+            .map_or("box".into(), |s| s.to_string_lossy().to_string());
         margin_bars(
             &dir.join(format!("{stem}_certify_margins.png")),
             &plan.title,

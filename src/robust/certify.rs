@@ -501,8 +501,13 @@ fn validate(problem: &CertifyProblem, opts: &CertifyOptions) -> Result<(), Robus
     let region = problem.scaled_box(opts.max_scale);
     for (k, &(map, _)) in problem.sys.vars.iter().enumerate() {
         if map == crate::sweep::parametric::VarMap::Reciprocal && !(region.lo[k] > 0.0) {
+            let name = problem
+                .axes
+                .iter()
+                .find(|a| a.param == k)
+                .map_or(format!("parameter {k}"), |a| a.name.clone());
             return bad(format!(
-                "parameter {k} enters as its reciprocal and the region scaled by --max-scale {} reaches {} ≤ 0; lower --max-scale",
+                "{name} enters as its reciprocal and the region scaled by --max-scale {} reaches {} ≤ 0; lower --max-scale",
                 opts.max_scale, region.lo[k]
             ));
         }
