@@ -26,9 +26,13 @@
 //! A counterexample x is confirmed by the reference model (direct assembly,
 //! nalgebra Schur: max Re λ > 1e-10 · max(1, ‖A‖_F)) and moved in along the ray
 //! from the nominal by bisection to the smallest confirmed scale; the upper bound
-//! U is the least confirmed ν. Sub-boxes with d ≥ U cannot lower the margin and
-//! are pruned. The lower bound is L = min(U, min d over the open sub-boxes):
-//! every point with ν < L lies in a proven sub-box. The search stops when
+//! U is the least confirmed ν (the best is improved by Nelder–Mead over the
+//! ray's direction). Sub-boxes with d ≥ U cannot lower the margin and are
+//! pruned; a sub-box taken from the queue is first clipped to the box scaled by
+//! the current target t (U·(1 − width), at least 1 while U > 1), since no
+//! point beyond t is needed for the answer. The lower bound is
+//! L = min(U, t, min d over the open sub-boxes): every point with ν < L lies in
+//! a proven sub-box. The search stops when
 //! U − L ≤ width · U and the question "stable on the box itself (k = 1)?" is
 //! decided (L ≥ 1 or U ≤ 1), or at the time or sub-box limit with the interval
 //! reached so far (anytime). Without a counterexample in the region, the upper
@@ -894,11 +898,6 @@ pub fn certify_plan(
     let mut axis_margins = Vec::new();
     let mut seeds = Vec::new();
     for a in &axes {
-        let k = family
-            .names
-            .iter()
-            .position(|n| *n == family.names[a.param])
-            .expect("axis parameter");
         let mut m = AxisMargin {
             name: a.name.clone(),
             below: None,
@@ -933,7 +932,7 @@ pub fn certify_plan(
                     },
                 )
             };
-            let margin = margin_along_at(family, &nominal, k, dir, &mopts)?;
+            let margin = margin_along_at(family, &nominal, a.param, dir, &mopts)?;
             if let Some((_, unstable)) = margin.bracket {
                 let p = value_at(a.nominal, unstable);
                 let mut x = nominal.clone();
