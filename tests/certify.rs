@@ -417,6 +417,11 @@ fn the_command_prints_the_certificate_and_refuses_bad_boxes() {
     .unwrap();
     let off = off.display().to_string();
     let mc = format!("{sweeps}/active-monte-carlo.toml");
+    let on_paths = |extra: &[&'static str]| -> Vec<&str> {
+        let mut v = vec!["certify", "--sweep", paths.as_str(), "--backend", "cpu"];
+        v.extend_from_slice(extra);
+        v
+    };
     for (args, needle) in [
         (
             vec!["certify", "--sweep", off.as_str(), "--backend", "cpu"],
@@ -426,42 +431,9 @@ fn the_command_prints_the_certificate_and_refuses_bad_boxes() {
             vec!["certify", "--sweep", mc.as_str(), "--backend", "cpu"],
             "grid sweep file",
         ),
-        (
-            vec![
-                "certify",
-                "--sweep",
-                paths.as_str(),
-                "--backend",
-                "cpu",
-                "--width",
-                "0",
-            ],
-            "--width",
-        ),
-        (
-            vec![
-                "certify",
-                "--sweep",
-                paths.as_str(),
-                "--backend",
-                "cpu",
-                "--max-scale",
-                "0.5",
-            ],
-            "--max-scale",
-        ),
-        (
-            vec![
-                "certify",
-                "--sweep",
-                paths.as_str(),
-                "--backend",
-                "cpu",
-                "--time-limit",
-                "0",
-            ],
-            "--time-limit",
-        ),
+        (on_paths(&["--width", "0"]), "--width"),
+        (on_paths(&["--max-scale", "0.5"]), "--max-scale"),
+        (on_paths(&["--time-limit", "0"]), "--time-limit"),
         (
             vec!["certify", "--box", "path.h_r=0.5", "--backend", "cpu"],
             "NAME=LO,HI",
