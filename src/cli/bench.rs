@@ -1,7 +1,8 @@
 //! `ridesweep bench`: points/s of each backend present (CPU nalgebra f64, GPU
 //! f32 and f64 where the adapter has it) on the TRACV's 6-state active and 8-state
-//! passive closed loops, eigen-only and with the exact ride metrics. A
-//! benchmark, not a test: it asserts nothing.
+//! passive closed loops, eigen-only and with the exact ride metrics; with
+//! `--certify`, certify's sub-boxes/s on the shipped boxes. A benchmark, not a
+//! test: it asserts nothing.
 use std::time::Instant;
 
 use clap::Args;
@@ -29,6 +30,10 @@ pub struct BenchArgs {
     /// GPU adapter index.
     #[arg(long)]
     pub adapter: Option<usize>,
+    /// Instead: certify's sub-boxes/s on each backend, on the critical-paths box
+    /// to width 1e-3 and the eight-stability-derivative box to width 1e-2.
+    #[arg(long)]
+    pub certify: bool,
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,
@@ -116,7 +121,69 @@ fn measure(
     ))
 }
 
+/// The certify benchmark (`--certify`): the shipped boxes, each backend.
+fn bench_certify(args: &BenchArgs) -> CliResult {
+    use ridesweep::robust::certify::{certify_plan, CertifyOptions, CpuVertices, VertexBackend};
+    let boxes = [
+        (
+            "active-critical-gains",
+            include_str!("../../sweeps/active-critical-gains.toml"),
+            1e-3,
+        ),
+        (
+            "certify-stability-derivatives",
+            include_str!("../../sweeps/certify-stability-derivatives.toml"),
+            1e-2,
+        ),
+    ];
+    let mut backends: Vec<Box<dyn VertexBackend>> = Vec::new();
+    if !args.gpu_only {
+        backends.push(Box::new(CpuVertices));
+    }
+    if !args.cpu_only {
+        match ridesweep::robust::certify_gpu::GpuVertices::open() {
+            Ok(g) => backends.push(Box::new(g)),
+            Err(e) => eprintln!("note: no f64 GPU vertex backend: {e}"),
+        }
+    }
+    let mut results = Vec::new();
+    for backend in &mut backends {
+        for (name, text, width) in boxes {
+            let plan = Plan::from_toml(text, name, None).map_err(CliError::other)?;
+            let opts = CertifyOptions {
+                width,
+                ..CertifyOptions::default()
+            };
+            let pc = certify_plan(&plan, &opts, backend.as_mut(), &mut |_| {})
+                .map_err(CliError::from)?;
+            let c = &pc.certificate;
+            if !args.json {
+                println!(
+                    "{:<60} {:<34} width {width:.0e}: [{:.6}, {}] in {:.2} s, {:.0} sub-boxes/s ({} tested)",
+                    c.backend,
+                    name,
+                    c.lower,
+                    c.upper.map_or("-".into(), |u| format!("{u:.6}")),
+                    c.elapsed_s,
+                    c.boxes_per_s,
+                    c.tested
+                );
+            }
+            results.push(json!({"backend": c.backend, "box": name, "width": width,
+                "lower": c.lower, "upper": c.upper, "elapsed_s": c.elapsed_s,
+                "sub_boxes_per_s": c.boxes_per_s, "tested": c.tested}));
+        }
+    }
+    if args.json {
+        print_json(&json!({ "results": results }));
+    }
+    Ok(())
+}
+
 pub fn run(args: BenchArgs) -> CliResult {
+    if args.certify {
+        return bench_certify(&args);
+    }
     let _ = Vehicle::tracv_1977();
     let plans = [
         (
