@@ -11,7 +11,7 @@
 use super::certify::VertexBackend;
 use super::subbox::{CertSystem, VertexJob, MAX_FREE_AXES, PIVOT_MAX};
 use super::RobustError;
-use crate::sweep::gpu::shader::{expand_includes, specialize, Kernel, Specialization};
+use crate::sweep::gpu::shader::{kernel_source, Kernel, Specialization};
 use crate::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
 use crate::sweep::run::RunError;
 
@@ -109,32 +109,17 @@ impl GpuVertices {
             precision: Precision::F64,
             message,
         };
-        let source = expand_includes(Kernel::SubboxVertices.source(), &|_| None)
-            .and_then(|s| specialize(&s, &spec))
-            .map_err(shader_error)?;
+        let source = kernel_source(Kernel::SubboxVertices, &spec).map_err(shader_error)?;
         let (device, _) = self.ctx.device_and_queue();
-        let (pipeline, err) = self.ctx.scoped(|| {
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(name),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            });
-            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("certify vertices"),
-                bind_group_layouts: &[Some(&self.layout)],
-                immediate_size: 0,
-            });
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(name),
-                layout: Some(&layout),
-                module: &module,
-                entry_point: Some("main"),
-                compilation_options: Default::default(),
-                cache: None,
-            })
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("certify vertices"),
+            bind_group_layouts: &[Some(&self.layout)],
+            immediate_size: 0,
         });
-        if let Some(message) = err {
-            return Err(shader_error(message));
-        }
+        let pipeline = self
+            .ctx
+            .compile_pipeline(name, source, &layout)
+            .map_err(shader_error)?;
         self.pipelines.insert(n, pipeline);
         Ok(())
     }

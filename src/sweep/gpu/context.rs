@@ -384,9 +384,25 @@ impl GpuContext {
             message,
         };
         let source = kernel_source(kernel, &spec).map_err(shader_error)?;
+        let pipeline = self
+            .compile_pipeline(kernel.file_name(), source, &self.pipeline_layout)
+            .map_err(shader_error)?;
+        self.pipelines.insert(key, pipeline);
+        Ok(())
+    }
+
+    /// Compile the WGSL `source` (entry point `main`) into a compute pipeline
+    /// with `layout`, inside the error scopes: the sweep kernels and certify's
+    /// vertex kernel (`robust::certify_gpu`) are built here.
+    pub(crate) fn compile_pipeline(
+        &self,
+        label: &str,
+        source: String,
+        layout: &wgpu::PipelineLayout,
+    ) -> Result<wgpu::ComputePipeline, String> {
         let (pipeline, err) = self.scoped(|| {
             let desc = wgpu::ShaderModuleDescriptor {
-                label: Some(kernel.file_name()),
+                label: Some(label),
                 source: wgpu::ShaderSource::Wgsl(source.into()),
             };
             // Bounds checks stay on; loop bounding is off. With it, naga adds
@@ -395,10 +411,12 @@ impl GpuContext {
             // and every matrix access becomes a per-lane gather.
             // SAFETY: every loop in shaders/*.wgsl terminates: `for` loops run
             // to constants, to uniform counts (vars, terms, axes, frequencies,
-            // bands) or to per-entry ranges of host-built offset tables; the
-            // balancing loops are capped (20 sweeps, 64 halvings); the QR loop
-            // either deflates (the window end `hi` strictly decreases) or
-            // increments `iter`, which is capped by `max_iter`.
+            // bands, free axes capped at 20) or to per-entry ranges of
+            // host-built offset tables; the balancing loops are capped (20
+            // sweeps, 64 halvings); the QR loop either deflates (the window end
+            // `hi` strictly decreases) or increments `iter`, which is capped by
+            // `max_iter`; the job search of subbox_vertices.wgsl halves
+            // `hi − lo` every step.
             let checks = wgpu::ShaderRuntimeChecks {
                 force_loop_bounding: false,
                 ..wgpu::ShaderRuntimeChecks::checked()
@@ -406,19 +424,18 @@ impl GpuContext {
             let module = unsafe { self.device.create_shader_module_trusted(desc, checks) };
             self.device
                 .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(kernel.file_name()),
-                    layout: Some(&self.pipeline_layout),
+                    label: Some(label),
+                    layout: Some(layout),
                     module: &module,
                     entry_point: Some("main"),
                     compilation_options: Default::default(),
                     cache: None,
                 })
         });
-        if let Some(message) = err {
-            return Err(shader_error(message));
+        match err {
+            Some(message) => Err(message),
+            None => Ok(pipeline),
         }
-        self.pipelines.insert(key, pipeline);
-        Ok(())
     }
 
     /// Make sure every reused buffer holds at least the given sizes (bytes).
