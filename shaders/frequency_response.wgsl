@@ -305,7 +305,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var delta: array<REAL, MAX_DELTAS>;
     point_deltas(local, &delta);
     var s: array<REAL, MAX_ENTRIES>;
-    form_system(&delta, &s, (N + M) * N);
+    form_system(&delta, &s, (N + M + 1u) * N);
 
     var h: array<array<REAL, N>, N>;
     var c: array<array<REAL, N>, M>;
@@ -316,7 +316,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var j = 0u; j < N; j++) {
             h[i][j] = s[i * N + j];
         }
-        b[i] = data[P.d_noise + i];
+        b[i] = s[(N + M) * N + i];
     }
     var c_finite = true;
     //#unroll

@@ -26,7 +26,7 @@ const HUGE: REAL = REAL(3.0e38);
 
 const MAX_VARS: u32 = 64u;
 const MAX_DELTAS: u32 = 65u;     // δ_0 = 1 and one per parameter
-const MAX_ENTRIES: u32 = 128u;   // (N + M)·N for N = M = 8
+const MAX_ENTRIES: u32 = (N + M + 1u) * N;   // [A; C], then the noise column d
 const WG: u32 = 64u;
 
 // Per-dispatch parameters (mirrors `Params` in src/sweep/gpu/upload.rs).
@@ -76,7 +76,11 @@ struct Params {
     i_axes: u32,       // param, steps, log, base digit per axis
     i_seg: u32,        // per segment: band (0xFFFF none) | weighted<<16 | peak<<17
     i_tiers: u32,      // per tier: n, data offset of nodes (weights follow)
-    pad2: u32,
+    n_programs: u32,   // expression programs (src/sweep/program.rs)
+    i_programs: u32,   // per program: target entry, first op, op count
+    i_ops: u32,        // operations: code | arg << 8
+    d_prog_consts: u32,// program constants
+    pad3: u32,
 }
 
 const AXIS_DATA: u32 = 34u;
@@ -173,7 +177,9 @@ fn point_deltas(local: u32, delta: ptr<function, array<REAL, MAX_DELTAS>>) {
     }
 }
 
-// S = S̄ + Σ_t coef_t δ_{a_t} δ_{b_t} on the first `entries` entries of [A; C].
+// S = S̄ + Σ_t coef_t δ_{a_t} δ_{b_t} on the first `entries` entries of
+// [A; C; dᵀ] (the noise column d is uploaded right after S̄, so entry
+// (N + M)·N + i is d_i), then the expression programs assign theirs.
 // Arrays are passed by pointer: a by-value array indexed at run time is copied
 // whole at every access by the SPIR-V backend. (The term loop has uniform
 // indices: cheap even though they are dynamic.)
@@ -192,6 +198,226 @@ fn form_system(
             (*s)[e] = (*s)[e] + data[P.d_coef + t] * (*delta)[index[it + 1u]] * (*delta)[index[it + 2u]];
         }
     }
+    for (var q = 0u; q < P.n_programs; q++) {
+        let iq = P.i_programs + 3u * q;
+        let dest = index[iq];
+        if (dest < entries) {
+            (*s)[dest] = run_program(delta, P.i_ops + index[iq + 1u], index[iq + 2u]);
+        }
+    }
+}
+
+// ---- Expression programs (src/sweep/program.rs has the encoding and the
+// CPU twin). A model's entries that are not polynomial in the swept
+// parameters are stack programs over p (the family's variables then have
+// centre 0, so δ_{k+1} = p_k exactly). WGSL has no f64 exp/ln/sin/cos, so
+// they are written out below with the usual reductions; in f32 the same code
+// runs in f32.
+
+const PROGRAM_STACK: u32 = 16u;
+// Replaced by the loader: false when no program uses a power or a function.
+const PROGRAM_MATH: bool = true;
+
+// The top two values live in registers (t0 on top, then t1) and only deeper
+// ones in `deep`: every invocation runs the same program, so the branches are
+// uniform, and most entries never go deeper than two (a scratch array indexed
+// at run time is a per-lane gather on CPU drivers).
+fn run_program(delta: ptr<function, array<REAL, MAX_DELTAS>>, first: u32, len: u32) -> REAL {
+    var deep: array<REAL, PROGRAM_STACK>;
+    var t0 = REAL(0.0);
+    var t1 = REAL(0.0);
+    var depth = 0u;
+    for (var o = 0u; o < len; o++) {
+        let op = index[first + o];
+        let code = op & 0xFFu;
+        let arg = op >> 8u;
+        if (code <= 1u) {
+            var v = (*delta)[arg + 1u];
+            if (code == 0u) {
+                v = data[P.d_prog_consts + arg];
+            }
+            if (depth >= 2u) {
+                deep[depth - 2u] = t1;
+            }
+            t1 = t0;
+            t0 = v;
+            depth = depth + 1u;
+        } else if (code <= 5u || code == 13u) {
+            var r = t1 + t0;
+            if (code == 3u) {
+                r = t1 - t0;
+            } else if (code == 4u) {
+                r = t1 * t0;
+            } else if (code == 5u) {
+                r = t1 / t0;
+            } else if (PROGRAM_MATH && code == 13u) {
+                r = real_pow(t1, t0);
+            }
+            t0 = r;
+            depth = depth - 1u;
+            if (depth >= 2u) {
+                t1 = deep[depth - 2u];
+            }
+        } else {
+            var r = -t0;
+            if (!PROGRAM_MATH) {
+                // NEG is the only unary operation left.
+            } else if (code == 7u) {
+                r = real_powi(t0, i32(arg) - 64);
+            } else if (code == 8u) {
+                r = sqrt(t0);
+            } else if (code == 9u) {
+                r = real_exp(t0);
+            } else if (code == 10u) {
+                r = real_ln(t0);
+            } else if (code == 11u) {
+                r = real_sin_cos(t0).x;
+            } else if (code == 12u) {
+                r = real_sin_cos(t0).y;
+            }
+            t0 = r;
+        }
+    }
+    return t0;
+}
+
+// 2^k for |k| ≤ 1100 by binary powering (exact until it over- or underflows).
+fn real_pow2(k: i32) -> REAL {
+    var base = REAL(2.0);
+    if (k < 0) {
+        base = REAL(0.5);
+    }
+    var m = u32(abs(k));
+    var r = REAL(1.0);
+    for (var b = 0u; b < 11u; b++) {
+        if ((m & 1u) != 0u) {
+            r = r * base;
+        }
+        base = base * base;
+        m = m >> 1u;
+    }
+    return r;
+}
+
+// x^e for an integer |e| ≤ 64 by repeated squaring (as Rust's powi).
+fn real_powi(x: REAL, e: i32) -> REAL {
+    var base = x;
+    var m = u32(abs(e));
+    var r = REAL(1.0);
+    for (var b = 0u; b < 7u; b++) {
+        if ((m & 1u) != 0u) {
+            r = r * base;
+        }
+        base = base * base;
+        m = m >> 1u;
+    }
+    if (e < 0) {
+        r = REAL(1.0) / r;
+    }
+    return r;
+}
+
+// exp(x) = 2^k e^r, r = x − k ln 2 (two-part ln 2), |r| ≤ ln2/2, e^r by its
+// Taylor series to r^17 (relative error below 1e-17 there).
+fn real_exp(x_in: REAL) -> REAL {
+    if (x_in != x_in) {
+        return x_in;
+    }
+    let x = clamp(x_in, REAL(-1100.0), REAL(1100.0));
+    let k = floor(x * REAL(1.4426950408889634) + REAL(0.5));
+    let r = (x - k * REAL(6.93147180369123816490e-01)) - k * REAL(1.90821492927058770002e-10);
+    var t = REAL(1.0);
+    for (var j = 17; j >= 1; j--) {
+        t = REAL(1.0) + t * r / REAL(j);
+    }
+    let ki = i32(k);
+    let k1 = ki / 2;
+    return (t * real_pow2(k1)) * real_pow2(ki - k1);
+}
+
+// ln(x) = e ln 2 + ln m, x = m 2^e with m in [√½, √2], ln m = 2 atanh(s),
+// s = (m − 1)/(m + 1), |s| ≤ 0.172, by its series to s^25.
+fn real_ln(x: REAL) -> REAL {
+    if (!(x > REAL(0.0))) {
+        let z = x - x;
+        if (x == REAL(0.0)) {
+            return REAL(-1.0) / z;     // −∞
+        }
+        return z / z;                  // NaN (x < 0 or NaN)
+    }
+    if (x - x != REAL(0.0)) {
+        return x;                      // +∞
+    }
+    var m = x;
+    var e = 0;
+    var pw: array<REAL, 10>;           // 2^(2^b), b = 0..9
+    pw[0] = REAL(2.0);
+    for (var b = 1u; b < 10u; b++) {
+        pw[b] = pw[b - 1u] * pw[b - 1u];
+    }
+    for (var b = 9; b >= 0; b--) {
+        let big = pw[b];
+        if (m >= big) {
+            m = m / big;
+            e = e + (1 << u32(b));
+        }
+    }
+    for (var b = 9; b >= 0; b--) {
+        let big = pw[b];
+        if (m * big < REAL(1.0)) {
+            m = m * big;
+            e = e - (1 << u32(b));
+        }
+    }
+    if (m < REAL(0.70710678118654752)) {
+        m = m * REAL(2.0);
+        e = e - 1;
+    } else if (m > REAL(1.4142135623730950)) {
+        m = m * REAL(0.5);
+        e = e + 1;
+    }
+    let s = (m - REAL(1.0)) / (m + REAL(1.0));
+    let s2 = s * s;
+    var t = REAL(1.0) / REAL(25.0);
+    for (var j = 23; j >= 1; j = j - 2) {
+        t = REAL(1.0) / REAL(j) + s2 * t;
+    }
+    let fe = REAL(e);
+    return fe * REAL(6.93147180369123816490e-01) + (REAL(2.0) * s * t + fe * REAL(1.90821492927058770002e-10));
+}
+
+// (sin x, cos x): x = k π/2 + r with a three-part π/2 (accurate for |x| up to
+// about 1e6), |r| ≤ π/4, Taylor series to r^21 and r^20, and the quadrant.
+fn real_sin_cos(x: REAL) -> vec2<REAL> {
+    let k = floor(x * REAL(0.63661977236758134) + REAL(0.5));
+    let r = ((x - k * REAL(1.57079632673412561417e+00)) - k * REAL(6.07710050630396597660e-11))
+        - k * REAL(2.02226624879595063154e-21);
+    let r2 = r * r;
+    var sn = REAL(1.0);
+    var cs = REAL(1.0);
+    for (var j = 10; j >= 1; j--) {
+        sn = REAL(1.0) - sn * r2 / REAL((2 * j) * (2 * j + 1));
+        cs = REAL(1.0) - cs * r2 / REAL((2 * j - 1) * (2 * j));
+    }
+    sn = sn * r;
+    let q = k - REAL(4.0) * floor(k * REAL(0.25));
+    if (q == REAL(1.0)) {
+        return vec2<REAL>(cs, -sn);
+    } else if (q == REAL(2.0)) {
+        return vec2<REAL>(-sn, -cs);
+    } else if (q == REAL(3.0)) {
+        return vec2<REAL>(-cs, sn);
+    }
+    return vec2<REAL>(sn, cs);
+}
+
+// x^y as the model's expressions evaluate it: an integer |y| ≤ 64 by
+// repeated squaring, else exp(y ln x) (NaN for x < 0).
+fn real_pow(x: REAL, y: REAL) -> REAL {
+    if (floor(y) == y && abs(y) <= REAL(64.0)) {
+        return real_powi(x, i32(y));
+    }
+    return real_exp(y * real_ln(x));
 }
 
 // |x| ≤ HUGE and not NaN (comparisons with NaN are false).

@@ -99,6 +99,7 @@ fn companion(abar: &[f64]) -> ParametricSystem {
         nominal[(n - 1) * n + i] = -a;
     }
     ParametricSystem {
+        programs: Default::default(),
         n_states: n,
         n_outputs: 0,
         nominal,
@@ -214,7 +215,7 @@ fn the_vehicles_critical_paths_box_agrees_with_a_dense_grid() {
             let mut p = pc.nominal.clone();
             p[ax.param] = ax.nominal + u * if u >= 0.0 { ax.above } else { ax.below };
             p[ay.param] = ay.nominal + v * if v >= 0.0 { ay.above } else { ay.below };
-            let z = dominant_eigenvalue(&plan.family.system(&p).a).unwrap();
+            let z = dominant_eigenvalue(&plan.family.state_matrix(&p)).unwrap();
             if z.re >= 0.0 {
                 first_unstable = first_unstable.min(u.abs().max(v.abs()));
             }
@@ -271,6 +272,7 @@ fn random_system(rng: &mut ChaCha8Rng, n: usize, vars: usize) -> ParametricSyste
         })
         .collect();
     ParametricSystem {
+        programs: Default::default(),
         n_states: n,
         n_outputs: 0,
         nominal,

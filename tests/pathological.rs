@@ -176,6 +176,7 @@ fn system(n: usize, a: &[f64], var: VarMap, terms: Vec<Term>) -> ParametricSyste
     let mut nominal = a.to_vec();
     nominal.extend((0..n).map(|j| 1.0 / (j + 1) as f64));
     ParametricSystem {
+        programs: Default::default(),
         n_states: n,
         n_outputs: 1,
         nominal,

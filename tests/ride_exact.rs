@@ -53,6 +53,7 @@ fn fixed_system(a: &DMatrix<f64>, c: &DMatrix<f64>, d: &[f64]) -> ParametricSyst
     let mut nominal: Vec<f64> = (0..n * n).map(|k| a[(k / n, k % n)]).collect();
     nominal.extend((0..c.nrows() * n).map(|k| c[(k / n, k % n)]));
     ParametricSystem {
+        programs: Default::default(),
         n_states: n,
         n_outputs: c.nrows(),
         nominal,
@@ -378,7 +379,7 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
     let mut min_zeta = f64::INFINITY;
     for i in 0..count {
         pts.point(i, &mut p);
-        let system = plan.family.system(&p);
+        let system = plan.family.tracv().unwrap().system(&p);
         let eig = system.a.complex_eigenvalues();
         let rho = eig.iter().map(|e| e.norm()).fold(0.0, f64::max);
         let alpha = eig.iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);

@@ -184,8 +184,8 @@ fn sensitivities_agree_with_central_differences() {
             .unwrap();
             let x0 = p.nominal;
             let h = 1e-5 * x0.abs();
-            let eig = |x: f64| eigenvalues(&fam.system(&[x]).a).unwrap();
-            let a_norm = fam.system(&[x0]).a.norm();
+            let eig = |x: f64| eigenvalues(&fam.state_matrix(&[x])).unwrap();
+            let a_norm = fam.state_matrix(&[x0]).norm();
             let n = s.eigenvalues.len() as f64;
             let (ep, em, ep2, em2) = (
                 eig(x0 + h),
@@ -211,7 +211,7 @@ fn sensitivities_agree_with_central_differences() {
             }
             // rms of the c.g. acceleration.
             let r_at = |x: f64| {
-                let sys = fam.system(&[x]);
+                let sys = fam.tracv().unwrap().system(&[x]);
                 rms(
                     &covariance(&sys).unwrap().0,
                     &outputs(&v, &sys, std::slice::from_ref(&cg))[0],
@@ -267,7 +267,7 @@ fn worst_case_beats_the_grid_and_stays_in_the_box() {
             let t = radical_inverse(i + 1, [2, 3][k % 2]);
             p[j] = w.lo[k] + (w.hi[k] - w.lo[k]) * t;
         }
-        let a = eigenvalues(&family.system(&p).a)
+        let a = eigenvalues(&family.state_matrix(&p))
             .unwrap()
             .iter()
             .map(|z| z.re)

@@ -72,6 +72,7 @@ fn every_shader_validates_in_both_precisions() {
                     n_outputs: m,
                     n_accel: na,
                     workgroup_size: 64,
+                    program_math: n != 4, // both forms of the interpreter
                 };
                 let label = format!("{name} ({precision}, N={n}, M={m}, NA={na})");
                 match specialize(&expanded, &spec).and_then(|s| validate(&label, &s)) {
@@ -100,6 +101,7 @@ fn kernels_have_an_entry_point_and_match_the_embedded_copy() {
             n_outputs: 4,
             n_accel: 2,
             workgroup_size: 64,
+            program_math: true,
         };
         let src = ridesweep::sweep::gpu::shader::kernel_source(kernel, &spec).unwrap();
         let module = validate(kernel.file_name(), &src).unwrap();
@@ -124,6 +126,7 @@ fn a_broken_shader_is_caught() {
         n_outputs: 1,
         n_accel: 1,
         workgroup_size: 64,
+        program_math: true,
     };
     let src = specialize(embedded("parametric_system.wgsl").unwrap(), &spec).unwrap();
     assert!(validate("lib", &src).is_ok());

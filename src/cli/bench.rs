@@ -2,7 +2,8 @@
 //! f32 and f64 where the adapter has it) on the TRACV's 6-state active and 8-state
 //! passive closed loops, eigen-only and with the exact ride metrics; with
 //! `--certify`, certify's sub-boxes/s on the shipped boxes. A benchmark, not a
-//! test: it asserts nothing.
+//! test: it asserts nothing. `--model FILE` measures a model file instead, on
+//! a grid over its first two parameters that change the closed loop.
 use std::time::Instant;
 
 use clap::Args;
@@ -34,6 +35,11 @@ pub struct BenchArgs {
     /// to width 1e-3 and the eight-stability-derivative box to width 1e-2.
     #[arg(long)]
     pub certify: bool,
+    /// Instead of the TRACV systems: a model file, on a 2048 × 2048 grid of
+    /// ±10 % over its first two parameters that change its closed loop
+    /// (ride metrics when it has one noise input).
+    #[arg(long, value_name = "FILE", conflicts_with = "certify")]
+    pub model: Option<std::path::PathBuf>,
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,
@@ -77,10 +83,10 @@ format = "npy"
 fn measure(
     backend: &mut Backend,
     plan: &Plan,
+    sys: &ridesweep::sweep::parametric::ParametricSystem,
     ride: bool,
     points: u64,
 ) -> Result<(f64, f64), CliError> {
-    let sys = plan.family.parametric().map_err(CliError::other)?;
     let mut spec: MetricSpec = metric_spec(plan);
     if !ride {
         spec.ride = None;
@@ -99,7 +105,7 @@ fn measure(
             count,
         };
         backend
-            .evaluate(&sys, &spec, &pts, &mut out[..count as usize * layout.len()])
+            .evaluate(sys, &spec, &pts, &mut out[..count as usize * layout.len()])
             .map_err(|e| CliError::other(anyhow::anyhow!("{e}")))
     };
     run(0, chunk.min(4096), &mut out)?; // warm-up: pipelines, buffers
@@ -119,6 +125,36 @@ fn measure(
         points as f64 / t.elapsed().as_secs_f64(),
         stable as f64 / points as f64,
     ))
+}
+
+/// The benchmark plan of a model file: a 2048² grid of ±10 % over its first
+/// two parameters that change the closed loop.
+fn model_plan(path: &std::path::Path) -> Result<(String, Plan), CliError> {
+    let model = ridesweep::lti::model::Model::load(path)?;
+    let family = ridesweep::robust::model_parameters(&model).map_err(CliError::from)?;
+    let names = &family.names;
+    if names.is_empty() {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "{}: no parameter changes the closed loop, so there is nothing to sweep",
+            model.source
+        )));
+    }
+    let file = std::fs::canonicalize(path)
+        .map_err(|e| CliError::other(anyhow::anyhow!("{}: {e}", path.display())))?;
+    let mut text = format!(
+        "title = \"bench: {}\"\nmodel = {:?}\n[metrics]\nride = {}\n[output]\nformat = \"npy\"\n",
+        model.name,
+        file.display().to_string(),
+        model.noises.len() == 1
+    );
+    for name in names.iter().take(2) {
+        text.push_str(&format!(
+            "[[axis]]\nparam = {name:?}\nscale = [0.9, 1.1]\nsteps = 2048\n"
+        ));
+    }
+    let plan = Plan::from_toml(&text, "bench", None).map_err(CliError::other)?;
+    let label = format!("{}-{}-state", model.name, model.n_states());
+    Ok((label, plan))
 }
 
 /// The certify benchmark (`--certify`): the shipped boxes, each backend.
@@ -185,16 +221,19 @@ pub fn run(args: BenchArgs) -> CliResult {
         return bench_certify(&args);
     }
     let _ = Vehicle::tracv_1977();
-    let plans = [
-        (
-            "active-6-state",
-            Plan::from_toml(ACTIVE, "bench", None).map_err(CliError::other)?,
-        ),
-        (
-            "passive-8-state",
-            Plan::from_toml(PASSIVE, "bench", None).map_err(CliError::other)?,
-        ),
-    ];
+    let plans = match &args.model {
+        Some(path) => vec![model_plan(path)?],
+        None => vec![
+            (
+                "active-6-state".to_string(),
+                Plan::from_toml(ACTIVE, "bench", None).map_err(CliError::other)?,
+            ),
+            (
+                "passive-8-state".to_string(),
+                Plan::from_toml(PASSIVE, "bench", None).map_err(CliError::other)?,
+            ),
+        ],
+    };
     let mut backends: Vec<Backend> = Vec::new();
     if !args.gpu_only {
         backends.push(Backend::Cpu);
@@ -211,28 +250,43 @@ pub fn run(args: BenchArgs) -> CliResult {
     let mut results = Vec::new();
     for backend in &mut backends {
         for (model, plan) in &plans {
-            for ride in [false, true] {
-                let n = if ride {
-                    (args.points / 10).max(1)
-                } else {
-                    args.points
-                };
-                let (pps, stable) = measure(backend, plan, ride, n)?;
-                let metrics = if ride { "eigen+ride" } else { "eigen" };
-                if !args.json {
-                    println!(
-                        "{:<4} {:<28} {:<4} {:<16} {:<16} {:>12.4e} points/s  ({:.0} % stable)",
-                        backend.name(),
-                        backend.adapter(),
-                        backend.precision(),
-                        model,
-                        metrics,
-                        pps,
-                        100.0 * stable
-                    );
-                }
-                results.push(json!({"backend": backend.name(), "adapter": backend.adapter(), "precision": backend.precision(),
+            let rides: &[bool] = if plan.metrics.ride {
+                &[false, true]
+            } else {
+                &[false]
+            };
+            // A model measures the form the sweep chooses and, when that is
+            // the polynomial, the same family as expression programs.
+            let auto = plan.family.parametric().map_err(CliError::other)?;
+            let mut forms = vec![("", auto)];
+            if plan.family.model().is_some() && forms[0].1.programs.is_empty() {
+                let p = plan.family.programmed().map_err(CliError::other)?;
+                forms.push((" (programs)", p));
+            }
+            for (form, sys) in &forms {
+                for &ride in rides {
+                    let n = if ride {
+                        (args.points / 10).max(1)
+                    } else {
+                        args.points
+                    };
+                    let (pps, stable) = measure(backend, plan, sys, ride, n)?;
+                    let metrics = format!("{}{form}", if ride { "eigen+ride" } else { "eigen" });
+                    if !args.json {
+                        println!(
+                            "{:<4} {:<28} {:<4} {:<16} {:<16} {:>12.4e} points/s  ({:.0} % stable)",
+                            backend.name(),
+                            backend.adapter(),
+                            backend.precision(),
+                            model,
+                            metrics,
+                            pps,
+                            100.0 * stable
+                        );
+                    }
+                    results.push(json!({"backend": backend.name(), "adapter": backend.adapter(), "precision": backend.precision(),
                     "model": model, "metrics": metrics, "points": n, "points_per_s": pps, "stable_fraction": stable}));
+                }
             }
         }
     }

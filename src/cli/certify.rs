@@ -213,7 +213,8 @@ fn certificate_json(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) ->
     let c = &pc.certificate;
     json!({
         "sweep_file": plan.source,
-        "suspension": plan.family.suspension.name(),
+        "suspension": plan.family.suspension().map(|s| s.name()),
+        "model": plan.family.model().map(|m| m.model.name.clone()),
         "stable_for_all": c.stable_for_all,
         "margin": {"lower": c.lower, "upper": c.upper, "width": opts.width, "max_scale": opts.max_scale,
                    "unit": "x the box's half-widths about the nominal"},
@@ -221,7 +222,7 @@ fn certificate_json(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) ->
             "params": params_json(pc, &x.params),
             "scale": x.scale,
             "eigenvalue": {"re": x.eigenvalue.re, "im": x.eigenvalue.im},
-            "eigenvalue_unit": "1/tau_D",
+            "eigenvalue_unit": format!("1/{}", plan.family.time_unit_name()),
             "frequency_hz": frequency_hz(x.eigenvalue, pc.tau_d_s),
         })),
         "boxes": c.boxes,
@@ -239,8 +240,10 @@ fn certificate_json(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) ->
 fn print_summary(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) {
     let c = &pc.certificate;
     println!(
-        "{}: certified robust stability of the {} suspension over the box of {}",
-        plan.title, plan.family.suspension, plan.source
+        "{}: certified robust stability of {} over the box of {}",
+        plan.title,
+        plan.family.label(),
+        plan.source
     );
     for a in &pc.axes {
         println!(
@@ -266,9 +269,10 @@ fn print_summary(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) {
     );
     if let Some(x) = &c.counterexample {
         println!(
-            "counterexample at scale {}: max Re λ = {} 1/tau_D ({} Hz)",
+            "counterexample at scale {}: max Re λ = {} 1/{} ({} Hz)",
             num(x.scale),
             num(x.eigenvalue.re),
+            plan.family.time_unit_name(),
             num(frequency_hz(x.eigenvalue, pc.tau_d_s))
         );
         for a in &pc.axes {

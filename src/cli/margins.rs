@@ -5,9 +5,12 @@
 use clap::Args;
 use serde_json::{json, Value};
 
+use std::path::PathBuf;
+
+use ridesweep::lti::model::Model;
 use ridesweep::model::statespace::Suspension;
-use ridesweep::robust::margins::{all_margins, Margin, MarginOptions};
-use ridesweep::robust::{parameter_unit, RobustError};
+use ridesweep::robust::margins::{all_margins, margins_of_family, Margin, MarginOptions};
+use ridesweep::robust::{model_parameters, parameter_unit, RobustError};
 
 use super::{load_vehicle, num, print_json, CliError, CliResult};
 use crate::Common;
@@ -19,6 +22,10 @@ pub struct MarginsArgs {
     /// Suspension: rigid, passive, active (full state feedback) or blind.
     #[arg(long, short, value_name = "NAME", default_value = "active")]
     pub suspension: Suspension,
+    /// A model file instead of the built-in vehicle: every parameter of the
+    /// file and every gain entry K[i,j] that changes its closed loop.
+    #[arg(long, value_name = "FILE", conflicts_with = "vehicle")]
+    pub model: Option<PathBuf>,
     /// Scale factors searched, LO,HI (must contain 1): "+" moves each parameter
     /// from 1× nominal up to HI×, "-" down to LO× (a zero nominal moves by ±(s − 1)).
     #[arg(
@@ -62,6 +69,9 @@ pub fn options(range: &[f64], tol: f64, steps: usize) -> Result<MarginOptions, C
 
 pub fn run(args: MarginsArgs) -> CliResult {
     let opts = options(&args.range, args.tol, args.steps)?;
+    if let Some(path) = &args.model {
+        return run_model(&args, path, &opts);
+    }
     let v = load_vehicle(args.common.vehicle.as_deref())?;
     let margins = all_margins(&v, args.suspension, &opts).map_err(robust_error)?;
     if args.common.json {
@@ -97,26 +107,7 @@ pub fn run(args: MarginsArgs) -> CliResult {
         "freq Hz"
     );
     for (i, m) in margins.iter().enumerate() {
-        let (boundary, margin) = match m.boundary_scale {
-            Some(s) => (format!("{s:.7}"), format!("{:+.4}", 100.0 * (s - 1.0))),
-            None if m.stopped.is_some() => (
-                format!("none to {}", num(m.searched_to)),
-                "(stopped)".into(),
-            ),
-            None => ("none".into(), "-".into()),
-        };
-        let crossing = match m.crossing {
-            Some(z) if m.kind() == Some("oscillatory") => {
-                format!("{:.2e} ± {:.4}i", z.re, z.im.abs())
-            }
-            Some(z) => format!("{:.2e} (real)", z.re),
-            None => "-".into(),
-        };
-        let freq = match (m.frequency_hz, m.kind()) {
-            (Some(_), Some("real")) => "0 (real)".to_string(),
-            (Some(f), _) => format!("{f:.4}"),
-            _ => "-".into(),
-        };
+        let (boundary, margin, crossing, freq) = columns(m);
         println!(
             "  {:>4}  {:<34} {:>3} {:>12} {:<11} {:>14} {:>11}  {:<24} {:>9}",
             i + 1,
@@ -130,6 +121,101 @@ pub fn run(args: MarginsArgs) -> CliResult {
             freq
         );
     }
+    print_notes(&margins);
+    println!(
+        "  (boundary x: scale factor on the nominal at the crossing; margin %: (x − 1)·100; \
+         f = |Im λ|/(2π tau_D), tau_D = {} s; a real crossing is a divergence)",
+        v.flight.tau_dynamic_s
+    );
+    Ok(())
+}
+
+/// `margins --model FILE`.
+fn run_model(args: &MarginsArgs, path: &std::path::Path, opts: &MarginOptions) -> CliResult {
+    let model = Model::load(path)?;
+    let family = model_parameters(&model).map_err(robust_error)?;
+    let margins = margins_of_family(&family, opts).map_err(robust_error)?;
+    let unit = &model.time_unit;
+    if args.common.json {
+        print_json(&json!({
+            "model": model.name,
+            "range": [opts.lo, opts.hi],
+            "tol": opts.tol,
+            "eigenvalue_unit": format!("1/{unit}"),
+            "margins": margins.iter().map(margin_json).collect::<Vec<_>>(),
+        }));
+        return Ok(());
+    }
+    println!(
+        "stability margins of the model `{}` ({}): each parameter scaled from 1x nominal to the first \
+         crossing of max Re λ through 0 (searched {}x..{}x, bisection to ±{:.1e} on the scale)",
+        model.name,
+        model.source,
+        opts.lo,
+        opts.hi,
+        opts.tol / 2.0
+    );
+    println!(
+        "  {:>4}  {:<20} {:>3} {:>12} {:>14} {:>11}  {:<24} {:>9}",
+        "rank",
+        "parameter",
+        "dir",
+        "nominal",
+        "boundary x",
+        "margin %",
+        format!("crossing λ (1/{unit})"),
+        "freq Hz"
+    );
+    for (i, m) in margins.iter().enumerate() {
+        let (boundary, margin, crossing, freq) = columns(m);
+        println!(
+            "  {:>4}  {:<20} {:>3} {:>12} {:>14} {:>11}  {:<24} {:>9}",
+            i + 1,
+            m.param,
+            m.direction.symbol(),
+            num(m.nominal),
+            boundary,
+            margin,
+            crossing,
+            freq
+        );
+    }
+    print_notes(&margins);
+    println!(
+        "  (boundary x: scale factor on the nominal at the crossing; margin %: (x − 1)·100; \
+         f = |Im λ|/(2π·{} s); a real crossing is a divergence; a zero nominal moves by ±(x − 1))",
+        model.seconds_per_unit
+    );
+    Ok(())
+}
+
+/// The boundary, margin, crossing and frequency cells of one margin's row.
+fn columns(m: &Margin) -> (String, String, String, String) {
+    let (boundary, margin) = match m.boundary_scale {
+        Some(s) => (format!("{s:.7}"), format!("{:+.4}", 100.0 * (s - 1.0))),
+        None if m.stopped.is_some() => (
+            format!("none to {}", num(m.searched_to)),
+            "(stopped)".into(),
+        ),
+        None => ("none".into(), "-".into()),
+    };
+    let crossing = match m.crossing {
+        Some(z) if m.kind() == Some("oscillatory") => {
+            format!("{:.2e} ± {:.4}i", z.re, z.im.abs())
+        }
+        Some(z) => format!("{:.2e} (real)", z.re),
+        None => "-".into(),
+    };
+    let freq = match (m.frequency_hz, m.kind()) {
+        (Some(_), Some("real")) => "0 (real)".to_string(),
+        (Some(f), _) => format!("{f:.4}"),
+        _ => "-".into(),
+    };
+    (boundary, margin, crossing, freq)
+}
+
+/// A note for every search that stopped before its range ended.
+fn print_notes(margins: &[Margin]) {
     let stopped: Vec<&Margin> = margins.iter().filter(|m| m.stopped.is_some()).collect();
     for m in stopped {
         println!(
@@ -139,12 +225,6 @@ pub fn run(args: MarginsArgs) -> CliResult {
             m.stopped.as_deref().unwrap_or("")
         );
     }
-    println!(
-        "  (boundary x: scale factor on the nominal at the crossing; margin %: (x − 1)·100; \
-         f = |Im λ|/(2π tau_D), tau_D = {} s; a real crossing is a divergence)",
-        v.flight.tau_dynamic_s
-    );
-    Ok(())
 }
 
 /// One margin as JSON (the issue's shape plus the bracket and search extent).

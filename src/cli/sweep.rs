@@ -487,7 +487,8 @@ pub fn write_outputs(
             .map(|(k, v)| format!("{k} = {v:.6}"))
             .collect();
         println!(
-            "worst point #{i}: max Re λ = {a:.5} 1/tau_D at {}",
+            "worst point #{i}: max Re λ = {a:.5} 1/{} at {}",
+            plan.family.time_unit_name(),
             params.join(", ")
         );
     }
@@ -840,7 +841,7 @@ pub fn run(args: SweepArgs) -> CliResult {
     );
     if !args.json {
         eprintln!(
-            "{}: {} points{}, {} suspension, backend {} ({}, {}){}{}",
+            "{}: {} points{}, {}, backend {} ({}, {}){}{}",
             plan.title,
             plan.count(),
             args.shard
@@ -849,7 +850,7 @@ pub fn run(args: SweepArgs) -> CliResult {
                     range.start, range.end
                 ))
                 .unwrap_or_default(),
-            plan.family.suspension,
+            plan.family.label(),
             backends[0].name(),
             adapter,
             backends[0].precision(),

@@ -71,11 +71,16 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
     }
     let mut backend = open_backend(args.backend, args.precision, None)?;
     let w = worst_case(&plan, metric, &mut backend, &opts).map_err(robust_error)?;
+    let unit = match metric {
+        WorstMetric::SpectralAbscissa => format!("1/{}", plan.family.time_unit_name()),
+        WorstMetric::IsoMargin => metric.unit().to_string(),
+    };
     if args.json {
         let mut v = json!(w);
         v["sweep_file"] = json!(plan.source);
-        v["suspension"] = json!(plan.family.suspension.name());
-        v["unit"] = json!(metric.unit());
+        v["suspension"] = json!(plan.family.suspension().map(|s| s.name()));
+        v["model"] = json!(plan.family.model().map(|m| m.model.name.clone()));
+        v["unit"] = json!(unit);
         v["backend"] = json!(backend.name());
         v["adapter"] = json!(backend.adapter());
         v["precision"] = json!(backend.precision());
@@ -89,11 +94,11 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
         return Ok(());
     }
     println!(
-        "{}: worst {} over the box of {} ({} suspension)",
+        "{}: worst {} over the box of {} ({})",
         plan.title,
         metric.name(),
         plan.source,
-        plan.family.suspension
+        plan.family.label()
     );
     for (k, name) in w.names.iter().enumerate() {
         let (a, b) = (w.lo[k].min(w.hi[k]), w.lo[k].max(w.hi[k]));
@@ -116,7 +121,7 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
         backend.adapter(),
         backend.precision(),
         num(w.coarse_best),
-        metric.unit(),
+        unit,
         w.coarse_unstable,
         w.coarse_unconverged
     );
@@ -126,7 +131,7 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
             i + 1,
             num(r.start_value),
             num(r.value),
-            metric.unit(),
+            unit,
             r.iterations
         );
     }
@@ -141,8 +146,9 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
     );
     match metric {
         WorstMetric::SpectralAbscissa => println!(
-            "worst max Re λ = {:.6} 1/tau_D: {}",
+            "worst max Re λ = {:.6} 1/{}: {}",
             w.value,
+            plan.family.time_unit_name(),
             if w.unstable {
                 "UNSTABLE (the box contains divergent designs)"
             } else {
@@ -151,11 +157,12 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
         ),
         WorstMetric::IsoMargin => {
             println!(
-                "worst iso_margin = {:.5} x the ISO 2631:1978 boundary at seat {} ({}); max Re λ there = {:.6} 1/tau_D",
+                "worst iso_margin = {:.5} x the ISO 2631:1978 boundary at {} ({}); max Re λ there = {:.6} 1/{}",
                 w.value,
                 w.station.as_deref().unwrap_or("?"),
                 if w.value > 1.0 { "exceeds it" } else { "within it" },
-                w.spectral_abscissa
+                w.spectral_abscissa,
+                plan.family.time_unit_name()
             );
             if w.coarse_unstable > 0 {
                 println!(

@@ -156,7 +156,7 @@ impl Expr {
 
 /// x^y, with integer powers by repeated multiplication (exact for small
 /// integers, as other tools evaluate `x^2`).
-fn pow(x: f64, y: f64) -> f64 {
+pub fn pow(x: f64, y: f64) -> f64 {
     if y.fract() == 0.0 && y.abs() <= 64.0 {
         x.powi(y as i32)
     } else {

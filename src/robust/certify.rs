@@ -846,7 +846,7 @@ pub fn certify_plan(
             above: hi - x0,
         });
     }
-    let reference = |p: &[f64]| family.system(p).a;
+    let reference = |p: &[f64]| family.state_matrix(p);
     // How far the expansion is from direct assembly over the region.
     let mut sys = CertSystem::new(&psys, 0.0).map_err(RobustError::BadInput)?;
     let probe = CertifyProblem {
@@ -964,7 +964,7 @@ pub fn certify_plan(
         axis_margins,
         expansion_error,
         max_scale: opts.max_scale,
-        tau_d_s: family.vehicle.flight.tau_dynamic_s,
+        tau_d_s: family.seconds_per_time_unit(),
     })
 }
 
@@ -976,6 +976,7 @@ mod tests {
     /// A = [[-1, δ1 δ2], [1, -1]]: unstable exactly where δ1 δ2 ≥ 1.
     fn bilinear() -> CertSystem {
         let sys = ParametricSystem {
+            programs: Default::default(),
             n_states: 2,
             n_outputs: 0,
             nominal: vec![-1.0, 0.0, 1.0, -1.0],

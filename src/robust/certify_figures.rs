@@ -87,7 +87,7 @@ pub fn partition_figure(
             let mut p = pc.nominal.clone();
             p[ax.param] = xs[i];
             p[ay.param] = ys[j];
-            dominant_eigenvalue(&family.system(&p).a).map_or(f64::NAN, |z| z.re)
+            dominant_eigenvalue(&family.state_matrix(&p)).map_or(f64::NAN, |z| z.re)
         })
         .collect();
     let boundary = contour_segments(&xs, &ys, &values, 0.0);

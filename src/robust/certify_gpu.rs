@@ -101,6 +101,7 @@ impl GpuVertices {
             n_outputs: 1,
             n_accel: 1,
             workgroup_size: WG,
+            program_math: false,
         };
         let name = Kernel::SubboxVertices.file_name();
         let shader_error = |message: String| GpuError::Shader {

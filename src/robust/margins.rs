@@ -180,7 +180,7 @@ pub fn abscissa_at(
 ) -> Option<(f64, Complex<f64>)> {
     let mut p = nominal.to_vec();
     p[k] = value_at(nominal[k], s);
-    dominant_eigenvalue(&family.system(&p).a).map(|z| (z.re, z))
+    dominant_eigenvalue(&family.state_matrix(&p)).map(|z| (z.re, z))
 }
 
 /// The margin of parameter `k` of `family` in direction `dir` (module doc).
@@ -202,7 +202,7 @@ pub fn margin_along_at(
     opts: &MarginOptions,
 ) -> Result<Margin, RobustError> {
     opts.validate()?;
-    let tau = family.vehicle.flight.tau_dynamic_s;
+    let tau = family.seconds_per_time_unit();
     let x0 = nominal[k];
     let end = match dir {
         Direction::Up => opts.hi,
@@ -232,8 +232,9 @@ pub fn margin_along_at(
         Some((a, _)) if a < 0.0 => {}
         Some((a, _)) => {
             return Err(RobustError::NominalUnstable {
-                suspension: family.suspension,
+                system: family.label(),
                 abscissa: a,
+                time_unit: family.time_unit_name(),
             })
         }
         None => {
@@ -334,10 +335,21 @@ pub fn all_margins_of(
         Some(*gains),
         Some(*springs),
     )?;
+    margins_of_family(&family, opts)
+}
+
+/// Margins of every parameter of `family`, both directions, ranked by
+/// |s − 1| (smallest first; none found last).
+pub fn margins_of_family(
+    family: &Family,
+    opts: &MarginOptions,
+) -> Result<Vec<Margin>, RobustError> {
+    opts.validate()?;
+    let names = &family.names;
     let mut out = Vec::with_capacity(2 * names.len());
     for k in 0..names.len() {
         for dir in [Direction::Up, Direction::Down] {
-            out.push(margin_along(&family, k, dir, opts)?);
+            out.push(margin_along(family, k, dir, opts)?);
         }
     }
     out.sort_by(|a, b| a.distance().total_cmp(&b.distance()));

@@ -41,12 +41,14 @@ pub enum RobustError {
     BadInput(String),
     /// The nominal design is unstable, so it has no margin and no rms.
     #[error(
-        "the nominal {suspension} design is unstable (max Re λ = {abscissa:.6} 1/tau_D): \
+        "{system} is unstable at its nominal point (max Re λ = {abscissa:.6} per {time_unit}): \
          it has no stability margin; start from a stable design"
     )]
     NominalUnstable {
-        suspension: Suspension,
+        /// The family's label ("the active suspension", "the model `x`").
+        system: String,
         abscissa: f64,
+        time_unit: String,
     },
     #[error(transparent)]
     Family(#[from] FamilyError),
@@ -107,11 +109,37 @@ pub fn applicable_parameters(
         };
         let x0 = fam.nominal()[0];
         let x1 = if x0 != 0.0 { 1.5 * x0 } else { 1.0 };
-        if fam.system(&[x0]).a != fam.system(&[x1]).a {
+        if fam.state_matrix(&[x0]) != fam.state_matrix(&[x1]) {
             out.push(name);
         }
     }
     Ok(out)
+}
+
+/// Every parameter of a model file, then every entry `K[i,j]` of its gain,
+/// that changes its closed-loop state matrix (the test of
+/// [`applicable_parameters`]): the family a model's `margins` and
+/// `sensitivity` run over.
+pub fn model_parameters(model: &crate::lti::model::Model) -> Result<Family, RobustError> {
+    let all = Family::from_model(model.clone(), &[])?;
+    let mut names: Vec<String> = model.param_names.clone();
+    if let Some(k) = all.model().and_then(|m| m.base_gain.as_ref()) {
+        for r in 0..k.nrows() {
+            for c in 0..k.ncols() {
+                names.push(format!("K[{},{}]", r + 1, c + 1));
+            }
+        }
+    }
+    let mut keep = Vec::new();
+    for name in names {
+        let fam = Family::from_model(model.clone(), std::slice::from_ref(&name))?;
+        let x0 = fam.nominal()[0];
+        let x1 = if x0 != 0.0 { 1.5 * x0 } else { 1.0 };
+        if fam.state_matrix(&[x0]) != fam.state_matrix(&[x1]) {
+            keep.push(name);
+        }
+    }
+    Ok(Family::from_model(model.clone(), &keep)?)
 }
 
 /// Spectral abscissa max Re λ(A) (1/τ_D) and the eigenvalue that attains it

@@ -208,7 +208,7 @@ pub fn matrix_derivative(family: &Family) -> Result<MatrixDerivative, RobustErro
             p0.len()
         )));
     }
-    let n = family.system(&p0).n();
+    let n = family.n_states();
     let (s0, _) = family.assemble(&p0);
     let (ds, source) = match family.parametric() {
         Ok(sys) => {
@@ -285,7 +285,7 @@ pub fn sensitivities_of(
         Some(*gains),
         Some(*springs),
     )?;
-    let sys = base.system(&[]);
+    let sys = base.tracv().expect("a TRACV family").system(&[]);
     let (s0, _) = base.assemble(&[]);
     let n = sys.n();
     let c = DVector::from_row_slice(&s0[n * n..n * n + n]);
@@ -448,7 +448,7 @@ mod tests {
             )
             .unwrap();
             let r_at = |x: f64| {
-                let sys = fam.system(&[x]);
+                let sys = fam.tracv().unwrap().system(&[x]);
                 let (cov, _) = covariance(&sys).unwrap();
                 rms(&cov, &outputs(&v, &sys, std::slice::from_ref(&cg))[0])
             };

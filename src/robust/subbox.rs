@@ -75,11 +75,23 @@ pub struct CertSystem {
 }
 
 impl CertSystem {
-    /// The A rows of `sys`. Refused when a term is squared (not multi-affine).
+    /// The A rows of `sys`. Refused when a term is squared or an entry is
+    /// an expression program (not multi-affine).
     pub fn new(sys: &ParametricSystem, model_tol: f64) -> Result<CertSystem, String> {
         let n = sys.n_states;
         if n > MAX_STATES {
             return Err(format!("{n} states: at most {MAX_STATES}"));
+        }
+        if let Some(e) = sys
+            .programs
+            .entries
+            .iter()
+            .find(|e| (e.target as usize) < n * n)
+        {
+            return Err(format!(
+                "entry {} of A is an expression program (not polynomial in the box's variables): the vertex test is sound only for a multi-affine state matrix; certify a box over parameters that enter A as p or 1/p",
+                e.target
+            ));
         }
         if let Some(t) = sys.terms.iter().find(|t| t.b >= 1 && t.a == t.b) {
             return Err(format!(
@@ -370,6 +382,7 @@ mod tests {
 
     fn system(n: usize, nominal: Vec<f64>, terms: Vec<Term>, vars: usize) -> CertSystem {
         let sys = ParametricSystem {
+            programs: Default::default(),
             n_states: n,
             n_outputs: 0,
             nominal,
@@ -439,6 +452,7 @@ mod tests {
     #[test]
     fn squared_terms_are_refused() {
         let sys = ParametricSystem {
+            programs: Default::default(),
             n_states: 1,
             n_outputs: 0,
             nominal: vec![-1.0],

@@ -140,7 +140,7 @@ impl Evaluator<'_> {
     fn value(&self, p: &[f64]) -> Option<(f64, Option<usize>)> {
         match self.metric {
             WorstMetric::SpectralAbscissa => {
-                dominant_eigenvalue(&self.family.system(p).a).map(|z| (z.re, None))
+                dominant_eigenvalue(&self.family.state_matrix(p)).map(|z| (z.re, None))
             }
             WorstMetric::IsoMargin => {
                 let mut rec = vec![0.0; self.layout.len()];
@@ -461,7 +461,7 @@ pub fn worst_case(
             metric.name()
         )));
     };
-    let abscissa = dominant_eigenvalue(&family.system(&params).a).map_or(f64::NAN, |z| z.re);
+    let abscissa = dominant_eigenvalue(&family.state_matrix(&params)).map_or(f64::NAN, |z| z.re);
     let names: Vec<String> = axes.iter().map(|a| family.names[a.param].clone()).collect();
     let pick = |p: &[f64]| axes.iter().map(|a| p[a.param]).collect::<Vec<f64>>();
     Ok(WorstCase {
@@ -473,7 +473,7 @@ pub fn worst_case(
         value,
         unstable: !(abscissa < 0.0),
         spectral_abscissa: abscissa,
-        station: seat.map(|i| family.stations[i].name.clone()),
+        station: seat.and_then(|i| family.judged().ok().map(|j| j.names[i].clone())),
         coarse_steps: steps,
         coarse_points: total,
         coarse_best: values[best_idx],

@@ -121,7 +121,7 @@ impl SweepIdentity {
 
 /// Fingerprint of the plan's vehicle (its validated values, not its file text).
 pub fn vehicle_hash(plan: &Plan) -> String {
-    fnv1a(format!("{:?}", plan.family.vehicle).as_bytes())
+    fnv1a(plan.family.fingerprint().as_bytes())
 }
 
 /// `checkpoint/manifest.json`.

@@ -57,12 +57,13 @@ pub fn evaluate_cpu(
     }
     let stride = layout.len();
     let n_params = sys.vars.len();
-    let entries = (sys.n_states + sys.n_outputs) * sys.n_states;
+    // S = [A; C], then the noise column d.
+    let entries = (sys.n_states + sys.n_outputs + 1) * sys.n_states;
     out.par_chunks_mut(stride * POINTS_PER_TASK)
         .enumerate()
         .for_each(|(task, block)| {
             let mut params = vec![0.0; n_params];
-            let mut s = [0.0f64; (MAX_STATES + MAX_OUTPUTS) * MAX_STATES];
+            let mut s = [0.0f64; (MAX_STATES + MAX_OUTPUTS + 1) * MAX_STATES];
             for (j, rec) in block.chunks_mut(stride).enumerate() {
                 let i = (task * POINTS_PER_TASK + j) as u64;
                 points.point(i, &mut params);
@@ -85,9 +86,10 @@ pub fn frequency_response(
     if params.len() != sys.vars.len() {
         return None;
     }
-    let mut s = vec![0.0; (sys.n_states + sys.n_outputs) * sys.n_states];
+    let mut s = vec![0.0; (sys.n_states + sys.n_outputs + 1) * sys.n_states];
     sys.evaluate(params, &mut s);
     let n = sys.n_states;
+    let d0 = (n + sys.n_outputs) * n;
     let m = nalgebra::DMatrix::from_fn(n, n, |i, j| {
         let diag = if i == j {
             Complex::new(0.0, omega)
@@ -96,7 +98,7 @@ pub fn frequency_response(
         };
         diag - Complex::new(s[i * n + j], 0.0)
     });
-    let d = nalgebra::DVector::from_fn(n, |i, _| Complex::new(sys.noise[i], 0.0));
+    let d = nalgebra::DVector::from_fn(n, |i, _| Complex::new(s[d0 + i], 0.0));
     let x = m.lu().solve(&d)?;
     Some(
         (0..sys.n_outputs)
@@ -232,7 +234,8 @@ macro_rules! fixed_size_point {
                 let dsc = balance_parlett_reinsch(&mut scaled);
                 let a_b = scaled * 2f64.powi(e);
                 let m = sys.n_outputs;
-                let b_b = SVector::<f64, N>::from_fn(|i, _| sys.noise[i] / dsc[i]);
+                // `c` holds C's rows, then the noise column d.
+                let b_b = SVector::<f64, N>::from_fn(|i, _| c[m * N + i] / dsc[i]);
                 let c_b = nalgebra::DMatrix::<f64>::from_fn(m, N, |r, j| c[r * N + j] * dsc[j]);
                 let q = nalgebra::linalg::Hessenberg::new(a_b).q();
                 let mut h = q.transpose() * a_b * q;
@@ -498,6 +501,7 @@ mod tests {
         let mut nominal: Vec<f64> = (0..n * n).map(|k| a[(k / n, k % n)]).collect();
         nominal.extend(std::iter::repeat_n(1.0, n)); // one output row
         let sys = ParametricSystem {
+            programs: Default::default(),
             n_states: n,
             n_outputs: 1,
             nominal,
@@ -589,6 +593,7 @@ mod tests {
     fn ride_rms_of_first_order_lag() {
         let a = 0.7;
         let sys = ParametricSystem {
+            programs: Default::default(),
             n_states: 1,
             n_outputs: 1,
             nominal: vec![-a, 1.0],

@@ -14,16 +14,40 @@ use crate::figures::{self, FigureError, Series};
 
 /// How a metric is drawn: its label, whether the colour scale is log10 (for
 /// metrics spanning decades near the stability boundary), and its contour level.
-fn label(metric: &str) -> (&'static str, bool, Option<f64>) {
+fn label(plan: &Plan, metric: &str) -> (String, bool, Option<f64>) {
+    let fixed = |s: &str, log, level| (s.to_string(), log, level);
     match metric {
-        "spectral_abscissa" => ("max Re λ (1/τ_D)", false, Some(0.0)),
-        "min_damping" => ("minimum damping ratio", false, None),
-        "rms_accel_g_cg" => ("log10 rms accel. at c.g. (g)", true, None),
-        "iso_margin_cg" => ("log10 ISO 2631 margin at c.g.", true, Some(1.0)),
-        "rms_gap_in_le" => ("log10 rms gap, leading edge (in)", true, None),
-        "rms_gap_in_te" => ("log10 rms gap, trailing edge (in)", true, None),
-        STABLE_FRACTION_MAP => ("stable fraction", false, None),
-        _ => ("value", false, None),
+        "spectral_abscissa" => match plan.family.model() {
+            Some(m) => fixed(
+                &format!("max Re λ (1/{})", m.model.time_unit),
+                false,
+                Some(0.0),
+            ),
+            None => fixed("max Re λ (1/τ_D)", false, Some(0.0)),
+        },
+        "min_damping" => fixed("minimum damping ratio", false, None),
+        "rms_accel_g_cg" => fixed("log10 rms accel. at c.g. (g)", true, None),
+        "iso_margin_cg" => fixed("log10 ISO 2631 margin at c.g.", true, Some(1.0)),
+        "rms_gap_in_le" => fixed("log10 rms gap, leading edge (in)", true, None),
+        "rms_gap_in_te" => fixed("log10 rms gap, trailing edge (in)", true, None),
+        STABLE_FRACTION_MAP => fixed("stable fraction", false, None),
+        _ => {
+            // A model's output columns: rms_<output>, iso_margin_<output>.
+            let unit = |out: &str| {
+                plan.family.model().and_then(|m| {
+                    let i = m.model.outputs.iter().position(|o| o == out)?;
+                    Some(m.model.output_units[i].clone()).filter(|u| !u.is_empty())
+                })
+            };
+            if let Some(out) = metric.strip_prefix("rms_") {
+                let u = unit(out).map(|u| format!(" ({u})")).unwrap_or_default();
+                (format!("log10 rms {out}{u}"), true, None)
+            } else if let Some(out) = metric.strip_prefix("iso_margin_") {
+                (format!("log10 ISO 2631 margin of {out}"), true, Some(1.0))
+            } else {
+                fixed("value", false, None)
+            }
+        }
     }
 }
 
@@ -106,7 +130,7 @@ pub fn draw(
                 if values.iter().all(|v| v.is_nan()) {
                     continue;
                 }
-                let (what, log, level) = label(metric);
+                let (what, log, level) = label(plan, metric);
                 // Each cell holds the points of the other axes' steps: say how
                 // they were reduced, in the title and (through the colour
                 // label) in the CSV's value column.
@@ -151,7 +175,7 @@ pub fn draw(
                 if values.iter().all(|v| v.is_nan()) {
                     continue;
                 }
-                let (what, _, _) = label(metric);
+                let (what, _, _) = label(plan, metric);
                 let what = what.trim_start_matches("log10 ");
                 let path = dir.join(format!("{prefix}{metric}.png"));
                 let series = vec![Series {
@@ -187,7 +211,7 @@ pub fn draw(
                 if values.is_empty() {
                     continue;
                 }
-                let (what, _, level) = label(metric);
+                let (what, _, level) = label(plan, metric);
                 let what = what.trim_start_matches("log10 ");
                 let path = dir.join(format!("{prefix}hist_{metric}.png"));
                 figures::histogram::histogram(

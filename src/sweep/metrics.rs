@@ -490,9 +490,14 @@ pub fn validate_system(sys: &ParametricSystem) -> Result<(), SweepError> {
     if let Some(k) = sys.vars.iter().position(|(_, c)| !c.is_finite()) {
         return bad(format!("centre of variable {k} is not finite"));
     }
+    // Terms and programs may also change the noise column, after S.
+    let with_noise = entries + n;
+    sys.programs
+        .check(p, with_noise)
+        .map_err(SweepError::InvalidSystem)?;
     for (k, t) in sys.terms.iter().enumerate() {
-        if t.entry as usize >= entries {
-            return bad(format!("term {k} entry {} outside {entries}", t.entry));
+        if t.entry as usize >= with_noise {
+            return bad(format!("term {k} entry {} outside {with_noise}", t.entry));
         }
         if t.a as usize > p || t.b as usize > p {
             return bad(format!(

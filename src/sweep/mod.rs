@@ -9,6 +9,7 @@ pub mod metrics;
 pub mod output;
 pub mod parametric;
 pub mod plan;
+pub mod program;
 pub mod reduce;
 pub mod ride;
 pub mod run;

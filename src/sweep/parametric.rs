@@ -18,9 +18,16 @@
 //!     S(z) = S̄ + Σ_k δ_k L_k + Σ_{k<l} δ_k δ_l Q_kl
 //! ```
 //!
-//! stored sparsely as a list of [`Term`]s. The noise input vector `d` (n) does not
-//! depend on the swept parameters.
+//! stored sparsely as a list of [`Term`]s. The noise input column `d` (n) follows
+//! S's entries: a term with entry (n + m)·n + i adds to d_i, so d may depend on
+//! the swept parameters too.
+//!
+//! A model whose entries are not of that form (`sqrt(ks*ms)`, `4^class`)
+//! carries [`Programs`] instead: per entry a stack program that assigns it from
+//! the swept values (its variables are then z = p with centre 0).
 use serde::Serialize;
+
+pub use super::program::Programs;
 
 /// How a parameter value becomes a polynomial variable.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -56,16 +63,31 @@ pub struct ParametricSystem {
     pub vars: Vec<(VarMap, f64)>,
     /// Sparse polynomial terms in δ.
     pub terms: Vec<Term>,
+    /// Expression programs assigning entries (after the terms), if any.
+    #[serde(skip_serializing_if = "Programs::is_empty")]
+    pub programs: Programs,
 }
 
 pub const MAX_STATES: usize = 8;
 pub const MAX_OUTPUTS: usize = 8;
 
 impl ParametricSystem {
-    /// Evaluate S(p) in f64 (the reference evaluation every backend must match).
+    /// Number of entries of S = [A; C] ((n + m)·n); the noise column's follow.
+    pub fn system_entries(&self) -> usize {
+        self.nominal.len()
+    }
+
+    /// Evaluate S(p) in f64 (the reference evaluation every backend must
+    /// match) into `out`: S's first `out.len()` entries, and when `out` is
+    /// longer than S, the noise column d(p) after them.
     pub fn evaluate(&self, params: &[f64], out: &mut [f64]) {
         debug_assert_eq!(params.len(), self.vars.len());
-        out.copy_from_slice(&self.nominal);
+        let s_len = self.nominal.len().min(out.len());
+        out[..s_len].copy_from_slice(&self.nominal[..s_len]);
+        if out.len() > self.nominal.len() {
+            let rest = out.len() - self.nominal.len();
+            out[self.nominal.len()..].copy_from_slice(&self.noise[..rest]);
+        }
         let mut delta = [0.0f64; 1 + 64];
         delta[0] = 1.0;
         for (k, (&p, &(map, centre))) in params.iter().zip(&self.vars).enumerate() {
@@ -76,7 +98,10 @@ impl ParametricSystem {
             delta[k + 1] = z - centre;
         }
         for t in &self.terms {
-            out[t.entry as usize] += t.coef * delta[t.a as usize] * delta[t.b as usize];
+            if let Some(x) = out.get_mut(t.entry as usize) {
+                *x += t.coef * delta[t.a as usize] * delta[t.b as usize];
+            }
         }
+        self.programs.run(params, out);
     }
 }

@@ -4,6 +4,9 @@
 //! ```toml
 //! suspension = "active"          # rigid | passive | active | blind
 //! vehicle = "my-vehicle.toml"    # optional; default the built-in TRACV
+//! # or, instead of both: any model file (parameters by their names, gain
+//! # entries as K[i,j]); a relative path is taken from the sweep file's folder
+//! # model = "models/quarter-car.toml"
 //!
 //! [[axis]]                       # a full-factorial grid, axis 0 varies fastest
 //! param = "path.h_r"
@@ -39,8 +42,10 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::family::{Family, FamilyError, Param};
+use super::family::{Family, FamilyError};
+use super::parametric::{MAX_OUTPUTS, MAX_STATES};
 use crate::analysis::iso2631::{Boundary1978, Exposure};
+use crate::lti::model::{Model, ModelError};
 use crate::model::statespace::{Gains, Springs, Suspension};
 use crate::model::vehicle::{Station, Vehicle, VehicleError};
 
@@ -75,6 +80,11 @@ pub enum PlanError {
         origin: String,
         source: Box<VehicleError>,
     },
+    #[error("{origin}: model: {source}")]
+    Model {
+        origin: String,
+        source: Box<ModelError>,
+    },
     #[error("{origin}: {source}")]
     Family {
         origin: String,
@@ -87,7 +97,8 @@ pub enum PlanError {
 struct RawPlan {
     title: Option<String>,
     vehicle: Option<Spanned<String>>,
-    suspension: Spanned<String>,
+    model: Option<Spanned<String>>,
+    suspension: Option<Spanned<String>>,
     #[serde(default)]
     axis: Vec<RawAxis>,
     samples: Option<RawSamples>,
@@ -135,6 +146,16 @@ struct RawDesign {
     K2_ftlb_per_rad: Option<f64>,
     B1_ftlbs_per_rad: Option<f64>,
     B2_ftlbs_per_rad: Option<f64>,
+}
+
+impl RawDesign {
+    fn is_empty(&self) -> bool {
+        self.gains.is_none()
+            && self.K1_ftlb_per_rad.is_none()
+            && self.K2_ftlb_per_rad.is_none()
+            && self.B1_ftlbs_per_rad.is_none()
+            && self.B2_ftlbs_per_rad.is_none()
+    }
 }
 
 #[derive(Deserialize, Default)]
@@ -260,23 +281,66 @@ impl Plan {
             key: key.into(),
             message,
         };
-        let suspension: Suspension = raw
-            .suspension
-            .get_ref()
-            .parse()
-            .map_err(|m: String| err(raw.suspension.span(), "suspension", m))?;
+        let resolve = |p: &str| {
+            let path = PathBuf::from(p);
+            match base_dir {
+                Some(b) if path.is_relative() && !path.exists() => b.join(path),
+                _ => path,
+            }
+        };
+        let model = match &raw.model {
+            None => None,
+            Some(file) => {
+                for (given, key) in [
+                    (raw.suspension.as_ref().map(|s| s.span()), "suspension"),
+                    (raw.vehicle.as_ref().map(|s| s.span()), "vehicle"),
+                    (
+                        raw.metrics.stations.as_ref().map(|s| s.span()),
+                        "metrics.stations",
+                    ),
+                ] {
+                    if let Some(span) = given {
+                        return Err(err(span, key, format!("a sweep of a model file has no `{key}` (the model names its own outputs): delete it, or delete `model`")));
+                    }
+                }
+                if !raw.design.is_empty() {
+                    return Err(err(file.span(), "design", "a sweep of a model file takes its gains from the model's [feedback] or [lqr] table: delete [design], or sweep K[i,j] entries".into()));
+                }
+                let model =
+                    Model::load(&resolve(file.get_ref())).map_err(|source| PlanError::Model {
+                        origin: origin.into(),
+                        source: Box::new(source),
+                    })?;
+                if model.n_states() > MAX_STATES || model.outputs.len() > MAX_OUTPUTS {
+                    return Err(err(file.span(), "model", format!(
+                        "the model `{}` has {} states and {} outputs; the sweep kernels hold at most {MAX_STATES} states and {MAX_OUTPUTS} outputs (`analyze --model` has no limit)",
+                        model.name, model.n_states(), model.outputs.len()
+                    )));
+                }
+                Some((model, file.span()))
+            }
+        };
+        let suspension: Suspension = match (&raw.suspension, &model) {
+            (Some(s), _) => s
+                .get_ref()
+                .parse()
+                .map_err(|m: String| err(s.span(), "suspension", m))?,
+            (None, Some(_)) => Suspension::Rigid, // unused for a model
+            (None, None) => {
+                return Err(err(
+                    0..0,
+                    "suspension",
+                    "write suspension = \"rigid\", \"passive\", \"active\" or \"blind\" (the built-in vehicle), or model = \"FILE\" (a model file)".into(),
+                ))
+            }
+        };
         let vehicle = match &raw.vehicle {
             None => Vehicle::tracv_1977(),
             Some(p) if p.get_ref() == "builtin" || p.get_ref() == "tracv-1977" => {
                 Vehicle::tracv_1977()
             }
             Some(p) => {
-                let path = PathBuf::from(p.get_ref());
-                let path = match base_dir {
-                    Some(b) if path.is_relative() && !path.exists() => b.join(path),
-                    _ => path,
-                };
-                Vehicle::from_file(&path).map_err(|source| PlanError::Vehicle {
+                Vehicle::from_file(&resolve(p.get_ref())).map_err(|source| PlanError::Vehicle {
                     origin: origin.into(),
                     source: Box::new(source),
                 })?
@@ -307,7 +371,7 @@ impl Plan {
                 // Each station is one output row (its acceleration) beside the
                 // two gaps; the backends hold at most MAX_OUTPUTS rows.
                 let rows = out.len() + 2;
-                if rows > super::parametric::MAX_OUTPUTS {
+                if rows > MAX_OUTPUTS {
                     return Err(err(
                         list.span(),
                         "metrics.stations",
@@ -315,8 +379,8 @@ impl Plan {
                             "{} stations give {rows} output rows ({} accelerations and the 2 gaps); the backends hold at most {}: name at most {} stations (split the rest into another sweep file)",
                             out.len(),
                             out.len(),
-                            super::parametric::MAX_OUTPUTS,
-                            super::parametric::MAX_OUTPUTS - 2
+                            MAX_OUTPUTS,
+                            MAX_OUTPUTS - 2
                         ),
                     ));
                 }
@@ -464,20 +528,22 @@ impl Plan {
                         .unzip()
                 }
             };
-        let family = Family::new(vehicle, suspension, &names, stations, gains, springs).map_err(
-            |e| match &e {
-                FamilyError::UnknownParameter { name, .. }
-                | FamilyError::NotApplicable { name, .. }
-                | FamilyError::Duplicate(name) => {
-                    let i = names.iter().position(|n| n == name).unwrap_or(0);
-                    err(spans[i].clone(), "param", e.to_string())
-                }
-                _ => PlanError::Family {
-                    origin: origin.into(),
-                    source: Box::new(e),
-                },
+        let built = match model {
+            Some((model, _)) => Family::from_model(model, &names),
+            None => Family::new(vehicle, suspension, &names, stations, gains, springs),
+        };
+        let family = built.map_err(|e| match &e {
+            FamilyError::UnknownParameter { name, .. }
+            | FamilyError::NotApplicable { name, .. }
+            | FamilyError::Duplicate(name) => {
+                let i = names.iter().position(|n| n == name).unwrap_or(0);
+                err(spans[i].clone(), "param", e.to_string())
+            }
+            _ => PlanError::Family {
+                origin: origin.into(),
+                source: Box::new(e),
             },
-        )?;
+        })?;
         let nominal = family.nominal();
         let points = if let Some(s) = &raw.samples {
             let count = *s.count.get_ref();
@@ -511,11 +577,7 @@ impl Plan {
                         if !(a.is_finite() && b.is_finite() && a < b) {
                             return Err(err(u.span(), &key, format!("uniform = [{a}, {b}]: write [lo, hi] scale factors with lo < hi")));
                         }
-                        let (lo, hi) = if Param::parse(p.param.get_ref())
-                            .map(|x| x.is_scale())
-                            .unwrap_or(false)
-                            || mean == 0.0
-                        {
+                        let (lo, hi) = if family.is_scale(k) || mean == 0.0 {
                             (a, b)
                         } else {
                             let (x, y) = (a * mean, b * mean);
@@ -580,7 +642,7 @@ impl Plan {
                         ))
                     }
                 };
-                let is_scale = family.params[k].is_scale();
+                let is_scale = family.is_scale(k);
                 let (lo, hi, span) = match (&a.scale, &a.value) {
                     (Some(s), None) => {
                         let [x, y] = *s.get_ref();
@@ -661,13 +723,37 @@ impl Plan {
             rows: rows_asked.unwrap_or(count <= DEFAULT_ROWS_LIMIT),
             ..formats
         };
+        // The kernels need the polynomial form: refuse here, with the file's
+        // name, a family that has none.
+        if let Err(e) = family.parametric() {
+            return Err(PlanError::Family {
+                origin: origin.into(),
+                source: Box::new(e),
+            });
+        }
+        let ride = m.ride.unwrap_or(true);
+        if ride && family.model().is_some() {
+            let why = match family.model().map(|f| f.model.noises.len()) {
+                Some(1) => family.judged().err(),
+                Some(0) => Some(
+                    "the model has no noise input, so there is nothing to take an rms of".into(),
+                ),
+                Some(n) => Some(format!(
+                    "the model has {n} noise inputs; the sweep kernels take one"
+                )),
+                None => None,
+            };
+            if let Some(why) = why {
+                return Err(err(0..0, "metrics.ride", format!("{why}: write [metrics] ride = false for a stability-only sweep (`analyze --model` computes the rms at one point)")));
+            }
+        }
         let plan = Plan {
             title: raw.title.unwrap_or_else(|| origin.to_string()),
             source: origin.to_string(),
             family,
             points,
             metrics: MetricChoice {
-                ride: m.ride.unwrap_or(true),
+                ride,
                 eigenvalues: m.eigenvalues.unwrap_or(false),
                 f_min_hz: f_min.0,
                 f_max_hz: f_max.0,
@@ -712,7 +798,9 @@ steps = 8
             panic!()
         };
         assert_eq!((axes[0].lo, axes[0].hi), (0.0, 2.0));
-        assert!((axes[1].lo / p.family.vehicle.derivatives.CL_h - 0.7).abs() < 1e-12);
+        assert!(
+            (axes[1].lo / p.family.tracv().unwrap().vehicle.derivatives.CL_h - 0.7).abs() < 1e-12
+        );
     }
 
     #[test]

@@ -55,7 +55,8 @@ pub struct RunStats {
     pub verify: Vec<(u64, Vec<f64>, Vec<f64>)>,
 }
 
-/// Metrics drawn as maps (grids) or histograms (samples), when present.
+/// Metrics of a TRACV sweep drawn as maps (grids) or histograms (samples),
+/// when present (a model sweep: [`map_metric`]).
 pub const MAP_METRICS: [&str; 6] = [
     "spectral_abscissa",
     "min_damping",
@@ -64,6 +65,19 @@ pub const MAP_METRICS: [&str; 6] = [
     "rms_gap_in_le",
     "rms_gap_in_te",
 ];
+/// Whether column `name` of `plan`'s records is drawn as a map or histogram:
+/// [`MAP_METRICS`] for TRACV; for a model, the eigen metrics and every
+/// output's rms and ISO margin.
+pub fn map_metric(plan: &Plan, name: &str) -> bool {
+    if plan.family.model().is_some() {
+        matches!(name, "spectral_abscissa" | "min_damping")
+            || name.starts_with("rms_")
+            || name.starts_with("iso_margin_")
+    } else {
+        MAP_METRICS.contains(&name)
+    }
+}
+
 /// The map of the fraction of stable points per cell of the first two axes,
 /// drawn when a grid has three or more axes.
 pub const STABLE_FRACTION_MAP: &str = "stable_fraction";
@@ -179,14 +193,11 @@ impl Accumulator {
         let (_, metric_names) = column_names(plan, &layout);
         let total = plan.count();
         let axes = grid_axes(plan);
-        let (map_idx, map_names): (Vec<usize>, Vec<String>) = MAP_METRICS
+        let (map_idx, map_names): (Vec<usize>, Vec<String>) = metric_names
             .iter()
-            .filter_map(|m| {
-                metric_names
-                    .iter()
-                    .position(|c| c == m)
-                    .map(|i| (i, m.to_string()))
-            })
+            .enumerate()
+            .filter(|(_, m)| map_metric(plan, m))
+            .map(|(i, m)| (i, m.clone()))
             .unzip();
         let (mx, my) = match axes.as_slice() {
             [a, b, ..] => (a.steps as u64, b.steps as u64),

@@ -20,7 +20,7 @@ use super::parametric::ParametricSystem;
 use super::plan::{Distribution, Plan, Points};
 use super::reduce::Accumulator;
 use super::ride::WeightedRmsSpec;
-use crate::analysis::iso2631::{boundary_ms2, Weighting, G_MS2};
+use crate::analysis::iso2631::{boundary_ms2, Weighting};
 use crate::analysis::octave::third_octave_bands;
 use crate::study;
 
@@ -119,11 +119,12 @@ impl Backend {
 /// or why the plan's frequency range gives none (e.g. `f_max_hz / f_min_hz`
 /// beyond f64, which the plan's validation lets through).
 pub fn try_metric_spec(plan: &Plan) -> Result<MetricSpec, SweepError> {
-    let v = &plan.family.vehicle;
-    let tau = v.flight.tau_dynamic_s;
-    let n = plan.family.system(&plan.family.nominal()).n();
+    let tau = plan.family.seconds_per_time_unit();
+    let n = plan.family.n_states();
     let m = &plan.metrics;
     let ride = if m.ride {
+        // A plan with ride metrics has judged outputs of one unit (plan.rs).
+        let judged = plan.family.judged().map_err(SweepError::InvalidSpec)?;
         let scales = plan.family.output_scales();
         let psd_scale: Vec<f64> = scales.iter().map(|s| 2.0 * tau * s * s).collect();
         let bands: Vec<(f64, f64, f64)> = third_octave_bands(1.0, 80.0)
@@ -131,22 +132,22 @@ pub fn try_metric_spec(plan: &Plan) -> Result<MetricSpec, SweepError> {
             .filter(|b| b.lo_hz >= m.f_min_hz && b.hi_hz <= m.f_max_hz * (1.0 + 1e-9))
             .filter_map(|b| {
                 boundary_ms2(m.boundary, m.exposure, b.centre_hz)
-                    .map(|a| (b.lo_hz, b.hi_hz, a / G_MS2))
+                    .map(|a| (b.lo_hz, b.hi_hz, a / judged.unit_ms2))
             })
             .collect();
         // The W_k-weighted rms over the standard's 0.5–80 Hz, as `analyze`
-        // prints it (accelerations in g → m/s²).
+        // prints it (the judged outputs' unit → m/s²).
         let weighted = WeightedRmsSpec::new(
             Weighting::Wk,
             study::WEIGHTED_LO_HZ,
             study::WEIGHTED_HI_HZ,
-            G_MS2,
+            judged.unit_ms2,
         );
         Some(RideSpec::new(
             (m.f_min_hz, m.f_max_hz),
             2.0 * PI * tau,
             psd_scale,
-            plan.family.stations.len(),
+            judged.names.len(),
             &bands,
             Some(weighted),
         )?)
@@ -176,12 +177,10 @@ pub fn metric_spec(plan: &Plan) -> MetricSpec {
 /// Output column names: swept parameters, then metrics named after the outputs.
 pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<String>) {
     let outputs = plan.family.output_names();
-    let stations: Vec<String> = plan
-        .family
-        .stations
-        .iter()
-        .map(|s| s.name.clone())
-        .collect();
+    let (stations, peak_psd) = match plan.family.judged() {
+        Ok(j) => (j.names, j.peak_psd_prefix),
+        Err(_) => (Vec::new(), ""),
+    };
     let metrics = layout
         .columns
         .iter()
@@ -190,7 +189,7 @@ pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<Str
             if let Some(i) = idx("rms_") {
                 format!("rms_{}", outputs[i])
             } else if let Some(i) = idx("peak_psd_") {
-                format!("peak_psd_g2_per_hz_{}", stations[i])
+                format!("{peak_psd}{}", stations[i])
             } else if let Some(i) = idx("peak_freq_hz_") {
                 format!("peak_freq_hz_{}", stations[i])
             } else if let Some(i) = idx("iso_margin_") {

@@ -540,7 +540,8 @@ pub fn summary_json(
     let mut s = json!({
         "title": plan.title,
         "sweep_file": plan.source,
-        "suspension": plan.family.suspension.name(),
+        "suspension": plan.family.suspension().map(|s| s.name()),
+        "model": plan.family.model().map(|m| m.model.name.clone()),
         "parameters": plan.family.names,
         "points": plan.count(),
         "evaluated": n,
@@ -552,7 +553,7 @@ pub fn summary_json(
         "points_per_s": if stats.elapsed_s > 0.0 { n as f64 / stats.elapsed_s } else { 0.0 },
         "stable_fraction": if n > 0 { stats.stable as f64 / n as f64 } else { 0.0 },
         "unconverged": stats.unconverged,
-        "eigenvalue_unit": "1/tau_D",
+        "eigenvalue_unit": format!("1/{}", plan.family.time_unit_name()),
         "worst_point": stats.worst.as_ref().map(|(i, p, a)| json!({
             "index": i,
             "params": plan.family.names.iter().zip(p).map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),

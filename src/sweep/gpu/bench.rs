@@ -210,6 +210,7 @@ pub fn synthetic_system(n: usize, m: usize, n_params: usize, seed: u64) -> Param
         }
     }
     ParametricSystem {
+        programs: Default::default(),
         n_states: n,
         n_outputs: m,
         nominal,

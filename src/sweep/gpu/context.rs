@@ -519,6 +519,7 @@ impl GpuContext {
             n_outputs: sys.n_outputs.max(1) as u32,
             n_accel: n_accel as u32,
             workgroup_size: self.workgroup_size,
+            program_math: sys.programs.uses_math(),
         };
         self.pipeline(Kernel::ClosedLoopEigen, specialization)?;
         if ride {

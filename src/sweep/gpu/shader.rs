@@ -82,6 +82,10 @@ pub struct Specialization {
     pub n_accel: u32,
     /// Invocations per workgroup.
     pub workgroup_size: u32,
+    /// Whether the expression programs use exp, ln, sin, cos or powers
+    /// (false compiles the interpreter without them: their code costs time
+    /// on CPU drivers even where no program takes it).
+    pub program_math: bool,
 }
 
 /// Marker lines as written in `shaders/parametric_system.wgsl`.
@@ -92,6 +96,8 @@ const MARK_NA: &str = "const NA: u32 = 8u;";
 const MARK_EPS: &str = "const EPS: REAL = REAL(1.1920928955078125e-7);";
 const MARK_WG: &str = "const WG: u32 = 64u;";
 const MARK_HUGE: &str = "const HUGE: REAL = REAL(3.0e38);";
+/// Optional (at most once): kernels without expression programs omit it.
+const MARK_PROGRAM_MATH: &str = "const PROGRAM_MATH: bool = true;";
 
 /// Replace every line `//#include <file>` by `resolve(file)`. Included files may
 /// not include further files.
@@ -219,9 +225,18 @@ pub fn specialize(src: &str, spec: &Specialization) -> Result<String, String> {
         (MARK_HUGE, format!("const HUGE: REAL = REAL({huge});")),
     ];
     let mut found = [0usize; 7];
+    let mut math_lines = 0;
     let mut out = String::with_capacity(src.len());
     for line in src.lines() {
         let trimmed = line.trim();
+        if trimmed == MARK_PROGRAM_MATH {
+            math_lines += 1;
+            out.push_str(&format!(
+                "const PROGRAM_MATH: bool = {};\n",
+                spec.program_math
+            ));
+            continue;
+        }
         match replacements.iter().position(|(m, _)| *m == trimmed) {
             Some(k) => {
                 found[k] += 1;
@@ -230,6 +245,11 @@ pub fn specialize(src: &str, spec: &Specialization) -> Result<String, String> {
             None => out.push_str(line),
         }
         out.push('\n');
+    }
+    if math_lines > 1 {
+        return Err(format!(
+            "marker line `{MARK_PROGRAM_MATH}` found {math_lines} times"
+        ));
     }
     if let Some(k) = found.iter().position(|&c| c != 1) {
         return Err(format!(

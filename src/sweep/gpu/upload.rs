@@ -81,7 +81,13 @@ pub struct Params {
     pub i_seg: u32,
     /// Per tier: n, data offset of its nodes (its weights follow them).
     pub i_tiers: u32,
-    pub pad2: u32,
+    /// Expression programs: count, (target, first op, op count) per program
+    /// in `index`, the operations in `index`, their constants in `data`.
+    pub n_programs: u32,
+    pub i_programs: u32,
+    pub i_ops: u32,
+    pub d_prog_consts: u32,
+    pub pad3: u32,
 }
 
 /// Per-point workspace of the ride kernels (see [`Params::scratch_len`]):
@@ -158,6 +164,16 @@ impl SystemUpload {
         for t in &sys.terms {
             index.extend_from_slice(&[t.entry, t.a, t.b]);
         }
+        let progs = &sys.programs;
+        p.n_programs = off(progs.entries.len());
+        p.i_programs = off(index.len());
+        for e in &progs.entries {
+            index.extend_from_slice(&[e.target, e.start, e.len]);
+        }
+        p.i_ops = off(index.len());
+        index.extend_from_slice(&progs.ops);
+        p.d_prog_consts = off(data.len());
+        data.extend_from_slice(&progs.consts);
         let (axes, grid_nominal): (&[GridAxis], &[f64]) = match *points {
             PointSet::Grid { axes, nominal, .. } => (axes, nominal),
             PointSet::Samples { .. } => (&[], &[]),

@@ -1,44 +1,15 @@
-//! A family of TRACV systems over named parameters, and its exact parametric
-//! expansion for the kernels.
-//!
-//! A [`Family`] fixes a vehicle, a suspension and its base design, and a list of
-//! swept parameters by name (`derivatives.CL_h`, `passive.B1_ftlbs_per_rad`,
-//! `gain.dw1.h_r`, `path.th_r`). [`Family::assemble`] builds the stacked system
-//! S(p) = [A; C] (C: seat accelerations at the chosen stations, then the two gaps)
-//! directly from the model at any parameter vector p. [`Family::parametric`]
-//! identifies the polynomial form of [`ParametricSystem`] from `assemble` by exact
-//! central differences around the nominal point (S is multi-affine in the
-//! variables z = p or 1/p, so the differences are exact up to rounding), then
-//! checks the expansion against `assemble` at random points and refuses it if
-//! the model is not of that form for these parameters (e.g. three swept
-//! parameters multiplied together).
-use rand::{Rng, SeedableRng};
-
-use super::parametric::{ParametricSystem, Term, VarMap};
+//! The built-in TRACV as a family source: a vehicle, a suspension and its base
+//! design, and the swept parameters by name (`derivatives.CL_h`,
+//! `passive.B1_ftlbs_per_rad`, `gain.dw1.h_r`, `path.th_r`). [`TracvFamily::assemble`]
+//! builds the stacked system S(p) = [A; C] (C: seat accelerations at the chosen
+//! stations, then the two gaps) directly from the model at any parameter vector.
+use super::FamilyError;
 use crate::design::lqr;
 use crate::model::statespace::{
     self, outputs, Gains, Quantity, Springs, Suspension, System, RIGID_STATES,
 };
 use crate::model::vehicle::{Station, Vehicle};
-
-/// Why a family could not be built.
-#[derive(Debug, thiserror::Error)]
-pub enum FamilyError {
-    #[error("unknown parameter `{name}`: {hint}")]
-    UnknownParameter { name: String, hint: String },
-    #[error("parameter `{name}` does not apply to the {suspension} suspension: {why}")]
-    NotApplicable {
-        name: String,
-        suspension: Suspension,
-        why: String,
-    },
-    #[error("parameter `{0}` is swept twice")]
-    Duplicate(String),
-    #[error("{0}")]
-    NotMultiAffine(String),
-    #[error("the base design failed: {0}")]
-    Design(#[from] crate::analysis::AnalysisError),
-}
+use crate::sweep::parametric::VarMap;
 
 /// What a named parameter changes.
 #[derive(Clone, Debug, PartialEq)]
@@ -151,18 +122,17 @@ impl Param {
 
 /// A vehicle, a suspension with its base design, swept parameters and outputs.
 #[derive(Clone, Debug)]
-pub struct Family {
+pub struct TracvFamily {
     pub vehicle: Vehicle,
     pub suspension: Suspension,
     pub springs: Springs,
     pub gains: Gains,
-    pub names: Vec<String>,
     pub params: Vec<Param>,
     /// Seat stations of the acceleration outputs (outputs 0..stations.len()).
     pub stations: Vec<Station>,
 }
 
-impl Family {
+impl TracvFamily {
     /// Build a family. `gains`/`springs` default to the vehicle's design.
     pub fn new(
         vehicle: Vehicle,
@@ -171,12 +141,9 @@ impl Family {
         stations: Vec<Station>,
         gains: Option<Gains>,
         springs: Option<Springs>,
-    ) -> Result<Family, FamilyError> {
+    ) -> Result<TracvFamily, FamilyError> {
         let mut params = Vec::new();
-        for (i, n) in names.iter().enumerate() {
-            if names[..i].contains(n) {
-                return Err(FamilyError::Duplicate(n.clone()));
-            }
+        for n in names {
             let p = Param::parse(n)?;
             let feedback = matches!(suspension, Suspension::Active | Suspension::Blind);
             let why = match &p {
@@ -213,12 +180,11 @@ impl Family {
             None => Gains::zeros(),
         };
         let springs = springs.unwrap_or_else(|| Springs::of(&vehicle));
-        Ok(Family {
+        Ok(TracvFamily {
             vehicle,
             suspension,
             springs,
             gains,
-            names: names.to_vec(),
             params,
             stations,
         })
@@ -327,130 +293,6 @@ impl Family {
         }
         (s, sys.d.iter().copied().collect())
     }
-
-    /// The exact parametric expansion, verified at random points.
-    pub fn parametric(&self) -> Result<ParametricSystem, FamilyError> {
-        let nominal = self.nominal();
-        let maps: Vec<VarMap> = self.params.iter().map(Param::var_map).collect();
-        let to_z = |k: usize, p: f64| match maps[k] {
-            VarMap::Identity => p,
-            VarMap::Reciprocal => 1.0 / p,
-        };
-        let centre: Vec<f64> = nominal
-            .iter()
-            .enumerate()
-            .map(|(k, &p)| to_z(k, p))
-            .collect();
-        let eval_z = |z: &[f64]| {
-            let p: Vec<f64> = z
-                .iter()
-                .enumerate()
-                .map(|(k, &z)| match maps[k] {
-                    VarMap::Identity => z,
-                    VarMap::Reciprocal => 1.0 / z,
-                })
-                .collect();
-            self.assemble(&p).0
-        };
-        let (s0, noise) = self.assemble(&nominal);
-        let n = self.system(&nominal).n();
-        let m = s0.len() / n - n;
-        let np = nominal.len();
-        let step: Vec<f64> = centre
-            .iter()
-            .map(|&z| if z != 0.0 { 0.5 * z.abs() } else { 1.0 })
-            .collect();
-        let shifted = |pairs: &[(usize, f64)]| {
-            let mut z = centre.clone();
-            for &(k, s) in pairs {
-                z[k] += s * step[k];
-            }
-            eval_z(&z)
-        };
-        let norm = s0.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-300);
-        let mut terms = Vec::new();
-        let push =
-            |terms: &mut Vec<Term>, entry: usize, a: usize, b: usize, coef: f64, size: f64| {
-                if (coef * size).abs() > 1e-13 * norm {
-                    terms.push(Term {
-                        entry: entry as u32,
-                        a: a as u32,
-                        b: b as u32,
-                        coef,
-                    });
-                }
-            };
-        let mut plus = Vec::with_capacity(np);
-        let mut minus = Vec::with_capacity(np);
-        for k in 0..np {
-            plus.push(shifted(&[(k, 1.0)]));
-            minus.push(shifted(&[(k, -1.0)]));
-            for e in 0..s0.len() {
-                let lin = (plus[k][e] - minus[k][e]) / (2.0 * step[k]);
-                push(&mut terms, e, k + 1, 0, lin, step[k]);
-            }
-        }
-        for k in 0..np {
-            for l in 0..k {
-                let pp = shifted(&[(k, 1.0), (l, 1.0)]);
-                let pm = shifted(&[(k, 1.0), (l, -1.0)]);
-                let mp = shifted(&[(k, -1.0), (l, 1.0)]);
-                let mm = shifted(&[(k, -1.0), (l, -1.0)]);
-                for e in 0..s0.len() {
-                    let q = (pp[e] - pm[e] - mp[e] + mm[e]) / (4.0 * step[k] * step[l]);
-                    push(&mut terms, e, k + 1, l + 1, q, step[k] * step[l]);
-                }
-            }
-        }
-        let sys = ParametricSystem {
-            n_states: n,
-            n_outputs: m,
-            nominal: s0,
-            noise,
-            vars: maps.iter().copied().zip(centre.iter().copied()).collect(),
-            terms,
-        };
-        self.verify(&sys, &nominal)?;
-        Ok(sys)
-    }
-
-    /// Check the expansion against direct assembly at random points within
-    /// ±90 % of nominal (scale parameters: 0…2).
-    fn verify(&self, sys: &ParametricSystem, nominal: &[f64]) -> Result<(), FamilyError> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x7AC7);
-        let mut got = vec![0.0; sys.nominal.len()];
-        for _ in 0..24 {
-            let p: Vec<f64> = nominal
-                .iter()
-                .map(|&x| {
-                    if x != 0.0 {
-                        x * rng.random_range(0.1..1.9)
-                    } else {
-                        rng.random_range(-1.0..1.0)
-                    }
-                })
-                .collect();
-            let (want, _) = self.assemble(&p);
-            sys.evaluate(&p, &mut got);
-            let scale = want.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-300);
-            let worst = want
-                .iter()
-                .zip(&got)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
-            if !(worst <= 1e-9 * scale) {
-                return Err(FamilyError::NotMultiAffine(format!(
-                    "the parameters {} enter the {} equations as a product of three or more of them \
-                     (or nonlinearly), which the sweep kernels cannot represent (expansion error {:.1e} \
-                     relative); sweep fewer of them together",
-                    self.names.join(", "),
-                    self.suspension,
-                    worst / scale
-                )));
-            }
-        }
-        Ok(())
-    }
 }
 
 fn derivatives(v: &Vehicle) -> [f64; 8] {
@@ -490,6 +332,7 @@ fn set_derivatives(v: &mut Vehicle, d: &[f64; 8], c: &[f64; 4]) {
 
 #[cfg(test)]
 mod tests {
+    use super::super::Family;
     use super::*;
 
     fn stations(v: &Vehicle) -> Vec<Station> {

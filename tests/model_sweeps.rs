@@ -1,0 +1,420 @@
+//! Sweeps of model files (`model = "FILE"` in a sweep file), run as a user
+//! runs them: the grid point at the nominal against python-control's rms and
+//! eigenvalues (`tests/data/model_reference.json`) on every backend; the GPU
+//! against the CPU over whole grids (`--verify`); margins and certify against
+//! a closed-form boundary; and the refusals a user meets, each naming what to
+//! fix.
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use common::cli::{exits, ok, run_in};
+use ridesweep::sweep::plan::Plan;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn reference() -> Value {
+    let p = format!("{ROOT}/tests/data/model_reference.json");
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "ridesweep-model-sweeps-{}-{name}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The rows of a points.csv as name → value maps.
+fn rows(dir: &Path) -> Vec<std::collections::BTreeMap<String, f64>> {
+    let text = std::fs::read_to_string(dir.join("points.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(|h| h.trim_matches('"').to_string())
+        .collect();
+    // Column names with a comma (K[1,2]) are quoted: rejoin them.
+    let mut names = Vec::new();
+    let mut i = 0;
+    while i < header.len() {
+        if header[i].starts_with("K[") && !header[i].ends_with(']') {
+            names.push(format!("{},{}", header[i], header[i + 1]));
+            i += 2;
+        } else {
+            names.push(header[i].clone());
+            i += 1;
+        }
+    }
+    lines
+        .map(|l| {
+            names
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(|x| x.parse::<f64>().unwrap()))
+                .collect()
+        })
+        .collect()
+}
+
+fn gpu_present() -> bool {
+    common::context("model_sweeps").is_some()
+}
+
+/// A 3 × 3 grid of ±50 % over two parameters: point 4 is the nominal.
+fn centred_grid(model: &str, a: &str, b: &str) -> String {
+    format!(
+        "model = {model:?}\n[[axis]]\nparam = {a:?}\nscale = [0.5, 1.5]\nsteps = 3\n[[axis]]\nparam = {b:?}\nscale = [0.5, 1.5]\nsteps = 3\n"
+    )
+}
+
+#[test]
+fn the_nominal_grid_point_matches_python_control_on_every_backend() {
+    let mut backends = vec![vec!["--backend", "cpu"]];
+    if gpu_present() {
+        backends.push(vec!["--backend", "gpu", "--precision", "f64"]);
+        backends.push(vec!["--backend", "gpu", "--precision", "f32"]);
+    }
+    for case in reference()["models"].as_array().unwrap() {
+        let file = case["file"].as_str().unwrap();
+        if file.contains("half-car") {
+            continue; // 11 states: beyond the kernels (a refusal test below)
+        }
+        let dir = scratch(&file.replace('/', "_"));
+        let axes = if file.contains("lqr") {
+            ("K[1,3]", "ms")
+        } else {
+            ("cs", "ms")
+        };
+        std::fs::write(
+            dir.join("grid.toml"),
+            centred_grid(&format!("{ROOT}/{file}"), axes.0, axes.1),
+        )
+        .unwrap();
+        let eig_max = case["eigenvalues"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|z| z[0].as_f64().unwrap())
+            .fold(f64::NEG_INFINITY, f64::max);
+        let eig_scale = case["eigenvalues"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|z| z[0].as_f64().unwrap().hypot(z[1].as_f64().unwrap()))
+            .fold(0.0, f64::max);
+        for b in &backends {
+            let out = dir.join(b.join("-"));
+            let mut args = vec!["sweep", "grid.toml", "--out", out.to_str().unwrap()];
+            args.extend(b.iter().copied());
+            ok(&run_in(&dir, &args));
+            let r = &rows(&out)[4];
+            let f32 = b.contains(&"f32");
+            let (rms_tol, eig_tol) = if f32 { (1e-3, 1e-4) } else { (1e-9, 1e-10) };
+            for (name, want) in case["rms"].as_object().unwrap() {
+                let want = want.as_f64().unwrap();
+                let got = r[&format!("rms_{name}")];
+                assert!(
+                    ((got - want) / want).abs() < rms_tol,
+                    "{file} {b:?}: rms_{name} {got} vs python-control {want}"
+                );
+            }
+            let got = r["spectral_abscissa"];
+            assert!(
+                (got - eig_max).abs() <= eig_tol * eig_scale,
+                "{file} {b:?}: spectral abscissa {got} vs {eig_max}"
+            );
+            assert_eq!(r["stable"], 1.0);
+            assert_eq!(r["converged"], 1.0);
+            // The body acceleration (m/s²) is judged; the travels are not.
+            assert!(
+                r.contains_key("iso_margin_body_accel") && r.contains_key("wk_rms_ms2_body_accel")
+            );
+            assert!(!r.contains_key("iso_margin_travel"));
+        }
+    }
+}
+
+#[test]
+fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
+    if !gpu_present() {
+        return;
+    }
+    let dir = scratch("verify");
+    let text = std::fs::read_to_string(format!("{ROOT}/sweeps/quarter-car-spring-damper.toml"))
+        .unwrap()
+        .replace(
+            "models/quarter-car.toml",
+            &format!("{ROOT}/sweeps/models/quarter-car.toml"),
+        )
+        .replace("steps = 96", "steps = 24");
+    std::fs::write(dir.join("grid.toml"), text).unwrap();
+    for precision in ["f64", "f32"] {
+        let out = dir.join(precision);
+        // --verify recomputes that many points on the CPU and exits 3 on a
+        // disagreement beyond the documented tolerances: all 576 here.
+        let o = run_in(
+            &dir,
+            &[
+                "sweep",
+                "grid.toml",
+                "--out",
+                out.to_str().unwrap(),
+                "--backend",
+                "gpu",
+                "--precision",
+                precision,
+                "--verify",
+                "576",
+            ],
+        );
+        ok(&o);
+        let summary: Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["model"], "quarter-car");
+        assert_eq!(summary["unconverged"], 0);
+        assert_eq!(summary["eigenvalue_unit"], "1/s");
+    }
+}
+
+/// x'' + (c − g) x' + k x = 0: unstable exactly when g > c.
+const OSCILLATOR: &str = r#"
+name = "oscillator"
+[parameters]
+k = 4.0
+c = 0.5
+g = 0.25
+[system]
+states = ["x", "v"]
+noises = ["w"]
+outputs = ["accel"]
+A = [[0, 1], ["-k", "g - c"]]
+E = [[0], [1]]
+C = [["-k", "g - c"]]
+[outputs.accel]
+unit = "m/s^2"
+"#;
+
+#[test]
+fn margins_and_certify_find_the_closed_form_boundary_of_a_model() {
+    let dir = scratch("oscillator");
+    std::fs::write(dir.join("osc.toml"), OSCILLATOR).unwrap();
+    let o = ok(&run_in(&dir, &["margins", "--model", "osc.toml", "--json"]))
+        .stdout
+        .clone();
+    let v: Value = serde_json::from_slice(&o).unwrap();
+    assert_eq!(v["eigenvalue_unit"], "1/s");
+    let margin = |p: &str, d: &str| {
+        v["margins"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["param"] == p && m["direction"] == d)
+            .unwrap_or_else(|| panic!("{p} {d}: {v}"))["boundary_scale"]
+            .as_f64()
+    };
+    // g = 0.25 → 0.5 (scale 2), c = 0.5 → 0.25 (scale 0.5); k changes no sign.
+    assert!((margin("g", "+").unwrap() - 2.0).abs() < 1e-5);
+    assert!((margin("c", "-").unwrap() - 0.5).abs() < 1e-5);
+    assert_eq!(margin("k", "+"), None);
+    // The box g ∈ [0, 0.5], c ∈ [0.25, 0.75] about (0.25, 0.5), half-widths
+    // 0.25: scaled by ν its corner g = 0.25 + 0.25ν, c = 0.5 − 0.25ν reaches
+    // g = c at ν = 0.5, the exact margin.
+    std::fs::write(
+        dir.join("box.toml"),
+        "model = \"osc.toml\"\n[[axis]]\nparam = \"g\"\nvalue = [0.0, 0.5]\nsteps = 2\n[[axis]]\nparam = \"c\"\nvalue = [0.25, 0.75]\nsteps = 2\n[metrics]\nride = false\n",
+    )
+    .unwrap();
+    let o = ok(&run_in(
+        &dir,
+        &[
+            "certify",
+            "--sweep",
+            "box.toml",
+            "--backend",
+            "cpu",
+            "--json",
+        ],
+    ))
+    .stdout
+    .clone();
+    let c: Value = serde_json::from_slice(&o).unwrap();
+    assert_eq!(c["stable_for_all"], false);
+    assert_eq!(c["model"], "oscillator");
+    let (lo, hi) = (
+        c["margin"]["lower"].as_f64().unwrap(),
+        c["margin"]["upper"].as_f64().unwrap(),
+    );
+    assert!(
+        lo <= 0.5 && hi >= 0.5 && hi - lo <= 1e-3 * hi * 1.0001,
+        "[{lo}, {hi}]"
+    );
+}
+
+#[test]
+fn certify_refuses_a_box_whose_state_matrix_is_an_expression_program() {
+    // A proof by the vertex test needs A multi-affine in the box's variables;
+    // sqrt(k·c) is not, so certify must refuse rather than prove anything.
+    let dir = scratch("certify-sqrt");
+    let sqrt = OSCILLATOR.replace("\"-k\", \"g - c\"]]\nE", "\"-sqrt(k*c)\", \"g - c\"]]\nE");
+    std::fs::write(dir.join("m.toml"), sqrt).unwrap();
+    std::fs::write(
+        dir.join("box.toml"),
+        "model = \"m.toml\"\n[[axis]]\nparam = \"k\"\nvalue = [3.0, 5.0]\nsteps = 2\n[metrics]\nride = false\n",
+    )
+    .unwrap();
+    let e = exits(
+        &run_in(
+            &dir,
+            &["certify", "--sweep", "box.toml", "--backend", "cpu"],
+        ),
+        2,
+    );
+    assert!(
+        e.contains("expression program") && e.contains("multi-affine"),
+        "{e}"
+    );
+}
+
+fn refusal(model: &str, sweep: &str) -> String {
+    let dir = scratch("refusal");
+    std::fs::write(dir.join("m.toml"), model).unwrap();
+    let text = format!("model = \"m.toml\"\n{sweep}");
+    match Plan::from_toml(&text, "s.toml", Some(&dir)) {
+        Ok(_) => panic!("accepted:\n{sweep}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn axis(p: &str) -> String {
+    format!("[[axis]]\nparam = {p:?}\nscale = [0.5, 1.5]\nsteps = 3\n")
+}
+
+#[test]
+fn model_sweeps_refuse_what_the_kernels_cannot_do_and_say_what_to_write() {
+    // A parameter under a square root is not multi-affine in p or 1/p: the
+    // kernels get expression programs instead, chosen automatically.
+    let sqrt = OSCILLATOR.replace("\"-k\", \"g - c\"]]\nE", "\"-sqrt(k*c)\", \"g - c\"]]\nE");
+    let dir = scratch("sqrt");
+    std::fs::write(dir.join("m.toml"), &sqrt).unwrap();
+    let text = format!("model = \"m.toml\"\n{}", axis("k"));
+    let sys = Plan::from_toml(&text, "s.toml", Some(&dir))
+        .unwrap()
+        .family
+        .parametric()
+        .unwrap();
+    assert!(sys.terms.is_empty() && !sys.programs.is_empty());
+    // k/m is polynomial: m enters as 1/m (and k/m as the product k·(1/m)).
+    let ratio = OSCILLATOR
+        .replace("k = 4.0", "k = 4.0\nm = 2.0")
+        .replace("[\"-k\", \"g - c\"]]\nE", "[\"-k/m\", \"g - c\"]]\nE");
+    let dir = scratch("ratio");
+    std::fs::write(dir.join("m.toml"), &ratio).unwrap();
+    let text = format!("model = \"m.toml\"\n{}{}", axis("k"), axis("m"));
+    let sys = Plan::from_toml(&text, "s.toml", Some(&dir))
+        .unwrap()
+        .family
+        .parametric()
+        .unwrap();
+    assert!(sys.programs.is_empty() && !sys.terms.is_empty());
+    // A noise input that depends on a swept parameter is part of the
+    // expansion (terms on the entries after S).
+    let noisy = OSCILLATOR.replace("E = [[0], [1]]", "E = [[0], [\"k\"]]");
+    let dir = scratch("noisy");
+    std::fs::write(dir.join("m.toml"), &noisy).unwrap();
+    let text = format!("model = \"m.toml\"\n{}", axis("k"));
+    let sys = Plan::from_toml(&text, "s.toml", Some(&dir))
+        .unwrap()
+        .family
+        .parametric()
+        .unwrap();
+    assert!(sys
+        .terms
+        .iter()
+        .any(|t| t.entry as usize >= sys.system_entries()));
+    // An expression deeper than the kernels' program stack is refused, named.
+    let deep = (0..20).fold("k".to_string(), |e, _| format!("sqrt(k)+({e})"));
+    let e = refusal(
+        &OSCILLATOR.replace(
+            "\"-k\", \"g - c\"]]\nE",
+            &format!("\"-({deep})\", \"g - c\"]]\nE"),
+        ),
+        &axis("k"),
+    );
+    assert!(e.contains("A[2,1]") && e.contains("stack"), "{e}");
+
+    // TRACV keys beside a model.
+    let e = refusal(
+        OSCILLATOR,
+        &format!("suspension = \"active\"\n{}", axis("k")),
+    );
+    assert!(e.contains("`suspension`") && e.contains("delete it"), "{e}");
+    // A gain entry of a model without a law, and one out of range.
+    let e = refusal(OSCILLATOR, &axis("K[1,1]"));
+    assert!(e.contains("no [feedback] or [lqr] law"), "{e}");
+    let dir = scratch("lqr");
+    let lqr = format!("{ROOT}/sweeps/models/quarter-car-lqr.toml");
+    let text = format!("model = {lqr:?}\n{}", axis("K[1,9]"));
+    let e = Plan::from_toml(&text, "s.toml", Some(&dir))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`9` is not a column (state) of K: write 1 to 5 or one of travel"),
+        "{e}"
+    );
+    let text = format!("model = {lqr:?}\n{}", axis("K[u,vs]"));
+    Plan::from_toml(&text, "s.toml", Some(&dir)).unwrap();
+    // Unknown parameter.
+    let e = refusal(OSCILLATOR, &axis("kk"));
+    assert!(
+        e.contains("unknown parameter `kk`") && e.contains("k, c, g"),
+        "{e}"
+    );
+    // Too many states for the kernels.
+    let half = format!("{ROOT}/sweeps/models/half-car.toml");
+    let text = format!("model = {half:?}\n{}", axis("V"));
+    let e = Plan::from_toml(&text, "s.toml", None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("11 states") && e.contains("at most 8 states"),
+        "{e}"
+    );
+    // Accelerations in two units cannot share one table of ISO limits.
+    let two = OSCILLATOR
+        .replace(
+            "outputs = [\"accel\"]",
+            "outputs = [\"accel\", \"accel_g\"]",
+        )
+        .replace(
+            "C = [[\"-k\", \"g - c\"]]",
+            "C = [[\"-k\", \"g - c\"], [\"-k/9.80665\", \"(g - c)/9.80665\"]]",
+        )
+        + "[outputs.accel_g]\nunit = \"g\"\n";
+    let e = refusal(&two, &axis("k"));
+    assert!(
+        e.contains("`m/s^2` and `g`") && e.contains("one unit"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_model_sweep_via_the_binary_refuses_with_exit_2() {
+    let dir = scratch("exit2");
+    std::fs::write(
+        dir.join("s.toml"),
+        format!("model = \"missing.toml\"\n{}", axis("k")),
+    )
+    .unwrap();
+    let e = exits(
+        &run_in(&dir, &["sweep", "s.toml", "--out", "o", "--backend", "cpu"]),
+        2,
+    );
+    assert!(e.contains("missing.toml"), "{e}");
+}
