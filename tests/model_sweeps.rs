@@ -83,12 +83,12 @@ fn the_nominal_grid_point_matches_python_control_on_every_backend() {
     }
     for case in reference()["models"].as_array().unwrap() {
         let file = case["file"].as_str().unwrap();
-        if file.contains("half-car") {
-            continue; // 11 states: beyond the kernels (a refusal test below)
-        }
         let dir = scratch(&file.replace('/', "_"));
+        let half = file.contains("half-car");
         let axes = if file.contains("lqr") {
             ("K[1,3]", "ms")
+        } else if half {
+            ("ksf", "V")
         } else {
             ("cs", "ms")
         };
@@ -110,6 +110,11 @@ fn the_nominal_grid_point_matches_python_control_on_every_backend() {
             .map(|z| z[0].as_f64().unwrap().hypot(z[1].as_f64().unwrap()))
             .fold(0.0, f64::max);
         for b in &backends {
+            // The 11-state half car's f32 kernels would add a minute of
+            // shader compilation on lavapipe; f32 is checked on the quarter cars.
+            if half && b.contains(&"f32") {
+                continue;
+            }
             let out = dir.join(b.join("-"));
             let mut args = vec!["sweep", "grid.toml", "--out", out.to_str().unwrap()];
             args.extend(b.iter().copied());
@@ -136,7 +141,7 @@ fn the_nominal_grid_point_matches_python_control_on_every_backend() {
             assert!(
                 r.contains_key("iso_margin_body_accel") && r.contains_key("wk_rms_ms2_body_accel")
             );
-            assert!(!r.contains_key("iso_margin_travel"));
+            assert!(!r.contains_key("iso_margin_travel") && !r.contains_key("iso_margin_pitch_accel"));
         }
     }
 }
@@ -376,14 +381,26 @@ fn model_sweeps_refuse_what_the_kernels_cannot_do_and_say_what_to_write() {
         e.contains("unknown parameter `kk`") && e.contains("k, c, g"),
         "{e}"
     );
-    // Too many states for the kernels.
-    let half = format!("{ROOT}/sweeps/models/half-car.toml");
-    let text = format!("model = {half:?}\n{}", axis("V"));
-    let e = Plan::from_toml(&text, "s.toml", None)
-        .unwrap_err()
-        .to_string();
+    // Too many states for the kernels (13 decoupled lags).
+    let n = 13;
+    let rows: Vec<String> = (0..n)
+        .map(|i| {
+            let row: Vec<&str> = (0..n)
+                .map(|j| if i == j { "\"-k\"" } else { "0" })
+                .collect();
+            format!("[{}]", row.join(", "))
+        })
+        .collect();
+    let states: Vec<String> = (0..n).map(|i| format!("\"x{i}\"")).collect();
+    let big = format!(
+        "[parameters]\nk = 1.0\n[system]\nstates = [{}]\noutputs = [\"y\"]\nA = [{}]\nC = [[{}]]\n",
+        states.join(", "),
+        rows.join(", "),
+        vec!["1"; n].join(", ")
+    );
+    let e = refusal(&big, &format!("{}[metrics]\nride = false\n", axis("k")));
     assert!(
-        e.contains("11 states") && e.contains("at most 8 states"),
+        e.contains("13 states") && e.contains("at most 12 states"),
         "{e}"
     );
     // Accelerations in two units cannot share one table of ISO limits.

@@ -143,7 +143,11 @@ fn evaluate_point(
         5 => fixed5::point(sys, spec, layout, s, rec),
         6 => fixed6::point(sys, spec, layout, s, rec),
         7 => fixed7::point(sys, spec, layout, s, rec),
-        _ => fixed8::point(sys, spec, layout, s, rec),
+        8 => fixed8::point(sys, spec, layout, s, rec),
+        9 => fixed9::point(sys, spec, layout, s, rec),
+        10 => fixed10::point(sys, spec, layout, s, rec),
+        11 => fixed11::point(sys, spec, layout, s, rec),
+        _ => fixed12::point(sys, spec, layout, s, rec),
     }
 }
 
@@ -469,6 +473,10 @@ fixed_size_point!(fixed5, 5);
 fixed_size_point!(fixed6, 6);
 fixed_size_point!(fixed7, 7);
 fixed_size_point!(fixed8, 8);
+fixed_size_point!(fixed9, 9);
+fixed_size_point!(fixed10, 10);
+fixed_size_point!(fixed11, 11);
+fixed_size_point!(fixed12, 12);
 
 #[cfg(test)]
 mod tests {

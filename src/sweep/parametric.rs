@@ -68,7 +68,7 @@ pub struct ParametricSystem {
     pub programs: Programs,
 }
 
-pub const MAX_STATES: usize = 8;
+pub const MAX_STATES: usize = 12;
 pub const MAX_OUTPUTS: usize = 8;
 
 impl ParametricSystem {
