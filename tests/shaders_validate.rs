@@ -65,7 +65,7 @@ fn every_shader_validates_in_both_precisions() {
             }
         };
         for precision in [Precision::F32, Precision::F64] {
-            for (n, m, na) in [(1, 1, 1), (4, 2, 1), (6, 4, 2), (8, 8, 8)] {
+            for (n, m, na) in [(1, 1, 1), (4, 2, 1), (6, 4, 2), (8, 8, 8), (12, 8, 8)] {
                 let spec = Specialization {
                     precision,
                     n_states: n,
