@@ -141,7 +141,9 @@ fn the_nominal_grid_point_matches_python_control_on_every_backend() {
             assert!(
                 r.contains_key("iso_margin_body_accel") && r.contains_key("wk_rms_ms2_body_accel")
             );
-            assert!(!r.contains_key("iso_margin_travel") && !r.contains_key("iso_margin_pitch_accel"));
+            assert!(
+                !r.contains_key("iso_margin_travel") && !r.contains_key("iso_margin_pitch_accel")
+            );
         }
     }
 }

@@ -250,7 +250,7 @@ macro_rules! fixed_size_point {
                 }
                 let hb = q.transpose() * b_b;
                 let hc = &c_b * q;
-                let hess = HessenbergSystem {
+                let hess = HessenbergSystem::<N> {
                     n: N,
                     h: std::array::from_fn(|i| {
                         std::array::from_fn(|j| if i < N && j < N { h[(i, j)] } else { 0.0 })
@@ -277,28 +277,29 @@ macro_rules! fixed_size_point {
 
 /// A point's system in Hessenberg coordinates: H upper Hessenberg, b = Qᵀ D⁻¹ d,
 /// C ← C D Q (first `n` rows/columns and `m` outputs used).
-struct HessenbergSystem {
+/// Sized by the state count `S` (the per-node elimination's arrays are set up
+/// at every frequency node, so they are not sized for the largest system).
+struct HessenbergSystem<const S: usize> {
     n: usize,
     m: usize,
-    h: [[f64; MAX_STATES]; MAX_STATES],
-    b: [f64; MAX_STATES],
-    c: [[f64; MAX_STATES]; MAX_OUTPUTS],
+    h: [[f64; S]; S],
+    b: [f64; S],
+    c: [[f64; S]; MAX_OUTPUTS],
 }
 
-impl HessenbergSystem {
+impl<const S: usize> HessenbergSystem<S> {
     /// |y_r(jω̃)|² for every output r: (jω̃ I − H) y = b by Gaussian
     /// elimination with partial pivoting between neighbouring rows (O(n²)),
     /// then y_r = C_r y. Infinite where the matrix is singular.
     fn response(&self, omega: f64, out: &mut [f64; MAX_OUTPUTS]) {
         let n = self.n;
-        let mut u = [[Complex::new(0.0, 0.0); MAX_STATES]; MAX_STATES];
+        let mut u = [[Complex::new(0.0, 0.0); S]; S];
         for (i, (row, hrow)) in u.iter_mut().zip(&self.h).enumerate().take(n) {
             for (j, (v, &hv)) in row.iter_mut().zip(hrow).enumerate().take(n) {
                 *v = Complex::new(-hv, if i == j { omega } else { 0.0 });
             }
         }
-        let mut y: [Complex<f64>; MAX_STATES] =
-            std::array::from_fn(|i| Complex::new(self.b[i], 0.0));
+        let mut y: [Complex<f64>; S] = std::array::from_fn(|i| Complex::new(self.b[i], 0.0));
         for k in 0..n.saturating_sub(1) {
             if u[k + 1][k].norm_sqr() > u[k][k].norm_sqr() {
                 u.swap(k, k + 1);
@@ -361,10 +362,10 @@ fn lyapunov_symmetric<const N: usize>(
 
 /// Write the ride columns of one stable point from its Hessenberg system, its
 /// covariance X with the (balanced) output rows, and its eigenvalues.
-fn write_ride_metrics(
+fn write_ride_metrics<const S: usize>(
     ride: &RideSpec,
     layout: &RecordLayout,
-    sys: &HessenbergSystem,
+    sys: &HessenbergSystem<S>,
     cov: Option<(&nalgebra::DMatrix<f64>, &nalgebra::DMatrix<f64>)>,
     eigs: &[(f64, f64)],
     rec: &mut [f64],
