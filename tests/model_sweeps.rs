@@ -303,44 +303,39 @@ fn axis(p: &str) -> String {
     format!("[[axis]]\nparam = {p:?}\nscale = [0.5, 1.5]\nsteps = 3\n")
 }
 
+/// The kernels' form of a sweep over `axes` of the model `model` (TOML text).
+fn kernel_form(
+    name: &str,
+    model: &str,
+    axes: &str,
+) -> ridesweep::sweep::parametric::ParametricSystem {
+    let dir = scratch(name);
+    std::fs::write(dir.join("m.toml"), model).unwrap();
+    let text = format!("model = \"m.toml\"\n{axes}");
+    Plan::from_toml(&text, "s.toml", Some(&dir))
+        .unwrap()
+        .family
+        .parametric()
+        .unwrap()
+}
+
 #[test]
 fn model_sweeps_refuse_what_the_kernels_cannot_do_and_say_what_to_write() {
     // A parameter under a square root is not multi-affine in p or 1/p: the
     // kernels get expression programs instead, chosen automatically.
     let sqrt = OSCILLATOR.replace("\"-k\", \"g - c\"]]\nE", "\"-sqrt(k*c)\", \"g - c\"]]\nE");
-    let dir = scratch("sqrt");
-    std::fs::write(dir.join("m.toml"), &sqrt).unwrap();
-    let text = format!("model = \"m.toml\"\n{}", axis("k"));
-    let sys = Plan::from_toml(&text, "s.toml", Some(&dir))
-        .unwrap()
-        .family
-        .parametric()
-        .unwrap();
+    let sys = kernel_form("sqrt", &sqrt, &axis("k"));
     assert!(sys.terms.is_empty() && !sys.programs.is_empty());
     // k/m is polynomial: m enters as 1/m (and k/m as the product k·(1/m)).
     let ratio = OSCILLATOR
         .replace("k = 4.0", "k = 4.0\nm = 2.0")
         .replace("[\"-k\", \"g - c\"]]\nE", "[\"-k/m\", \"g - c\"]]\nE");
-    let dir = scratch("ratio");
-    std::fs::write(dir.join("m.toml"), &ratio).unwrap();
-    let text = format!("model = \"m.toml\"\n{}{}", axis("k"), axis("m"));
-    let sys = Plan::from_toml(&text, "s.toml", Some(&dir))
-        .unwrap()
-        .family
-        .parametric()
-        .unwrap();
+    let sys = kernel_form("ratio", &ratio, &(axis("k") + &axis("m")));
     assert!(sys.programs.is_empty() && !sys.terms.is_empty());
     // A noise input that depends on a swept parameter is part of the
     // expansion (terms on the entries after S).
     let noisy = OSCILLATOR.replace("E = [[0], [1]]", "E = [[0], [\"k\"]]");
-    let dir = scratch("noisy");
-    std::fs::write(dir.join("m.toml"), &noisy).unwrap();
-    let text = format!("model = \"m.toml\"\n{}", axis("k"));
-    let sys = Plan::from_toml(&text, "s.toml", Some(&dir))
-        .unwrap()
-        .family
-        .parametric()
-        .unwrap();
+    let sys = kernel_form("noisy", &noisy, &axis("k"));
     assert!(sys
         .terms
         .iter()

@@ -74,7 +74,7 @@ pub fn embedded(name: &str) -> Option<&'static str> {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Specialization {
     pub precision: Precision,
-    /// N, 1..=8.
+    /// N, 1..=12 (`parametric::MAX_STATES`).
     pub n_states: u32,
     /// M ≥ 1 (array sizes cannot be 0: a system without outputs uses 1).
     pub n_outputs: u32,
