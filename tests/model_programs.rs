@@ -138,12 +138,7 @@ fn the_quarter_car_over_speed_and_road_class_matches_python_control_and_the_cpu(
     let dir = scratch("speed");
     // The shipped sweep on a 5 × 3 grid whose centre is the nominal (V = 20
     // m/s, class B = 1).
-    let text = std::fs::read_to_string(format!("{ROOT}/sweeps/quarter-car-speed-road.toml"))
-        .unwrap()
-        .replace(
-            "models/quarter-car.toml",
-            &format!("{ROOT}/sweeps/models/quarter-car.toml"),
-        )
+    let text = common::shipped_model_sweep("quarter-car-speed-road")
         .replace(
             "value = [5.0, 40.0]\nsteps = 71",
             "value = [10.0, 30.0]\nsteps = 5",

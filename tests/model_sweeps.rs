@@ -154,12 +154,7 @@ fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
         return;
     }
     let dir = scratch("verify");
-    let text = std::fs::read_to_string(format!("{ROOT}/sweeps/quarter-car-spring-damper.toml"))
-        .unwrap()
-        .replace(
-            "models/quarter-car.toml",
-            &format!("{ROOT}/sweeps/models/quarter-car.toml"),
-        )
+    let text = common::shipped_model_sweep("quarter-car-spring-damper")
         .replace("steps = 96", "steps = 24");
     std::fs::write(dir.join("grid.toml"), text).unwrap();
     for precision in ["f64", "f32"] {

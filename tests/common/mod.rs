@@ -37,6 +37,16 @@ pub fn context(who: &str) -> Option<&'static Mutex<GpuContext>> {
     .as_ref()
 }
 
+/// The text of a shipped sweep file of a model (`sweeps/NAME.toml`) with its
+/// `models/...` path made absolute, so that it runs from any directory.
+#[allow(dead_code)] // only the model-sweep binaries use it
+pub fn shipped_model_sweep(name: &str) -> String {
+    let root = env!("CARGO_MANIFEST_DIR");
+    std::fs::read_to_string(format!("{root}/sweeps/{name}.toml"))
+        .unwrap()
+        .replace("\"models/", &format!("\"{root}/sweeps/models/"))
+}
+
 /// The worst disagreement of one kind, relative to its tolerance (the
 /// backend comparison tests keep one per kind of value).
 #[allow(dead_code)] // not every test binary that includes this module compares backends

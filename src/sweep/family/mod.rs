@@ -160,9 +160,16 @@ impl Family {
 
     /// The state matrix A(p) (closed loop) by direct assembly.
     pub fn state_matrix(&self, p: &[f64]) -> DMatrix<f64> {
-        let n = self.n_states();
-        let (s, _) = self.assemble(p);
-        DMatrix::from_row_slice(n, n, &s[..n * n])
+        match &self.source {
+            // One assembly, no output rows: margins and certify call this in
+            // their inner loops.
+            Source::Tracv(t) => t.system(p).a,
+            Source::Model(m) => {
+                let n = m.model.n_states();
+                let (s, _) = m.assemble(p);
+                DMatrix::from_row_slice(n, n, &s[..n * n])
+            }
+        }
     }
 
     /// Output names in the order of S's output rows.
@@ -284,7 +291,7 @@ impl Family {
                 .max(1e-300);
             let mut err = (0.0f64, 0usize);
             for (t, s) in &mid {
-                let w = (t + 0.5) / 1.0;
+                let w = t + 0.5; // from t = −0.5 to 0.5
                 for e in 0..s.len() {
                     let line = lo[e] + w * (hi[e] - lo[e]);
                     let d = (s[e] - line).abs() / norm;
