@@ -6,11 +6,12 @@
 //! fix.
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use serde_json::Value;
 
 use common::cli::{exits, ok, run_in};
+use common::points_csv as rows;
 use ridesweep::sweep::plan::Plan;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
@@ -28,39 +29,6 @@ fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// The rows of a points.csv as name → value maps.
-fn rows(dir: &Path) -> Vec<std::collections::BTreeMap<String, f64>> {
-    let text = std::fs::read_to_string(dir.join("points.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(|h| h.trim_matches('"').to_string())
-        .collect();
-    // Column names with a comma (K[1,2]) are quoted: rejoin them.
-    let mut names = Vec::new();
-    let mut i = 0;
-    while i < header.len() {
-        if header[i].starts_with("K[") && !header[i].ends_with(']') {
-            names.push(format!("{},{}", header[i], header[i + 1]));
-            i += 2;
-        } else {
-            names.push(header[i].clone());
-            i += 1;
-        }
-    }
-    lines
-        .map(|l| {
-            names
-                .iter()
-                .cloned()
-                .zip(l.split(',').map(|x| x.parse::<f64>().unwrap()))
-                .collect()
-        })
-        .collect()
 }
 
 fn gpu_present() -> bool {

@@ -148,6 +148,21 @@ impl Expr {
         }
     }
 
+    /// This expression with every name at index `first` or above replaced by
+    /// `defs[index − first]`: how a model file's `[definitions]` are inlined,
+    /// so that everything downstream sees expressions of parameters only.
+    pub fn inline(&self, first: usize, defs: &[Expr]) -> Expr {
+        let go = |e: &Expr| Box::new(e.inline(first, defs));
+        match self {
+            Expr::Num(x) => Expr::Num(*x),
+            Expr::Param(i) if *i >= first => defs[*i - first].clone(),
+            Expr::Param(i) => Expr::Param(*i),
+            Expr::Neg(e) => Expr::Neg(go(e)),
+            Expr::Bin(op, a, b) => Expr::Bin(*op, go(a), go(b)),
+            Expr::Call(f, e) => Expr::Call(*f, go(e)),
+        }
+    }
+
     /// Display with parameter names (fully parenthesised binary operations).
     pub fn display<'a>(&'a self, names: &'a [String]) -> impl fmt::Display + 'a {
         Shown { e: self, names }

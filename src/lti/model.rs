@@ -78,6 +78,10 @@ pub enum ControlLaw {
         r: ExprMatrix,
         n: ExprMatrix,
         qy: ExprMatrix,
+        /// `lqr.feedback_states`: the states the law may feed back (indices);
+        /// the designed gain's other columns are set to zero, as TRACV's
+        /// partially blind suspension does. `None`: every state.
+        feedback_states: Option<Vec<usize>>,
     },
 }
 
@@ -169,13 +173,25 @@ impl Model {
         let (gain, riccati) = match &self.law {
             ControlLaw::Open => (None, None),
             ControlLaw::Feedback(k) => (Some(k.eval(p)), None),
-            ControlLaw::Lqr { q, r, n, qy } => {
+            ControlLaw::Lqr {
+                q,
+                r,
+                n,
+                qy,
+                feedback_states,
+            } => {
                 let qy = qy.eval(p);
                 let q = q.eval(p) + c.transpose() * &qy * &c;
                 let r = r.eval(p) + d.transpose() * &qy * &d;
                 let n = n.eval(p) + c.transpose() * &qy * &d;
                 let sol = solve_care(&a, &b, &q, &r, &n)?;
-                (Some(sol.gain.clone()), Some(sol))
+                let mut k = sol.gain.clone();
+                if let Some(keep) = feedback_states {
+                    for j in (0..k.ncols()).filter(|j| !keep.contains(j)) {
+                        k.column_mut(j).fill(0.0);
+                    }
+                }
+                (Some(k), Some(sol))
             }
         };
         let (a_cl, c_cl) = match &gain {
@@ -213,14 +229,26 @@ struct RawModel {
     name: Option<String>,
     #[allow(dead_code)] // for the file's readers
     description: Option<String>,
-    time_unit: Option<Spanned<String>>,
+    time_unit: Option<Spanned<RawTimeUnit>>,
     #[serde(default)]
     parameters: Option<Spanned<std::collections::BTreeMap<String, Spanned<f64>>>>,
+    /// Named expressions of the parameters (and of earlier definitions),
+    /// usable in every matrix; inlined at load.
+    #[serde(default)]
+    definitions: Option<Spanned<std::collections::BTreeMap<String, Spanned<Entry>>>>,
     system: RawSystem,
     feedback: Option<Spanned<RawFeedback>>,
     lqr: Option<Spanned<RawLqr>>,
     #[serde(default)]
     outputs: std::collections::BTreeMap<String, Spanned<RawOutputMeta>>,
+}
+
+/// `time_unit = "s"`, or a unit of its own: `{ name = "tau_D", seconds = 1.456 }`.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawTimeUnit {
+    Named(String),
+    Custom { name: String, seconds: f64 },
 }
 
 #[derive(Deserialize)]
@@ -259,6 +287,8 @@ struct RawLqr {
     N: Option<RawMatrix>,
     /// Weights on the outputs: adds CᵀQ_yC to Q, DᵀQ_yD to R, CᵀQ_yD to N.
     Qy: Option<RawMatrix>,
+    /// The states the law may feed back (the others' gain columns are zeroed).
+    feedback_states: Option<Spanned<Vec<String>>>,
 }
 
 #[derive(Deserialize)]
@@ -383,24 +413,34 @@ impl Builder<'_> {
     }
 
     fn build(&self, raw: RawModel) -> Result<Model, ModelError> {
-        let (time_unit, seconds_per_unit) = match &raw.time_unit {
+        let (time_unit, seconds_per_unit) = match raw.time_unit.as_ref() {
             None => ("s".to_string(), 1.0),
             Some(t) => {
-                let s = match t.get_ref().as_str() {
-                    "s" => 1.0,
-                    "ms" => 1e-3,
-                    "min" => 60.0,
-                    "h" => 3600.0,
-                    other => {
-                        return Err(self.err(
-                            Some(t.span().start),
-                            format!(
-                                "`time_unit` = \"{other}\": write \"s\", \"ms\", \"min\" or \"h\""
-                            ),
-                        ))
+                let at = Some(t.span().start);
+                match t.get_ref() {
+                    RawTimeUnit::Named(name) => {
+                        let s = match name.as_str() {
+                            "s" => 1.0,
+                            "ms" => 1e-3,
+                            "min" => 60.0,
+                            "h" => 3600.0,
+                            other => return Err(self.err(
+                                at,
+                                format!("`time_unit` = \"{other}\": write \"s\", \"ms\", \"min\" or \"h\", or a unit of the model's own as {{ name = \"{other}\", seconds = ... }}"),
+                            )),
+                        };
+                        (name.clone(), s)
                     }
-                };
-                (t.get_ref().clone(), s)
+                    RawTimeUnit::Custom { name, seconds } => {
+                        if !is_name(name) {
+                            return Err(self.err(at, format!("`time_unit.name` = \"{name}\": write a name (letters, digits and _)")));
+                        }
+                        if !(seconds.is_finite() && *seconds > 0.0) {
+                            return Err(self.err(at, format!("`time_unit.seconds` = {seconds}: the unit's length in seconds must be finite and positive")));
+                        }
+                        (name.clone(), *seconds)
+                    }
+                }
             }
         };
         // In the order the file writes them (the table itself is sorted).
@@ -432,6 +472,7 @@ impl Builder<'_> {
                 ));
             }
         }
+        let (names, defs) = self.definitions(&raw, &params, &nominal)?;
         let s = &raw.system;
         self.names("states", &s.states, true)?;
         self.names("inputs", &s.inputs, false)?;
@@ -444,7 +485,11 @@ impl Builder<'_> {
             s.outputs.len(),
         );
         let mat = |key: &str, raw: &RawMatrix, r: usize, c: usize, rw: &str, cw: &str| {
-            self.matrix(key, raw, r, c, rw, cw, &params)
+            let mut m = self.matrix(key, raw, r, c, rw, cw, &names)?;
+            for e in &mut m.entries {
+                *e = e.inline(params.len(), &defs);
+            }
+            Ok::<_, ModelError>(m)
         };
         let optional = |key: &str,
                         raw: &Option<RawMatrix>,
@@ -528,6 +573,22 @@ impl Builder<'_> {
                         "[lqr] needs state weights `Q` or output weights `Qy`".into(),
                     ));
                 }
+                let feedback_states = match &l.feedback_states {
+                    None => None,
+                    Some(fs) => {
+                        let mut keep = Vec::new();
+                        for name in fs.get_ref() {
+                            let Some(j) = s.states.iter().position(|x| x == name) else {
+                                return Err(self.err(
+                                    Some(fs.span().start),
+                                    format!("`lqr.feedback_states`: `{name}` is not a state (the states are {})", s.states.join(", ")),
+                                ));
+                            };
+                            keep.push(j);
+                        }
+                        Some(keep)
+                    }
+                };
                 for (key, raw, mx) in [
                     ("lqr.Q", l.Q.as_ref(), &q_m),
                     ("lqr.R", Some(&l.R), &r_m),
@@ -541,6 +602,7 @@ impl Builder<'_> {
                     r: r_m,
                     n: n_m,
                     qy,
+                    feedback_states,
                 }
             }
             (None, None) => ControlLaw::Open,
@@ -577,6 +639,52 @@ impl Builder<'_> {
             d,
             law,
         })
+    }
+}
+
+impl Builder<'_> {
+    /// `[definitions]` in the order written: each parsed against the
+    /// parameters and the definitions before it, inlined, and finite at the
+    /// nominal. Returns every name a matrix may use (parameters, then
+    /// definitions) and the definitions' inlined expressions.
+    fn definitions(
+        &self,
+        raw: &RawModel,
+        params: &[String],
+        nominal: &[f64],
+    ) -> Result<(Vec<String>, Vec<Expr>), ModelError> {
+        let mut names = params.to_vec();
+        let mut defs = Vec::new();
+        let Some(table) = &raw.definitions else {
+            return Ok((names, defs));
+        };
+        let mut written: Vec<_> = table.get_ref().iter().collect();
+        written.sort_by_key(|(_, v)| v.span().start);
+        for (name, entry) in written {
+            let at = Some(entry.span().start);
+            if !is_name(name) || name == "pi" || super::expr::Func::ALL.iter().any(|f| f.0 == name)
+            {
+                return Err(self.err(at, format!("definition `{name}`: not a usable name (letters, digits and _, not pi or a function name)")));
+            }
+            if names.contains(name) {
+                return Err(self.err(at, format!("definition `{name}`: the name is already a parameter or an earlier definition")));
+            }
+            let e = match entry.get_ref() {
+                Entry::Num(x) => Expr::Num(*x),
+                Entry::Text(t) => Expr::parse(t, &names)
+                    .map_err(|pe| {
+                        self.err(at, format!("definition `{name}` = \"{t}\": {pe} (a definition may use the parameters and the definitions above it)"))
+                    })?
+                    .inline(params.len(), &defs),
+            };
+            let v = e.eval(nominal);
+            if !v.is_finite() {
+                return Err(self.err(at, format!("definition `{name}` is {v} at the nominal parameters: give it a finite value")));
+            }
+            names.push(name.clone());
+            defs.push(e);
+        }
+        Ok((names, defs))
     }
 }
 
@@ -679,6 +787,70 @@ unit = "m/s^2"
         refused(
             &QUARTER_CAR.replace("E = [[0], [\"-pi*n0*sqrt(2*Gd0*V)\"], [0], [0]]\n", ""),
             &["`system.E` is missing"],
+        );
+    }
+
+    #[test]
+    fn definitions_are_inlined_in_the_order_written() {
+        let text = QUARTER_CAR
+            .replace(
+                "[system]",
+                "[definitions]\nwn2 = \"ks/ms\"\nz = \"-wn2\"\n\n[system]",
+            )
+            .replace("[\"-ks/ms\", 0, \"-cs/ms\"", "[\"z\", 0, \"-cs/ms\"")
+            .replace(
+                "name = \"quarter-car\"",
+                "name = \"quarter-car\"\ntime_unit = { name = \"tau\", seconds = 0.5 }",
+            );
+        let m = Model::from_toml(&text, "qc.toml").unwrap();
+        // Downstream sees expressions of parameters only.
+        assert_eq!(
+            m.a.get(2, 0).params().into_iter().collect::<Vec<_>>(),
+            [0, 2]
+        );
+        assert_eq!(m.a.eval(&m.nominal)[(2, 0)], -64.0);
+        assert_eq!((m.time_unit.as_str(), m.seconds_per_unit), ("tau", 0.5));
+        let with_defs = |defs: &str| {
+            QUARTER_CAR.replace("[system]", &format!("[definitions]\n{defs}\n[system]"))
+        };
+        refused(
+            &with_defs("a = \"b\"\nb = \"ks\""),
+            &["definition `a`", "unknown name `b`", "above it"],
+        );
+        refused(
+            &with_defs("ks = \"2*ms\""),
+            &["definition `ks`", "already a parameter"],
+        );
+        refused(
+            &with_defs("bad = \"ln(ms - 250)\""),
+            &["definition `bad` is -inf"],
+        );
+        refused(
+            &QUARTER_CAR.replace(
+                "name = \"quarter-car\"",
+                "name = \"quarter-car\"\ntime_unit = { name = \"tau\", seconds = -1 }",
+            ),
+            &["time_unit.seconds", "positive"],
+        );
+        refused(
+            &QUARTER_CAR.replace(
+                "name = \"quarter-car\"",
+                "name = \"quarter-car\"\ntime_unit = \"fortnight\"",
+            ),
+            &["\"fortnight\"", "seconds = ..."],
+        );
+    }
+
+    #[test]
+    fn feedback_states_zero_the_other_gain_columns() {
+        let lqr = format!("{QUARTER_CAR}\n[lqr]\nQ = [[1e4, 0, 0, 0], [0, 1e5, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\nR = [[1e-4]]\nfeedback_states = [\"vs\", \"vu\"]\n");
+        let m = Model::from_toml(&lqr, "qc.toml").unwrap();
+        let k = m.closed_loop(&m.nominal).unwrap().gain.unwrap();
+        assert_eq!((k[(0, 0)], k[(0, 1)]), (0.0, 0.0));
+        assert!(k[(0, 2)] != 0.0 && k[(0, 3)] != 0.0);
+        refused(
+            &lqr.replace("[\"vs\", \"vu\"]", "[\"vs\", \"wheel\"]"),
+            &["feedback_states", "`wheel` is not a state"],
         );
     }
 

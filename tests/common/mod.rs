@@ -71,3 +71,37 @@ impl Worst {
         }
     }
 }
+
+/// The rows of a points.csv as name → value maps.
+#[allow(dead_code)] // not every test binary reads a points.csv
+pub fn points_csv(dir: &std::path::Path) -> Vec<std::collections::BTreeMap<String, f64>> {
+    let text = std::fs::read_to_string(dir.join("points.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(|h| h.trim_matches('"').to_string())
+        .collect();
+    // Column names with a comma (K[1,2]) are quoted: rejoin them.
+    let mut names = Vec::new();
+    let mut i = 0;
+    while i < header.len() {
+        if header[i].starts_with("K[") && !header[i].ends_with(']') {
+            names.push(format!("{},{}", header[i], header[i + 1]));
+            i += 2;
+        } else {
+            names.push(header[i].clone());
+            i += 1;
+        }
+    }
+    lines
+        .map(|l| {
+            names
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(|x| x.parse::<f64>().unwrap()))
+                .collect()
+        })
+        .collect()
+}
