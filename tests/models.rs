@@ -229,3 +229,155 @@ fn disk_margins_match_python_control() {
         }
     }
 }
+
+/// The rms of output `o` of the model's closed loop at `p` under the fixed
+/// gain `k` (no Family, no expansion: the model's own matrices).
+fn rms_under_fixed_gain(m: &Model, p: &[f64], k: &DMatrix<f64>, o: usize) -> f64 {
+    let a = m.a.eval(p) + m.b.eval(p) * k;
+    let c = m.c.eval(p) + m.d.eval(p) * k;
+    let e = m.e.eval(p);
+    let (sigma, _) =
+        ridesweep::analysis::lyapunov::solve_lyapunov(&a, &(&e * e.transpose())).unwrap();
+    (c.row(o) * sigma * c.row(o).transpose())[(0, 0)].sqrt()
+}
+
+/// `sensitivity --model`: the rms derivative against central differences of
+/// the model's own matrices (parameters and gain entries, the LQR gain held
+/// fixed), and two closed forms: the rms is proportional to n0 and to
+/// 2^road_class (E ∝ n0·√(4^road_class)), so ∂ln r/∂ln n0 = 1 exactly and
+/// ∂ln r/∂road_class = ln 2 — the second through the central-difference
+/// fallback, since 4^road_class has no polynomial expansion.
+#[test]
+fn model_sensitivities_match_differences_and_closed_forms() {
+    use ridesweep::robust::sensitivity::{model_sensitivities, DerivativeSource};
+    let m = load("sweeps/models/quarter-car-lqr.toml");
+    let s = model_sensitivities(&m, None).unwrap();
+    assert_eq!(
+        (s.rms_output.as_str(), s.rms_unit.as_str()),
+        ("body_accel", "m/s^2")
+    );
+    let k0 = m.closed_loop(&m.nominal).unwrap().gain.unwrap();
+    let r0 = *s.rms.as_ref().unwrap();
+    assert!((rms_under_fixed_gain(&m, &m.nominal, &k0, 0) - r0).abs() < 1e-12 * r0);
+    let by = |name: &str| s.params.iter().find(|p| p.param == name).unwrap();
+    let log = |name: &str| by(name).rms_normalised().unwrap() / r0;
+    assert!((log("n0") - 1.0).abs() < 1e-12, "n0: {}", log("n0"));
+    assert_eq!(by("n0").source, DerivativeSource::Parametric);
+    assert!(
+        (by("road_class").rms.unwrap() / r0 - 2f64.ln()).abs() < 1e-7,
+        "road_class: {}",
+        by("road_class").rms.unwrap() / r0
+    );
+    assert_eq!(by("road_class").source, DerivativeSource::CentralDifference);
+    // Every parameter and gain entry the model has.
+    assert_eq!(
+        s.params.len(),
+        m.param_names.len() - 4 + k0.len(),
+        "the LQR weights do not enter a fixed-gain loop"
+    );
+    for p in &s.params {
+        let at = |x: f64| {
+            let mut values = m.nominal.clone();
+            let mut k = k0.clone();
+            if let Some(rc) = p.param.strip_prefix("K[1,") {
+                k[(0, rc.trim_end_matches(']').parse::<usize>().unwrap() - 1)] = x;
+            } else {
+                values[m.param_names.iter().position(|n| *n == p.param).unwrap()] = x;
+            }
+            rms_under_fixed_gain(&m, &values, &k, 0)
+        };
+        let (x0, h) = (p.nominal, 1e-5 * p.nominal.abs());
+        let d1 = (at(x0 + h) - at(x0 - h)) / (2.0 * h);
+        let d2 = (at(x0 + 2.0 * h) - at(x0 - 2.0 * h)) / (4.0 * h);
+        let tol = (d2 - d1).abs() + 1e-12 * r0 / h + 1e-9 * d1.abs();
+        let got = p.rms.unwrap();
+        assert!(
+            (got - d1).abs() <= tol,
+            "{}: ∂r/∂p {got} vs difference {d1} (tol {tol:.2e})",
+            p.param
+        );
+    }
+}
+
+/// The TRACV active model file linearises to the built-in sensitivities:
+/// the same derivative of the spectral abscissa and of the rms c.g.
+/// acceleration for every parameter the two share (the stability and
+/// control derivatives, and the gain entries as K[i,j]).
+#[test]
+fn tracv_model_sensitivities_are_the_built_in_ones() {
+    use ridesweep::model::statespace::{Suspension, RIGID_STATES};
+    use ridesweep::model::vehicle::Vehicle;
+    use ridesweep::robust::sensitivity::{model_sensitivities, sensitivities};
+    let theirs = sensitivities(&Vehicle::tracv_1977(), Suspension::Active).unwrap();
+    let mine =
+        model_sensitivities(&load("sweeps/models/tracv-active.toml"), Some("accel_g_cg")).unwrap();
+    let (r_t, r_m) = (*theirs.rms.as_ref().unwrap(), *mine.rms.as_ref().unwrap());
+    assert!((r_t - r_m).abs() < 1e-11 * r_t, "{r_m} vs {r_t} g");
+    // Relative to the largest of each kind: a sensitivity that is zero in
+    // exact arithmetic is rounding noise (1e-15) in both.
+    let scale = |f: &dyn Fn(&ridesweep::robust::sensitivity::ParamSensitivity) -> f64| {
+        theirs.params.iter().map(|p| f(p).abs()).fold(0.0, f64::max)
+    };
+    let s_abscissa = scale(&|p| p.abscissa_normalised());
+    let s_rms = scale(&|p| p.rms_normalised().unwrap());
+    let mut compared = 0;
+    for t in &theirs.params {
+        let name = match t.param.split_once('.') {
+            Some(("derivatives" | "control_derivatives", d)) => d.to_string(),
+            Some(("gain", g)) => {
+                let (u, x) = g.split_once('.').unwrap();
+                let r = if u == "dw1" { 1 } else { 2 };
+                let c = RIGID_STATES.iter().position(|s| *s == x).unwrap() + 1;
+                format!("K[{r},{c}]")
+            }
+            _ => continue,
+        };
+        let m = mine
+            .params
+            .iter()
+            .find(|p| p.param == name)
+            .unwrap_or_else(|| panic!("{name}"));
+        let close = |a: f64, b: f64, scale: f64, what: &str| {
+            assert!(
+                (a - b).abs() <= 1e-10 * scale,
+                "{} ({name}) {what}: model {a} vs built-in {b}",
+                t.param
+            )
+        };
+        close(
+            m.abscissa_normalised(),
+            t.abscissa_normalised(),
+            s_abscissa,
+            "p ∂α/∂p",
+        );
+        close(
+            m.rms_normalised().unwrap(),
+            t.rms_normalised().unwrap(),
+            s_rms,
+            "p ∂r/∂p",
+        );
+        compared += 1;
+    }
+    assert_eq!(compared, 12 + 12, "8 + 4 derivatives and 12 gain entries");
+}
+
+#[test]
+fn sensitivity_of_a_model_file_runs_and_refuses_an_unknown_output() {
+    let dir = std::env::temp_dir();
+    let file = format!("{ROOT}/sweeps/models/quarter-car.toml");
+    let out = ok(&run_in(&dir, &["sensitivity", "--model", &file, "--json"]))
+        .stdout
+        .clone();
+    let v: Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(v["rms"]["output"], "body_accel");
+    assert_eq!(v["eigenvalue_unit"], "1/s");
+    assert!(v["suspension"].is_null());
+    let e = exits(
+        &run_in(&dir, &["sensitivity", "--model", &file, "--output", "seat"]),
+        2,
+    );
+    assert!(
+        e.contains("`seat` is not an output") && e.contains("body_accel, travel, tyre_defl"),
+        "{e}"
+    );
+}

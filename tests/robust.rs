@@ -170,7 +170,7 @@ fn sensitivities_agree_with_central_differences() {
         let (g, sp) = base_design(&v, suspension).unwrap();
         let s = sensitivities_of(&v, suspension, &g, &sp).unwrap();
         let cg = cg_station(&v);
-        let r0 = *s.rms_cg_g.as_ref().unwrap();
+        let r0 = *s.rms.as_ref().unwrap();
         let mut worst = 0.0f64;
         for p in &s.params {
             let fam = Family::new(
@@ -382,7 +382,7 @@ fn sensitivity_json_and_figures() {
     assert_eq!(n, 6);
     for p in params {
         assert!(p["abscissa"]["normalised"].is_f64());
-        assert!(p["rms_cg"]["logarithmic"].is_f64());
+        assert!(p["rms"]["logarithmic"].is_f64());
         assert_eq!(p["eigenvalues"].as_array().unwrap().len(), n);
     }
     // Ranked by |p·∂α/∂p|.

@@ -1,15 +1,19 @@
 //! `ridesweep sensitivity`: the derivative of every eigenvalue, of the spectral
-//! abscissa and of the rms c.g. acceleration with respect to every parameter at
-//! the nominal design, raw and normalised, ranked; bar charts with `--out`. The
+//! abscissa and of the headline rms (TRACV's c.g. acceleration; a model file's
+//! first acceleration output) with respect to every parameter at the nominal
+//! design, raw and normalised, ranked; bar charts with `--out`. The
 //! computation is `ridesweep::robust::sensitivity`; this file renders it.
 use std::path::PathBuf;
 
 use clap::Args;
 use serde_json::{json, Value};
 
+use ridesweep::lti::model::Model;
 use ridesweep::model::statespace::Suspension;
-use ridesweep::robust::sensitivity::{sensitivities, write_figures, Sensitivities};
-use ridesweep::robust::{frequency_hz, is_oscillatory, parameter_unit};
+use ridesweep::robust::sensitivity::{
+    model_sensitivities, sensitivities, write_figures, DerivativeSource, Sensitivities,
+};
+use ridesweep::robust::{frequency_hz, is_oscillatory};
 
 use super::margins::robust_error;
 use super::{load_vehicle, num, print_json, CliError, CliResult};
@@ -22,6 +26,14 @@ pub struct SensitivityArgs {
     /// Suspension: rigid, passive, active (full state feedback) or blind.
     #[arg(long, short, value_name = "NAME", default_value = "active")]
     pub suspension: Suspension,
+    /// A model file instead of the built-in vehicle: every parameter of the
+    /// file and every gain entry K[i,j] that changes its closed loop or noise.
+    #[arg(long, value_name = "FILE", conflicts_with = "vehicle")]
+    pub model: Option<PathBuf>,
+    /// With --model: the output whose rms is differentiated (default: the
+    /// first acceleration output, else the first output).
+    #[arg(long, value_name = "NAME", requires = "model")]
+    pub output: Option<String>,
     /// Write the bar charts (sensitivity_abscissa.png, sensitivity_rms.png, each
     /// with its CSV) in this directory (created if missing).
     #[arg(long, value_name = "DIR")]
@@ -29,8 +41,14 @@ pub struct SensitivityArgs {
 }
 
 pub fn run(args: SensitivityArgs) -> CliResult {
-    let v = load_vehicle(args.common.vehicle.as_deref())?;
-    let s = sensitivities(&v, args.suspension).map_err(robust_error)?;
+    let s = match &args.model {
+        Some(path) => model_sensitivities(&Model::load(path)?, args.output.as_deref())
+            .map_err(robust_error)?,
+        None => {
+            let v = load_vehicle(args.common.vehicle.as_deref())?;
+            sensitivities(&v, args.suspension).map_err(robust_error)?
+        }
+    };
     let mut files = Vec::new();
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).map_err(|e| {
@@ -48,7 +66,7 @@ pub fn run(args: SensitivityArgs) -> CliResult {
         print_json(&obj);
         return Ok(());
     }
-    print_tables(&s, &v.name);
+    print_tables(&s);
     if !files.is_empty() {
         println!("wrote {}", files.join(", "));
     }
@@ -63,10 +81,10 @@ pub fn sensitivity_json(s: &Sensitivities) -> Value {
         .zip(&s.condition)
         .map(|(z, k)| {
             json!({"re": z.re, "im": z.im, "condition": k,
-                   "frequency_hz": is_oscillatory(*z).then(|| frequency_hz(*z, s.tau_d))})
+                   "frequency_hz": is_oscillatory(*z).then(|| frequency_hz(*z, s.seconds_per_time_unit))})
         })
         .collect();
-    let r = s.rms_cg_g.as_ref().ok().copied();
+    let r = s.rms.as_ref().ok().copied();
     let params: Vec<Value> = s
         .params
         .iter()
@@ -74,12 +92,12 @@ pub fn sensitivity_json(s: &Sensitivities) -> Value {
             json!({
                 "param": p.param,
                 "nominal": p.nominal,
-                "unit": parameter_unit(&p.param),
+                "unit": p.unit,
                 "dA_dp": p.source,
                 "abscissa": {"derivative": p.abscissa, "normalised": p.abscissa_normalised()},
-                "rms_cg": p.rms.map(|d| json!({
+                "rms": p.rms.map(|d| json!({
                     "derivative": d,
-                    "normalised_g": p.nominal * d,
+                    "normalised": p.nominal * d,
                     "logarithmic": r.map(|r| p.nominal * d / r),
                 })),
                 "eigenvalues": p.eigen.iter().enumerate().map(|(i, d)| {
@@ -90,30 +108,29 @@ pub fn sensitivity_json(s: &Sensitivities) -> Value {
         })
         .collect();
     let mut obj = json!({
-        "suspension": s.suspension.name(),
-        "eigenvalue_unit": "1/tau_D",
+        "system": s.system,
+        "suspension": s.suspension.map(|x| x.name()),
+        "eigenvalue_unit": format!("1/{}", s.time_unit),
         "method": {
-            "dA_dp": "linear term L of the one-parameter exact expansion Family::parametric (chain rule dz/dp = -1/p^2 for dampers)",
+            "dA_dp": "linear term L of the one-parameter exact polynomial expansion Family::polynomial (chain rule dz/dp = -1/p^2 where the entry is affine in 1/p); a central difference with step 1e-6|p| where there is none (each parameter's dA_dp says which)",
             "eigenvalues": "first-order perturbation dλ/dp = wᴴ A' v / (wᴴ v), left and right eigenvectors",
-            "rms": "derivative of the Lyapunov solution: A Σ' + Σ' Aᵀ + (A'Σ + ΣA'ᵀ) = 0",
+            "rms": "derivative of the Lyapunov solution: A Σ' + Σ' Aᵀ + (A'Σ + ΣA'ᵀ + d'dᵀ + dd'ᵀ) = 0",
         },
         "eigenvalues": eig,
         "dominant": s.dominant,
-        "rms_cg_g": r,
+        "rms": {"output": s.rms_output, "unit": s.rms_unit, "value": r},
         "parameters": params,
     });
-    if let Err(why) = &s.rms_cg_g {
+    if let Err(why) = &s.rms {
         obj["rms_unavailable"] = json!(why);
     }
     obj
 }
 
-fn print_tables(s: &Sensitivities, vehicle: &str) {
-    println!(
-        "sensitivities of the {} suspension of {} at its nominal design",
-        s.suspension, vehicle
-    );
-    println!("\nnominal eigenvalues (1/tau_D) and condition numbers κ = ‖w‖‖v‖/|wᴴv|:");
+fn print_tables(s: &Sensitivities) {
+    let tu = &s.time_unit;
+    println!("sensitivities of the {} at its nominal design", s.system);
+    println!("\nnominal eigenvalues (1/{tu}) and condition numbers κ = ‖w‖‖v‖/|wᴴv|:");
     for (i, (z, k)) in s.eigenvalues.iter().zip(&s.condition).enumerate() {
         if z.im < 0.0 && is_oscillatory(*z) {
             continue;
@@ -123,7 +140,7 @@ fn print_tables(s: &Sensitivities, vehicle: &str) {
                 "{:>9.4} ± {:.4}i  ({:.4} Hz)",
                 z.re,
                 z.im.abs(),
-                frequency_hz(*z, s.tau_d)
+                frequency_hz(*z, s.seconds_per_time_unit)
             )
         } else {
             format!("{:>9.4} (real)", z.re)
@@ -133,11 +150,19 @@ fn print_tables(s: &Sensitivities, vehicle: &str) {
             if i == s.dominant { "  <- dominant" } else { "" }
         );
     }
-    match &s.rms_cg_g {
-        Ok(r) => println!("rms c.g. acceleration r = {} g", num(*r)),
+    let unit = if s.rms_unit.is_empty() {
+        "its unit".to_string()
+    } else {
+        s.rms_unit.clone()
+    };
+    match &s.rms {
+        Ok(r) => println!("rms {} r = {} {}", s.rms_output, num(*r), s.rms_unit),
         Err(why) => println!("no rms: {why}"),
     }
-    println!("\nranked by |p·∂α/∂p| (α = max Re λ, 1/tau_D; r = rms c.g. acceleration, g):");
+    println!(
+        "\nranked by |p·∂α/∂p| (α = max Re λ, 1/{tu}; r = rms {}, {unit}):",
+        s.rms_output
+    );
     println!(
         "  {:>4}  {:<34} {:>12} {:<11} {:>12} {:>12} {:>12} {:>12} {:>10}",
         "rank",
@@ -147,10 +172,10 @@ fn print_tables(s: &Sensitivities, vehicle: &str) {
         "∂α/∂p",
         "p·∂α/∂p",
         "∂r/∂p",
-        "p·∂r/∂p g",
+        "p·∂r/∂p",
         "(p/r)∂r/∂p"
     );
-    let r = s.rms_cg_g.as_ref().ok().copied();
+    let r = s.rms.as_ref().ok().copied();
     for (i, p) in s.params.iter().enumerate() {
         let opt = |x: Option<f64>| x.map(num).unwrap_or_else(|| "-".into());
         println!(
@@ -158,7 +183,7 @@ fn print_tables(s: &Sensitivities, vehicle: &str) {
             i + 1,
             p.param,
             num(p.nominal),
-            parameter_unit(&p.param),
+            if p.unit.is_empty() { "-" } else { &p.unit },
             num(p.abscissa),
             num(p.abscissa_normalised()),
             opt(p.rms),
@@ -169,7 +194,7 @@ fn print_tables(s: &Sensitivities, vehicle: &str) {
     let shown: Vec<usize> = (0..s.eigenvalues.len())
         .filter(|&i| !(s.eigenvalues[i].im < 0.0 && is_oscillatory(s.eigenvalues[i])))
         .collect();
-    println!("\nnormalised eigenvalue sensitivities p·∂λ/∂p (1/tau_D; conjugates mirror):");
+    println!("\nnormalised eigenvalue sensitivities p·∂λ/∂p (1/{tu}; conjugates mirror):");
     print!("  {:<34}", "parameter");
     for &i in &shown {
         print!(" {:>20}", format!("λ{i}"));
@@ -189,7 +214,15 @@ fn print_tables(s: &Sensitivities, vehicle: &str) {
         println!();
     }
     println!(
-        "  (∂A/∂p: linear term of the exact one-parameter expansion; ∂λ/∂p = wᴴA'v/(wᴴv); \
-         ∂r/∂p from the derivative of the Lyapunov equation)"
+        "  (∂A/∂p: linear term of the exact one-parameter expansion{}; ∂λ/∂p = wᴴA'v/(wᴴv); \
+         ∂r/∂p from the derivative of the Lyapunov equation)",
+        if s.params
+            .iter()
+            .any(|p| p.source == DerivativeSource::CentralDifference)
+        {
+            ", or a central difference (step 1e-6|p|) where there is none: see --json"
+        } else {
+            ""
+        }
     );
 }

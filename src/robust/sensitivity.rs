@@ -1,18 +1,22 @@
-//! Sensitivity of every eigenvalue, of the spectral abscissa and of the rms c.g.
-//! acceleration to every parameter at the nominal design.
+//! Sensitivity of every eigenvalue, of the spectral abscissa and of the rms of
+//! the headline output (TRACV: the c.g. acceleration; a model file: its first
+//! acceleration output, else its first output) to every parameter at the
+//! nominal design.
 //!
 //! Margins say how far a parameter may move; sensitivities say which parameters
 //! matter at all, ranked, from one linearisation instead of a sweep per
 //! parameter.
 //!
 //! **∂A/∂p.** Each parameter gets a one-parameter [`Family`]; its exact
-//! parametric expansion S(z) = S̄ + δ L (S = [A; C], δ = z − z̄, z = p or 1/p,
-//! [`Family::parametric`], verified against direct assembly) gives the linear
-//! term L, and the chain rule gives ∂S/∂p = L·dz/dp with dz/dp = 1 or −1/p²
-//! (dampers). Every TRACV entry is affine in z for a single parameter, so L is
-//! the exact derivative, not a difference quotient. Should the expansion ever be
-//! refused, a central difference of [`Family::assemble`] with step 1e-6·|p| is
-//! used instead, and the result says so.
+//! polynomial expansion S(z) = S̄ + δ L + … (S = [A; C] and the noise column d,
+//! δ = z − z̄, z = p or 1/p, [`Family::polynomial`], verified against direct
+//! assembly) gives the linear term L, and the chain rule gives ∂S/∂p = L·dz/dp
+//! with dz/dp = 1 or −1/p² (dampers, `ks/ms` in ms). Every TRACV entry is
+//! affine in z for a single parameter, so L is the exact derivative, not a
+//! difference quotient. Where there is no such expansion (a model entry such
+//! as `sqrt(ks*ms)` or `4^road_class`), a central difference of
+//! [`Family::assemble`] with step 1e-6·|p| is used instead, and the result says
+//! so.
 //!
 //! **Eigenvalues** (first-order perturbation theory, simple eigenvalues): with
 //! right and left eigenvectors A v = λ v, wᴴ A = λ wᴴ,
@@ -26,29 +30,34 @@
 //! first-order derivative has a small region of validity. The spectral abscissa
 //! α = max Re λ has ∂α/∂p = Re ∂λ*/∂p for the dominant eigenvalue λ*.
 //!
-//! **rms** of the c.g. acceleration y = cᵀx (in g: r = s·√(cᵀΣc), s = 1/C_L0):
-//! Σ solves A Σ + Σ Aᵀ + d dᵀ = 0 with d independent of p, so differentiating,
+//! **rms** of the headline output y = cᵀx (r = s·√(cᵀΣc); TRACV: s = 1/C_L0
+//! for g, a model's outputs are in their own unit, s = 1): Σ solves
+//! A Σ + Σ Aᵀ + d dᵀ = 0, so differentiating,
 //!
 //! ```text
-//!     A Σ' + Σ' Aᵀ + (A' Σ + Σ A'ᵀ) = 0,
+//!     A Σ' + Σ' Aᵀ + (A' Σ + Σ A'ᵀ + d' dᵀ + d d'ᵀ) = 0,
 //!     ∂r/∂p = s · (2 c'ᵀ Σ c + cᵀ Σ' c) / (2 √(cᵀ Σ c))
 //! ```
 //!
-//! (c' = ∂c/∂p: the acceleration row is row 1 of A at the c.g.). The same
-//! Kronecker-form solver as the rms ([`solve_lyapunov`]) gives Σ'.
+//! (c' = ∂c/∂p, d' = ∂d/∂p: TRACV's acceleration row is row 1 of A at the
+//! c.g., and its d depends on no parameter; a model's E may, e.g. through the
+//! road's speed). The same Kronecker-form solver as the rms
+//! ([`solve_lyapunov`]) gives Σ'. A model with other than one noise input has
+//! eigenvalue sensitivities but no rms.
 //!
 //! **Normalised (logarithmic) sensitivities**: p·∂λ/∂p (the change of λ per unit
-//! relative change of p, 1/τ_D) and, for the rms, p·∂r/∂p (g) and
-//! (p/r)·∂r/∂p = ∂ln r/∂ln p (dimensionless).
+//! relative change of p, 1/time unit) and, for the rms, p·∂r/∂p (the output's
+//! unit) and (p/r)·∂r/∂p = ∂ln r/∂ln p (dimensionless).
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Complex, DMatrix, DVector};
 
 use super::bars::{bar_chart, Bar};
-use super::{cg_station, RobustError};
+use super::{cg_station, parameter_unit, RobustError};
 use crate::analysis::lyapunov::solve_lyapunov;
 use crate::analysis::modes::{eigenvalues, eigenvector};
 use crate::analysis::AnalysisError;
+use crate::lti::model::Model;
 use crate::model::statespace::{Gains, Springs, Suspension};
 use crate::model::vehicle::Vehicle;
 use crate::sweep::family::Family;
@@ -60,68 +69,84 @@ pub enum DerivativeSource {
     /// The linear term of the exact one-parameter expansion (chain rule for 1/p).
     #[serde(rename = "parametric linear term")]
     Parametric,
-    /// A central difference of direct assembly, step 1e-6·|p| (fallback).
+    /// A central difference of direct assembly, step 1e-6·|p| (where there is
+    /// no polynomial expansion).
     #[serde(rename = "central difference")]
     CentralDifference,
 }
 
-/// ∂S/∂p for one parameter: the state matrix part and the c.g. acceleration row.
+/// ∂S/∂p for one parameter: the state matrix, the headline output row and the
+/// noise column.
 #[derive(Clone, Debug)]
 pub struct MatrixDerivative {
     pub da: DMatrix<f64>,
-    /// ∂c/∂p for the c.g. acceleration output row (nondimensional).
+    /// ∂c/∂p for the headline output row (TRACV: the c.g. acceleration,
+    /// nondimensional).
     pub dc: DVector<f64>,
+    /// ∂d/∂p for the noise column.
+    pub dd: DVector<f64>,
     pub source: DerivativeSource,
 }
 
 /// One parameter's sensitivities.
 #[derive(Clone, Debug)]
 pub struct ParamSensitivity {
-    /// Sweep-file name, e.g. `derivatives.CL_h`.
+    /// Sweep-file name, e.g. `derivatives.CL_h`, `ks` or `K[1,3]`.
     pub param: String,
+    /// Its unit ("" where a model file declares none).
+    pub unit: String,
     /// Nominal value (the parameter's unit).
     pub nominal: f64,
     /// ∂λ_i/∂p for each nominal eigenvalue, in [`Sensitivities::eigenvalues`] order
-    /// (1/τ_D per unit of p).
+    /// (1/time unit per unit of p).
     pub eigen: Vec<Complex<f64>>,
-    /// ∂α/∂p, α the spectral abscissa (1/τ_D per unit of p).
+    /// ∂α/∂p, α the spectral abscissa (1/time unit per unit of p).
     pub abscissa: f64,
-    /// ∂r/∂p, r the rms c.g. acceleration (g per unit of p); None if no rms.
+    /// ∂r/∂p, r the headline rms (its unit per unit of p); None if no rms.
     pub rms: Option<f64>,
     pub source: DerivativeSource,
 }
 
 impl ParamSensitivity {
-    /// p·∂α/∂p (1/τ_D).
+    /// p·∂α/∂p (1/time unit).
     pub fn abscissa_normalised(&self) -> f64 {
         self.nominal * self.abscissa
     }
-    /// p·∂λ_i/∂p (1/τ_D).
+    /// p·∂λ_i/∂p (1/time unit).
     pub fn eigen_normalised(&self, i: usize) -> Complex<f64> {
         self.eigen[i] * self.nominal
     }
-    /// p·∂r/∂p (g).
+    /// p·∂r/∂p (the output's unit).
     pub fn rms_normalised(&self) -> Option<f64> {
         self.rms.map(|d| self.nominal * d)
     }
 }
 
-/// Sensitivities of a suspension's eigenvalues and rms at its nominal design.
+/// Sensitivities of a system's eigenvalues and rms at its nominal design.
 #[derive(Clone, Debug)]
 pub struct Sensitivities {
-    pub suspension: Suspension,
-    /// Nominal eigenvalues (1/τ_D), [`eigenvalues`] order.
+    /// What was linearised, for titles: "active suspension of tracv-1977",
+    /// "model `quarter-car`".
+    pub system: String,
+    /// TRACV's suspension (None for a model file).
+    pub suspension: Option<Suspension>,
+    /// Nominal eigenvalues (1/time unit), [`eigenvalues`] order.
     pub eigenvalues: Vec<Complex<f64>>,
     /// Condition number κ(λ_i) = ‖w‖‖v‖/|wᴴv| of each.
     pub condition: Vec<f64>,
     /// Index of the dominant eigenvalue (largest Re, Im ≥ 0 of a pair).
     pub dominant: usize,
-    /// rms c.g. acceleration (g), or why there is none.
-    pub rms_cg_g: Result<f64, String>,
+    /// The output whose rms is differentiated, and its unit.
+    pub rms_output: String,
+    pub rms_unit: String,
+    /// Its rms, or why there is none.
+    pub rms: Result<f64, String>,
     /// One per applicable parameter, ranked by |p·∂α/∂p| (largest first).
     pub params: Vec<ParamSensitivity>,
-    /// τ_D (s), to turn eigenvalues into Hz.
-    pub tau_d: f64,
+    /// The eigenvalues' time unit (TRACV: tau_D) and its length in s, to turn
+    /// eigenvalues into Hz.
+    pub time_unit: String,
+    pub seconds_per_time_unit: f64,
 }
 
 /// Right eigenvectors v, left eigenvectors w and wᴴv of every eigenvalue of A.
@@ -172,14 +197,17 @@ pub fn eigenvalue_derivatives(
     Ok((0..ev.len()).map(|i| b.derivative(i, da)).collect())
 }
 
-/// Σ' solving A Σ' + Σ' Aᵀ + (A' Σ + Σ A'ᵀ) = 0, the derivative of the
-/// stationary covariance.
+/// Σ' solving A Σ' + Σ' Aᵀ + (A' Σ + Σ A'ᵀ + d' dᵀ + d d'ᵀ) = 0, the
+/// derivative of the stationary covariance.
 pub fn covariance_derivative(
     a: &DMatrix<f64>,
     sigma: &DMatrix<f64>,
     da: &DMatrix<f64>,
+    d: &DVector<f64>,
+    dd: &DVector<f64>,
 ) -> Result<DMatrix<f64>, RobustError> {
-    let w = da * sigma + sigma * da.transpose();
+    let ddt = dd * d.transpose();
+    let w = da * sigma + sigma * da.transpose() + &ddt + ddt.transpose();
     if w.iter().all(|x| *x == 0.0) {
         return Ok(DMatrix::zeros(a.nrows(), a.ncols()));
     }
@@ -199,8 +227,9 @@ pub fn rms_derivative(
     scale * dms / (2.0 * ms.sqrt())
 }
 
-/// ∂A/∂p and ∂c/∂p of a one-parameter family at its nominal (module doc).
-pub fn matrix_derivative(family: &Family) -> Result<MatrixDerivative, RobustError> {
+/// ∂A/∂p, ∂c/∂p of output row `row` and ∂d/∂p of a one-parameter family at
+/// its nominal (module doc).
+pub fn matrix_derivative(family: &Family, row: usize) -> Result<MatrixDerivative, RobustError> {
     let p0 = family.nominal();
     if p0.len() != 1 {
         return Err(RobustError::BadInput(format!(
@@ -209,10 +238,11 @@ pub fn matrix_derivative(family: &Family) -> Result<MatrixDerivative, RobustErro
         )));
     }
     let n = family.n_states();
-    let (s0, _) = family.assemble(&p0);
-    let (ds, source) = match family.parametric() {
+    let (s0, d0) = family.assemble(&p0);
+    let (ds, source) = match family.polynomial() {
         Ok(sys) => {
-            let mut l = vec![0.0; s0.len()];
+            // S's entries, then the noise column's.
+            let mut l = vec![0.0; s0.len() + d0.len()];
             for t in sys.terms.iter().filter(|t| t.a == 1 && t.b == 0) {
                 l[t.entry as usize] += t.coef;
             }
@@ -231,8 +261,12 @@ pub fn matrix_derivative(family: &Family) -> Result<MatrixDerivative, RobustErro
             } else {
                 1e-6
             };
-            let (plus, _) = family.assemble(&[p0[0] + h]);
-            let (minus, _) = family.assemble(&[p0[0] - h]);
+            let stacked = |x: f64| {
+                let (mut s, d) = family.assemble(&[x]);
+                s.extend(d);
+                s
+            };
+            let (plus, minus) = (stacked(p0[0] + h), stacked(p0[0] - h));
             (
                 plus.iter()
                     .zip(&minus)
@@ -243,9 +277,10 @@ pub fn matrix_derivative(family: &Family) -> Result<MatrixDerivative, RobustErro
         }
     };
     let da = DMatrix::from_row_slice(n, n, &ds[..n * n]);
-    // Output 0 is the acceleration at the family's first station (the c.g.).
-    let dc = DVector::from_row_slice(&ds[n * n..n * n + n]);
-    Ok(MatrixDerivative { da, dc, source })
+    let at = n * (n + row);
+    let dc = DVector::from_row_slice(&ds[at..at + n]);
+    let dd = DVector::from_row_slice(&ds[s0.len()..]);
+    Ok(MatrixDerivative { da, dc, dd, source })
 }
 
 /// Sensitivities of `suspension` at the vehicle's base design (module doc).
@@ -266,31 +301,117 @@ pub fn sensitivities_of(
 ) -> Result<Sensitivities, RobustError> {
     let names = super::applicable_parameters(vehicle, suspension, gains, springs)?;
     let station = cg_station(vehicle);
-    let one = |name: &String| {
+    let family = |names: &[String]| {
         Family::new(
             vehicle.clone(),
             suspension,
-            std::slice::from_ref(name),
+            names,
             vec![station.clone()],
             Some(*gains),
             Some(*springs),
         )
     };
-    // The nominal system (any one-parameter family at its nominal is it).
-    let base = Family::new(
-        vehicle.clone(),
-        suspension,
-        &[],
-        vec![station.clone()],
-        Some(*gains),
-        Some(*springs),
+    let units: Vec<String> = names.iter().map(|n| parameter_unit(n).into()).collect();
+    let mut s = linearise(
+        &family(&[])?,
+        &names,
+        &units,
+        |name| Ok(family(std::slice::from_ref(name))?),
+        0,
+        "g",
     )?;
-    let sys = base.tracv().expect("a TRACV family").system(&[]);
-    let (s0, _) = base.assemble(&[]);
-    let n = sys.n();
-    let c = DVector::from_row_slice(&s0[n * n..n * n + n]);
-    let scale = base.output_scales()[0];
-    let ev = eigenvalues(&sys.a)?;
+    s.system = format!("{suspension} suspension of {}", vehicle.name);
+    s.suspension = Some(suspension);
+    Ok(s)
+}
+
+/// Sensitivities of a model file's closed loop at its nominal parameters, to
+/// every parameter and every gain entry `K[i,j]` that changes the closed
+/// loop or its noise input (an `[lqr]` gain is held at its nominal design,
+/// as in a sweep). The rms is that of `output` (default: the first
+/// acceleration output, else the first output).
+pub fn model_sensitivities(
+    model: &Model,
+    output: Option<&str>,
+) -> Result<Sensitivities, RobustError> {
+    let one = |name: &String| Family::from_model(model.clone(), std::slice::from_ref(name));
+    let base = Family::from_model(model.clone(), &[])?;
+    let mut candidates = model.param_names.clone();
+    if let Some(k) = base.model().and_then(|m| m.base_gain.as_ref()) {
+        for r in 0..k.nrows() {
+            for c in 0..k.ncols() {
+                candidates.push(format!("K[{},{}]", r + 1, c + 1));
+            }
+        }
+    }
+    let mut names = Vec::new();
+    for name in candidates {
+        let fam = one(&name)?;
+        let x0 = fam.nominal()[0];
+        let x1 = if x0 != 0.0 { 1.5 * x0 } else { 1.0 };
+        if fam.assemble(&[x0]) != fam.assemble(&[x1]) {
+            names.push(name);
+        }
+    }
+    let rows = base.output_names();
+    let row = match output {
+        None => 0,
+        Some(o) => rows.iter().position(|x| x == o).ok_or_else(|| {
+            RobustError::BadInput(format!(
+                "--output {o}: `{o}` is not an output of {} (the outputs are {})",
+                model.source,
+                model.outputs.join(", ")
+            ))
+        })?,
+    };
+    let rms_unit = model
+        .outputs
+        .iter()
+        .position(|x| *x == rows[row])
+        .map(|i| model.output_units[i].clone())
+        .unwrap_or_default();
+    let mut s = linearise(
+        &base,
+        &names,
+        &vec![String::new(); names.len()],
+        |name| Ok(one(name)?),
+        row,
+        &rms_unit,
+    )?;
+    s.system = format!("model `{}`", model.name);
+    if model.noises.len() != 1 {
+        s.rms = Err(format!(
+            "the model has {} noise inputs; the rms sensitivity takes exactly one",
+            model.noises.len()
+        ));
+        for p in &mut s.params {
+            p.rms = None;
+        }
+    }
+    Ok(s)
+}
+
+/// The linearisation of `base` in each of `names` (module doc): `one(name)`
+/// is the one-parameter family of that name, `units` the parameters' units,
+/// `row` the output row whose rms is differentiated and `rms_unit` its unit.
+fn linearise(
+    base: &Family,
+    names: &[String],
+    units: &[String],
+    one: impl Fn(&String) -> Result<Family, RobustError>,
+    row: usize,
+    rms_unit: &str,
+) -> Result<Sensitivities, RobustError> {
+    let (s0, d0) = base.assemble(&[]);
+    let n = base.n_states();
+    let a = DMatrix::from_row_slice(n, n, &s0[..n * n]);
+    let d = DVector::from_row_slice(&d0);
+    let at = n * (n + row);
+    let c = DVector::from_row_slice(&s0[at..at + n]);
+    let scale = base.output_scales()[row];
+    let rms_output = base.output_names()[row].clone();
+    let time_unit = base.time_unit_name();
+    let ev = eigenvalues(&a)?;
     let dominant = (0..ev.len())
         .max_by(|&i, &j| {
             ev[i]
@@ -299,40 +420,42 @@ pub fn sensitivities_of(
                 .then(ev[i].im.total_cmp(&ev[j].im))
         })
         .unwrap_or(0);
-    let basis = EigenBasis::new(&sys.a, &ev)?;
+    let basis = EigenBasis::new(&a, &ev)?;
     let stable = ev.iter().all(|z| z.re < 0.0);
-    let sigma = if stable {
-        let w = &sys.d * sys.d.transpose();
-        Some(solve_lyapunov(&sys.a, &w)?.0)
-    } else {
-        None
-    };
-    let rms_cg_g = match &sigma {
-        Some(s) => Ok(scale * (c.transpose() * s * &c)[(0, 0)].max(0.0).sqrt()),
-        None => Err(format!(
-            "the nominal {suspension} system is unstable (max Re λ = {:.6} 1/tau_D): no rms",
+    let sigma = if !stable {
+        Err(format!(
+            "the nominal system is unstable (max Re λ = {:.6} 1/{time_unit}): no rms",
             ev[dominant].re
-        )),
+        ))
+    } else if d.iter().all(|x| *x == 0.0) {
+        Err("the system has no noise input: no rms".to_string())
+    } else {
+        Ok(solve_lyapunov(&a, &(&d * d.transpose()))?.0)
     };
+    let rms = sigma
+        .as_ref()
+        .map(|s| scale * (c.transpose() * s * &c)[(0, 0)].max(0.0).sqrt())
+        .map_err(Clone::clone);
     let mut params = Vec::with_capacity(names.len());
-    for name in &names {
+    for (name, unit) in names.iter().zip(units) {
         let fam = one(name)?;
-        let d = matrix_derivative(&fam)?;
-        let eigen: Vec<Complex<f64>> = (0..ev.len()).map(|i| basis.derivative(i, &d.da)).collect();
+        let m = matrix_derivative(&fam, row)?;
+        let eigen: Vec<Complex<f64>> = (0..ev.len()).map(|i| basis.derivative(i, &m.da)).collect();
         let rms = match &sigma {
-            Some(s) => {
-                let ds = covariance_derivative(&sys.a, s, &d.da)?;
-                Some(rms_derivative(s, &ds, &c, &d.dc, scale))
+            Ok(s) => {
+                let ds = covariance_derivative(&a, s, &m.da, &d, &m.dd)?;
+                Some(rms_derivative(s, &ds, &c, &m.dc, scale))
             }
-            None => None,
+            Err(_) => None,
         };
         params.push(ParamSensitivity {
             param: name.clone(),
+            unit: unit.clone(),
             nominal: fam.nominal()[0],
             abscissa: eigen[dominant].re,
             eigen,
             rms,
-            source: d.source,
+            source: m.source,
         });
     }
     params.sort_by(|a, b| {
@@ -341,13 +464,17 @@ pub fn sensitivities_of(
             .total_cmp(&a.abscissa_normalised().abs())
     });
     Ok(Sensitivities {
-        suspension,
+        system: base.label(),
+        suspension: None,
         condition: (0..ev.len()).map(|i| basis.condition(i)).collect(),
         eigenvalues: ev,
         dominant,
-        rms_cg_g,
+        rms_output,
+        rms_unit: rms_unit.to_string(),
+        rms,
         params,
-        tau_d: vehicle.flight.tau_dynamic_s,
+        seconds_per_time_unit: base.seconds_per_time_unit(),
+        time_unit,
     })
 }
 
@@ -365,17 +492,14 @@ pub fn write_figures(s: &Sensitivities, dir: &Path) -> Result<Vec<PathBuf>, Robu
     let path = dir.join("sensitivity_abscissa.png");
     bar_chart(
         &path,
-        &format!(
-            "{} suspension: sensitivity of the spectral abscissa",
-            s.suspension
-        ),
-        "p·∂(max Re λ)/∂p (1/tau_D)",
-        "p_dabscissa_dp_per_tau_d",
+        &format!("{}: sensitivity of the spectral abscissa", s.system),
+        &format!("p·∂(max Re λ)/∂p (1/{})", s.time_unit),
+        &format!("p_dabscissa_dp_per_{}", s.time_unit.to_lowercase()),
         &bars,
     )?;
     written.push(path.clone());
     written.push(crate::figures::csv_path(&path));
-    if let Ok(r) = s.rms_cg_g {
+    if let Ok(r) = s.rms {
         let mut bars: Vec<Bar> = s
             .params
             .iter()
@@ -386,8 +510,8 @@ pub fn write_figures(s: &Sensitivities, dir: &Path) -> Result<Vec<PathBuf>, Robu
         bar_chart(
             &path,
             &format!(
-                "{} suspension: sensitivity of rms c.g. acceleration ({:.3e} g)",
-                s.suspension, r
+                "{}: sensitivity of rms {} ({:.3e} {})",
+                s.system, s.rms_output, r, s.rms_unit
             ),
             "(p/r)·∂r/∂p (dimensionless)",
             "dln_rms_dln_p",
@@ -435,7 +559,7 @@ mod tests {
         let v = Vehicle::tracv_1977();
         let (g, sp) = super::super::base_design(&v, Suspension::Active).unwrap();
         let s = sensitivities_of(&v, Suspension::Active, &g, &sp).unwrap();
-        let r0 = *s.rms_cg_g.as_ref().unwrap();
+        let r0 = *s.rms.as_ref().unwrap();
         let cg = cg_station(&v);
         for p in s.params.iter().take(6) {
             let fam = Family::new(
