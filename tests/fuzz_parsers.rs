@@ -15,7 +15,8 @@ use rand_chacha::ChaCha8Rng;
 
 use ridesweep::model::vehicle::Vehicle;
 use ridesweep::sweep::plan::{Plan, Points};
-use ridesweep::sweep::run::{check_distribution, draw_samples, try_metric_spec};
+use ridesweep::sweep::run::{check_distribution, draw_samples};
+use ridesweep::sweep::spec::try_metric_spec;
 
 const VEHICLE: &str = include_str!("../src/model/tracv-1977.toml");
 /// Every key a sweep file may have, so that mutations reach every check.

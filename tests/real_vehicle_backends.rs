@@ -47,7 +47,7 @@ use ridesweep::sweep::gpu::{GpuContext, Precision};
 use ridesweep::sweep::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
 use ridesweep::sweep::parametric::{ParametricSystem, VarMap};
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::run::{grid_axes, metric_spec};
+use ridesweep::sweep::spec::{grid_axes, metric_spec};
 use std::sync::Mutex;
 
 fn context() -> Option<&'static Mutex<GpuContext>> {

@@ -36,7 +36,7 @@ use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
 use ridesweep::sweep::parametric::ParametricSystem;
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::ride::WeightedRmsSpec;
-use ridesweep::sweep::run::{grid_axes, try_metric_spec};
+use ridesweep::sweep::spec::{grid_axes, try_metric_spec};
 
 const TAU: f64 = std::f64::consts::TAU;
 

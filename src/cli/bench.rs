@@ -12,7 +12,8 @@ use serde_json::json;
 use ridesweep::model::vehicle::Vehicle;
 use ridesweep::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::run::{metric_spec, Backend};
+use ridesweep::sweep::run::Backend;
+use ridesweep::sweep::spec::metric_spec;
 
 use super::sweep::{open_backend, BackendChoice, PrecisionChoice};
 use super::{print_json, CliError, CliResult};
@@ -92,7 +93,7 @@ fn measure(
         spec.ride = None;
     }
     spec.eigenvalues = false;
-    let axes: Vec<GridAxis> = ridesweep::sweep::run::grid_axes(plan);
+    let axes: Vec<GridAxis> = ridesweep::sweep::spec::grid_axes(plan);
     let nominal = plan.family.nominal();
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
     let chunk = points.min(1 << 18);

@@ -15,7 +15,7 @@ use clap::Args;
 use ridesweep::sweep::checkpoint::{vehicle_hash, Checkpoint, CheckpointError};
 use ridesweep::sweep::metrics::RecordLayout;
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::run::column_names;
+use ridesweep::sweep::spec::column_names;
 
 use ridesweep::sweep::output::DirLock;
 use ridesweep::sweep::reduce::Accumulator;
@@ -215,7 +215,7 @@ pub fn run(args: MergeArgs) -> CliResult {
             json: args.json,
             backend: &m.backend,
             adapter: &adapters.join("; "),
-            precision: &m.precision,
+            precision: m.precision,
             elapsed_s,
             interrupted: false,
             resume_hint: String::new(),

@@ -23,10 +23,11 @@ use ridesweep::sweep::parametric::ParametricSystem;
 use ridesweep::sweep::plan::{Plan, PlanError, Points};
 use ridesweep::sweep::reduce::{Accumulator, VERIFY_POOL};
 use ridesweep::sweep::run::{
-    check_distribution, column_names, compute, default_chunk_points, replay, try_metric_spec,
-    Backend, ChunkError, MAX_CHUNK_POINTS,
+    check_distribution, compute, default_chunk_points, replay, Backend, ChunkError,
+    MAX_CHUNK_POINTS,
 };
 use ridesweep::sweep::shard::Shard;
+use ridesweep::sweep::spec::{column_names, try_metric_spec};
 use ridesweep::sweep::{maps, summary};
 
 use super::{print_json, CliError, CliResult, ErrorKind};
@@ -292,7 +293,7 @@ pub struct Assembly<'a> {
     pub json: bool,
     pub backend: &'a str,
     pub adapter: &'a str,
-    pub precision: &'a str,
+    pub precision: Precision,
     pub elapsed_s: f64,
     pub interrupted: bool,
     /// What to say after "interrupted" (how to resume).
@@ -772,7 +773,7 @@ pub fn run(args: SweepArgs) -> CliResult {
         first_chunk: range.start,
         end_chunk: range.end,
         backend: backends[0].name().to_string(),
-        precision: backends[0].precision().to_string(),
+        precision: backends[0].precision(),
         rows: plan.formats.rows,
     };
     let resume_cmd = format!(

@@ -35,7 +35,8 @@ use crate::sweep::family::Family;
 use crate::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
 use crate::sweep::parametric::ParametricSystem;
 use crate::sweep::plan::{Plan, Points};
-use crate::sweep::run::{grid_axes, try_metric_spec, Backend};
+use crate::sweep::run::Backend;
+use crate::sweep::spec::{grid_axes, try_metric_spec};
 
 /// What is maximised over the box.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]

@@ -45,6 +45,7 @@ use serde::{Deserialize, Serialize};
 
 use super::output::{create_dir, is_temp_name, path_error, write_atomic, write_atomic_with};
 use super::plan::Plan;
+use super::precision::Precision;
 use super::shard::Shard;
 
 /// Version of the checkpoint layout (2: checksummed chunks, reductions mode).
@@ -140,7 +141,7 @@ pub struct Manifest {
     pub first_chunk: u64,
     pub end_chunk: u64,
     pub backend: String,
-    pub precision: String,
+    pub precision: Precision,
     /// Rows mode (chunk files of rows) or reductions mode (`reduction.bin`).
     pub rows: bool,
 }
@@ -658,7 +659,7 @@ mod tests {
             first_chunk: r.start,
             end_chunk: r.end,
             backend: "cpu".into(),
-            precision: "f64".into(),
+            precision: Precision::F64,
             rows: true,
         }
     }

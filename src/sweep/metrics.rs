@@ -605,11 +605,6 @@ impl RecordLayout {
         self.columns.is_empty()
     }
 
-    /// Offset of the column called `name`.
-    pub fn index_of(&self, name: &str) -> Option<usize> {
-        self.columns.iter().position(|c| c == name)
-    }
-
     /// First ride column (all ride columns follow it), if any.
     pub fn ride_start(&self) -> Option<usize> {
         self.rms

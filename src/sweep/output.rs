@@ -14,7 +14,11 @@ use std::fs::{self, File};
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-use super::run::RecordSink;
+/// Where the rows go, in increasing index order, when a run is assembled.
+pub trait RecordSink {
+    /// `rows`: count × (P parameters, then the record), points `first ..`.
+    fn write(&mut self, first: u64, rows: &[f64]) -> std::io::Result<()>;
+}
 
 /// An I/O error that names the file it concerns.
 pub fn path_error(path: &Path, e: io::Error) -> io::Error {

@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use super::metrics::{MetricSpec, RecordLayout};
 use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
-use super::run::{column_names, grid_axes};
+use super::spec::{column_names, grid_axes};
 
 /// A point singled out by a reduction: (index, params, value).
 pub type WorstPoint = (u64, Vec<f64>, f64);
@@ -615,7 +615,7 @@ impl Reader<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::run::metric_spec;
+    use crate::sweep::spec::metric_spec;
 
     const TWO_AXES: &str = r#"
 title = "t"

@@ -18,6 +18,7 @@ use super::cpu::evaluate_cpu;
 use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
 use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
+use super::precision::Precision;
 use super::reduce::{Reduction, RunStats};
 use super::run::wilson_interval;
 
@@ -243,15 +244,6 @@ pub fn column_tolerance(column: &str) -> Option<&'static ColumnTolerance> {
         .find(|t| column.starts_with(t.prefix))
 }
 
-/// Machine epsilon of a backend precision ("f32" or "f64").
-pub fn precision_epsilon(precision: &str) -> f64 {
-    if precision == "f32" {
-        f32::EPSILON as f64
-    } else {
-        f64::EPSILON
-    }
-}
-
 /// Worst difference of one column over the verification points.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ColumnCheck {
@@ -287,7 +279,7 @@ pub const MAX_LISTED_DISAGREEMENTS: usize = 10;
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Verification {
     pub points: usize,
-    pub precision: String,
+    pub precision: Precision,
     pub epsilon: f64,
     /// True when nothing disagrees beyond tolerance.
     pub passed: bool,
@@ -381,9 +373,9 @@ pub fn verify(
     spec: &MetricSpec,
     metric_names: &[String],
     points: &[(u64, Vec<f64>, Vec<f64>)],
-    precision: &str,
+    precision: Precision,
 ) -> Result<Verification, SweepError> {
-    let eps = precision_epsilon(precision);
+    let eps = precision.epsilon();
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
     let stride = layout.len();
     let params: Vec<f64> = points.iter().flat_map(|p| p.1.iter().copied()).collect();
@@ -392,6 +384,7 @@ pub fn verify(
         evaluate_cpu(sys, spec, &PointSet::Samples { params: &params }, &mut cpu)?;
     }
     let scales = spectral_scales(sys, spec, &params, points.len())?;
+
     let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
         .iter()
         .enumerate()
@@ -509,7 +502,7 @@ pub fn verify(
     failures.truncate(MAX_LISTED_DISAGREEMENTS);
     Ok(Verification {
         points: points.len(),
-        precision: precision.to_string(),
+        precision,
         epsilon: eps,
         passed: n_fail == 0,
         columns,
@@ -530,7 +523,7 @@ pub fn summary_json(
     stats: &RunStats,
     backend: &str,
     adapter: &str,
-    precision: &str,
+    precision: Precision,
     boundaries: &[AxisBoundary],
     verification: Option<&Verification>,
     files: &[String],
@@ -626,7 +619,7 @@ pub fn summary_json(
 mod tests {
     use super::*;
     use crate::sweep::metrics::grid_point;
-    use crate::sweep::run::{column_names, grid_axes, metric_spec};
+    use crate::sweep::spec::{column_names, grid_axes, metric_spec};
 
     const PLAN: &str = r#"
 title = "verify"
@@ -664,7 +657,7 @@ stations = ["cg"]
     #[test]
     fn identical_records_pass() {
         let (sys, spec, names, points) = setup();
-        let v = verify(&sys, &spec, &names, &points, "f32").unwrap();
+        let v = verify(&sys, &spec, &names, &points, Precision::F32).unwrap();
         assert!(v.passed && v.failures == 0, "{v:?}");
         assert!(v.columns.iter().any(|c| c.column == "rms_accel_g_cg"));
         assert!(v.columns.iter().all(|c| c.column != "stable"));
@@ -678,16 +671,16 @@ stations = ["cg"]
         assert!(r > 0.0, "point 2 is stable and has an rms");
         // Far inside the f32 tolerance: passes.
         points[2].2[k] = r * (1.0 + 1e-6);
-        assert!(verify(&sys, &spec, &names, &points, "f32").unwrap().passed);
+        assert!(verify(&sys, &spec, &names, &points, Precision::F32).unwrap().passed);
         // The same difference is far outside the f64 tolerance.
-        let v = verify(&sys, &spec, &names, &points, "f64").unwrap();
+        let v = verify(&sys, &spec, &names, &points, Precision::F64).unwrap();
         assert!(!v.passed);
         let d = &v.first_failures[0];
         assert_eq!((d.index, d.column.as_str()), (2, "rms_accel_g_cg"));
         assert_eq!((d.backend, d.reference), (r * (1.0 + 1e-6), r));
         // 1 % is outside either.
         points[2].2[k] = r * 1.01;
-        let v = verify(&sys, &spec, &names, &points, "f32").unwrap();
+        let v = verify(&sys, &spec, &names, &points, Precision::F32).unwrap();
         assert_eq!(v.failures, 1);
         let c = v
             .columns
@@ -703,7 +696,7 @@ stations = ["cg"]
         let a = points[1].2[RecordLayout::SPECTRAL_ABSCISSA];
         assert!(a < -1e-3, "point 1 is clearly stable: {a}");
         points[1].2[RecordLayout::STABLE] = 0.0;
-        let v = verify(&sys, &spec, &names, &points, "f32").unwrap();
+        let v = verify(&sys, &spec, &names, &points, Precision::F32).unwrap();
         assert!(!v.passed);
         assert_eq!(v.classification_differences, 1);
         assert_eq!(v.within_tolerance, 0);

@@ -318,15 +318,6 @@ impl GpuContext {
         self.shader_f64
     }
 
-    /// F64 when the adapter supports it, else F32.
-    pub fn preferred_precision(&self) -> Precision {
-        if self.shader_f64 {
-            Precision::F64
-        } else {
-            Precision::F32
-        }
-    }
-
     /// Invocations per workgroup (1..=the adapter's limit); pipelines are rebuilt.
     pub fn set_workgroup_size(&mut self, size: u32) {
         let max = self

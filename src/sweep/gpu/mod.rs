@@ -22,51 +22,10 @@ pub mod context;
 pub mod shader;
 pub mod upload;
 
+pub use super::precision::Precision;
 pub use context::{AdapterSelection, AdapterSummary, GpuContext};
 
 use thiserror::Error;
-
-/// Floating-point precision of the kernels.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Precision {
-    /// 32-bit: every adapter, roughly twice the throughput.
-    F32,
-    /// 64-bit: needs `Features::SHADER_F64`. The kernels use only + − × ÷,
-    /// sqrt and abs, which are exact-rounded or reliable in f64 on Vulkan.
-    F64,
-}
-
-impl Precision {
-    /// "f32" or "f64".
-    pub fn name(self) -> &'static str {
-        match self {
-            Precision::F32 => "f32",
-            Precision::F64 => "f64",
-        }
-    }
-
-    /// Machine epsilon of the precision.
-    pub fn epsilon(self) -> f64 {
-        match self {
-            Precision::F32 => f64::from(f32::EPSILON),
-            Precision::F64 => f64::EPSILON,
-        }
-    }
-
-    /// Bytes per value.
-    pub fn size(self) -> usize {
-        match self {
-            Precision::F32 => 4,
-            Precision::F64 => 8,
-        }
-    }
-}
-
-impl std::fmt::Display for Precision {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 /// Why the GPU backend could not run. [`GpuError::NoAdapter`] is the one a caller
 /// answers by falling back to the CPU backend.

@@ -191,7 +191,7 @@ impl SystemUpload {
             // q^(2^b), q = (hi/lo)^(1/(s−1)), each power directly (no repeated
             // squaring, which doubles the relative error per step).
             let span = f64::from(a.steps.max(2) - 1);
-            for b in 0..32 {
+            for b in 0..(AXIS_DATA - 2) as i32 {
                 let v = if a.log {
                     (a.hi / a.lo).powf(2f64.powi(b) / span)
                 } else {

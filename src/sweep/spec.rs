@@ -1,0 +1,119 @@
+//! What a plan asks of the backends: its metric specification (which
+//! metrics, the ride rule's frequency segments, PSD scales, ISO bands and the
+//! W_k filter), its grid axes in the kernels' form, and the names of the
+//! record's columns. Shared by the run, the reductions, the summary, merge and
+//! worst case, so that none of them depends on another for it.
+use std::f64::consts::PI;
+
+use super::metrics::{GridAxis, MetricSpec, RecordLayout, RideSpec, SweepError};
+use super::plan::{Plan, Points};
+use super::ride::WeightedRmsSpec;
+use crate::analysis::iso2631::{boundary_ms2, Weighting};
+use crate::analysis::octave::third_octave_bands;
+use crate::study;
+
+/// The metric specification of a plan (frequency grid, PSD scales, ISO bands),
+/// or why the plan's frequency range gives none (e.g. `f_max_hz / f_min_hz`
+/// beyond f64, which the plan's validation lets through).
+pub fn try_metric_spec(plan: &Plan) -> Result<MetricSpec, SweepError> {
+    let tau = plan.family.seconds_per_time_unit();
+    let n = plan.family.n_states();
+    let m = &plan.metrics;
+    let ride = if m.ride {
+        // A plan with ride metrics has judged outputs of one unit (plan.rs).
+        let judged = plan.family.judged().map_err(SweepError::InvalidSpec)?;
+        let scales = plan.family.output_scales();
+        let psd_scale: Vec<f64> = scales.iter().map(|s| 2.0 * tau * s * s).collect();
+        let bands: Vec<(f64, f64, f64)> = third_octave_bands(1.0, 80.0)
+            .iter()
+            .filter(|b| b.lo_hz >= m.f_min_hz && b.hi_hz <= m.f_max_hz * (1.0 + 1e-9))
+            .filter_map(|b| {
+                boundary_ms2(m.boundary, m.exposure, b.centre_hz)
+                    .map(|a| (b.lo_hz, b.hi_hz, a / judged.unit_ms2))
+            })
+            .collect();
+        // The W_k-weighted rms over the standard's 0.5–80 Hz, as `analyze`
+        // prints it (the judged outputs' unit → m/s²).
+        let weighted = WeightedRmsSpec::new(
+            Weighting::Wk,
+            study::WEIGHTED_LO_HZ,
+            study::WEIGHTED_HI_HZ,
+            judged.unit_ms2,
+        );
+        Some(RideSpec::new(
+            (m.f_min_hz, m.f_max_hz),
+            2.0 * PI * tau,
+            psd_scale,
+            judged.names.len(),
+            &bands,
+            Some(weighted),
+        )?)
+    } else {
+        None
+    };
+    Ok(MetricSpec {
+        eigenvalues: m.eigenvalues || matches!(plan.points, Points::Samples(_)),
+        ride,
+        max_qr_iterations: if m.max_qr_iterations > 0 {
+            m.max_qr_iterations
+        } else {
+            30 * n as u32
+        },
+    })
+}
+
+/// [`try_metric_spec`] for plans known to be sound (the built-in benchmarks).
+///
+/// # Panics
+/// If the plan's frequency range gives no ride specification: code that takes
+/// a user's sweep file calls [`try_metric_spec`].
+pub fn metric_spec(plan: &Plan) -> MetricSpec {
+    try_metric_spec(plan).expect("validated plan gives a valid ride spec")
+}
+
+/// Output column names: swept parameters, then metrics named after the outputs.
+pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<String>) {
+    let outputs = plan.family.output_names();
+    let (stations, peak_psd) = match plan.family.judged() {
+        Ok(j) => (j.names, j.peak_psd_prefix),
+        Err(_) => (Vec::new(), ""),
+    };
+    let metrics = layout
+        .columns
+        .iter()
+        .map(|c| {
+            let idx = |p: &str| c.strip_prefix(p).and_then(|i| i.parse::<usize>().ok());
+            if let Some(i) = idx("rms_") {
+                format!("rms_{}", outputs[i])
+            } else if let Some(i) = idx("peak_psd_") {
+                format!("{peak_psd}{}", stations[i])
+            } else if let Some(i) = idx("peak_freq_hz_") {
+                format!("peak_freq_hz_{}", stations[i])
+            } else if let Some(i) = idx("iso_margin_") {
+                format!("iso_margin_{}", stations[i])
+            } else if let Some(i) = idx("wk_rms_") {
+                format!("wk_rms_ms2_{}", stations[i])
+            } else {
+                c.clone()
+            }
+        })
+        .collect();
+    (plan.family.names.clone(), metrics)
+}
+
+/// Grid axes in the metric module's form.
+pub fn grid_axes(plan: &Plan) -> Vec<GridAxis> {
+    match &plan.points {
+        Points::Grid(axes) => axes
+            .iter()
+            .map(|a| GridAxis {
+                param: a.param,
+                lo: a.lo,
+                hi: a.hi,
+                steps: a.steps,
+                log: a.log,
+            })
+            .collect(),
+        Points::Samples(_) => Vec::new(),
+    }
+}
