@@ -153,6 +153,59 @@ fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
     }
 }
 
+/// The half car's Padé-delay and road-filter states make its Lyapunov
+/// operator non-normal and its travel outputs cancel: the GPU, the CPU sweep
+/// and the analysis path scatter by up to 4e-12 relative on `rms_travel_r`,
+/// which the normal-matrix tolerance 30ε·max(1, ρ/|α|) (about 5e-13 there)
+/// flagged on 11 of 63 points. The tolerance now also takes the condition
+/// estimate from the reference's own Lyapunov solution
+/// (`summary::response_conditions`): the shipped grid verifies, with its
+/// worst rms column still within a few percent of its tolerance.
+#[test]
+fn the_half_car_verifies_with_the_lyapunov_condition_estimate() {
+    if !gpu_present() {
+        return;
+    }
+    let dir = scratch("half-car-verify");
+    std::fs::write(
+        dir.join("grid.toml"),
+        common::shipped_model_sweep("half-car-springs"),
+    )
+    .unwrap();
+    let out = dir.join("f64");
+    ok(&run_in(
+        &dir,
+        &[
+            "sweep",
+            "grid.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "gpu",
+            "--precision",
+            "f64",
+            "--verify",
+            "300",
+            "--no-maps",
+        ],
+    ));
+    let summary: Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let columns = summary["verify"]["columns"].as_array().unwrap();
+    let worst = |name: &str| {
+        columns
+            .iter()
+            .find(|c| c["column"] == name)
+            .unwrap_or_else(|| panic!("{name} in {columns:?}"))["worst_ratio"]
+            .as_f64()
+            .unwrap()
+    };
+    // Passing, and not by a tolerance so loose that it could not fail: the
+    // travel columns' worst points use a few percent of it.
+    let travel = worst("rms_travel_f").max(worst("rms_travel_r"));
+    assert!(travel < 1.0 && travel > 1e-4, "worst travel ratio {travel}");
+}
+
 /// x'' + (c − g) x' + k x = 0: unstable exactly when g > c.
 const OSCILLATOR: &str = r#"
 name = "oscillator"

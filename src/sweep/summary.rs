@@ -137,12 +137,15 @@ pub enum ToleranceScale {
     /// `factor · ε · ρ / |λ|min`: a damping ratio ζ = −Re λ / |λ| moves by
     /// δλ / |λ|, largest for the smallest eigenvalue.
     Damping,
-    /// `factor · ε · |reference| · max(1, ρ / |α|)`: steady-state responses
-    /// (rms, PSD peaks, ISO margins) are relative quantities whose condition
-    /// grows like the resolvent norm, about 1 / (distance to the stability
-    /// boundary) = 1 / |α| in units of ρ.
+    /// `factor · ε · |reference| · max(1, ρ / |α|, κ_o)`: an rms is a
+    /// relative quantity whose condition grows like the resolvent norm, about
+    /// 1 / (distance to the stability boundary) = 1 / |α| in units of ρ for a
+    /// normal A; κ_o ([`response_conditions`]) is the estimate computed from the
+    /// reference's own Lyapunov solution, which also sees non-normality and the
+    /// cancellation in the output's quadratic form.
     Response,
-    /// As `Response`, plus [`QUADRATURE_REL`] · |reference|: band mean
+    /// `factor · ε · |reference| · max(1, ρ / |α|)` plus
+    /// [`QUADRATURE_REL`] · |reference|: band mean
     /// squares, weighted rms and peaks come from the pole-placed quadrature
     /// (src/sweep/ride.rs), whose tier and split decisions rounding may flip
     /// between backends, changing the value by up to the rule's accuracy.
@@ -335,6 +338,55 @@ fn spectral_scales(
         .collect())
 }
 
+/// Per output, the condition estimate κ_o of its rms at parameters `p` (NaN
+/// where the point has no rms): the relative rounding error of an rms computed
+/// through a backward-stable Lyapunov solve is about ε·κ_o with
+///
+/// ```text
+///   κ_o = ½ · cond_L · cancel_o,   cond_L = 2‖Ã‖_F ‖P̃‖_F / ‖W̃‖_F,
+///   cancel_o = (Σ_i |c_i| √P_ii)² / (cᵀ P c),
+/// ```
+///
+/// P the reference's own solution of A P + P Aᵀ + W = 0 (W = d dᵀ) and ~ the
+/// same problem in states scaled to unit variance (X̃ = D⁻¹ X D⁻¹, Ã = D⁻¹ A D,
+/// D = diag(√P_ii)), so that neither factor depends on the states' units.
+/// ‖P̃‖/‖W̃‖ is the usual estimate of ‖L⁻¹‖ for the Lyapunov operator L, so
+/// cond_L estimates its condition number ‖L‖‖L⁻¹‖ (about ρ/|α| for a normal
+/// A; larger with non-normality, e.g. a Padé delay's states), and cancel_o ≥ 1
+/// is the cancellation in the output's quadratic form (a suspension travel
+/// zb − zu of two large, nearly equal motions).
+pub fn response_conditions(sys: &ParametricSystem, p: &[f64]) -> Vec<f64> {
+    let n = sys.n_states;
+    let no = sys.n_outputs;
+    let mut s = vec![0.0; sys.system_entries() + n];
+    sys.evaluate(p, &mut s);
+    let a = nalgebra::DMatrix::from_row_slice(n, n, &s[..n * n]);
+    let d = nalgebra::DVector::from_row_slice(&s[sys.system_entries()..]);
+    let w = &d * d.transpose();
+    let nan = vec![f64::NAN; no];
+    let Ok((sol, _)) = crate::analysis::lyapunov::solve_lyapunov(&a, &w) else {
+        return nan;
+    };
+    let sd: Vec<f64> = (0..n).map(|i| sol[(i, i)].max(0.0).sqrt()).collect();
+    if sd.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+        return nan;
+    }
+    let scaled = |m: &nalgebra::DMatrix<f64>| {
+        nalgebra::DMatrix::from_fn(n, n, |i, j| m[(i, j)] / (sd[i] * sd[j]))
+    };
+    let a_s = nalgebra::DMatrix::from_fn(n, n, |i, j| a[(i, j)] * sd[j] / sd[i]);
+    let cond_l = 2.0 * a_s.norm() * scaled(&sol).norm() / scaled(&w).norm();
+    (0..no)
+        .map(|o| {
+            let c = &s[n * (n + o)..n * (n + o + 1)];
+            let cv = nalgebra::DVector::from_row_slice(c);
+            let ms = (cv.transpose() * &sol * &cv)[(0, 0)];
+            let bound: f64 = c.iter().zip(&sd).map(|(ci, si)| ci.abs() * si).sum();
+            0.5 * cond_l * bound * bound / ms
+        })
+        .collect()
+}
+
 /// The reference record with each eigenvalue pair replaced by the reference
 /// eigenvalue nearest to the backend's pair in the same place: eigenvalues are
 /// sorted by real part, and rounding may order two nearly equal ones either way.
@@ -384,7 +436,13 @@ pub fn verify(
         evaluate_cpu(sys, spec, &PointSet::Samples { params: &params }, &mut cpu)?;
     }
     let scales = spectral_scales(sys, spec, &params, points.len())?;
-
+    // Which output each `rms_<i>` column is, for its condition estimate.
+    let rms_output: Vec<Option<usize>> = layout
+        .columns
+        .iter()
+        .map(|c| c.strip_prefix("rms_").and_then(|i| i.parse().ok()))
+        .collect();
+    let wants_conditions = spec.ride.is_some();
     let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
         .iter()
         .enumerate()
@@ -449,6 +507,11 @@ pub fn verify(
             continue;
         }
         let c = &nearest_eigenvalues(&layout, rec, c);
+        let kappa = if wants_conditions && c[RecordLayout::STABLE] == 1.0 {
+            response_conditions(sys, &points[j].1)
+        } else {
+            Vec::new()
+        };
         for (check, &(k, t)) in columns.iter_mut().zip(&rows) {
             let (b, r) = (rec[k], c[k]);
             if b.is_nan() && r.is_nan() {
@@ -457,7 +520,13 @@ pub fn verify(
             let tol = match t.scale {
                 ToleranceScale::SpectralRadius => t.factor * eps * rho,
                 ToleranceScale::Damping => t.factor * eps * rho / min_mod.max(rho * f64::EPSILON),
-                ToleranceScale::Response => t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0),
+                ToleranceScale::Response => {
+                    let k_o = rms_output[k]
+                        .and_then(|o| kappa.get(o).copied())
+                        .filter(|x| x.is_finite())
+                        .unwrap_or(0.0);
+                    t.factor * eps * r.abs() * (rho / alpha.abs()).max(k_o).max(1.0)
+                }
                 ToleranceScale::Quadrature => {
                     t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0)
                         + QUADRATURE_REL * r.abs()
@@ -654,6 +723,68 @@ stations = ["cg"]
         (sys, spec, names, points)
     }
 
+    /// A fixed system (no swept variables): S = [A; C] and the noise d.
+    fn fixed(a: &[f64], c: &[f64], d: &[f64]) -> ParametricSystem {
+        let n = d.len();
+        let mut nominal = a.to_vec();
+        nominal.extend_from_slice(c);
+        ParametricSystem {
+            n_states: n,
+            n_outputs: c.len() / n,
+            nominal,
+            noise: d.to_vec(),
+            vars: Vec::new(),
+            terms: Vec::new(),
+            programs: Default::default(),
+        }
+    }
+
+    #[test]
+    fn response_conditions_see_scale_non_normality_and_cancellation() {
+        // One state: x' = −a x + w, P = 1/(2a): cond_L = 1, no cancellation,
+        // κ = ½, whatever a and the output's scale.
+        for (a, c) in [(1.0, 1.0), (1e4, 3e-5)] {
+            let k = response_conditions(&fixed(&[-a], &[c], &[1.0]), &[]);
+            assert!((k[0] - 0.5).abs() < 1e-12, "{k:?}");
+        }
+        // Non-normal: A = R [[−1, M], [0, −1]] Rᵀ (R a rotation by 30°, so
+        // that no diagonal scaling of the states undoes it) has ρ/|α| = 1 for
+        // every M, but its Lyapunov operator's condition grows with M.
+        let jordan = |m: f64| {
+            let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+            let r = nalgebra::Matrix2::new(c, -s, s, c);
+            let a = r * nalgebra::Matrix2::new(-1.0, m, 0.0, -1.0) * r.transpose();
+            let d = r * nalgebra::Vector2::new(0.0, 1.0);
+            let a = [a[(0, 0)], a[(0, 1)], a[(1, 0)], a[(1, 1)]];
+            response_conditions(&fixed(&a, &[1.0, 0.0], &[d[0], d[1]]), &[])[0]
+        };
+        assert!(
+            jordan(1e3) > 100.0 * jordan(1.0),
+            "{} vs {}",
+            jordan(1e3),
+            jordan(1.0)
+        );
+        // Cancellation: two nearly equal motions (one noise drives both) and
+        // their difference as the output; κ grows like 1/δ².
+        let diff = |delta: f64| {
+            response_conditions(
+                &fixed(
+                    &[-1.0, 0.0, 0.0, -1.0 - delta],
+                    &[1.0, -1.0, 1.0, 0.0],
+                    &[1.0, 1.0],
+                ),
+                &[],
+            )
+        };
+        let (k1, k2) = (diff(1e-2), diff(1e-4));
+        assert!(k2[0] > 1e3 * k1[0], "{k1:?} {k2:?}");
+        // The second output (x1 alone) has no cancellation: κ as for the
+        // well-conditioned operator.
+        assert!(k2[1] < 10.0, "{k2:?}");
+        // No rms (unstable): NaN, so the tolerance falls back to ρ/|α|.
+        assert!(response_conditions(&fixed(&[1.0], &[1.0], &[1.0]), &[])[0].is_nan());
+    }
+
     #[test]
     fn identical_records_pass() {
         let (sys, spec, names, points) = setup();
@@ -671,7 +802,11 @@ stations = ["cg"]
         assert!(r > 0.0, "point 2 is stable and has an rms");
         // Far inside the f32 tolerance: passes.
         points[2].2[k] = r * (1.0 + 1e-6);
-        assert!(verify(&sys, &spec, &names, &points, Precision::F32).unwrap().passed);
+        assert!(
+            verify(&sys, &spec, &names, &points, Precision::F32)
+                .unwrap()
+                .passed
+        );
         // The same difference is far outside the f64 tolerance.
         let v = verify(&sys, &spec, &names, &points, Precision::F64).unwrap();
         assert!(!v.passed);
