@@ -116,6 +116,33 @@ fn the_nominal_grid_point_matches_python_control_on_every_backend() {
     }
 }
 
+/// `sweep grid.toml` in `dir` on the GPU in `precision` with `--verify N`
+/// (which exits 3 on a disagreement beyond the documented tolerances), and
+/// its summary.json.
+fn verified_gpu_sweep(
+    dir: &std::path::Path,
+    out: &std::path::Path,
+    precision: &str,
+    verify: &str,
+    extra: &[&str],
+) -> Value {
+    let mut args = vec![
+        "sweep",
+        "grid.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "gpu",
+        "--precision",
+        precision,
+        "--verify",
+        verify,
+    ];
+    args.extend_from_slice(extra);
+    ok(&run_in(dir, &args));
+    serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
+}
+
 #[test]
 fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
     if !gpu_present() {
@@ -129,24 +156,7 @@ fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
         let out = dir.join(precision);
         // --verify recomputes that many points on the CPU and exits 3 on a
         // disagreement beyond the documented tolerances: all 576 here.
-        let o = run_in(
-            &dir,
-            &[
-                "sweep",
-                "grid.toml",
-                "--out",
-                out.to_str().unwrap(),
-                "--backend",
-                "gpu",
-                "--precision",
-                precision,
-                "--verify",
-                "576",
-            ],
-        );
-        ok(&o);
-        let summary: Value =
-            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        let summary = verified_gpu_sweep(&dir, &out, precision, "576", &[]);
         assert_eq!(summary["model"], "quarter-car");
         assert_eq!(summary["unconverged"], 0);
         assert_eq!(summary["eigenvalue_unit"], "1/s");
@@ -173,24 +183,7 @@ fn the_half_car_verifies_with_the_lyapunov_condition_estimate() {
     )
     .unwrap();
     let out = dir.join("f64");
-    ok(&run_in(
-        &dir,
-        &[
-            "sweep",
-            "grid.toml",
-            "--out",
-            out.to_str().unwrap(),
-            "--backend",
-            "gpu",
-            "--precision",
-            "f64",
-            "--verify",
-            "300",
-            "--no-maps",
-        ],
-    ));
-    let summary: Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let summary = verified_gpu_sweep(&dir, &out, "f64", "300", &["--no-maps"]);
     let columns = summary["verify"]["columns"].as_array().unwrap();
     let worst = |name: &str| {
         columns

@@ -116,11 +116,13 @@ pub fn applicable_parameters(
     Ok(out)
 }
 
-/// Every parameter of a model file, then every entry `K[i,j]` of its gain,
-/// that changes its closed-loop state matrix (the test of
-/// [`applicable_parameters`]): the family a model's `margins` and
-/// `sensitivity` run over.
-pub fn model_parameters(model: &crate::lti::model::Model) -> Result<Family, RobustError> {
+/// Every parameter of `model` and every entry `K[i,j]` of its gain for which
+/// `changes(family, x0, x1)` holds: the one-parameter family of that name,
+/// moved from its nominal x0 to x1 = 1.5·x0 (1 from 0).
+pub fn model_parameter_names(
+    model: &crate::lti::model::Model,
+    changes: impl Fn(&Family, f64, f64) -> bool,
+) -> Result<Vec<String>, RobustError> {
     let all = Family::from_model(model.clone(), &[])?;
     let mut names: Vec<String> = model.param_names.clone();
     if let Some(k) = all.model().and_then(|m| m.base_gain.as_ref()) {
@@ -135,10 +137,20 @@ pub fn model_parameters(model: &crate::lti::model::Model) -> Result<Family, Robu
         let fam = Family::from_model(model.clone(), std::slice::from_ref(&name))?;
         let x0 = fam.nominal()[0];
         let x1 = if x0 != 0.0 { 1.5 * x0 } else { 1.0 };
-        if fam.state_matrix(&[x0]) != fam.state_matrix(&[x1]) {
+        if changes(&fam, x0, x1) {
             keep.push(name);
         }
     }
+    Ok(keep)
+}
+
+/// The family over every parameter of `model` and every gain entry `K[i,j]`
+/// that changes its closed-loop state matrix (the test of
+/// [`applicable_parameters`]): the family a model's `margins` run over.
+pub fn model_parameters(model: &crate::lti::model::Model) -> Result<Family, RobustError> {
+    let keep = model_parameter_names(model, |f, x0, x1| {
+        f.state_matrix(&[x0]) != f.state_matrix(&[x1])
+    })?;
     Ok(Family::from_model(model.clone(), &keep)?)
 }
 

@@ -336,23 +336,9 @@ pub fn model_sensitivities(
 ) -> Result<Sensitivities, RobustError> {
     let one = |name: &String| Family::from_model(model.clone(), std::slice::from_ref(name));
     let base = Family::from_model(model.clone(), &[])?;
-    let mut candidates = model.param_names.clone();
-    if let Some(k) = base.model().and_then(|m| m.base_gain.as_ref()) {
-        for r in 0..k.nrows() {
-            for c in 0..k.ncols() {
-                candidates.push(format!("K[{},{}]", r + 1, c + 1));
-            }
-        }
-    }
-    let mut names = Vec::new();
-    for name in candidates {
-        let fam = one(&name)?;
-        let x0 = fam.nominal()[0];
-        let x1 = if x0 != 0.0 { 1.5 * x0 } else { 1.0 };
-        if fam.assemble(&[x0]) != fam.assemble(&[x1]) {
-            names.push(name);
-        }
-    }
+    // What changes the closed loop or its noise input (S or d).
+    let names =
+        super::model_parameter_names(model, |f, x0, x1| f.assemble(&[x0]) != f.assemble(&[x1]))?;
     let rows = base.output_names();
     let row = match output {
         None => 0,
