@@ -236,3 +236,30 @@ fn a_sweep_of_the_model_file_is_the_built_in_sweep() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn design_lqr_of_the_blind_file_says_which_columns_it_kept() {
+    let file = format!("{ROOT}/sweeps/models/tracv-blind.toml");
+    let v = json(&["design", "lqr", "--model", &file, "--json"]);
+    assert_eq!(v["feedback_states"], serde_json::json!(["h_r", "th_r"]));
+    for row in v["gains"].as_array().unwrap() {
+        let row: Vec<f64> = serde_json::from_value(row.clone()).unwrap();
+        for (j, g) in row.iter().enumerate() {
+            assert_eq!(*g != 0.0, j == 2 || j == 3, "column {j}: {g}");
+        }
+    }
+    // The closed loop of the kept columns is the built-in blind suspension's.
+    let poles = v["closed_loop_eigenvalues"].as_array().unwrap();
+    let max_re = poles
+        .iter()
+        .map(|z| z["re"].as_f64().unwrap())
+        .fold(f64::NEG_INFINITY, f64::max);
+    let theirs = json(&["analyze", "--suspension", "blind", "--json"]);
+    let want = theirs["eigenvalues"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|z| z["re"].as_f64().unwrap())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!((max_re - want).abs() < 1e-10, "{max_re} vs {want}");
+}

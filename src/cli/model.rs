@@ -218,12 +218,31 @@ pub fn design_lqr(path: &Path, json: bool) -> CliResult {
             "states": model.states,
             "riccati_solution": rows(&ric.p),
             "riccati_relative_residual": ric.relative_residual,
+            "feedback_states": match &model.law {
+                ControlLaw::Lqr { feedback_states: Some(keep), .. } => {
+                    json!(keep.iter().map(|&j| &model.states[j]).collect::<Vec<_>>())
+                }
+                _ => json!(model.states),
+            },
             "closed_loop_eigenvalues": eig_json(&poles),
             "eigenvalue_unit": format!("1/{}", model.time_unit),
         }));
     } else {
+        let kept = match &model.law {
+            ControlLaw::Lqr {
+                feedback_states: Some(keep),
+                ..
+            } => format!(
+                ", then only the columns of {} kept (lqr.feedback_states)",
+                keep.iter()
+                    .map(|&j| model.states[j].as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            _ => String::new(),
+        };
         println!(
-            "LQR gains u = K x, K = -R^-1 (B^T P + N^T), for {}:",
+            "LQR gains u = K x, K = -R^-1 (B^T P + N^T){kept}, for {}:",
             model.name
         );
         println!(
