@@ -9,6 +9,10 @@
 //! with the file, line and entry in the message; and to evaluate the model
 //! at any parameter values as numeric matrices and its closed loop.
 //!
+//! `[definitions]` (named expressions of the parameters and of the
+//! definitions above them) are inlined at load, so every [`Expr`] of a
+//! [`Model`] is an expression of its parameters alone.
+//!
 //! Conventions (those of MATLAB, python-control and ControlSystems.jl):
 //! x' = A x + B u + E w, y = C x + D u; feedback u = K x, so the closed loop
 //! is A + B K with outputs C + D K; an `[lqr]` design is that K,
