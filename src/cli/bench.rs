@@ -15,8 +15,8 @@ use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::run::Backend;
 use ridesweep::sweep::spec::metric_spec;
 
-use super::sweep::{open_backend, BackendChoice, PrecisionChoice};
 use super::{print_json, CliError, CliResult};
+use ridesweep::sweep::backends::{open_backend, BackendChoice, PrecisionChoice};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
@@ -240,11 +240,22 @@ pub fn run(args: BenchArgs) -> CliResult {
         backends.push(Backend::Cpu);
     }
     if !args.cpu_only {
-        match open_backend(BackendChoice::Gpu, PrecisionChoice::F32, args.adapter) {
+        let mut notes = Vec::new();
+        match open_backend(
+            BackendChoice::Gpu,
+            PrecisionChoice::F32,
+            args.adapter,
+            &mut notes,
+        ) {
             Ok(b) => backends.push(b),
             Err(e) => eprintln!("note: no GPU backend: {e}"),
         }
-        if let Ok(b) = open_backend(BackendChoice::Gpu, PrecisionChoice::F64, args.adapter) {
+        if let Ok(b) = open_backend(
+            BackendChoice::Gpu,
+            PrecisionChoice::F64,
+            args.adapter,
+            &mut notes,
+        ) {
             backends.push(b);
         }
     }

@@ -11,7 +11,9 @@ use ridesweep::robust::worst_case::{worst_case, WorstCaseOptions, WorstMetric};
 use ridesweep::sweep::plan::Plan;
 
 use super::margins::robust_error;
-use super::sweep::{open_backend, BackendChoice, PrecisionChoice};
+use ridesweep::sweep::backends::open_backend;
+
+use super::sweep::{BackendChoice, PrecisionChoice};
 use super::{num, print_json, CliError, CliResult};
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -69,7 +71,11 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
             args.max_iters
         )));
     }
-    let mut backend = open_backend(args.backend, args.precision, None)?;
+    let mut notes = Vec::new();
+    let mut backend = open_backend(args.backend.into(), args.precision.into(), None, &mut notes)?;
+    for n in &notes {
+        eprintln!("note: {n}");
+    }
     let w = worst_case(&plan, metric, &mut backend, &opts).map_err(robust_error)?;
     let unit = match metric {
         WorstMetric::SpectralAbscissa => format!("1/{}", plan.family.time_unit_name()),

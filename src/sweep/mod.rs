@@ -1,10 +1,14 @@
 //! Parametric sweeps: a validated plan, its parametric expansion, the GPU and
 //! CPU backends that evaluate it, and the outputs.
+pub mod assemble;
+pub mod backends;
 pub mod checkpoint;
 pub mod cpu;
+pub mod driver;
 pub mod family;
 pub mod gpu;
 pub mod maps;
+pub mod merge;
 pub mod metrics;
 pub mod output;
 pub mod parametric;
