@@ -8,7 +8,8 @@ use crate::analysis::iso2631::{self, Boundary1978, Exposure, Weighting, G_MS2};
 use crate::analysis::lyapunov::{covariance, rms};
 use crate::analysis::modes::{eigenvalues, modes, Mode};
 use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
-use crate::analysis::spectra::FrequencyResponse;
+use crate::analysis::spectra::{log_grid, FrequencyResponse};
+use crate::analysis::transient::{free_response, report_initial_state, History};
 use crate::analysis::AnalysisError;
 use crate::design::lqr;
 use crate::model::statespace::{
@@ -174,4 +175,31 @@ impl Study {
     pub fn oscillatory(&self) -> Vec<&Mode> {
         self.modes.iter().filter(|m| m.period_s.is_some()).collect()
     }
+}
+
+/// The optional extras of `analyze`: seat PSDs on a 61-point log grid over
+/// 0.05–80 Hz and the free response from the report's initial state.
+pub struct Extras {
+    pub f_hz: Vec<f64>,
+    /// (seat name, one-sided PSD in g²/Hz at each frequency).
+    pub psd: Vec<(String, Vec<f64>)>,
+    pub history: History,
+}
+
+pub fn study_extras(v: &Vehicle, s: &Study) -> Result<Extras, AnalysisError> {
+    let tau = v.flight.tau_dynamic_s;
+    let f_hz = log_grid(0.05, 80.0, 61);
+    let fr = FrequencyResponse::new(&s.system, tau);
+    let psd = s
+        .outputs
+        .iter()
+        .filter(|o| matches!(o.quantity, Quantity::Accel(_)))
+        .map(|o| {
+            let name = o.name.trim_start_matches("accel_g_").to_string();
+            (name, f_hz.iter().map(|&f| fr.psd(o, f)).collect())
+        })
+        .collect();
+    let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
+    let history = free_response(&s.system, &x0, tau, 20.0, 200)?;
+    Ok(Extras { f_hz, psd, history })
 }

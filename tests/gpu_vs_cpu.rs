@@ -5,7 +5,7 @@
 //! frequency responses by complex LU, the GPU by its own Francis QR and
 //! Hessenberg solves, so an algorithmic bug in either shows up here.
 //!
-//! Inputs: seeded random parametric systems (`bench::synthetic_system`: known
+//! Inputs: seeded random parametric systems (`synthetic::synthetic_system`: known
 //! nominal eigenvalues, least-damped mode at σ = −0.05 moved across the
 //! imaginary axis by a linear term, further linear, reciprocal and pair terms)
 //! with 4, 6 and 8 states (and 1 and 2 as edge cases), on grid chunks (not starting at 0, several chunks)
@@ -38,10 +38,10 @@ use common::Worst;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
-use ridesweep::sweep::gpu::bench::{synthetic_axes, synthetic_ride, synthetic_system};
 use ridesweep::sweep::gpu::{GpuContext, GpuError, Precision};
 use ridesweep::sweep::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
 use ridesweep::sweep::parametric::{ParametricSystem, VarMap};
+use ridesweep::sweep::synthetic::{synthetic_axes, synthetic_ride, synthetic_system};
 use std::sync::Mutex;
 
 fn context() -> Option<&'static Mutex<GpuContext>> {

@@ -4,12 +4,9 @@ use clap::Args;
 use serde_json::{json, Map, Value};
 
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::analysis::spectra::{log_grid, FrequencyResponse};
-use ridesweep::analysis::transient::{free_response, report_initial_state, History};
-use ridesweep::analysis::AnalysisError;
 use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension};
 use ridesweep::model::vehicle::{Station, Vehicle};
-use ridesweep::study::{study, Study, StudyOptions};
+use ridesweep::study::{study, study_extras, Extras, Study, StudyOptions};
 
 use super::{load_vehicle, num, print_json, CliError, CliResult};
 use crate::Common;
@@ -146,7 +143,7 @@ pub fn run(args: AnalyzeArgs) -> CliResult {
     args.design.apply(&v, &mut opt)?;
     let s = study(&v, suspension, &opt)?;
     let extra = if args.spectrum || args.history {
-        Some(extras(&v, &s)?)
+        Some(study_extras(&v, &s)?)
     } else {
         None
     };
@@ -248,32 +245,6 @@ pub fn study_json(_v: &Vehicle, s: &Study, args: &AnalyzeArgs, extra: Option<&Ex
         }
     }
     obj
-}
-
-/// The optional extras of `analyze`: seat PSDs on a log grid and the free response.
-pub struct Extras {
-    f_hz: Vec<f64>,
-    /// (seat name, one-sided PSD in g²/Hz at each frequency).
-    psd: Vec<(String, Vec<f64>)>,
-    history: History,
-}
-
-fn extras(v: &Vehicle, s: &Study) -> Result<Extras, AnalysisError> {
-    let tau = v.flight.tau_dynamic_s;
-    let f_hz = log_grid(0.05, 80.0, 61);
-    let fr = FrequencyResponse::new(&s.system, tau);
-    let psd = s
-        .outputs
-        .iter()
-        .filter(|o| matches!(o.quantity, Quantity::Accel(_)))
-        .map(|o| {
-            let name = o.name.trim_start_matches("accel_g_").to_string();
-            (name, f_hz.iter().map(|&f| fr.psd(o, f)).collect())
-        })
-        .collect();
-    let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
-    let history = free_response(&s.system, &x0, tau, 20.0, 200)?;
-    Ok(Extras { f_hz, psd, history })
 }
 
 fn print_tables(

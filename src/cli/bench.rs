@@ -4,19 +4,15 @@
 //! `--certify`, certify's sub-boxes/s on the shipped boxes. A benchmark, not a
 //! test: it asserts nothing. `--model FILE` measures a model file instead, on
 //! a grid over its first two parameters that change the closed loop.
-use std::time::Instant;
-
 use clap::Args;
 use serde_json::json;
 
-use ridesweep::model::vehicle::Vehicle;
-use ridesweep::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
+use ridesweep::sweep::backends::{open_backend, BackendChoice, PrecisionChoice};
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::run::Backend;
-use ridesweep::sweep::spec::metric_spec;
+use ridesweep::sweep::throughput::{forms, measure, model_plan, tracv_plans};
 
 use super::{print_json, CliError, CliResult};
-use ridesweep::sweep::backends::{open_backend, BackendChoice, PrecisionChoice};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
@@ -44,118 +40,6 @@ pub struct BenchArgs {
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-const ACTIVE: &str = r#"
-title = "bench: active closed loop"
-suspension = "active"
-[[axis]]
-param = "path.h_r"
-scale = [0.9, 1.0]
-steps = 2048
-[[axis]]
-param = "path.th_r"
-scale = [0.9, 1.0]
-steps = 2048
-[output]
-format = "npy"
-"#;
-
-const PASSIVE: &str = r#"
-title = "bench: passive winglets"
-suspension = "passive"
-[[axis]]
-param = "passive.K1_ftlb_per_rad"
-scale = [0.1, 10.0]
-steps = 2048
-spacing = "log"
-[[axis]]
-param = "passive.B1_ftlbs_per_rad"
-scale = [0.1, 10.0]
-steps = 2048
-spacing = "log"
-[output]
-format = "npy"
-"#;
-
-/// Points/s over `points` grid points, and the stable fraction (unstable points
-/// skip the ride metrics, so the grids are chosen stable: the active one is the
-/// corner of the stable region below the nominal gains).
-fn measure(
-    backend: &mut Backend,
-    plan: &Plan,
-    sys: &ridesweep::sweep::parametric::ParametricSystem,
-    ride: bool,
-    points: u64,
-) -> Result<(f64, f64), CliError> {
-    let mut spec: MetricSpec = metric_spec(plan);
-    if !ride {
-        spec.ride = None;
-    }
-    spec.eigenvalues = false;
-    let axes: Vec<GridAxis> = ridesweep::sweep::spec::grid_axes(plan);
-    let nominal = plan.family.nominal();
-    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
-    let chunk = points.min(1 << 18);
-    let mut out = vec![0.0; chunk as usize * layout.len()];
-    let mut run = |first: u64, count: u64, out: &mut [f64]| {
-        let pts = PointSet::Grid {
-            axes: &axes,
-            nominal: &nominal,
-            first,
-            count,
-        };
-        backend
-            .evaluate(sys, &spec, &pts, &mut out[..count as usize * layout.len()])
-            .map_err(|e| CliError::other(anyhow::anyhow!("{e}")))
-    };
-    run(0, chunk.min(4096), &mut out)?; // warm-up: pipelines, buffers
-    let t = Instant::now();
-    let mut done = 0;
-    let mut stable = 0u64;
-    while done < points {
-        let n = chunk.min(points - done);
-        run(done, n, &mut out)?;
-        stable += out[..n as usize * layout.len()]
-            .chunks(layout.len())
-            .filter(|r| r[RecordLayout::STABLE] == 1.0)
-            .count() as u64;
-        done += n;
-    }
-    Ok((
-        points as f64 / t.elapsed().as_secs_f64(),
-        stable as f64 / points as f64,
-    ))
-}
-
-/// The benchmark plan of a model file: a 2048² grid of ±10 % over its first
-/// two parameters that change the closed loop.
-fn model_plan(path: &std::path::Path) -> Result<(String, Plan), CliError> {
-    let model = ridesweep::lti::model::Model::load(path)?;
-    let family = ridesweep::robust::model_parameters(&model).map_err(CliError::from)?;
-    let names = &family.names;
-    if names.is_empty() {
-        return Err(CliError::bad_input(anyhow::anyhow!(
-            "{}: no parameter changes the closed loop, so there is nothing to sweep",
-            model.source
-        )));
-    }
-    let file = std::fs::canonicalize(path)
-        .map_err(|e| CliError::other(anyhow::anyhow!("{}: {e}", path.display())))?;
-    let mut text = format!(
-        "title = \"bench: {}\"\nmodel = {:?}\n[metrics]\nride = {}\n[output]\nformat = \"npy\"\n",
-        model.name,
-        file.display().to_string(),
-        model.noises.len() == 1
-    );
-    for name in names.iter().take(2) {
-        text.push_str(&format!(
-            "[[axis]]\nparam = {name:?}\nscale = [0.9, 1.1]\nsteps = 2048\n"
-        ));
-    }
-    let plan = Plan::from_toml(&text, "bench", None).map_err(CliError::other)?;
-    let label = format!("{}-{}-state", model.name, model.n_states());
-    Ok((label, plan))
 }
 
 /// The certify benchmark (`--certify`): the shipped boxes, each backend.
@@ -221,19 +105,9 @@ pub fn run(args: BenchArgs) -> CliResult {
     if args.certify {
         return bench_certify(&args);
     }
-    let _ = Vehicle::tracv_1977();
     let plans = match &args.model {
         Some(path) => vec![model_plan(path)?],
-        None => vec![
-            (
-                "active-6-state".to_string(),
-                Plan::from_toml(ACTIVE, "bench", None).map_err(CliError::other)?,
-            ),
-            (
-                "passive-8-state".to_string(),
-                Plan::from_toml(PASSIVE, "bench", None).map_err(CliError::other)?,
-            ),
-        ],
+        None => tracv_plans()?,
     };
     let mut backends: Vec<Backend> = Vec::new();
     if !args.gpu_only {
@@ -267,15 +141,7 @@ pub fn run(args: BenchArgs) -> CliResult {
             } else {
                 &[false]
             };
-            // A model measures the form the sweep chooses and, when that is
-            // the polynomial, the same family as expression programs.
-            let auto = plan.family.parametric().map_err(CliError::other)?;
-            let mut forms = vec![("", auto)];
-            if plan.family.model().is_some() && forms[0].1.programs.is_empty() {
-                let p = plan.family.programmed().map_err(CliError::other)?;
-                forms.push((" (programs)", p));
-            }
-            for (form, sys) in &forms {
+            for (form, sys) in &forms(plan)? {
                 for &ride in rides {
                     let n = if ride {
                         (args.points / 10).max(1)

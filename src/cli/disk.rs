@@ -4,13 +4,10 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use nalgebra::DMatrix;
 use serde_json::{json, Value};
 
-use ridesweep::design::lqr;
-use ridesweep::lti::model::{ControlLaw, Model};
-use ridesweep::model::statespace::{plant, RIGID_STATES};
-use ridesweep::robust::disk::{disk_margins, DiskMargin, DiskMargins};
+use ridesweep::lti::model::Model;
+use ridesweep::robust::disk::{disk_margins, DiskMargin, DiskMargins, FeedbackLoop};
 
 use super::{load_vehicle, print_json, CliError, CliResult};
 use crate::Common;
@@ -26,37 +23,6 @@ pub struct DiskArgs {
     /// complementary sensitivity T (MATLAB diskmargin, python-control disk_margins).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub skew: f64,
-}
-
-/// The loop (A, B, K with u = K x), its input and state names, and the
-/// seconds per time unit.
-type Loop = (
-    DMatrix<f64>,
-    DMatrix<f64>,
-    DMatrix<f64>,
-    Vec<String>,
-    Vec<String>,
-    f64,
-);
-
-fn model_loop(path: &std::path::Path) -> Result<Loop, CliError> {
-    let m = Model::load(path)?;
-    if matches!(m.law, ControlLaw::Open) {
-        return Err(CliError::bad_input(anyhow::anyhow!(
-            "{}: disk margins need a feedback law: add [feedback] K or [lqr]",
-            m.source
-        )));
-    }
-    let cl = m.closed_loop(&m.nominal)?;
-    let k = cl.gain.expect("a feedback law has a gain");
-    Ok((
-        m.a.eval(&m.nominal),
-        m.b.eval(&m.nominal),
-        k,
-        m.inputs.clone(),
-        m.states.clone(),
-        m.seconds_per_unit,
-    ))
 }
 
 fn margin_json(label: &str, name: &str, d: &DiskMargin, seconds: f64) -> Value {
@@ -98,46 +64,34 @@ fn print_side(title: &str, d: &DiskMargins, names: &[String], seconds: f64) {
 }
 
 pub fn run(args: DiskArgs) -> CliResult {
-    let (a, b, k, inputs, states, seconds) = match &args.model {
+    let l = match &args.model {
         Some(p) => {
             if args.common.vehicle.is_some() {
                 return Err(CliError::bad_input(anyhow::anyhow!(
                     "--model and --vehicle: give one of them"
                 )));
             }
-            model_loop(p)?
+            FeedbackLoop::of_model(&Model::load(p)?)?
         }
-        None => {
-            let v = load_vehicle(args.common.vehicle.as_deref())?;
-            let p = plant(&v);
-            let g = lqr::vehicle_gains(&v)?;
-            let k = DMatrix::from_fn(2, 6, |r, c| g[(r, c)]);
-            (
-                p.a,
-                p.b,
-                k,
-                vec!["dw1".into(), "dw2".into()],
-                RIGID_STATES.iter().map(|s| s.to_string()).collect(),
-                v.flight.tau_dynamic_s,
-            )
-        }
+        None => FeedbackLoop::tracv_active(&load_vehicle(args.common.vehicle.as_deref())?)?,
     };
+    let (inputs, states, seconds) = (&l.inputs, &l.states, l.seconds_per_unit);
     if !args.skew.is_finite() {
         return Err(CliError::bad_input(anyhow::anyhow!(
             "--skew {}: write a finite skew (0 balanced, 1 the sensitivity S, -1 the complementary T)",
             args.skew
         )));
     }
-    let (input, output) = disk_margins(&a, &b, &k, args.skew)?;
+    let (input, output) = disk_margins(&l.a, &l.b, &l.k, args.skew)?;
     if args.common.json {
         print_json(&json!({
             "skew": args.skew,
-            "input": side_json(&input, &inputs, seconds),
-            "output": side_json(&output, &states, seconds),
+            "input": side_json(&input, inputs, seconds),
+            "output": side_json(&output, states, seconds),
         }));
     } else {
-        print_side("plant input (controls)", &input, &inputs, seconds);
-        print_side("plant output (states)", &output, &states, seconds);
+        print_side("plant input (controls)", &input, inputs, seconds);
+        print_side("plant output (states)", &output, states, seconds);
     }
     Ok(())
 }

@@ -25,6 +25,11 @@ use nalgebra::{Complex, DMatrix};
 
 use crate::analysis::modes::eigenvalues;
 use crate::analysis::AnalysisError;
+use crate::design::lqr;
+use crate::error::Error;
+use crate::lti::model::{ControlLaw, Model};
+use crate::model::statespace::{plant, RIGID_STATES};
+use crate::model::vehicle::Vehicle;
 use crate::sweep::ride::golden_max;
 
 /// One disk margin and where it is attained.
@@ -252,6 +257,54 @@ fn peak(
         }
     }
     best
+}
+
+/// A state-feedback loop u = K x around ẋ = A x + B u, with the names of its
+/// inputs and states and the seconds per time unit of its eigenvalues.
+pub struct FeedbackLoop {
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    pub k: DMatrix<f64>,
+    pub inputs: Vec<String>,
+    pub states: Vec<String>,
+    pub seconds_per_unit: f64,
+}
+
+impl FeedbackLoop {
+    /// A model file's nominal loop; refused if it has no feedback law.
+    pub fn of_model(m: &Model) -> Result<FeedbackLoop, Error> {
+        if matches!(m.law, ControlLaw::Open) {
+            return Err(Error::bad_input(anyhow::anyhow!(
+                "{}: disk margins need a feedback law: add [feedback] K or [lqr]",
+                m.source
+            )));
+        }
+        let cl = m.closed_loop(&m.nominal)?;
+        let k = cl.gain.expect("a feedback law has a gain");
+        Ok(FeedbackLoop {
+            a: m.a.eval(&m.nominal),
+            b: m.b.eval(&m.nominal),
+            k,
+            inputs: m.inputs.clone(),
+            states: m.states.clone(),
+            seconds_per_unit: m.seconds_per_unit,
+        })
+    }
+
+    /// TRACV's active design: the rigid plant and the report's LQR gain on
+    /// the two winglets.
+    pub fn tracv_active(v: &Vehicle) -> Result<FeedbackLoop, Error> {
+        let p = plant(v);
+        let g = lqr::vehicle_gains(v)?;
+        Ok(FeedbackLoop {
+            a: p.a,
+            b: p.b,
+            k: DMatrix::from_fn(2, 6, |r, c| g[(r, c)]),
+            inputs: vec!["dw1".into(), "dw2".into()],
+            states: RIGID_STATES.iter().map(|s| s.to_string()).collect(),
+            seconds_per_unit: v.flight.tau_dynamic_s,
+        })
+    }
 }
 
 /// Loop-at-a-time and multiloop disk margins of skew σ (0: balanced) at the

@@ -8,6 +8,44 @@
 //! The caller sees the run through a [`RunObserver`] (notes, the start,
 //! progress) and gets a typed [`SweepOutcome`] to print; Ctrl-C is a flag the
 //! caller sets.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), ridesweep::error::Error> {
+//! use std::sync::atomic::AtomicBool;
+//! use ridesweep::sweep::backends::{AdapterChoice, BackendChoice, BackendRequest, PrecisionChoice};
+//! use ridesweep::sweep::driver::{run_sweep, RunObserver, RunStart, SweepOutcome, SweepRequest};
+//!
+//! struct Quiet;
+//! impl RunObserver for Quiet {
+//!     fn note(&mut self, m: &str) { eprintln!("note: {m}") }
+//!     fn start(&mut self, _: &RunStart) {}
+//!     fn progress(&mut self, _: u64) {}
+//!     fn computed(&mut self) {}
+//! }
+//!
+//! let request = SweepRequest {
+//!     file: "sweeps/passive-spring-damper.toml".into(),
+//!     out: Some("out/passive".into()),
+//!     figures: None,
+//!     backends: BackendRequest {
+//!         backend: BackendChoice::Cpu,
+//!         precision: PrecisionChoice::Auto,
+//!         adapter: AdapterChoice::Default,
+//!     },
+//!     verify: 0,
+//!     no_maps: true,
+//!     shard: None,
+//!     resume: false,
+//!     chunk_points: None,
+//! };
+//! let outcome = run_sweep(&request, &AtomicBool::new(false), &mut Quiet)?;
+//! if let SweepOutcome::Whole { assembled, .. } = &outcome {
+//!     println!("{} points, {} stable", assembled.stats.evaluated, assembled.summary["stable_fraction"]);
+//! }
+//! outcome.status()?; // interrupted (exit 130) or a failed --verify (exit 3)
+//! # Ok(())
+//! # }
+//! ```
 use std::cell::Cell;
 use std::ops::Range;
 use std::path::{Path, PathBuf};

@@ -21,3 +21,5 @@ pub mod run;
 pub mod shard;
 pub mod spec;
 pub mod summary;
+pub mod synthetic;
+pub mod throughput;

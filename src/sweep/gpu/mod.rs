@@ -17,7 +17,6 @@
 //!
 //! Nothing per point is uploaded except sample parameter vectors: grid points
 //! are decoded on the device from the axis descriptors and the global index.
-pub mod bench;
 pub mod context;
 pub mod shader;
 pub mod upload;

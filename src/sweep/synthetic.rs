@@ -1,9 +1,5 @@
-//! Throughput benchmark of the sweep backends, and the synthetic systems it
-//! (and `tests/gpu_vs_cpu.rs`) runs on.
-//!
-//! This file exists so that performance is measured, not asserted: no test
-//! times anything; [`bench_backend`] returns points per second for a backend,
-//! a precision and a metric spec, and the CLI or an ignored test prints it.
+//! Seeded synthetic parametric systems with known nominal eigenvalues, the
+//! inputs of the GPU-vs-CPU comparisons (`tests/gpu_vs_cpu.rs`).
 //!
 //! [`synthetic_system`] builds a TRACV-sized parametric family with *known*
 //! nominal eigenvalues: A₀ = V Λ V⁻¹ with Λ block-diagonal (2×2 blocks
@@ -13,41 +9,12 @@
 //! imaginary axis inside the swept range, so sweeps contain stable and unstable
 //! points. Further random linear terms (identity and reciprocal variables, on A
 //! and C) and pair terms δ_k δ_l make S(p) a genuine degree-2 polynomial.
-use super::{GpuContext, GpuError, Precision};
 use crate::analysis::iso2631::Weighting;
-use crate::sweep::cpu::evaluate_cpu;
-use crate::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec};
+use crate::sweep::metrics::{GridAxis, RideSpec};
 use crate::sweep::parametric::{ParametricSystem, Term, VarMap};
 use crate::sweep::ride::WeightedRmsSpec;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::time::Instant;
-
-/// Which backend [`bench_backend`] times.
-pub enum BenchBackend<'a> {
-    /// The nalgebra reference (all cores via rayon).
-    Cpu,
-    /// The wgpu kernels.
-    Gpu {
-        ctx: &'a mut GpuContext,
-        precision: Precision,
-    },
-}
-
-/// One benchmark measurement.
-#[derive(Clone, Debug)]
-pub struct BenchResult {
-    pub backend: String,
-    pub points: u64,
-    pub seconds: f64,
-    pub points_per_second: f64,
-    /// Process CPU time of the best run (Linux `/proc/self/stat`; `None`
-    /// elsewhere): on a shared machine `points / cpu_seconds × cores` is a
-    /// steadier estimate of the unloaded throughput than wall time.
-    pub cpu_seconds: Option<f64>,
-    /// Fraction of points found stable (a check that the work was real).
-    pub stable_fraction: f64,
-}
 
 /// Dense n×n inverse by Gauss–Jordan with partial pivoting (V is well
 /// conditioned by construction; `None` if singular).
@@ -245,98 +212,4 @@ pub fn synthetic_ride(n_outputs: usize, n_accel: usize) -> RideSpec {
         Some(WeightedRmsSpec::new(Weighting::Wk, 0.5, 80.0, 1.0)),
     )
     .expect("the synthetic ride specification is valid")
-}
-
-/// User + system CPU seconds of this process so far (Linux only).
-fn process_cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesised command name; utime and stime are the
-    // 12th and 13th of them, in clock ticks (100 per second on Linux).
-    let rest = stat.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    Some(ticks / 100.0)
-}
-
-/// Timed runs per measurement (the best is reported).
-pub const REPEATS: usize = 3;
-
-/// Time `backend` (best of [`REPEATS`] runs) on the first `points` points of a grid over the synthetic
-/// ranges of `sys`'s parameters (after one untimed warm-up chunk that builds
-/// pipelines). Returns points per second.
-pub fn bench_backend(
-    backend: BenchBackend,
-    sys: &ParametricSystem,
-    spec: &MetricSpec,
-    points: u64,
-) -> Result<BenchResult, GpuError> {
-    let n_params = sys.vars.len();
-    // Enough steps per axis for `points` points.
-    let per_axis = ((points as f64).powf(1.0 / n_params.max(1) as f64).ceil() as u32).max(2);
-    let steps = vec![per_axis; n_params];
-    let (axes, nominal) = synthetic_axes(n_params, &steps);
-    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
-    let warm = points.min(4096);
-    let mut out = vec![0.0; points as usize * layout.len()];
-    let grid = |count: u64| PointSet::Grid {
-        axes: &axes,
-        nominal: &nominal,
-        first: 0,
-        count,
-    };
-    // Best of `REPEATS` timed runs: the machine may be shared.
-    let best_of = |best: (f64, Option<f64>), t: Instant, c: Option<f64>| {
-        let wall = t.elapsed().as_secs_f64();
-        let cpu = c.zip(process_cpu_seconds()).map(|(a, b)| b - a);
-        if wall < best.0 {
-            (wall, cpu)
-        } else {
-            best
-        }
-    };
-    let (name, (seconds, cpu_seconds)) = match backend {
-        BenchBackend::Cpu => {
-            evaluate_cpu(
-                sys,
-                spec,
-                &grid(warm),
-                &mut out[..warm as usize * layout.len()],
-            )?;
-            let mut best = (f64::INFINITY, None);
-            for _ in 0..REPEATS {
-                let (t, c) = (Instant::now(), process_cpu_seconds());
-                evaluate_cpu(sys, spec, &grid(points), &mut out)?;
-                best = best_of(best, t, c);
-            }
-            ("cpu (nalgebra, f64)".to_string(), best)
-        }
-        BenchBackend::Gpu { ctx, precision } => {
-            ctx.evaluate(
-                sys,
-                spec,
-                &grid(warm),
-                precision,
-                &mut out[..warm as usize * layout.len()],
-            )?;
-            let mut best = (f64::INFINITY, None);
-            for _ in 0..REPEATS {
-                let (t, c) = (Instant::now(), process_cpu_seconds());
-                ctx.evaluate(sys, spec, &grid(points), precision, &mut out)?;
-                best = best_of(best, t, c);
-            }
-            (format!("gpu {} ({precision})", ctx.adapter_name()), best)
-        }
-    };
-    let stable = out
-        .chunks(layout.len())
-        .filter(|r| r[RecordLayout::STABLE] == 1.0)
-        .count();
-    Ok(BenchResult {
-        backend: name,
-        points,
-        seconds,
-        points_per_second: points as f64 / seconds.max(1e-12),
-        cpu_seconds,
-        stable_fraction: stable as f64 / points.max(1) as f64,
-    })
 }
