@@ -260,12 +260,12 @@ fn run_program(delta: ptr<function, array<REAL, MAX_DELTAS>>, first: u32, len: u
             }
         } else {
             var r = -t0;
-            if (!PROGRAM_MATH) {
+            if (code == 8u) {
+                r = sqrt(t0); // native in f32 and f64: never behind PROGRAM_MATH
+            } else if (!PROGRAM_MATH) {
                 // NEG is the only unary operation left.
             } else if (code == 7u) {
                 r = real_powi(t0, i32(arg) - 64);
-            } else if (code == 8u) {
-                r = sqrt(t0);
             } else if (code == 9u) {
                 r = real_exp(t0);
             } else if (code == 10u) {

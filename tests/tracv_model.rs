@@ -263,3 +263,57 @@ fn design_lqr_of_the_blind_file_says_which_columns_it_kept() {
         .fold(f64::NEG_INFINITY, f64::max);
     assert!((max_re - want).abs() < 1e-10, "{max_re} vs {want}");
 }
+
+/// μ enters the active file through `sqrt(2*mu)` and `(2*mu)^0.75`, so a
+/// sweep over it runs as expression programs: A's with the native `sqrt`
+/// only (the eigen kernel is compiled without the software exp/ln), the
+/// noise column's with a power (the ride kernel has them). Both kernels, in
+/// f64 and f32, agree with the CPU reference within `--verify`'s tolerances.
+#[test]
+fn a_sweep_over_mu_runs_as_programs_on_the_gpu_and_agrees_with_the_cpu() {
+    let dir = std::env::temp_dir().join(format!("ridesweep-tracv-mu-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = format!(
+        "model = \"{ROOT}/sweeps/models/tracv-active.toml\"\n[[axis]]\nparam = \"mu\"\nscale = [0.998, 1.002]\nsteps = 4\n[[axis]]\nparam = \"CL_h\"\nscale = [0.998, 1.002]\nsteps = 3\n[metrics]\nride = true\n"
+    );
+    std::fs::write(dir.join("mu.toml"), &text).unwrap();
+    let plan = ridesweep::sweep::plan::Plan::from_toml(&text, "mu.toml", Some(&dir)).unwrap();
+    let sys = plan.family.parametric().unwrap();
+    assert!(!sys.programs.is_empty(), "μ needs programs");
+    assert!(sys.programs.uses_math(), "(2 mu)^0.75 in E");
+    assert!(
+        !sys.programs.uses_math_below(sys.n_states * sys.n_states),
+        "A needs only sqrt"
+    );
+    if common::context("tracv_model").is_none() {
+        return;
+    }
+    for p in ["f64", "f32"] {
+        let o = ok(&run_in(
+            &dir,
+            &[
+                "sweep",
+                "mu.toml",
+                "--out",
+                p,
+                "--backend",
+                "gpu",
+                "--precision",
+                p,
+                "--verify",
+                "12",
+            ],
+        ))
+        .stdout
+        .clone();
+        let s = String::from_utf8_lossy(&o);
+        assert!(s.contains("all within tolerance"), "{p}: {s}");
+        let rows = points_csv(&dir.join(p));
+        assert_eq!(rows.len(), 12);
+        assert!(rows
+            .iter()
+            .all(|r| r["converged"] == 1.0 && r["stable"] == 1.0));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

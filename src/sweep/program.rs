@@ -84,12 +84,29 @@ impl Programs {
         self.entries.is_empty()
     }
 
-    /// Whether any operation is a power or a transcendental function (the
-    /// kernels compile those only when needed).
+    /// Whether any program uses a power or a transcendental function, which
+    /// the kernels compile only when needed (`sqrt` is native and always
+    /// there).
     pub fn uses_math(&self) -> bool {
-        self.ops
-            .iter()
-            .any(|&op| (OP_POWI..=OP_POW).contains(&(op & 0xFF)))
+        self.uses_math_below(usize::MAX)
+    }
+
+    /// Whether a program assigning an entry below `entries` uses a power or a
+    /// transcendental function: the eigen kernel forms A alone, so a `^` in
+    /// the noise column does not put the software exp/ln into its
+    /// interpreter (on lavapipe that code, even unexecuted, costs the eigen
+    /// kernel three quarters of its speed).
+    pub fn uses_math_below(&self, entries: usize) -> bool {
+        let math = |op: &u32| {
+            let code = op & 0xFF;
+            (OP_POWI..=OP_POW).contains(&code) && code != OP_SQRT
+        };
+        self.entries.iter().any(|e| {
+            (e.target as usize) < entries
+                && self.ops[e.start as usize..(e.start + e.len) as usize]
+                    .iter()
+                    .any(math)
+        })
     }
 
     /// Compile `expr` as the program of entry `target`, if it depends on a
@@ -364,5 +381,22 @@ mod tests {
             progs.check(1, cases.len()).is_err(),
             "VAR 1 with one variable"
         );
+    }
+
+    #[test]
+    fn the_math_a_kernel_needs_is_that_of_its_entries() {
+        let leaf = |i: usize| match i {
+            0 => Leaf::Swept(0),
+            1 => Leaf::Fixed(250.0),
+            _ => Leaf::Swept(1),
+        };
+        let mut progs = Programs::default();
+        progs.add(0, &parse("sqrt(ks/ms)"), &leaf).unwrap();
+        progs.add(3, &parse("-V/ms"), &leaf).unwrap();
+        assert!(!progs.uses_math(), "sqrt is native");
+        progs.add(7, &parse("sqrt(2*4^V)"), &leaf).unwrap();
+        assert!(progs.uses_math());
+        assert!(!progs.uses_math_below(7), "entries 0..7 use no pow");
+        assert!(progs.uses_math_below(8));
     }
 }

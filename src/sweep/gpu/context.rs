@@ -512,7 +512,13 @@ impl GpuContext {
             workgroup_size: self.workgroup_size,
             program_math: sys.programs.uses_math(),
         };
-        self.pipeline(Kernel::ClosedLoopEigen, specialization)?;
+        // The eigen kernel forms A only: it compiles the programs' powers and
+        // transcendentals only if A (or a temporary) needs them.
+        let eigen_specialization = Specialization {
+            program_math: sys.programs.uses_math_below(sys.n_states * sys.n_states),
+            ..specialization
+        };
+        self.pipeline(Kernel::ClosedLoopEigen, eigen_specialization)?;
         if ride {
             self.pipeline(Kernel::FrequencyResponse, specialization)?;
         }
@@ -599,7 +605,7 @@ impl GpuContext {
         }
         let eigen = &self.pipelines[&PipelineKey {
             kernel: Kernel::ClosedLoopEigen,
-            spec: specialization,
+            spec: eigen_specialization,
         }];
         let freq = self.pipelines.get(&PipelineKey {
             kernel: Kernel::FrequencyResponse,
