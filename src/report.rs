@@ -4,12 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use crate::analysis::iso2631::{boundary_ms2, Boundary1978};
-use crate::analysis::spectra::{log_grid, FrequencyResponse};
-use crate::analysis::transient::{free_response, report_initial_state};
+use crate::analysis::spectra::log_grid;
 use crate::analysis::AnalysisError;
 use crate::design::passive::{default_starts, optimise, PassiveOptimum, SearchBounds};
 use crate::figures::{self, Series};
-use crate::model::statespace::{Gains, Quantity, Springs, Suspension, RIGID_STATES};
+use crate::model::statespace::{
+    report_initial_state, Gains, Quantity, Springs, Suspension, H_R, RIGID_STATES, TH_R,
+};
 use crate::model::vehicle::{Station, Vehicle};
 use crate::study::{study, Study, StudyOptions};
 
@@ -235,7 +236,7 @@ pub fn write_figures(
     for s in &rep.studies {
         let (psd_fig, band_fig, hist_fig) = figure_numbers(s.suspension);
         let name = s.suspension.name();
-        let fr = FrequencyResponse::new(&s.system, tau);
+        let fr = s.system.frequency_response(tau);
         let accel: Vec<_> = s
             .outputs
             .iter()
@@ -250,7 +251,7 @@ pub fn write_figures(
                         o.name.trim_start_matches("accel_g_"),
                         station_x(o)
                     ),
-                    points: freqs.iter().map(|&f| (f, fr.psd(o, f))).collect(),
+                    points: freqs.iter().map(|&f| (f, o.psd(&fr, f))).collect(),
                 })
                 .collect();
             let path = dir.join(format!("fig{psd_fig:02}_{name}_psd.png"));
@@ -305,15 +306,15 @@ pub fn write_figures(
         if let Some(fig) = hist_fig {
             let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
             let dur = history_duration_s(s);
-            let h = free_response(&s.system, &x0, tau, dur, 600)?;
+            let h = s.system.free_response(&x0, tau, dur, 600)?;
             let series = vec![
                 Series {
                     label: "h_r (chords)".into(),
-                    points: h.t_s.iter().copied().zip(h.h_r()).collect(),
+                    points: h.t_s.iter().copied().zip(h.state(H_R)).collect(),
                 },
                 Series {
                     label: "theta_r (rad)".into(),
-                    points: h.t_s.iter().copied().zip(h.theta_r()).collect(),
+                    points: h.t_s.iter().copied().zip(h.state(TH_R)).collect(),
                 },
             ];
             let path = dir.join(format!("fig{fig:02}_{name}_transient.png"));

@@ -5,15 +5,14 @@
 use nalgebra::Complex;
 
 use crate::analysis::iso2631::{self, Boundary1978, Exposure, Weighting, G_MS2};
-use crate::analysis::lyapunov::{covariance, rms};
-use crate::analysis::modes::{eigenvalues, modes, Mode};
+use crate::analysis::modes::{eigenvalues, Mode};
 use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
-use crate::analysis::spectra::{log_grid, FrequencyResponse};
-use crate::analysis::transient::{free_response, report_initial_state, History};
+use crate::analysis::spectra::log_grid;
+use crate::analysis::transient::History;
 use crate::analysis::AnalysisError;
 use crate::design::lqr;
 use crate::model::statespace::{
-    self, outputs, Gains, Output, Quantity, Springs, Suspension, System,
+    self, outputs, report_initial_state, Gains, Output, Quantity, Springs, Suspension, System,
 };
 use crate::model::vehicle::{Station, Vehicle};
 
@@ -103,11 +102,11 @@ fn gains(v: &Vehicle, opt: &StudyOptions) -> Result<Gains, AnalysisError> {
 pub fn study(v: &Vehicle, s: Suspension, opt: &StudyOptions) -> Result<Study, AnalysisError> {
     let sys = system(v, s, opt)?;
     let ev = eigenvalues(&sys.a)?;
-    let md = modes(&sys, v.flight.tau_dynamic_s)?;
+    let md = sys.modes(v.flight.tau_dynamic_s)?;
     let outs = outputs(v, &sys, &opt.stations);
-    let (rms_values, residual, iso) = match covariance(&sys) {
+    let (rms_values, residual, iso) = match sys.covariance() {
         Ok((cov, res)) => {
-            let values: Vec<f64> = outs.iter().map(|o| rms(&cov, o)).collect();
+            let values: Vec<f64> = outs.iter().map(|o| o.rms(&cov)).collect();
             let iso = seat_iso(v, &sys, &outs, opt)?;
             (Ok(values), Some(res), iso)
         }
@@ -132,18 +131,18 @@ fn seat_iso(
     outs: &[Output],
     opt: &StudyOptions,
 ) -> Result<Vec<SeatIso>, AnalysisError> {
-    let fr = FrequencyResponse::new(sys, v.flight.tau_dynamic_s);
+    let fr = sys.frequency_response(v.flight.tau_dynamic_s);
     let bands = third_octave_bands(BANDS_LO_HZ, BANDS_HI_HZ);
     let mut seats = Vec::new();
     for out in outs {
         let Quantity::Accel(station) = &out.quantity else {
             continue;
         };
-        let ms = band_mean_squares(|f| fr.psd(out, f), &bands)?;
+        let ms = band_mean_squares(|f| out.psd(&fr, f), &bands)?;
         let band_rms_ms2: Vec<f64> = ms.iter().map(|m| m.sqrt() * G_MS2).collect();
         let comparison = iso2631::compare_bands(&bands, &band_rms_ms2, opt.boundary, opt.exposure);
         let weighted = iso2631::weighted_rms_ms2(
-            |f| fr.psd(out, f) * G_MS2 * G_MS2,
+            |f| out.psd(&fr, f) * G_MS2 * G_MS2,
             Weighting::Wk,
             WEIGHTED_LO_HZ,
             WEIGHTED_HI_HZ,
@@ -189,17 +188,17 @@ pub struct Extras {
 pub fn study_extras(v: &Vehicle, s: &Study) -> Result<Extras, AnalysisError> {
     let tau = v.flight.tau_dynamic_s;
     let f_hz = log_grid(0.05, 80.0, 61);
-    let fr = FrequencyResponse::new(&s.system, tau);
+    let fr = s.system.frequency_response(tau);
     let psd = s
         .outputs
         .iter()
         .filter(|o| matches!(o.quantity, Quantity::Accel(_)))
         .map(|o| {
             let name = o.name.trim_start_matches("accel_g_").to_string();
-            (name, f_hz.iter().map(|&f| fr.psd(o, f)).collect())
+            (name, f_hz.iter().map(|&f| o.psd(&fr, f)).collect())
         })
         .collect();
     let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
-    let history = free_response(&s.system, &x0, tau, 20.0, 200)?;
+    let history = s.system.free_response(&x0, tau, 20.0, 200)?;
     Ok(Extras { f_hz, psd, history })
 }

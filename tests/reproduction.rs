@@ -2,8 +2,6 @@
 //! `reference/RECONSTRUCTION.md` states for this parameter set (its table of
 //! "report" vs "this parameter set"), never tolerances fitted to our output.
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::analysis::lyapunov::{covariance, rms};
-use ridesweep::analysis::spectra::FrequencyResponse;
 use ridesweep::design::lqr;
 use ridesweep::model::statespace::{outputs, Suspension};
 use ridesweep::model::vehicle::Vehicle;
@@ -209,12 +207,12 @@ fn lyapunov_rms_equals_the_integrated_psd_for_every_suspension() {
     let opt = StudyOptions::defaults(&v);
     for s in Suspension::ALL {
         let sys = system(&v, s, &opt).unwrap();
-        let (cov, res) = covariance(&sys).unwrap();
+        let (cov, res) = sys.covariance().unwrap();
         assert!(res < 1e-10, "{s}: Lyapunov residual {res}");
-        let fr = FrequencyResponse::new(&sys, v.flight.tau_dynamic_s);
+        let fr = sys.frequency_response(v.flight.tau_dynamic_s);
         for out in outputs(&v, &sys, &v.stations) {
-            let lyap = rms(&cov, &out).powi(2);
-            let psd = fr.mean_square(&out, 0.0, f64::INFINITY, 1e-10).unwrap();
+            let lyap = out.rms(&cov).powi(2);
+            let psd = out.mean_square(&fr, 0.0, f64::INFINITY, 1e-10).unwrap();
             assert!(
                 ((psd - lyap) / lyap).abs() < 1e-6,
                 "{s} {}: {psd} vs {lyap}",
@@ -230,7 +228,7 @@ fn bands_sum_to_the_integral_over_their_span_and_nearly_to_the_total() {
     let opt = StudyOptions::defaults(&v);
     for s in Suspension::ALL {
         let st = study(&v, s, &opt).unwrap();
-        let fr = FrequencyResponse::new(&st.system, v.flight.tau_dynamic_s);
+        let fr = st.system.frequency_response(v.flight.tau_dynamic_s);
         for seat in &st.iso {
             let out = st
                 .outputs
@@ -238,7 +236,7 @@ fn bands_sum_to_the_integral_over_their_span_and_nearly_to_the_total() {
                 .find(|o| o.name == format!("accel_g_{}", seat.station.name))
                 .unwrap();
             let (lo, hi) = (seat.bands[0].lo_hz, seat.bands.last().unwrap().hi_hz);
-            let span = fr.mean_square(out, lo, hi, 1e-11).unwrap();
+            let span = out.mean_square(&fr, lo, hi, 1e-11).unwrap();
             assert!(
                 ((seat.band_sum_g2 - span) / span).abs() < 1e-7,
                 "{s} {}",

@@ -384,7 +384,7 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         let rho = eig.iter().map(|e| e.norm()).fold(0.0, f64::max);
         let alpha = eig.iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
         kappa.push(rho / alpha.abs());
-        let Ok((cov, _)) = ridesweep::analysis::lyapunov::covariance(&system) else {
+        let Ok((cov, _)) = system.covariance() else {
             reference.push(None);
             continue;
         };

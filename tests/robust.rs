@@ -9,7 +9,6 @@ use std::process::{Command, Output};
 use nalgebra::Complex;
 use rayon::prelude::*;
 
-use ridesweep::analysis::lyapunov::{covariance, rms};
 use ridesweep::analysis::modes::eigenvalues;
 use ridesweep::model::statespace::{outputs, Suspension};
 use ridesweep::model::vehicle::Vehicle;
@@ -212,10 +211,7 @@ fn sensitivities_agree_with_central_differences() {
             // rms of the c.g. acceleration.
             let r_at = |x: f64| {
                 let sys = fam.tracv().unwrap().system(&[x]);
-                rms(
-                    &covariance(&sys).unwrap().0,
-                    &outputs(&v, &sys, std::slice::from_ref(&cg))[0],
-                )
+                outputs(&v, &sys, std::slice::from_ref(&cg))[0].rms(&sys.covariance().unwrap().0)
             };
             let d1 = (r_at(x0 + h) - r_at(x0 - h)) / (2.0 * h);
             let d2 = (r_at(x0 + 2.0 * h) - r_at(x0 - 2.0 * h)) / (4.0 * h);

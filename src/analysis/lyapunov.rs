@@ -8,7 +8,6 @@ use nalgebra::{DMatrix, DVector};
 
 use super::modes::{eigenvalues, unstable};
 use super::AnalysisError;
-use crate::model::statespace::{Output, System};
 
 /// Solve A X + X Aᵀ + W = 0 for X (any square A without eigenvalue pairs
 /// λ_i + λ_j = 0). Returns the solution and the relative residual
@@ -39,16 +38,21 @@ pub fn solve_lyapunov(
     Ok((x, res))
 }
 
-/// Stationary state covariance of a stable system, with its relative residual.
-/// An unstable system is refused with its unstable eigenvalues.
-pub fn covariance(sys: &System) -> Result<(DMatrix<f64>, f64), AnalysisError> {
-    let ev = eigenvalues(&sys.a)?;
+/// Stationary state covariance P of ẋ = A x + E w under unit-intensity white
+/// noise w (A P + P Aᵀ + E Eᵀ = 0), with its relative residual. An unstable A
+/// is refused with its unstable eigenvalues, a residual above
+/// [`MAX_COVARIANCE_RESIDUAL`] as too badly scaled.
+pub fn covariance(
+    a: &DMatrix<f64>,
+    e: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, f64), AnalysisError> {
+    let ev = eigenvalues(a)?;
     let bad = unstable(&ev);
     if !bad.is_empty() {
         return Err(AnalysisError::Unstable { eigenvalues: bad });
     }
-    let w = &sys.d * sys.d.transpose();
-    let (x, res) = solve_lyapunov(&sys.a, &w)?;
+    let w = e * e.transpose();
+    let (x, res) = solve_lyapunov(a, &w)?;
     if !(res <= MAX_COVARIANCE_RESIDUAL) {
         return Err(AnalysisError::Singular {
             what: "Lyapunov",
@@ -64,12 +68,9 @@ pub fn covariance(sys: &System) -> Result<(DMatrix<f64>, f64), AnalysisError> {
 /// scaled model), so no rms is given from it.
 pub const MAX_COVARIANCE_RESIDUAL: f64 = 1e-6;
 
-/// rms of an output in its unit: scale · √(cᵀ Σ c).
-pub fn rms(cov: &DMatrix<f64>, out: &Output) -> f64 {
-    out.scale
-        * (out.row.transpose() * cov * &out.row)[(0, 0)]
-            .max(0.0)
-            .sqrt()
+/// rms √(cᵀ P c) of the output y = cᵀ x under state covariance P.
+pub fn output_rms(cov: &DMatrix<f64>, row: &DVector<f64>) -> f64 {
+    (row.transpose() * cov * row)[(0, 0)].max(0.0).sqrt()
 }
 
 #[cfg(test)]

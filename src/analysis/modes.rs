@@ -12,7 +12,6 @@
 use nalgebra::{Complex, DMatrix, DVector};
 
 use super::AnalysisError;
-use crate::model::statespace::{System, H_R, TH_R};
 
 /// Cap on the Schur (Francis QR) iterations for an n × n matrix: 30 per eigenvalue.
 pub fn schur_iteration_cap(n: usize) -> usize {
@@ -183,17 +182,23 @@ pub struct Mode {
     pub damping: f64,
     /// Time constant −τ_D / Re λ (s), real modes only.
     pub time_constant_s: Option<f64>,
-    /// |h̄_r/θ_r| of the eigenvector, oscillatory modes only.
+    /// |v_i/v_j| of the eigenvector for the `shape` states (i, j) asked for
+    /// (TRACV: h̄_r/θ_r), oscillatory modes only.
     pub ratio_mag: Option<f64>,
-    /// Phase of h̄_r/θ_r in degrees, oscillatory modes only.
+    /// Phase of v_i/v_j in degrees, oscillatory modes only.
     pub ratio_deg: Option<f64>,
 }
 
-/// The modes of a suspension, oscillatory first (by descending frequency), then
-/// real modes; `tau_d` is τ_D in seconds.
-pub fn modes(sys: &System, tau_d: f64) -> Result<Vec<Mode>, AnalysisError> {
-    let ev = eigenvalues(&sys.a)?;
-    let scale = sys.a.norm().max(1.0);
+/// The modes of ẋ = A x, oscillatory first (by descending frequency), then
+/// real modes; `tau_d` is the time unit in seconds; `shape` = (i, j) gives
+/// each oscillatory mode the eigenvector ratio v_i/v_j.
+pub fn modes(
+    a: &DMatrix<f64>,
+    tau_d: f64,
+    shape: Option<(usize, usize)>,
+) -> Result<Vec<Mode>, AnalysisError> {
+    let ev = eigenvalues(a)?;
+    let scale = a.norm().max(1.0);
     let mut out = Vec::new();
     for &z in &ev {
         let oscillatory = z.im.abs() > 1e-9 * scale;
@@ -202,8 +207,13 @@ pub fn modes(sys: &System, tau_d: f64) -> Result<Vec<Mode>, AnalysisError> {
         }
         let damping = -z.re / z.norm();
         if oscillatory {
-            let v = eigenvector(&sys.a, z)?;
-            let ratio = v[H_R] / v[TH_R];
+            let ratio = match shape {
+                Some((i, j)) => {
+                    let v = eigenvector(a, z)?;
+                    Some(v[i] / v[j])
+                }
+                None => None,
+            };
             out.push(Mode {
                 re: z.re,
                 im: z.im,
@@ -211,8 +221,8 @@ pub fn modes(sys: &System, tau_d: f64) -> Result<Vec<Mode>, AnalysisError> {
                 frequency_hz: Some(z.im / (2.0 * std::f64::consts::PI * tau_d)),
                 damping,
                 time_constant_s: None,
-                ratio_mag: Some(ratio.norm()),
-                ratio_deg: Some(ratio.arg().to_degrees()),
+                ratio_mag: ratio.map(|r| r.norm()),
+                ratio_deg: ratio.map(|r| r.arg().to_degrees()),
             });
         } else {
             out.push(Mode {

@@ -1,7 +1,8 @@
 //! Output power spectral densities from the frequency response.
 //!
 //! The transfer function from the unit-intensity white noise η to an output
-//! y = cᵀx is H(jω̃) = cᵀ (jω̃ I − A)⁻¹ d in dynamic frequency ω̃ = 2π f τ_D.
+//! y = scale · cᵀx is H(jω̃) = cᵀ (jω̃ I − A)⁻¹ d in the system's time unit of
+//! τ_D seconds (ω̃ = 2π f τ_D).
 //! Convention used throughout ridesweep: the **one-sided PSD per Hz** in the
 //! output's unit squared,
 //!
@@ -15,22 +16,20 @@ use nalgebra::{Complex, DMatrix, DVector};
 
 use super::quadrature;
 use super::AnalysisError;
-use crate::model::statespace::{Output, System};
 
 /// Precomputed complex copies of A and d for repeated frequency responses.
-pub struct FrequencyResponse<'a> {
-    sys: &'a System,
+pub struct FrequencyResponse {
     a: DMatrix<Complex<f64>>,
     d: DVector<Complex<f64>>,
     tau_d: f64,
 }
 
-impl<'a> FrequencyResponse<'a> {
-    pub fn new(sys: &'a System, tau_d: f64) -> Self {
+impl FrequencyResponse {
+    /// The responses of ẋ = A x + d η, time in units of `tau_d` seconds.
+    pub fn new(a: &DMatrix<f64>, d: &DVector<f64>, tau_d: f64) -> Self {
         FrequencyResponse {
-            sys,
-            a: sys.a.map(|x| Complex::new(x, 0.0)),
-            d: sys.d.map(|x| Complex::new(x, 0.0)),
+            a: a.map(|x| Complex::new(x, 0.0)),
+            d: d.map(|x| Complex::new(x, 0.0)),
             tau_d,
         }
     }
@@ -38,7 +37,7 @@ impl<'a> FrequencyResponse<'a> {
     /// State response x(jω̃) = (jω̃ I − A)⁻¹ d at f Hz (None at a pole).
     pub fn state(&self, f_hz: f64) -> Option<DVector<Complex<f64>>> {
         let w = 2.0 * std::f64::consts::PI * f_hz * self.tau_d;
-        let n = self.sys.n();
+        let n = self.a.nrows();
         let m = DMatrix::from_fn(n, n, |r, c| {
             let jw = if r == c {
                 Complex::new(0.0, w)
@@ -50,12 +49,12 @@ impl<'a> FrequencyResponse<'a> {
         m.lu().solve(&self.d)
     }
 
-    /// One-sided PSD of `out` at f Hz, in unit²/Hz.
-    pub fn psd(&self, out: &Output, f_hz: f64) -> f64 {
+    /// One-sided PSD of the output scale · cᵀx (`row` = c) at f Hz, in unit²/Hz.
+    pub fn psd(&self, row: &DVector<f64>, scale: f64, f_hz: f64) -> f64 {
         match self.state(f_hz) {
             Some(x) => {
-                let h: Complex<f64> = out.row.iter().zip(x.iter()).map(|(c, x)| x * *c).sum();
-                2.0 * self.tau_d * out.scale * out.scale * h.norm_sqr()
+                let h: Complex<f64> = row.iter().zip(x.iter()).map(|(c, x)| x * *c).sum();
+                2.0 * self.tau_d * scale * scale * h.norm_sqr()
             }
             None => f64::INFINITY,
         }
@@ -64,12 +63,13 @@ impl<'a> FrequencyResponse<'a> {
     /// ∫ S df over [f_lo, f_hi] (f_hi may be infinite), relative tolerance `tol`.
     pub fn mean_square(
         &self,
-        out: &Output,
+        row: &DVector<f64>,
+        scale: f64,
         f_lo: f64,
         f_hi: f64,
         tol: f64,
     ) -> Result<f64, AnalysisError> {
-        let f = |x: f64| self.psd(out, x);
+        let f = |x: f64| self.psd(row, scale, x);
         let v = if f_hi.is_infinite() {
             let split = 1.0;
             let low = if f_lo < split {
@@ -91,29 +91,4 @@ pub fn log_grid(f_lo: f64, f_hi: f64, n: usize) -> Vec<f64> {
     (0..n)
         .map(|i| f_lo * (r * i as f64 / (n - 1) as f64).exp())
         .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::analysis::lyapunov::{covariance, rms};
-    use crate::model::statespace::{outputs, rigid};
-    use crate::model::vehicle::Vehicle;
-
-    #[test]
-    fn integrated_psd_equals_lyapunov_mean_square() {
-        let v = Vehicle::tracv_1977();
-        let sys = rigid(&v);
-        let (cov, _) = covariance(&sys).unwrap();
-        let fr = FrequencyResponse::new(&sys, v.flight.tau_dynamic_s);
-        for out in outputs(&v, &sys, &v.stations) {
-            let lyap = rms(&cov, &out).powi(2);
-            let psd = fr.mean_square(&out, 0.0, f64::INFINITY, 1e-10).unwrap();
-            assert!(
-                ((psd - lyap) / lyap).abs() < 1e-7,
-                "{}: PSD integral {psd} vs Lyapunov {lyap}",
-                out.name
-            );
-        }
-    }
 }

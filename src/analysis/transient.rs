@@ -6,16 +6,6 @@ use nalgebra::{DMatrix, DVector};
 
 use super::modes::check_finite;
 use super::AnalysisError;
-use crate::model::statespace::{System, H_R, TH_R};
-
-/// The report's initial condition: θ_r0 = 0.1, h̄_r0' = −1.0 (with the guideway at
-/// rest h̄_r' = h̄_v', so h̄_v'0 = −1.0).
-pub fn report_initial_state(n: usize, theta_r0: f64, h_r_dot0: f64) -> DVector<f64> {
-    let mut x = DVector::zeros(n);
-    x[TH_R] = theta_r0;
-    x[0] = h_r_dot0;
-    x
-}
 
 /// A sampled time history.
 #[derive(Clone, Debug)]
@@ -27,13 +17,9 @@ pub struct History {
 }
 
 impl History {
-    /// h̄_r at each sample (chords).
-    pub fn h_r(&self) -> Vec<f64> {
-        self.x.iter().map(|x| x[H_R]).collect()
-    }
-    /// θ_r at each sample (rad).
-    pub fn theta_r(&self) -> Vec<f64> {
-        self.x.iter().map(|x| x[TH_R]).collect()
+    /// State `k` at each sample.
+    pub fn state(&self, k: usize) -> Vec<f64> {
+        self.x.iter().map(|x| x[k]).collect()
     }
 }
 
@@ -74,17 +60,18 @@ fn finite_or_overflow(e: DMatrix<f64>) -> Result<DMatrix<f64>, AnalysisError> {
     }
 }
 
-/// Response from x0 over `duration_s` real seconds in `steps` equal steps. An
-/// exponential or a state that overflows f64 is an error, not a history of inf.
+/// Response of ẋ = A x (time in units of `tau_d` seconds) from x0 over
+/// `duration_s` real seconds in `steps` equal steps. An exponential or a
+/// state that overflows f64 is an error, not a history of inf.
 pub fn free_response(
-    sys: &System,
+    a: &DMatrix<f64>,
     x0: &DVector<f64>,
     tau_d: f64,
     duration_s: f64,
     steps: usize,
 ) -> Result<History, AnalysisError> {
     let dt = duration_s / steps as f64;
-    let phi = expm(&(&sys.a * (dt / tau_d)))?;
+    let phi = expm(&(a * (dt / tau_d)))?;
     let mut t_s = Vec::with_capacity(steps + 1);
     let mut x = Vec::with_capacity(steps + 1);
     let mut cur = x0.clone();
@@ -105,21 +92,13 @@ pub fn free_response(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::statespace::Suspension;
 
     #[test]
     fn matches_the_closed_form_of_a_damped_oscillator() {
         let (z, w) = (0.2, 2.0);
-        let sys = System {
-            suspension: Suspension::Rigid,
-            a: DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -w * w, -2.0 * z * w]),
-            d: DVector::zeros(2),
-            controls: DMatrix::zeros(2, 2),
-            state_names: vec!["x", "v"],
-            gains: None,
-        };
+        let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -w * w, -2.0 * z * w]);
         let x0 = DVector::from_vec(vec![1.0, 0.0]);
-        let h = free_response(&sys, &x0, 1.0, 5.0, 500).unwrap();
+        let h = free_response(&a, &x0, 1.0, 5.0, 500).unwrap();
         let wd = w * (1.0f64 - z * z).sqrt();
         for (t, x) in h.t_s.iter().zip(&h.x) {
             let exact = (-z * w * t).exp() * ((wd * t).cos() + z * w / wd * (wd * t).sin());

@@ -4,7 +4,7 @@ use clap::Args;
 use serde_json::{json, Map, Value};
 
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension};
+use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension, H_R, TH_R};
 use ridesweep::model::vehicle::{Station, Vehicle};
 use ridesweep::study::{study, study_extras, Extras, Study, StudyOptions};
 
@@ -241,7 +241,7 @@ pub fn study_json(_v: &Vehicle, s: &Study, args: &AnalyzeArgs, extra: Option<&Ex
         if args.history {
             let h = &extra.history;
             obj["history"] =
-                json!({"t_s": h.t_s, "h_r_chords": h.h_r(), "theta_r_rad": h.theta_r()});
+                json!({"t_s": h.t_s, "h_r_chords": h.state(H_R), "theta_r_rad": h.state(TH_R)});
         }
     }
     obj
@@ -381,7 +381,7 @@ fn print_tables(
             let h = &extra.history;
             println!("\nfree response (theta_r0 = 0.1 rad, h_r0' = -1.0):");
             println!("  {:>8} {:>14} {:>14}", "t s", "h_r chords", "theta_r rad");
-            let (hr, th) = (h.h_r(), h.theta_r());
+            let (hr, th) = (h.state(H_R), h.state(TH_R));
             for i in (0..h.t_s.len()).step_by(5) {
                 println!("  {:>8.2} {:>14} {:>14}", h.t_s[i], num(hr[i]), num(th[i]));
             }

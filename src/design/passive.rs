@@ -17,7 +17,6 @@
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 
-use crate::analysis::lyapunov::{covariance, rms};
 use crate::analysis::modes::{eigenvalues, spectral_abscissa};
 use crate::analysis::AnalysisError;
 use crate::model::statespace::{outputs, passive, Quantity, Springs};
@@ -72,7 +71,7 @@ pub fn passive_cost_within(
         name: "cg".into(),
         x: v.geometry.x_cg,
     };
-    let cov = match covariance(&sys) {
+    let cov = match sys.covariance() {
         Ok((cov, _)) => cov,
         Err(AnalysisError::Unstable { .. }) => return Ok(None),
         Err(e) => return Err(e),
@@ -84,7 +83,7 @@ pub fn passive_cost_within(
             Quantity::GapLe | Quantity::GapTe => 1.0 / GAP_MAX_IN.powi(2),
             Quantity::Dw1 | Quantity::Dw2 => 0.0,
         };
-        j += weight * rms(&cov, &out).powi(2);
+        j += weight * out.rms(&cov).powi(2);
     }
     Ok(Some(j))
 }

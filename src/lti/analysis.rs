@@ -12,7 +12,7 @@ use nalgebra::{Complex, DMatrix};
 
 use super::model::{acceleration_unit_ms2, ClosedLoop, Model};
 use crate::analysis::iso2631::{self, BandComparison, Boundary1978, Exposure, Weighting};
-use crate::analysis::lyapunov::{solve_lyapunov, MAX_COVARIANCE_RESIDUAL};
+use crate::analysis::lyapunov::covariance;
 use crate::analysis::modes::{eigenvalues, unstable};
 use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
 use crate::analysis::AnalysisError;
@@ -123,16 +123,7 @@ pub fn analyze(
         return Ok(out);
     }
     let cl = &out.closed;
-    let w = &cl.e * cl.e.transpose();
-    let (x, res) = solve_lyapunov(&cl.a, &w)?;
-    if !(res <= MAX_COVARIANCE_RESIDUAL) {
-        return Err(AnalysisError::Singular {
-            what: "Lyapunov",
-            detail: format!(
-                "the solution's relative residual is {res:.2e} (above {MAX_COVARIANCE_RESIDUAL:e}): the model is too badly scaled for an rms"
-            ),
-        });
-    }
+    let (x, res) = covariance(&cl.a, &cl.e)?;
     let y = &cl.c * &x * cl.c.transpose();
     out.rms = Some((0..y.nrows()).map(|i| y[(i, i)].max(0.0).sqrt()).collect());
     out.lyapunov_residual = Some(res);

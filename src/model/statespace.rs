@@ -15,6 +15,11 @@ use nalgebra::{DMatrix, DVector, SMatrix};
 
 use super::guideway::GuidewayFilter;
 use super::vehicle::{Station, Vehicle};
+use crate::analysis::lyapunov::{self, output_rms};
+use crate::analysis::modes::{self, Mode};
+use crate::analysis::spectra::FrequencyResponse;
+use crate::analysis::transient::{self, History};
+use crate::analysis::AnalysisError;
 
 /// Names of the rigid states, as used in gain keys (`gain.dw1.h_r`).
 pub const RIGID_STATES: [&str; 6] = ["h_v_dot", "th_v_dot", "h_r", "th_r", "th_ga_dot", "th_ga"];
@@ -128,6 +133,45 @@ impl System {
     pub fn n(&self) -> usize {
         self.a.nrows()
     }
+
+    /// The stationary state covariance under the guideway noise, and its
+    /// Lyapunov residual (`analysis::lyapunov::covariance`).
+    pub fn covariance(&self) -> Result<(DMatrix<f64>, f64), AnalysisError> {
+        lyapunov::covariance(
+            &self.a,
+            &DMatrix::from_column_slice(self.n(), 1, self.d.as_slice()),
+        )
+    }
+
+    /// Frequency responses to the guideway noise; `tau_d` = τ_D in seconds.
+    pub fn frequency_response(&self, tau_d: f64) -> FrequencyResponse {
+        FrequencyResponse::new(&self.a, &self.d, tau_d)
+    }
+
+    /// The modes, with the heave/pitch ratio h̄_r/θ_r of each oscillatory one.
+    pub fn modes(&self, tau_d: f64) -> Result<Vec<Mode>, AnalysisError> {
+        modes::modes(&self.a, tau_d, Some((H_R, TH_R)))
+    }
+
+    /// The free response from `x0` over `duration_s` seconds.
+    pub fn free_response(
+        &self,
+        x0: &DVector<f64>,
+        tau_d: f64,
+        duration_s: f64,
+        steps: usize,
+    ) -> Result<History, AnalysisError> {
+        transient::free_response(&self.a, x0, tau_d, duration_s, steps)
+    }
+}
+
+/// The report's initial condition (Figs. 4, 7, 10): θ_r0 = 0.1, h̄_r0' = −1.0
+/// (with the guideway at rest h̄_r' = h̄_v', so h̄_v'0 = −1.0).
+pub fn report_initial_state(n: usize, theta_r0: f64, h_r_dot0: f64) -> DVector<f64> {
+    let mut x = DVector::zeros(n);
+    x[TH_R] = theta_r0;
+    x[0] = h_r_dot0;
+    x
 }
 
 /// The plant matrices (report eq. 5 in state form).
@@ -288,6 +332,29 @@ pub struct Output {
     pub scale: f64,
 }
 
+impl Output {
+    /// rms in the output's unit under state covariance `cov`.
+    pub fn rms(&self, cov: &DMatrix<f64>) -> f64 {
+        self.scale * output_rms(cov, &self.row)
+    }
+
+    /// One-sided PSD at f Hz, in the output's unit²/Hz.
+    pub fn psd(&self, fr: &FrequencyResponse, f_hz: f64) -> f64 {
+        fr.psd(&self.row, self.scale, f_hz)
+    }
+
+    /// ∫ PSD df over [f_lo, f_hi] (f_hi may be infinite), relative tolerance `tol`.
+    pub fn mean_square(
+        &self,
+        fr: &FrequencyResponse,
+        f_lo: f64,
+        f_hi: f64,
+        tol: f64,
+    ) -> Result<f64, AnalysisError> {
+        fr.mean_square(&self.row, self.scale, f_lo, f_hi, tol)
+    }
+}
+
 /// Output rows (Table D-IV as reconstructed): seat acceleration
 /// h̄_v'' − (x̄ − x̄_cg) θ_v'' (÷ C_L0 for g), gaps
 /// 0.707(h̄_r + (W_w/c) δw1) + x̄_cg (θ_r + δw2) and
@@ -394,5 +461,22 @@ mod tests {
             assert_eq!(s.name().parse::<Suspension>().unwrap(), s);
         }
         assert!("hover".parse::<Suspension>().unwrap_err().contains("rigid"));
+    }
+
+    #[test]
+    fn integrated_psd_equals_lyapunov_mean_square() {
+        let v = Vehicle::tracv_1977();
+        let sys = rigid(&v);
+        let (cov, _) = sys.covariance().unwrap();
+        let fr = sys.frequency_response(v.flight.tau_dynamic_s);
+        for out in outputs(&v, &sys, &v.stations) {
+            let lyap = out.rms(&cov).powi(2);
+            let psd = out.mean_square(&fr, 0.0, f64::INFINITY, 1e-10).unwrap();
+            assert!(
+                ((psd - lyap) / lyap).abs() < 1e-7,
+                "{}: PSD integral {psd} vs Lyapunov {lyap}",
+                out.name
+            );
+        }
     }
 }

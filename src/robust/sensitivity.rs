@@ -512,7 +512,6 @@ pub fn write_figures(s: &Sensitivities, dir: &Path) -> Result<Vec<PathBuf>, Robu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::analysis::lyapunov::{covariance, rms};
     use crate::model::statespace::outputs;
 
     #[test]
@@ -559,8 +558,8 @@ mod tests {
             .unwrap();
             let r_at = |x: f64| {
                 let sys = fam.tracv().unwrap().system(&[x]);
-                let (cov, _) = covariance(&sys).unwrap();
-                rms(&cov, &outputs(&v, &sys, std::slice::from_ref(&cg))[0])
+                let (cov, _) = sys.covariance().unwrap();
+                outputs(&v, &sys, std::slice::from_ref(&cg))[0].rms(&cov)
             };
             assert!((r_at(p.nominal) - r0).abs() < 1e-12 * r0);
             let h = 1e-5 * p.nominal.abs();

@@ -346,49 +346,9 @@ pub fn replay(
     Ok(())
 }
 
-/// Wilson score interval for a binomial proportion k/n at normal quantile z.
-pub fn wilson_interval(k: u64, n: u64, z: f64) -> (f64, f64) {
-    if n == 0 {
-        return (0.0, 1.0);
-    }
-    let n = n as f64;
-    let p = k as f64 / n;
-    let denom = 1.0 + z * z / n;
-    let centre = (p + z * z / (2.0 * n)) / denom;
-    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
-    // The bounds at k = 0 and k = n are exactly 0 and 1 (rounding aside).
-    let lo = if k == 0 {
-        0.0
-    } else {
-        (centre - half).max(0.0)
-    };
-    let hi = if p == 1.0 {
-        1.0
-    } else {
-        (centre + half).min(1.0)
-    };
-    (lo, hi)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wilson_matches_a_tabulated_case() {
-        // 10 of 100 at z = 1.96: centre 0.11480, half-width 0.05957 (worked by hand).
-        let (lo, hi) = wilson_interval(10, 100, 1.959964);
-        assert!(
-            (lo - 0.0552).abs() < 5e-4 && (hi - 0.1744).abs() < 5e-4,
-            "{lo} {hi}"
-        );
-        let (lo, hi) = wilson_interval(0, 1000, 1.959964);
-        assert_eq!(lo, 0.0);
-        assert!(hi > 0.0 && hi < 0.005);
-        let (lo, hi) = wilson_interval(1000, 1000, 1.959964);
-        assert_eq!(hi, 1.0);
-        assert!(lo < 1.0 && lo > 0.995);
-    }
 
     #[test]
     fn samples_do_not_depend_on_chunking() {

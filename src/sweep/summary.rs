@@ -12,7 +12,7 @@
 //! paths follow `--out` as written on the command line.
 use serde_json::{json, Value};
 
-use crate::analysis::probability::{clopper_pearson, samples_for_width};
+use crate::analysis::probability::{clopper_pearson, samples_for_width, wilson_interval};
 
 use super::cpu::evaluate_cpu;
 use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
@@ -20,7 +20,6 @@ use super::parametric::ParametricSystem;
 use super::plan::{Plan, Points};
 use super::precision::Precision;
 use super::reduce::{Reduction, RunStats};
-use super::run::wilson_interval;
 
 /// The keys of summary.json that depend on the machine and the moment, not on
 /// the plan: the only ones in which a merge of shards (or a resumed run) may
