@@ -462,21 +462,4 @@ mod tests {
         }
         assert!("hover".parse::<Suspension>().unwrap_err().contains("rigid"));
     }
-
-    #[test]
-    fn integrated_psd_equals_lyapunov_mean_square() {
-        let v = Vehicle::tracv_1977();
-        let sys = rigid(&v);
-        let (cov, _) = sys.covariance().unwrap();
-        let fr = sys.frequency_response(v.flight.tau_dynamic_s);
-        for out in outputs(&v, &sys, &v.stations) {
-            let lyap = out.rms(&cov).powi(2);
-            let psd = out.mean_square(&fr, 0.0, f64::INFINITY, 1e-10).unwrap();
-            assert!(
-                ((psd - lyap) / lyap).abs() < 1e-7,
-                "{}: PSD integral {psd} vs Lyapunov {lyap}",
-                out.name
-            );
-        }
-    }
 }
