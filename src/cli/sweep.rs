@@ -13,7 +13,7 @@ use clap::{Args, ValueEnum};
 use ridesweep::sweep::assemble::Assembled;
 use ridesweep::sweep::backends::{self, AdapterChoice, BackendRequest};
 use ridesweep::sweep::driver::{
-    run_sweep, RunObserver, RunStart, ShardReport, SweepOutcome, SweepRequest,
+    run_sweep, RunObserver, RunStart, ShardReport, StderrNotes, SweepOutcome, SweepRequest,
 };
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::reduce::VERIFY_POOL;
@@ -166,7 +166,7 @@ struct Terminal {
 
 impl RunObserver for Terminal {
     fn note(&mut self, message: &str) {
-        eprintln!("note: {message}");
+        StderrNotes.note(message);
     }
     fn start(&mut self, r: &RunStart) {
         self.bar.set_length(r.points);

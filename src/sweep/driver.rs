@@ -13,15 +13,7 @@
 //! # fn main() -> Result<(), ridesweep::error::Error> {
 //! use std::sync::atomic::AtomicBool;
 //! use ridesweep::sweep::backends::{AdapterChoice, BackendChoice, BackendRequest, PrecisionChoice};
-//! use ridesweep::sweep::driver::{run_sweep, RunObserver, RunStart, SweepOutcome, SweepRequest};
-//!
-//! struct Quiet;
-//! impl RunObserver for Quiet {
-//!     fn note(&mut self, m: &str) { eprintln!("note: {m}") }
-//!     fn start(&mut self, _: &RunStart) {}
-//!     fn progress(&mut self, _: u64) {}
-//!     fn computed(&mut self) {}
-//! }
+//! use ridesweep::sweep::driver::{run_sweep, StderrNotes, SweepOutcome, SweepRequest};
 //!
 //! let request = SweepRequest {
 //!     file: "sweeps/passive-spring-damper.toml".into(),
@@ -38,7 +30,7 @@
 //!     resume: false,
 //!     chunk_points: None,
 //! };
-//! let outcome = run_sweep(&request, &AtomicBool::new(false), &mut Quiet)?;
+//! let outcome = run_sweep(&request, &AtomicBool::new(false), &mut StderrNotes)?;
 //! if let SweepOutcome::Whole { assembled, .. } = &outcome {
 //!     println!("{} points, {} stable", assembled.stats.evaluated, assembled.summary["stable_fraction"]);
 //! }
@@ -92,17 +84,27 @@ pub struct SweepRequest {
     pub chunk_points: Option<u64>,
 }
 
-/// How a run is going, for whoever is watching it.
+/// How a run is going, for whoever is watching it. Only `note` must be
+/// written: a note says something the user should know.
 pub trait RunObserver {
     /// Something the user should know that is not an error (a fallback, a
     /// damaged chunk deleted and recomputed).
     fn note(&mut self, message: &str);
     /// The run is about to compute.
-    fn start(&mut self, run: &RunStart);
+    fn start(&mut self, _run: &RunStart) {}
     /// `points` more points are computed and stored.
-    fn progress(&mut self, points: u64);
+    fn progress(&mut self, _points: u64) {}
     /// Computing has ended (finished, interrupted or failed).
-    fn computed(&mut self);
+    fn computed(&mut self) {}
+}
+
+/// An observer that writes the notes to stderr ("note: …") and nothing else.
+pub struct StderrNotes;
+
+impl RunObserver for StderrNotes {
+    fn note(&mut self, message: &str) {
+        eprintln!("note: {message}");
+    }
 }
 
 /// What a run is about to compute.
