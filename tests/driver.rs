@@ -1,7 +1,7 @@
 //! The sweep driver as a library call, without the binary: `run_sweep` and
 //! `merge_shards` return typed outcomes, report through a `RunObserver`,
 //! honour the stop flag, and write the same files the command writes.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use ridesweep::error::ErrorKind;
@@ -65,6 +65,14 @@ fn request(file: &Path, out: &Path) -> SweepRequest {
     }
 }
 
+/// A scratch directory holding the test's sweep file, and that file.
+fn sweep_file() -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("s.toml");
+    std::fs::write(&file, SWEEP).unwrap();
+    (tmp, file)
+}
+
 fn summary_without_timing(v: &serde_json::Value) -> serde_json::Value {
     let mut v = v.clone();
     for k in ["elapsed_s", "points_per_s", "adapter", "files"] {
@@ -75,9 +83,7 @@ fn summary_without_timing(v: &serde_json::Value) -> serde_json::Value {
 
 #[test]
 fn a_whole_run_returns_its_conclusions_and_reports_its_progress() {
-    let tmp = tempfile::tempdir().unwrap();
-    let file = tmp.path().join("s.toml");
-    std::fs::write(&file, SWEEP).unwrap();
+    let (tmp, file) = sweep_file();
     let out = tmp.path().join("out");
     let mut rec = Recorder::default();
     let outcome = run_sweep(&request(&file, &out), &AtomicBool::new(false), &mut rec).unwrap();
@@ -112,9 +118,7 @@ fn a_whole_run_returns_its_conclusions_and_reports_its_progress() {
 
 #[test]
 fn a_stopped_run_is_an_interrupted_outcome_that_resumes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let file = tmp.path().join("s.toml");
-    std::fs::write(&file, SWEEP).unwrap();
+    let (tmp, file) = sweep_file();
     let out = tmp.path().join("out");
     let mut rec = Recorder::default();
     // Stopped before the first chunk: nothing computed, the outcome says so.
@@ -145,9 +149,7 @@ fn a_stopped_run_is_an_interrupted_outcome_that_resumes() {
 
 #[test]
 fn shards_merged_in_the_library_equal_the_whole_run() {
-    let tmp = tempfile::tempdir().unwrap();
-    let file = tmp.path().join("s.toml");
-    std::fs::write(&file, SWEEP).unwrap();
+    let (tmp, file) = sweep_file();
     let mut rec = Recorder::default();
     let whole = run_sweep(
         &request(&file, &tmp.path().join("whole")),
