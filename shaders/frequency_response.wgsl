@@ -22,7 +22,8 @@
 //   (jω̃ I − H) y = b                             (Hessenberg elimination, O(n²))
 //   PSD_i = psd_scale_i |Σ_j C_ij y_j|²
 //   band_bi += w PSD_i,  wk_i += w |W(f)|² PSD_i, peak tracking
-// and a golden-section refinement of each accel output's peak. Sentinels:
+// and a golden-section refinement of each accel output's peak (and its
+// range ends where the bracket reaches them). Sentinels:
 // rms_0 = −1 (output rows not finite or the Lyapunov solve failed: no ride),
 // iso/wk = −1 (the quadrature reached its limits: those columns absent).
 
@@ -556,7 +557,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
 
-    // ---- peaks: golden-section refinement inside each bracket ----
+    // ---- peaks: golden-section refinement inside each bracket, then the
+    // range ends the bracket reaches (ride::refine_peak) ----
     for (var i = 0u; i < min(P.n_accel, NA); i++) {
         if (pk_pending[i]) {
             pk_hi[i] = peak_hi;
@@ -567,15 +569,20 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         var x2 = a + GOLDEN * (bb - a);
         var g1 = REAL(0.0);
         var g2 = REAL(0.0);
+        var g_lo = REAL(0.0);
+        var g_hi = REAL(0.0);
+        let at_lo = pk_lo[i] == peak_lo;
+        let at_hi = pk_hi[i] == peak_hi;
         // One evaluation per step (one call site keeps the kernel small):
-        // steps 0 and 1 evaluate x1 and x2, then each step moves one end.
-        for (var it = 0u; it < P.peak_iters + 2u; it++) {
+        // steps 0 and 1 evaluate x1 and x2, then each golden step moves one
+        // end; the last two steps evaluate the range ends if reached.
+        for (var it = 0u; it < P.peak_iters + 4u; it++) {
             var x = x1;
-            var into_first = true;
+            var slot = 0u;   // 0: g1, 1: g2, 2: g_lo, 3: g_hi
             if (it == 1u) {
                 x = x2;
-                into_first = false;
-            } else if (it >= 2u) {
+                slot = 1u;
+            } else if (it >= 2u && it < P.peak_iters + 2u) {
                 if (g1 >= g2) {
                     bb = x2;
                     x2 = x1;
@@ -588,15 +595,31 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     g1 = g2;
                     x2 = a + GOLDEN * (bb - a);
                     x = x2;
-                    into_first = false;
+                    slot = 1u;
                 }
+            } else if (it == P.peak_iters + 2u) {
+                if (!at_lo) {
+                    continue;
+                }
+                x = peak_lo;
+                slot = 2u;
+            } else if (it == P.peak_iters + 3u) {
+                if (!at_hi) {
+                    continue;
+                }
+                x = peak_hi;
+                slot = 3u;
             }
             var ga = psd_at(x);
             let gx = ga[min(i, M - 1u)];
-            if (into_first) {
+            if (slot == 0u) {
                 g1 = gx;
-            } else {
+            } else if (slot == 1u) {
                 g2 = gx;
+            } else if (slot == 2u) {
+                g_lo = gx;
+            } else {
+                g_hi = gx;
             }
         }
         var fbest = x2;
@@ -604,6 +627,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (g1 >= g2) {
             fbest = x1;
             gbest = g1;
+        }
+        if (at_lo && g_lo > gbest) {
+            fbest = peak_lo;
+            gbest = g_lo;
+        }
+        if (at_hi && g_hi > gbest) {
+            fbest = peak_hi;
+            gbest = g_hi;
         }
         if (!(gbest > pk_val[i])) {
             fbest = pk_f[i];

@@ -24,7 +24,7 @@ use super::metrics::{
 };
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
 use super::ride::{
-    for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, PeakTracker,
+    for_each_node, peak_iterations, poles_hz as ride_poles, refine_peak, PeakTracker,
 };
 use crate::analysis::hqr::{self, HqrOptions};
 use crate::analysis::power_of_two_exponent;
@@ -218,9 +218,10 @@ macro_rules! fixed_size_point {
             }
 
             /// Ride metrics of a stable point (see `metrics` and `ride`):
-            /// balance (nalgebra), Hessenberg form H = Qᵀ A_b Q (nalgebra),
-            /// the Lyapunov equation for the totals, and the pole-placed
-            /// quadrature with one Hessenberg solve per node.
+            /// balance (nalgebra), real Schur form T = Qᵀ A_b Q (nalgebra;
+            /// the Hessenberg form where Schur does not converge), the
+            /// Lyapunov equation for the totals, and the pole-placed
+            /// quadrature with one solve per node.
             fn ride_metrics(
                 sys: &ParametricSystem,
                 ride: &RideSpec,
@@ -241,8 +242,21 @@ macro_rules! fixed_size_point {
                 // `c` holds C's rows, then the noise column d.
                 let b_b = SVector::<f64, N>::from_fn(|i, _| c[m * N + i] / dsc[i]);
                 let c_b = nalgebra::DMatrix::<f64>::from_fn(m, N, |r, j| c[r * N + j] * dsc[j]);
-                let q = nalgebra::linalg::Hessenberg::new(a_b).q();
-                let mut h = q.transpose() * a_b * q;
+                // The real Schur form T = Qᵀ A_b Q (of the scaled copy, then
+                // scaled back by the exact power of two), else the
+                // Hessenberg form: both are upper Hessenberg, and a
+                // quasi-triangular T makes every frequency node a back
+                // substitution (see `HessenbergSystem::response`).
+                let (q, mut h) = match nalgebra::Schur::try_new(scaled, f64::EPSILON, 100 * N) {
+                    Some(schur) => {
+                        let (q, t) = schur.unpack();
+                        (q, t * 2f64.powi(e))
+                    }
+                    None => {
+                        let q = nalgebra::linalg::Hessenberg::new(a_b).q();
+                        (q, q.transpose() * a_b * q)
+                    }
+                };
                 for i in 0..N {
                     for j in 0..i.saturating_sub(1) {
                         h[(i, j)] = 0.0;
@@ -250,17 +264,14 @@ macro_rules! fixed_size_point {
                 }
                 let hb = q.transpose() * b_b;
                 let hc = &c_b * q;
-                let hess = HessenbergSystem::<N> {
-                    n: N,
-                    h: std::array::from_fn(|i| {
-                        std::array::from_fn(|j| if i < N && j < N { h[(i, j)] } else { 0.0 })
-                    }),
-                    b: std::array::from_fn(|i| if i < N { hb[i] } else { 0.0 }),
-                    c: std::array::from_fn(|r| {
-                        std::array::from_fn(|j| if r < m && j < N { hc[(r, j)] } else { 0.0 })
+                let hess = HessenbergSystem::<N>::new(
+                    std::array::from_fn(|i| std::array::from_fn(|j| h[(i, j)])),
+                    std::array::from_fn(|i| hb[i]),
+                    std::array::from_fn(|r| {
+                        std::array::from_fn(|j| if r < m { hc[(r, j)] } else { 0.0 })
                     }),
                     m,
-                };
+                );
                 let x = lyapunov_symmetric(&a_b, &b_b);
                 write_ride_metrics(
                     ride,
@@ -275,59 +286,171 @@ macro_rules! fixed_size_point {
     };
 }
 
-/// A point's system in Hessenberg coordinates: H upper Hessenberg, b = Qᵀ D⁻¹ d,
-/// C ← C D Q (first `n` rows/columns and `m` outputs used).
-/// Sized by the state count `S` (the per-node elimination's arrays are set up
-/// at every frequency node, so they are not sized for the largest system).
+/// A point's system in orthogonal coordinates: H = Qᵀ A Q upper Hessenberg
+/// (the real Schur form where it converged), b = Qᵀ D⁻¹ d, C ← C D Q (`m`
+/// outputs used). Sized by the state count `S`, so that the per-node solves
+/// below run on fixed-size stack arrays.
 struct HessenbergSystem<const S: usize> {
-    n: usize,
     m: usize,
     h: [[f64; S]; S],
     b: [f64; S],
     c: [[f64; S]; MAX_OUTPUTS],
+    /// No two consecutive subdiagonal entries are non-zero: H is
+    /// quasi-triangular (1 × 1 and 2 × 2 diagonal blocks).
+    quasi_triangular: bool,
 }
 
 impl<const S: usize> HessenbergSystem<S> {
-    /// |y_r(jω̃)|² for every output r: (jω̃ I − H) y = b by Gaussian
-    /// elimination with partial pivoting between neighbouring rows (O(n²)),
-    /// then y_r = C_r y. Infinite where the matrix is singular.
+    fn new(
+        h: [[f64; S]; S],
+        b: [f64; S],
+        c: [[f64; S]; MAX_OUTPUTS],
+        m: usize,
+    ) -> HessenbergSystem<S> {
+        let quasi_triangular = (2..S).all(|k| h[k][k - 1] == 0.0 || h[k - 1][k - 2] == 0.0);
+        HessenbergSystem {
+            m,
+            h,
+            b,
+            c,
+            quasi_triangular,
+        }
+    }
+
+    /// |y_r(jω̃)|² for every output r, y = (jω̃ I − H)⁻¹ b: by block back
+    /// substitution where H is quasi-triangular, else by elimination.
     fn response(&self, omega: f64, out: &mut [f64; MAX_OUTPUTS]) {
-        let n = self.n;
-        let mut u = [[Complex::new(0.0, 0.0); S]; S];
-        for (i, (row, hrow)) in u.iter_mut().zip(&self.h).enumerate().take(n) {
-            for (j, (v, &hv)) in row.iter_mut().zip(hrow).enumerate().take(n) {
-                *v = Complex::new(-hv, if i == j { omega } else { 0.0 });
+        let (yr, yi) = if self.quasi_triangular {
+            self.solve_quasi_triangular(omega)
+        } else {
+            self.solve_hessenberg(omega)
+        };
+        for (slot, c) in out.iter_mut().zip(&self.c).take(self.m) {
+            let (mut zr, mut zi) = (0.0, 0.0);
+            for j in 0..S {
+                zr += c[j] * yr[j];
+                zi += c[j] * yi[j];
             }
-        }
-        let mut y: [Complex<f64>; S] = std::array::from_fn(|i| Complex::new(self.b[i], 0.0));
-        for k in 0..n.saturating_sub(1) {
-            if u[k + 1][k].norm_sqr() > u[k][k].norm_sqr() {
-                u.swap(k, k + 1);
-                y.swap(k, k + 1);
-            }
-            if u[k][k].norm_sqr() == 0.0 {
-                continue;
-            }
-            let mu = u[k + 1][k] / u[k][k];
-            let (top, bottom) = u.split_at_mut(k + 1);
-            for (lower, &upper) in bottom[0][k..n].iter_mut().zip(&top[k][k..n]) {
-                *lower -= mu * upper;
-            }
-            let t = y[k];
-            y[k + 1] -= mu * t;
-        }
-        for k in (0..n).rev() {
-            let mut t = y[k];
-            for j in k + 1..n {
-                t -= u[k][j] * y[j];
-            }
-            y[k] = t / u[k][k];
-        }
-        for (r, slot) in out.iter_mut().enumerate().take(self.m) {
-            let z: Complex<f64> = (0..n).map(|j| y[j] * self.c[r][j]).sum();
-            let v = z.norm_sqr();
+            let v = zr * zr + zi * zi;
             *slot = if v.is_finite() { v } else { f64::INFINITY };
         }
+    }
+
+    /// (jω̃ I − T) y = b for quasi-triangular T, bottom up: a 1 × 1 block
+    /// divides by jω̃ − t_kk, a 2 × 2 block is solved by elimination with
+    /// partial pivoting. T is real, so the sums are real × complex: about a
+    /// quarter of the arithmetic of [`Self::solve_hessenberg`].
+    fn solve_quasi_triangular(&self, omega: f64) -> ([f64; S], [f64; S]) {
+        let h = &self.h;
+        let mut yr = [0.0f64; S];
+        let mut yi = [0.0f64; S];
+        // b_k − Σ_{j ≥ from} (jω̃ I − T)_kj y_j = b_k + Σ_{j ≥ from} t_kj y_j.
+        let residual = |k: usize, from: usize, yr: &[f64; S], yi: &[f64; S]| {
+            let (mut rr, mut ri) = (self.b[k], 0.0);
+            for j in from..S {
+                rr += h[k][j] * yr[j];
+                ri += h[k][j] * yi[j];
+            }
+            Complex::new(rr, ri)
+        };
+        let mut k = S;
+        while k > 0 {
+            let lo = k - 1;
+            if lo > 0 && h[lo][lo - 1] != 0.0 {
+                let p = lo - 1;
+                let mut r1 = residual(p, k, &yr, &yi);
+                let mut r2 = residual(lo, k, &yr, &yi);
+                // [[jω̃ − t_pp, −t_p,lo], [−t_lo,p, jω̃ − t_lo,lo]] [y_p, y_lo] = [r1, r2].
+                let mut m11 = Complex::new(-h[p][p], omega);
+                let mut m12 = Complex::new(-h[p][lo], 0.0);
+                let mut m21 = Complex::new(-h[lo][p], 0.0);
+                let mut m22 = Complex::new(-h[lo][lo], omega);
+                if m21.norm_sqr() > m11.norm_sqr() {
+                    std::mem::swap(&mut m11, &mut m21);
+                    std::mem::swap(&mut m12, &mut m22);
+                    std::mem::swap(&mut r1, &mut r2);
+                }
+                let mu = m21 / m11;
+                let y2 = (r2 - mu * r1) / (m22 - mu * m12);
+                let y1 = (r1 - m12 * y2) / m11;
+                (yr[p], yi[p], yr[lo], yi[lo]) = (y1.re, y1.im, y2.re, y2.im);
+                k = p;
+            } else {
+                let r = residual(lo, k, &yr, &yi);
+                let y = r / Complex::new(-h[lo][lo], omega);
+                (yr[lo], yi[lo]) = (y.re, y.im);
+                k = lo;
+            }
+        }
+        (yr, yi)
+    }
+
+    /// (jω̃ I − H) y = b for upper Hessenberg H by Gaussian elimination with
+    /// partial pivoting between neighbouring rows (O(n²)); not finite where
+    /// the matrix is singular.
+    ///
+    /// The same steps, in split real and imaginary parts, as `response` in
+    /// `shaders/frequency_response.wgsl`: the current pivot row (c) meets the
+    /// next row of jω̃ I − H (n), the larger |·| of their k-th entries becomes
+    /// row k of U, and 1/U_kk is kept so that back substitution multiplies.
+    fn solve_hessenberg(&self, omega: f64) -> ([f64; S], [f64; S]) {
+        let h = &self.h;
+        let mut cr: [f64; S] = std::array::from_fn(|j| -h[0][j]);
+        let mut ci = [0.0f64; S];
+        ci[0] = omega;
+        let (mut rhs_r, mut rhs_i) = (self.b[0], 0.0f64);
+        let mut ur = [[0.0f64; S]; S];
+        let mut ui = [[0.0f64; S]; S];
+        let mut yr = [0.0f64; S];
+        let mut yi = [0.0f64; S];
+        let mut dr = [0.0f64; S];
+        let mut di = [0.0f64; S];
+        for k in 0..S - 1 {
+            // Row k + 1 of jω̃ I − H: zero left of column k (H is Hessenberg).
+            let mut nr: [f64; S] = std::array::from_fn(|j| -h[k + 1][j]);
+            let mut ni = [0.0f64; S];
+            ni[k + 1] = omega;
+            let (mut nrhs_r, mut nrhs_i) = (self.b[k + 1], 0.0f64);
+            if nr[k] * nr[k] > cr[k] * cr[k] + ci[k] * ci[k] {
+                for j in k..S {
+                    std::mem::swap(&mut cr[j], &mut nr[j]);
+                    std::mem::swap(&mut ci[j], &mut ni[j]);
+                }
+                std::mem::swap(&mut rhs_r, &mut nrhs_r);
+                std::mem::swap(&mut rhs_i, &mut nrhs_i);
+            }
+            // inv = 1/c_k, μ = n_k·inv; row k+1 ← row k+1 − μ·row k.
+            let den = 1.0 / (cr[k] * cr[k] + ci[k] * ci[k]);
+            let (inv_r, inv_i) = (cr[k] * den, -ci[k] * den);
+            let mu_r = nr[k] * inv_r - ni[k] * inv_i;
+            let mu_i = nr[k] * inv_i + ni[k] * inv_r;
+            for j in k + 1..S {
+                nr[j] -= mu_r * cr[j] - mu_i * ci[j];
+                ni[j] -= mu_r * ci[j] + mu_i * cr[j];
+            }
+            ur[k][k..].copy_from_slice(&cr[k..]);
+            ui[k][k..].copy_from_slice(&ci[k..]);
+            nrhs_r -= mu_r * rhs_r - mu_i * rhs_i;
+            nrhs_i -= mu_r * rhs_i + mu_i * rhs_r;
+            (yr[k], yi[k], dr[k], di[k]) = (rhs_r, rhs_i, inv_r, inv_i);
+            (cr, ci, rhs_r, rhs_i) = (nr, ni, nrhs_r, nrhs_i);
+        }
+        let k = S - 1;
+        ur[k][k] = cr[k];
+        ui[k][k] = ci[k];
+        let den = 1.0 / (cr[k] * cr[k] + ci[k] * ci[k]);
+        (yr[k], yi[k], dr[k], di[k]) = (rhs_r, rhs_i, cr[k] * den, -ci[k] * den);
+        // Back substitution, bottom up: y_k = (rhs_k − Σ_{j>k} U_kj y_j)·(1/U_kk).
+        for k in (0..S).rev() {
+            let (mut tr, mut ti) = (yr[k], yi[k]);
+            for j in k + 1..S {
+                tr -= ur[k][j] * yr[j] - ui[k][j] * yi[j];
+                ti -= ur[k][j] * yi[j] + ui[k][j] * yr[j];
+            }
+            yr[k] = tr * dr[k] - ti * di[k];
+            yi[k] = tr * di[k] + ti * dr[k];
+        }
+        (yr, yi)
     }
 }
 
@@ -431,15 +554,10 @@ fn write_ride_metrics<const S: usize>(
         for i in 0..na {
             let t = &mut peaks[i];
             t.finish(ride.peak_range_hz.1);
-            let (f, v) = golden_max(t.lo_hz, t.hi_hz, iters, |f| {
+            let (f, v) = refine_peak(t, ride.peak_range_hz, iters, |f| {
                 psd(f, &mut g);
                 g[i]
             });
-            let (f, v) = if v > t.value {
-                (f, v)
-            } else {
-                (t.f_hz, t.value)
-            };
             rec[op + i] = v;
             rec[of + i] = f;
         }
@@ -484,6 +602,59 @@ mod tests {
     use super::*;
     use crate::sweep::metrics::GridAxis;
     use crate::sweep::parametric::{Term, VarMap};
+
+    /// The per-node solve on the real Schur form (1 × 1 and 2 × 2 blocks)
+    /// agrees with the Hessenberg elimination on the same T and with a dense
+    /// complex LU of jω I − A in the original coordinates, on seeded random
+    /// 6 × 6 systems (complex pairs and real eigenvalues) at frequencies from
+    /// far below to far above the spectrum.
+    #[test]
+    fn schur_back_substitution_matches_elimination_and_dense_lu() {
+        use rand::{Rng, SeedableRng};
+        const S: usize = 6;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut blocks_seen = 0;
+        for _ in 0..50 {
+            let a = SMatrix::<f64, S, S>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let b = SVector::<f64, S>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let c = SVector::<f64, S>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let (q, t) = nalgebra::Schur::try_new(a, f64::EPSILON, 100 * S)
+                .unwrap()
+                .unpack();
+            let (tb, tc) = (q.transpose() * b, q.transpose() * c);
+            let mut cm = [[0.0; S]; MAX_OUTPUTS];
+            cm[0] = std::array::from_fn(|j| tc[j]);
+            let sys = HessenbergSystem::<S>::new(
+                std::array::from_fn(|i| {
+                    std::array::from_fn(|j| if i > j + 1 { 0.0 } else { t[(i, j)] })
+                }),
+                std::array::from_fn(|i| tb[i]),
+                cm,
+                1,
+            );
+            assert!(sys.quasi_triangular);
+            blocks_seen += (1..S).filter(|&k| sys.h[k][k - 1] != 0.0).count();
+            for &w in &[1e-4, 0.3, 1.0, 3.0, 1e4] {
+                let (qr, qi) = sys.solve_quasi_triangular(w);
+                let (hr, hi) = sys.solve_hessenberg(w);
+                let m = nalgebra::DMatrix::<Complex<f64>>::from_fn(S, S, |i, j| {
+                    Complex::new(-a[(i, j)], if i == j { w } else { 0.0 })
+                });
+                let rhs = nalgebra::DVector::from_fn(S, |i, _| Complex::new(b[i], 0.0));
+                let y = m.lu().solve(&rhs).unwrap();
+                let dense: Complex<f64> = (0..S).map(|i| y[i] * c[i]).sum();
+                let scale = y.iter().map(|v| v.norm()).fold(0.0, f64::max);
+                for j in 0..S {
+                    let d = Complex::new(qr[j] - hr[j], qi[j] - hi[j]).norm();
+                    assert!(d <= 1e-12 * scale, "ω {w}: y_{j} differs by {d:e}");
+                }
+                let yq: Complex<f64> = (0..S).map(|j| Complex::new(qr[j], qi[j]) * tc[j]).sum();
+                let e = (yq - dense).norm();
+                assert!(e <= 1e-12 * scale, "ω {w}: C y {yq} vs dense {dense}");
+            }
+        }
+        assert!(blocks_seen > 20, "only {blocks_seen} 2 × 2 blocks");
+    }
 
     /// A = V · blockdiag(λ) · V⁻¹ with λ = {−0.5 ± 2j, −1, 0.3, −2 ± 0.5j}.
     fn known_system() -> (ParametricSystem, Vec<(f64, f64)>) {

@@ -70,7 +70,12 @@ pub const MAX_DEPTH: u32 = 60;
 pub const MAX_INTERVALS: u32 = 4096;
 
 /// Golden-section steps of the peak refinement (f64 kernels and the CPU).
-pub const PEAK_ITERATIONS_F64: u32 = 40;
+/// The bracket starts at most a node spacing wide, which the rule keeps
+/// below about one half-power bandwidth of any resonance; 24 steps shrink it
+/// by 0.618²⁴ ≈ 1e-5, so that an interior peak's value is within about
+/// (1e-5)² relative (the top of a peak is quadratic). A peak at an end of the
+/// range is taken from the end itself (see [`refine_peak`]).
+pub const PEAK_ITERATIONS_F64: u32 = 24;
 /// Golden-section steps in f32 kernels (beyond ~20 steps f32 cannot resolve).
 pub const PEAK_ITERATIONS_F32: u32 = 20;
 
@@ -367,6 +372,33 @@ pub fn golden_max(mut a: f64, mut b: f64, iters: u32, mut g: impl FnMut(f64) -> 
         (x1, g1)
     } else {
         (x2, g2)
+    }
+}
+
+/// The peak of one output from its tracker: golden-section search in the
+/// bracket, then the range ends `range` where the bracket reaches them (a
+/// maximum at an end is not quadratic, so the search alone would approach it
+/// only linearly), and the best node if that is larger: (f_hz, value). The
+/// kernel's peak refinement takes the same steps in the same order.
+pub fn refine_peak(
+    t: &PeakTracker,
+    range: (f64, f64),
+    iters: u32,
+    mut g: impl FnMut(f64) -> f64,
+) -> (f64, f64) {
+    let mut best = golden_max(t.lo_hz, t.hi_hz, iters, &mut g);
+    for (end, reached) in [(range.0, t.lo_hz == range.0), (range.1, t.hi_hz == range.1)] {
+        if reached {
+            let v = g(end);
+            if v > best.1 {
+                best = (end, v);
+            }
+        }
+    }
+    if best.1 > t.value {
+        best
+    } else {
+        (t.f_hz, t.value)
     }
 }
 
