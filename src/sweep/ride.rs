@@ -46,8 +46,9 @@
 //! Over the nodes of the peak segments the largest G_i is kept with its
 //! neighbours; golden-section search then refines the maximum inside the
 //! bracket [previous node, next node] (or the segment ends) in
-//! [`peak_iterations`] steps, and the larger of that and the best node is the
-//! peak. Nodes are spaced a fraction of a resonance's half-power bandwidth
+//! [`peak_iterations`] steps; where the bracket reaches an end of the peak
+//! range, that end is evaluated too ([`refine_peak`]), and the largest of
+//! these and the best node is the peak. Nodes are spaced a fraction of a resonance's half-power bandwidth
 //! around it, so the bracket holds the peak of any isolated resonance.
 use crate::analysis::iso2631::{self, Weighting};
 
@@ -547,6 +548,37 @@ mod tests {
                 "γ {gamma}: {sum} vs {truth} ({nodes} nodes)"
             );
         }
+    }
+
+    /// A PSD falling from the range start: the peak is the start's own
+    /// value (golden-section alone would stop short of it); an interior
+    /// Lorentzian peak is found to 1e-9 relative from a bracket of one width.
+    #[test]
+    fn refine_peak_takes_a_range_end_and_an_interior_top() {
+        let falling = |f: f64| 1.0 / (1.0 + f * f / 1e-6);
+        let mut t = PeakTracker::new(1e-6);
+        let nodes = [2e-4, 6e-4, 1e-3];
+        let mut prev = 1e-6;
+        for &f in &nodes {
+            t.offer(prev, f, falling(f));
+            prev = f;
+        }
+        t.finish(10.0);
+        let (f, v) = refine_peak(&t, (1e-6, 10.0), PEAK_ITERATIONS_F64, falling);
+        assert_eq!((f, v), (1e-6, falling(1e-6)));
+
+        let (f0, gamma) = (3.0, 0.01);
+        let peak = |f: f64| 1.0 / ((f - f0).powi(2) + gamma * gamma);
+        let mut t = PeakTracker::new(1.0);
+        let mut prev = 1.0;
+        for f in [2.99, 2.996, 3.004, 3.01] {
+            t.offer(prev, f, peak(f));
+            prev = f;
+        }
+        t.finish(10.0);
+        let (f, v) = refine_peak(&t, (1.0, 10.0), PEAK_ITERATIONS_F64, peak);
+        let top = peak(f0);
+        assert!((v - top).abs() <= 1e-9 * top, "{v} vs {top} at {f}");
     }
 
     #[test]
