@@ -160,26 +160,39 @@ macro_rules! fixed_size_point {
             use super::*;
             const N: usize = $n;
 
+            /// A scaled by an exact power of two to max |a_ij| ∈ [1, 2), then
+            /// balanced: (that matrix, the balancing D, the exponent e). The
+            /// eigenvalues and the ride basis both start from it.
+            fn scaled_balanced(
+                a: &SMatrix<f64, N, N>,
+            ) -> (SMatrix<f64, N, N>, SVector<f64, N>, i32) {
+                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let e = power_of_two_exponent(amax);
+                let mut scaled = a * 2f64.powi(-e);
+                let dsc = balance_parlett_reinsch(&mut scaled);
+                (scaled, dsc, e)
+            }
+
             /// The eigenvalues of A by balancing and a capped real Schur
             /// decomposition; `None` if QR did not converge within `max_iter`
             /// iterations or the matrix is not finite (or beyond ±1e150).
+            /// `Some(schur)` holds the Schur form of [`scaled_balanced`]'s
+            /// matrix where nalgebra's Schur gave the eigenvalues (`None`
+            /// where `analysis::hqr` did), for the ride metrics to reuse.
             fn eigenvalues(
                 a: &SMatrix<f64, N, N>,
                 max_iter: u32,
                 out: &mut [(f64, f64)],
-            ) -> Option<()> {
+            ) -> Option<Option<Schur<N>>> {
                 if !a.iter().all(|v| v.is_finite() && v.abs() <= MAX_ENTRY) {
                     return None;
                 }
-                // Scale by an exact power of two to max |a_ij| ∈ [1, 2): nalgebra
-                // rescales T before `complex_eigenvalues`, whose h_{k+1,k}·h_{k,k+1}
-                // underflows (a complex pair of a 1e-170 matrix became a real
-                // double root) and whose balancing norms square the entries.
-                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                let e = power_of_two_exponent(amax);
-                let mut balanced = a * 2f64.powi(-e);
+                // Scaled by a power of two first: nalgebra rescales T before
+                // `complex_eigenvalues`, whose h_{k+1,k}·h_{k,k+1} underflows
+                // (a complex pair of a 1e-170 matrix became a real double
+                // root) and whose balancing norms square the entries.
+                let (balanced, _, e) = scaled_balanced(a);
                 let scale = 2f64.powi(e);
-                balance_parlett_reinsch(&mut balanced);
                 // nalgebra gives up when its pass count *reaches* `max_niter`
                 // (even on the pass that converged): + 1 makes the cap "more
                 // than max_iter passes", as MetricSpec documents.
@@ -190,11 +203,11 @@ macro_rules! fixed_size_point {
                         *slot = (e.re * scale, e.im * scale);
                     }
                     if out.iter().all(|e| e.0.is_finite() && e.1.is_finite()) {
-                        return Some(());
+                        return Some(Some(schur));
                     }
                 }
                 let balanced = nalgebra::DMatrix::from_fn(N, N, |i, j| balanced[(i, j)]);
-                second_eigenvalue_algorithm(&balanced, max_iter, scale, out)
+                second_eigenvalue_algorithm(&balanced, max_iter, scale, out).map(|()| None)
             }
 
             pub(super) fn point(
@@ -206,37 +219,38 @@ macro_rules! fixed_size_point {
             ) {
                 let a = SMatrix::<f64, N, N>::from_fn(|i, j| s[i * N + j]);
                 let mut eigs = [(0.0, 0.0); MAX_STATES];
-                let converged = eigenvalues(&a, spec.max_qr_iterations, &mut eigs[..N]).is_some();
-                let stable = write_eigen_metrics(layout, converged.then_some(&mut eigs[..N]), rec);
+                let found = eigenvalues(&a, spec.max_qr_iterations, &mut eigs[..N]);
+                let stable =
+                    write_eigen_metrics(layout, found.is_some().then_some(&mut eigs[..N]), rec);
                 let Some(ride) = &spec.ride else { return };
                 let c_ok = s[N * N..].iter().all(|v| v.is_finite());
                 if !stable || !c_ok {
                     clear_ride_metrics(layout, rec);
                     return;
                 }
-                ride_metrics(sys, ride, layout, &a, &s[N * N..], &eigs[..N], rec);
+                let schur = found.flatten();
+                ride_metrics(sys, ride, layout, &a, schur, &s[N * N..], &eigs[..N], rec);
             }
 
             /// Ride metrics of a stable point (see `metrics` and `ride`):
-            /// balance (nalgebra), real Schur form T = Qᵀ A_b Q (nalgebra;
-            /// the Hessenberg form where Schur does not converge), the
-            /// Lyapunov equation for the totals, and the pole-placed
-            /// quadrature with one solve per node.
+            /// balance (nalgebra), real Schur form T = Qᵀ A_b Q (`schur` from
+            /// the eigenvalues where there is one, else nalgebra's Schur
+            /// here, else the Hessenberg form), the Lyapunov equation for the
+            /// totals, and the pole-placed quadrature with one solve per node.
+            #[allow(clippy::too_many_arguments)]
             fn ride_metrics(
                 sys: &ParametricSystem,
                 ride: &RideSpec,
                 layout: &RecordLayout,
                 a: &SMatrix<f64, N, N>,
+                schur: Option<Schur<N>>,
                 c: &[f64],
                 eigs: &[(f64, f64)],
                 rec: &mut [f64],
             ) {
                 // Balance on a copy scaled by a power of two (D is scale
                 // invariant; the norms of the unscaled matrix could overflow).
-                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                let e = power_of_two_exponent(amax);
-                let mut scaled = a * 2f64.powi(-e);
-                let dsc = balance_parlett_reinsch(&mut scaled);
+                let (scaled, dsc, e) = scaled_balanced(a);
                 let a_b = scaled * 2f64.powi(e);
                 let m = sys.n_outputs;
                 // `c` holds C's rows, then the noise column d.
@@ -247,7 +261,9 @@ macro_rules! fixed_size_point {
                 // Hessenberg form: both are upper Hessenberg, and a
                 // quasi-triangular T makes every frequency node a back
                 // substitution (see `HessenbergSystem::response`).
-                let (q, mut h) = match nalgebra::Schur::try_new(scaled, f64::EPSILON, 100 * N) {
+                let schur =
+                    schur.or_else(|| nalgebra::Schur::try_new(scaled, f64::EPSILON, 100 * N));
+                let (q, mut h) = match schur {
                     Some(schur) => {
                         let (q, t) = schur.unpack();
                         (q, t * 2f64.powi(e))
@@ -285,6 +301,9 @@ macro_rules! fixed_size_point {
         }
     };
 }
+
+/// nalgebra's real Schur decomposition of an N × N stack matrix.
+type Schur<const N: usize> = nalgebra::Schur<f64, nalgebra::Const<N>>;
 
 /// A point's system in orthogonal coordinates: H = Qᵀ A Q upper Hessenberg
 /// (the real Schur form where it converged), b = Qᵀ D⁻¹ d, C ← C D Q (`m`
