@@ -22,8 +22,9 @@
 //   (jω̃ I − H) y = b                             (Hessenberg elimination, O(n²))
 //   PSD_i = psd_scale_i |Σ_j C_ij y_j|²
 //   band_bi += w PSD_i,  wk_i += w |W(f)|² PSD_i, peak tracking
-// and a golden-section refinement of each accel output's peak (and its
-// range ends where the bracket reaches them). Sentinels:
+// and a golden-section refinement of each accel output's two largest local
+// maxima among the nodes (the second where it is at least half the first;
+// and the range ends where a bracket reaches them). Sentinels:
 // rms_0 = −1 (output rows not finite or the Lyapunov solve failed: no ride),
 // iso/wk = −1 (the quadrature reached its limits: those columns absent).
 
@@ -36,6 +37,7 @@ const MAX_STACK: u32 = 64u;
 const MAX_DEPTH: u32 = 60u;          // ride::MAX_DEPTH
 const MAX_INTERVALS: u32 = 4096u;    // ride::MAX_INTERVALS
 const GOLDEN: REAL = REAL(0.6180339887498949);
+const NA2: u32 = 2u * NA;            // two peak candidates per accel output
 
 var<private> hh: array<array<REAL, N>, N>;
 var<private> hb: array<REAL, N>;
@@ -192,6 +194,30 @@ fn weighting_sq(f: REAL) -> REAL {
         g = g * ((nr * nr + ni * ni) / (dr * dr + di * di));
     }
     return g;
+}
+
+// Offer output i's local maximum v at node f, bracket [lo, hi], to its two
+// peak slots 2i (the largest) and 2i + 1 (the runner-up).
+fn offer_peak(i: u32, v: REAL, f: REAL, lo: REAL, hi: REAL,
+              val: ptr<function, array<REAL, NA2>>, at: ptr<function, array<REAL, NA2>>,
+              blo: ptr<function, array<REAL, NA2>>, bhi: ptr<function, array<REAL, NA2>>) {
+    let c0 = 2u * i;
+    let c1 = c0 + 1u;
+    if (v > (*val)[c0]) {
+        (*val)[c1] = (*val)[c0];
+        (*at)[c1] = (*at)[c0];
+        (*blo)[c1] = (*blo)[c0];
+        (*bhi)[c1] = (*bhi)[c0];
+        (*val)[c0] = v;
+        (*at)[c0] = f;
+        (*blo)[c0] = lo;
+        (*bhi)[c0] = hi;
+    } else if (v > (*val)[c1]) {
+        (*val)[c1] = v;
+        (*at)[c1] = f;
+        (*blo)[c1] = lo;
+        (*bhi)[c1] = hi;
+    }
 }
 
 fn sym_index(i: u32, j: u32) -> u32 {
@@ -425,21 +451,30 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     // ---- pole-placed quadrature over the segments ----
     var band: array<REAL, MAX_BAND_ACC>;
     var wk: array<REAL, NA>;
-    var pk_val: array<REAL, NA>;
-    var pk_f: array<REAL, NA>;
-    var pk_lo: array<REAL, NA>;
-    var pk_hi: array<REAL, NA>;
-    var pk_pending: array<bool, NA>;
+    // The two largest local maxima of the peak nodes per output (slot 0 the
+    // largest): value, node, bracket [previous node, next node]; and the
+    // last node seen (value, f, the node before it, whether it rose).
+    var pk_val: array<REAL, NA2>;
+    var pk_f: array<REAL, NA2>;
+    var pk_lo: array<REAL, NA2>;
+    var pk_hi: array<REAL, NA2>;
+    var last_g: array<REAL, NA>;
+    var last_rising: array<bool, NA>;
     let peak_lo = data[P.d_consts + 1u];
     let peak_hi = data[P.d_consts + 2u];
-    //#unroll
-    for (var i = 0u; i < NA; i++) {
+    for (var i = 0u; i < NA2; i++) {
         pk_val[i] = -REAL(1.0);
         pk_f[i] = peak_lo;
         pk_lo[i] = peak_lo;
         pk_hi[i] = peak_lo;
     }
+    //#unroll
+    for (var i = 0u; i < NA; i++) {
+        last_g[i] = -REAL(1.0);
+        last_rising[i] = false;
+    }
     var prev_peak = peak_lo;
+    var prev_prev_peak = peak_lo;
     var exact = true;
     var intervals = 0u;
     var st_u: array<REAL, MAX_STACK>;
@@ -540,108 +575,115 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     //#unroll
                     for (var i = 0u; i < NA; i++) {
                         let gi = g[min(i, M - 1u)];
-                        if (pk_pending[i]) {
-                            pk_hi[i] = f;
-                            pk_pending[i] = false;
+                        if (last_rising[i] && gi <= last_g[i]) {
+                            offer_peak(i, last_g[i], prev_peak, prev_prev_peak, f,
+                                &pk_val, &pk_f, &pk_lo, &pk_hi);
                         }
-                        if (gi > pk_val[i]) {
-                            pk_val[i] = gi;
-                            pk_f[i] = f;
-                            pk_lo[i] = prev_peak;
-                            pk_pending[i] = true;
-                        }
+                        last_rising[i] = gi > last_g[i];
+                        last_g[i] = gi;
                     }
+                    prev_prev_peak = prev_peak;
                     prev_peak = f;
                 }
             }
         }
     }
 
-    // ---- peaks: golden-section refinement inside each bracket, then the
-    // range ends the bracket reaches (ride::refine_peak) ----
+    // ---- peaks: golden-section refinement inside the bracket of each of the
+    // two largest local maxima (the second only if at least half the first),
+    // then the range ends a bracket reaches ----
     for (var i = 0u; i < min(P.n_accel, NA); i++) {
-        if (pk_pending[i]) {
-            pk_hi[i] = peak_hi;
+        if (last_rising[i]) {
+            offer_peak(i, last_g[i], prev_peak, prev_prev_peak, peak_hi,
+                &pk_val, &pk_f, &pk_lo, &pk_hi);
         }
-        var a = pk_lo[i];
-        var bb = pk_hi[i];
-        var x1 = bb - GOLDEN * (bb - a);
-        var x2 = a + GOLDEN * (bb - a);
-        var g1 = REAL(0.0);
-        var g2 = REAL(0.0);
-        var g_lo = REAL(0.0);
-        var g_hi = REAL(0.0);
-        let at_lo = pk_lo[i] == peak_lo;
-        let at_hi = pk_hi[i] == peak_hi;
-        // One evaluation per step (one call site keeps the kernel small):
-        // steps 0 and 1 evaluate x1 and x2, then each golden step moves one
-        // end; the last two steps evaluate the range ends if reached.
-        for (var it = 0u; it < P.peak_iters + 4u; it++) {
-            var x = x1;
-            var slot = 0u;   // 0: g1, 1: g2, 2: g_lo, 3: g_hi
-            if (it == 1u) {
-                x = x2;
-                slot = 1u;
-            } else if (it >= 2u && it < P.peak_iters + 2u) {
-                if (g1 >= g2) {
-                    bb = x2;
-                    x2 = x1;
-                    g2 = g1;
-                    x1 = bb - GOLDEN * (bb - a);
-                    x = x1;
-                } else {
-                    a = x1;
-                    x1 = x2;
-                    g1 = g2;
-                    x2 = a + GOLDEN * (bb - a);
+        var best_f = pk_f[2u * i];
+        var best_g = pk_val[2u * i];
+        for (var cand = 0u; cand < 2u; cand++) {
+            let c = 2u * i + cand;
+            if (cand == 1u && !(pk_val[c] > REAL(0.0) && pk_val[c] >= REAL(0.5) * pk_val[2u * i])) {
+                continue;
+            }
+            var a = pk_lo[c];
+            var bb = pk_hi[c];
+            var x1 = bb - GOLDEN * (bb - a);
+            var x2 = a + GOLDEN * (bb - a);
+            var g1 = REAL(0.0);
+            var g2 = REAL(0.0);
+            var g_lo = REAL(0.0);
+            var g_hi = REAL(0.0);
+            let at_lo = pk_lo[c] == peak_lo;
+            let at_hi = pk_hi[c] == peak_hi;
+            // One evaluation per step (one call site keeps the kernel small):
+            // steps 0 and 1 evaluate x1 and x2, then each golden step moves one
+            // end; the last two steps evaluate the range ends if reached.
+            for (var it = 0u; it < P.peak_iters + 4u; it++) {
+                var x = x1;
+                var slot = 0u;   // 0: g1, 1: g2, 2: g_lo, 3: g_hi
+                if (it == 1u) {
                     x = x2;
                     slot = 1u;
+                } else if (it >= 2u && it < P.peak_iters + 2u) {
+                    if (g1 >= g2) {
+                        bb = x2;
+                        x2 = x1;
+                        g2 = g1;
+                        x1 = bb - GOLDEN * (bb - a);
+                        x = x1;
+                    } else {
+                        a = x1;
+                        x1 = x2;
+                        g1 = g2;
+                        x2 = a + GOLDEN * (bb - a);
+                        x = x2;
+                        slot = 1u;
+                    }
+                } else if (it == P.peak_iters + 2u) {
+                    if (!at_lo) {
+                        continue;
+                    }
+                    x = peak_lo;
+                    slot = 2u;
+                } else if (it == P.peak_iters + 3u) {
+                    if (!at_hi) {
+                        continue;
+                    }
+                    x = peak_hi;
+                    slot = 3u;
                 }
-            } else if (it == P.peak_iters + 2u) {
-                if (!at_lo) {
-                    continue;
+                var ga = psd_at(x);
+                let gx = ga[min(i, M - 1u)];
+                if (slot == 0u) {
+                    g1 = gx;
+                } else if (slot == 1u) {
+                    g2 = gx;
+                } else if (slot == 2u) {
+                    g_lo = gx;
+                } else {
+                    g_hi = gx;
                 }
-                x = peak_lo;
-                slot = 2u;
-            } else if (it == P.peak_iters + 3u) {
-                if (!at_hi) {
-                    continue;
-                }
-                x = peak_hi;
-                slot = 3u;
             }
-            var ga = psd_at(x);
-            let gx = ga[min(i, M - 1u)];
-            if (slot == 0u) {
-                g1 = gx;
-            } else if (slot == 1u) {
-                g2 = gx;
-            } else if (slot == 2u) {
-                g_lo = gx;
-            } else {
-                g_hi = gx;
+            var fbest = x2;
+            var gbest = g2;
+            if (g1 >= g2) {
+                fbest = x1;
+                gbest = g1;
+            }
+            if (at_lo && g_lo > gbest) {
+                fbest = peak_lo;
+                gbest = g_lo;
+            }
+            if (at_hi && g_hi > gbest) {
+                fbest = peak_hi;
+                gbest = g_hi;
+            }
+            if (gbest > best_g) {
+                best_f = fbest;
+                best_g = gbest;
             }
         }
-        var fbest = x2;
-        var gbest = g2;
-        if (g1 >= g2) {
-            fbest = x1;
-            gbest = g1;
-        }
-        if (at_lo && g_lo > gbest) {
-            fbest = peak_lo;
-            gbest = g_lo;
-        }
-        if (at_hi && g_hi > gbest) {
-            fbest = peak_hi;
-            gbest = g_hi;
-        }
-        if (!(gbest > pk_val[i])) {
-            fbest = pk_f[i];
-            gbest = pk_val[i];
-        }
-        records[rec + P.peak_off + i] = gbest;
-        records[rec + P.peak_freq_off + i] = fbest;
+        records[rec + P.peak_off + i] = best_g;
+        records[rec + P.peak_freq_off + i] = best_f;
     }
     if ((P.flags & 4u) != 0u) {
         for (var i = 0u; i < NA; i++) {
