@@ -2,9 +2,11 @@
 //!
 //! This file exists to be the independent twin of the GPU kernels. It is
 //! deliberately *not* a transliteration of the shaders: eigenvalues come from
-//! nalgebra's balancing and real Schur decomposition, frequency responses from a
-//! complex LU solve, so an algorithmic bug in either backend shows up as a
-//! disagreement in `tests/gpu_vs_cpu.rs`. It is also the fallback backend when no
+//! nalgebra's balancing and real Schur decomposition, the rms from
+//! Bartels–Stewart on that Schur form, band integrals from its eigenvectors in
+//! closed form (the kernels: Francis QR, a Kronecker Lyapunov solve and a
+//! Hessenberg-elimination quadrature), so an algorithmic bug in either backend
+//! shows up as a disagreement in `tests/gpu_vs_cpu.rs`. It is also the fallback backend when no
 //! GPU adapter exists, so it is parallel (rayon, in chunks of points) and uses
 //! fixed-size (stack) nalgebra matrices, one monomorphisation per state count.
 //!
@@ -16,16 +18,24 @@
 //!   A_b  = Q T Qᵀ,  λ = eig of the 1×1 / 2×2 blocks of T   (nalgebra Schur, capped)
 //!          only if that fails: λ by Francis QR with exceptional shifts
 //!          (analysis::hqr, same cap) before the point is flagged
-//!   x(ω̃) = (jω̃ I − A)⁻¹ d,  y = C x                (complex LU, partial pivoting)
+//!   X    = lyap(T, Qᵀ D⁻¹ d)                        (Bartels–Stewart on T; Kronecker
+//!                                                    form on A_b where T is not
+//!                                                    quasi-triangular)
+//!   bands, W_k = closed-form integrals of the partial fractions of |y|²
+//!          (`modal`; eigenvectors of T), checked against C X Cᵀ and guarded;
+//!          a band the guard refuses: pole-placed quadrature, y(jω̃) = C (jω̃ I − T)⁻¹ b
+//!          by block back substitution on T
+//!   peak = Newton on the partial fractions from the best nodes of a coarse
+//!          pole-placed set (golden section on y where there is no modal form)
 //! ```
+use super::bartels_stewart::lyapunov_quasi_triangular;
 use super::metrics::{
     check_inputs, clear_ride_metrics, write_eigen_metrics, MetricSpec, PointSet, RecordLayout,
     RideSpec, SweepError,
 };
+use super::modal::ModalForm;
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
-use super::ride::{
-    for_each_node, peak_iterations, poles_hz as ride_poles, refine_peak, PeakTracker,
-};
+use super::ride::{for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, Segment};
 use crate::analysis::hqr::{self, HqrOptions};
 use crate::analysis::power_of_two_exponent;
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
@@ -163,9 +173,7 @@ macro_rules! fixed_size_point {
             /// A scaled by an exact power of two to max |a_ij| ∈ [1, 2), then
             /// balanced: (that matrix, the balancing D, the exponent e). The
             /// eigenvalues and the ride basis both start from it.
-            fn scaled_balanced(
-                a: &SMatrix<f64, N, N>,
-            ) -> (SMatrix<f64, N, N>, SVector<f64, N>, i32) {
+            fn scaled_balanced(a: &SMatrix<f64, N, N>) -> Balanced<N> {
                 let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 let e = power_of_two_exponent(amax);
                 let mut scaled = a * 2f64.powi(-e);
@@ -176,14 +184,15 @@ macro_rules! fixed_size_point {
             /// The eigenvalues of A by balancing and a capped real Schur
             /// decomposition; `None` if QR did not converge within `max_iter`
             /// iterations or the matrix is not finite (or beyond ±1e150).
-            /// `Some(schur)` holds the Schur form of [`scaled_balanced`]'s
-            /// matrix where nalgebra's Schur gave the eigenvalues (`None`
-            /// where `analysis::hqr` did), for the ride metrics to reuse.
+            /// With them, the Schur form of [`scaled_balanced`]'s matrix where
+            /// nalgebra's Schur gave the eigenvalues (`None` where
+            /// `analysis::hqr` did) and that balanced matrix, for the ride
+            /// metrics to reuse.
             fn eigenvalues(
                 a: &SMatrix<f64, N, N>,
                 max_iter: u32,
                 out: &mut [(f64, f64)],
-            ) -> Option<Option<Schur<N>>> {
+            ) -> Option<(Option<Schur<N>>, Balanced<N>)> {
                 if !a.iter().all(|v| v.is_finite() && v.abs() <= MAX_ENTRY) {
                     return None;
                 }
@@ -191,7 +200,8 @@ macro_rules! fixed_size_point {
                 // `complex_eigenvalues`, whose h_{k+1,k}·h_{k,k+1} underflows
                 // (a complex pair of a 1e-170 matrix became a real double
                 // root) and whose balancing norms square the entries.
-                let (balanced, _, e) = scaled_balanced(a);
+                let bal = scaled_balanced(a);
+                let (balanced, e) = (bal.0, bal.2);
                 let scale = 2f64.powi(e);
                 // nalgebra gives up when its pass count *reaches* `max_niter`
                 // (even on the pass that converged): + 1 makes the cap "more
@@ -203,11 +213,11 @@ macro_rules! fixed_size_point {
                         *slot = (e.re * scale, e.im * scale);
                     }
                     if out.iter().all(|e| e.0.is_finite() && e.1.is_finite()) {
-                        return Some(Some(schur));
+                        return Some((Some(schur), bal));
                     }
                 }
                 let balanced = nalgebra::DMatrix::from_fn(N, N, |i, j| balanced[(i, j)]);
-                second_eigenvalue_algorithm(&balanced, max_iter, scale, out).map(|()| None)
+                second_eigenvalue_algorithm(&balanced, max_iter, scale, out).map(|()| (None, bal))
             }
 
             pub(super) fn point(
@@ -228,8 +238,19 @@ macro_rules! fixed_size_point {
                     clear_ride_metrics(layout, rec);
                     return;
                 }
-                let schur = found.flatten();
-                ride_metrics(sys, ride, layout, &a, schur, &s[N * N..], &eigs[..N], rec);
+                let Some((schur, balanced)) = found else {
+                    return;
+                };
+                ride_metrics(
+                    sys,
+                    ride,
+                    layout,
+                    balanced,
+                    schur,
+                    &s[N * N..],
+                    &eigs[..N],
+                    rec,
+                );
             }
 
             /// Ride metrics of a stable point (see `metrics` and `ride`):
@@ -242,20 +263,20 @@ macro_rules! fixed_size_point {
                 sys: &ParametricSystem,
                 ride: &RideSpec,
                 layout: &RecordLayout,
-                a: &SMatrix<f64, N, N>,
+                (scaled, dsc, e): Balanced<N>,
                 schur: Option<Schur<N>>,
                 c: &[f64],
                 eigs: &[(f64, f64)],
                 rec: &mut [f64],
             ) {
-                // Balance on a copy scaled by a power of two (D is scale
-                // invariant; the norms of the unscaled matrix could overflow).
-                let (scaled, dsc, e) = scaled_balanced(a);
+                // The balanced A (balanced on a copy scaled by a power of
+                // two: D is scale invariant, and the norms of the unscaled
+                // matrix could overflow).
                 let a_b = scaled * 2f64.powi(e);
                 let m = sys.n_outputs;
                 // `c` holds C's rows, then the noise column d.
                 let b_b = SVector::<f64, N>::from_fn(|i, _| c[m * N + i] / dsc[i]);
-                let c_b = nalgebra::DMatrix::<f64>::from_fn(m, N, |r, j| c[r * N + j] * dsc[j]);
+                let c_b = |r: usize, j: usize| c[r * N + j] * dsc[j];
                 // The real Schur form T = Qᵀ A_b Q (of the scaled copy, then
                 // scaled back by the exact power of two), else the
                 // Hessenberg form: both are upper Hessenberg, and a
@@ -279,28 +300,43 @@ macro_rules! fixed_size_point {
                     }
                 }
                 let hb = q.transpose() * b_b;
-                let hc = &c_b * q;
                 let hess = HessenbergSystem::<N>::new(
                     std::array::from_fn(|i| std::array::from_fn(|j| h[(i, j)])),
                     std::array::from_fn(|i| hb[i]),
                     std::array::from_fn(|r| {
-                        std::array::from_fn(|j| if r < m { hc[(r, j)] } else { 0.0 })
+                        std::array::from_fn(|j| {
+                            if r < m {
+                                (0..N).map(|k| c_b(r, k) * q[(k, j)]).sum()
+                            } else {
+                                0.0
+                            }
+                        })
                     }),
                     m,
                 );
-                let x = lyapunov_symmetric(&a_b, &b_b);
-                write_ride_metrics(
-                    ride,
-                    layout,
-                    &hess,
-                    x.as_ref().map(|x| (x, &c_b)),
-                    eigs,
-                    rec,
-                );
+                // c_i X c_iᵀ per output: Bartels–Stewart on the Schur form,
+                // else the Kronecker form on the balanced A.
+                let lyap = if hess.quasi_triangular {
+                    lyapunov_quasi_triangular(&hess.h, &hess.b)
+                        .map(|x| output_mean_squares(&x, &hess.c, m))
+                } else {
+                    lyapunov_symmetric(&a_b, &b_b).map(|x| {
+                        let x: [[f64; N]; N] =
+                            std::array::from_fn(|i| std::array::from_fn(|j| x[(i, j)]));
+                        let c_rows: [[f64; N]; MAX_OUTPUTS] = std::array::from_fn(|r| {
+                            std::array::from_fn(|j| if r < m { c_b(r, j) } else { 0.0 })
+                        });
+                        output_mean_squares(&x, &c_rows, m)
+                    })
+                };
+                write_ride_metrics(ride, layout, &hess, lyap, eigs, rec);
             }
         }
     };
 }
+
+/// A scaled by 2^(−e), balanced: (that matrix, the balancing D, e).
+type Balanced<const N: usize> = (SMatrix<f64, N, N>, SVector<f64, N>, i32);
 
 /// nalgebra's real Schur decomposition of an N × N stack matrix.
 type Schur<const N: usize> = nalgebra::Schur<f64, nalgebra::Const<N>>;
@@ -502,50 +538,116 @@ fn lyapunov_symmetric<const N: usize>(
     full.iter().all(|v| v.is_finite()).then_some(full)
 }
 
-/// Write the ride columns of one stable point from its Hessenberg system, its
-/// covariance X with the (balanced) output rows, and its eigenvalues.
+/// c_i X c_iᵀ for the first `m` output rows (NaN beyond).
+fn output_mean_squares<const S: usize>(
+    x: &[[f64; S]; S],
+    c: &[[f64; S]; MAX_OUTPUTS],
+    m: usize,
+) -> [f64; MAX_OUTPUTS] {
+    std::array::from_fn(|r| {
+        if r >= m {
+            return f64::NAN;
+        }
+        let mut q = 0.0;
+        for i in 0..S {
+            let mut xi = 0.0;
+            for j in 0..S {
+                xi += x[i][j] * c[r][j];
+            }
+            q += c[r][i] * xi;
+        }
+        q
+    })
+}
+
+/// Write the ride columns of one stable point from its Hessenberg system, the
+/// mean squares c_i X c_iᵀ of its outputs (Lyapunov), and its eigenvalues.
+///
+/// Band and W_k mean squares come from the partial fractions of
+/// [`ModalForm`] where T is quasi-triangular, the residues reproduce the
+/// Lyapunov totals and the guard holds; every other band (or the W_k range)
+/// is integrated by the pole-placed quadrature of `ride`. The peak search
+/// visits the quadrature nodes of the peak range as one segment.
 fn write_ride_metrics<const S: usize>(
     ride: &RideSpec,
     layout: &RecordLayout,
     sys: &HessenbergSystem<S>,
-    cov: Option<(&nalgebra::DMatrix<f64>, &nalgebra::DMatrix<f64>)>,
+    lyap: Option<[f64; MAX_OUTPUTS]>,
     eigs: &[(f64, f64)],
     rec: &mut [f64],
 ) {
     let m = sys.m;
     let na = layout.n_accel;
+    let have_lyap = lyap.is_some();
+    let lyap = lyap.unwrap_or([f64::NAN; MAX_OUTPUTS]);
     if let Some(off) = layout.rms {
         for i in 0..m {
-            rec[off + i] = match cov {
-                Some((x, c)) => {
-                    let row = c.row(i);
-                    let q = (row * x * row.transpose())[(0, 0)];
-                    (ride.mean_square_scale(i) * q.max(0.0)).sqrt()
-                }
-                None => f64::NAN,
+            // NaN (no covariance) stays NaN.
+            rec[off + i] = if lyap[i].is_nan() {
+                f64::NAN
+            } else {
+                (ride.mean_square_scale(i) * lyap[i].max(0.0)).sqrt()
             };
         }
     }
     if na == 0 {
         return;
     }
+    let ws = ride.omega_scale;
+    let nb = ride.n_bands();
+    let mut band = vec![0.0f64; nb * na];
+    let mut wk = [0.0f64; MAX_OUTPUTS];
+    let mut band_by_quadrature = vec![true; nb];
+    let mut weighted_by_quadrature = ride.weighted.is_some();
+    let modal = (sys.quasi_triangular && have_lyap)
+        .then(|| ModalForm::new(&sys.h, &sys.b, &sys.c, m))
+        .flatten()
+        .filter(|f| f.totals_agree(&lyap[..na], LYAPUNOV_AGREEMENT));
+    if let Some(form) = &modal {
+        let mut inc = [Complex::new(0.0, 0.0); MAX_STATES];
+        for (b, &(lo, hi, _)) in ride.bands.iter().enumerate() {
+            form.log_increments(ws * lo, ws * hi, &mut inc);
+            let mut v = [0.0f64; MAX_OUTPUTS];
+            if (0..na).all(|i| form.band(i, &inc).map(|x| v[i] = x).is_some()) {
+                for i in 0..na {
+                    band[b * na + i] = ride.psd_scale[i] / ws * v[i];
+                }
+                band_by_quadrature[b] = false;
+            }
+        }
+        if let Some(w) = &ride.weighted {
+            let mut v = [0.0f64; MAX_OUTPUTS];
+            if form.weighted(w, ws, ws * w.lo_hz, ws * w.hi_hz, &mut v[..na]) {
+                for i in 0..na {
+                    wk[i] = ride.psd_scale[i] / ws * v[i];
+                }
+                weighted_by_quadrature = false;
+            }
+        }
+    }
     let extra: &[(f64, f64)] = ride.weighted.as_ref().map_or(&[], |w| &w.poles_hz);
-    let poles = ride_poles(eigs, ride.omega_scale, extra);
+    let poles = ride_poles(eigs, ws, extra);
     let psd = |f: f64, out: &mut [f64; MAX_OUTPUTS]| {
-        sys.response(ride.omega_scale * f, out);
+        sys.response(ws * f, out);
         for (i, v) in out.iter_mut().enumerate().take(m) {
             *v *= ride.psd_scale[i];
         }
     };
-    let nb = ride.n_bands();
-    let mut band = vec![0.0f64; nb * na];
-    let mut wk = [0.0f64; MAX_OUTPUTS];
-    let start = ride.peak_range_hz.0;
-    let mut peaks = [PeakTracker::new(start); MAX_OUTPUTS];
-    let mut prev_peak_f = start;
     let mut g = [0.0f64; MAX_OUTPUTS];
-    let exact = for_each_node(&ride.rule, &ride.segments, &poles, |si, f, w| {
-        let seg = &ride.segments[si];
+    // The quadrature, on the segments the partial fractions did not give.
+    let segments: Vec<Segment> = ride
+        .segments
+        .iter()
+        .map(|seg| Segment {
+            band: seg.band.filter(|&b| band_by_quadrature[b]),
+            weighted: seg.weighted && weighted_by_quadrature,
+            peak: false,
+            ..*seg
+        })
+        .filter(|seg| seg.band.is_some() || seg.weighted)
+        .collect();
+    let exact = for_each_node(&ride.rule, &segments, &poles, |si, f, w| {
+        let seg = &segments[si];
         psd(f, &mut g);
         if let Some(b) = seg.band {
             for i in 0..na {
@@ -561,24 +663,12 @@ fn write_ride_metrics<const S: usize>(
                 wk[i] += w * ww * g[i];
             }
         }
-        if seg.peak {
-            for i in 0..na {
-                peaks[i].offer(prev_peak_f, f, g[i]);
-            }
-            prev_peak_f = f;
-        }
     });
     if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
-        let iters = peak_iterations(true);
-        for i in 0..na {
-            let t = &mut peaks[i];
-            t.finish(ride.peak_range_hz.1);
-            let (f, v) = refine_peak(t, ride.peak_range_hz, iters, |f| {
-                psd(f, &mut g);
-                g[i]
-            });
-            rec[op + i] = v;
-            rec[of + i] = f;
+        let peaks = peak_search(ride, &poles, modal.as_ref(), na, |f, out| psd(f, out));
+        for (i, (f, v)) in peaks.iter().enumerate().take(na) {
+            rec[op + i] = *v;
+            rec[of + i] = *f;
         }
     }
     if let Some(off) = layout.iso_margin {
@@ -602,6 +692,105 @@ fn write_ride_metrics<const S: usize>(
         }
     }
 }
+
+/// Most local maxima of the peak-search nodes refined per output.
+const MAX_PEAK_CANDIDATES: usize = 8;
+
+/// The largest PSD of each of the first `na` outputs over the peak range,
+/// (f_hz, value): nodes of `ride.peak_rule` on the whole range plus its two
+/// ends; every local maximum of the node values at least half the largest
+/// (the [`MAX_PEAK_CANDIDATES`] largest of them) is refined inside its
+/// bracket [previous node, next node] (Newton on the partial fractions where
+/// `modal` is given and its derivatives are finite, golden section on `psd`
+/// otherwise), and the largest of the refined and node values, each
+/// evaluated by `psd`, is the peak.
+fn peak_search(
+    ride: &RideSpec,
+    poles: &[(f64, f64)],
+    modal: Option<&ModalForm>,
+    na: usize,
+    psd: impl Fn(f64, &mut [f64; MAX_OUTPUTS]),
+) -> [(f64, f64); MAX_OUTPUTS] {
+    let (start, end) = ride.peak_range_hz;
+    let ws = ride.omega_scale;
+    let range = [Segment {
+        lo_hz: start,
+        hi_hz: end,
+        band: None,
+        weighted: false,
+        peak: true,
+    }];
+    let mut freqs = vec![start];
+    for_each_node(&ride.peak_rule, &range, poles, |_, f, _| freqs.push(f));
+    freqs.push(end);
+    let nf = freqs.len();
+    let mut vals = vec![0.0f64; nf * na];
+    let mut g = [0.0f64; MAX_OUTPUTS];
+    for (j, &f) in freqs.iter().enumerate() {
+        match modal {
+            Some(form) => {
+                form.psd_unscaled(ws * f, &mut g[..na]);
+                for (v, s) in g.iter_mut().zip(&ride.psd_scale).take(na) {
+                    *v *= s;
+                }
+            }
+            None => psd(f, &mut g),
+        }
+        vals[j * na..(j + 1) * na].copy_from_slice(&g[..na]);
+    }
+    let mut peaks = [(start, f64::NEG_INFINITY); MAX_OUTPUTS];
+    for (i, peak) in peaks.iter_mut().enumerate().take(na) {
+        let v = |j: usize| vals[j * na + i];
+        let best = (0..nf).map(v).fold(f64::NEG_INFINITY, f64::max);
+        let mut consider = |f: f64, g: &mut [f64; MAX_OUTPUTS]| {
+            psd(f, g);
+            if g[i] > peak.1 || peak.1.is_nan() {
+                *peak = (f, g[i]);
+            }
+        };
+        // The local maxima of at least half the largest node value, largest
+        // first.
+        let mut candidates: Vec<usize> = (0..nf)
+            .filter(|&j| {
+                let rising = j == 0 || v(j) > v(j - 1);
+                let falling = j + 1 == nf || v(j) >= v(j + 1);
+                rising && falling && v(j) > 0.0 && v(j) >= 0.5 * best
+            })
+            .collect();
+        candidates.sort_by(|&a, &b| v(b).total_cmp(&v(a)));
+        candidates.truncate(MAX_PEAK_CANDIDATES);
+        for &j in &candidates {
+            let (a, b) = (freqs[j.saturating_sub(1)], freqs[(j + 1).min(nf - 1)]);
+            let newton = modal.and_then(|form| form.refine_max(i, ws * a, ws * b, ws * freqs[j]));
+            let f = match newton {
+                Some(w) => w / ws,
+                None => {
+                    golden_max(a, b, peak_iterations(true), |f| {
+                        psd(f, &mut g);
+                        g[i]
+                    })
+                    .0
+                }
+            };
+            consider(f, &mut g);
+            // A range end is its own candidate; so is a node the refinement
+            // fell below (it should not, inside a bracket of one maximum).
+            if j == 0 || j + 1 == nf || g[i] < v(j) {
+                consider(freqs[j], &mut g);
+            }
+        }
+        if candidates.is_empty() {
+            // No positive node value: the largest node's (zero) value.
+            let j = (0..nf).max_by(|&a, &b| v(a).total_cmp(&v(b))).unwrap_or(0);
+            consider(freqs[j], &mut g);
+        }
+    }
+    peaks
+}
+
+/// How closely the partial fractions' totals must reproduce the Lyapunov
+/// values before their band integrals are used (relative).
+const LYAPUNOV_AGREEMENT: f64 = 1e-9;
 
 fixed_size_point!(fixed1, 1);
 fixed_size_point!(fixed2, 2);
@@ -673,6 +862,176 @@ mod tests {
             }
         }
         assert!(blocks_seen > 20, "only {blocks_seen} 2 × 2 blocks");
+    }
+
+    /// A seeded random stable quasi-triangular T (S = 6): complex pairs
+    /// σ ± jω with ω from 0.3 to 60 and ζ log-uniform from 1e-5 to 1, real
+    /// eigenvalues, and (for `close`) two pairs 1e-7 apart and coupled, so
+    /// that the eigenvectors are near-defective. Returns T and its
+    /// eigenvalues (re, im).
+    #[allow(clippy::needless_range_loop)] // matrix code reads best with indices
+    fn random_quasi_triangular(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        close: bool,
+    ) -> ([[f64; 6]; 6], Vec<(f64, f64)>) {
+        use rand::Rng;
+        let mut t = [[0.0f64; 6]; 6];
+        let mut eigs = Vec::new();
+        let mut k = 0;
+        let mut first_pair = None;
+        while k < 6 {
+            if k + 1 < 6 && rng.random_bool(0.7) {
+                let (mut w, zeta) = (
+                    10f64.powf(rng.random_range(-0.5..1.8)),
+                    10f64.powf(rng.random_range(-5.0..0.0)),
+                );
+                if close {
+                    if let Some(w0) = first_pair {
+                        w = w0 * (1.0 + 1e-7);
+                    }
+                    first_pair.get_or_insert(w);
+                }
+                let sigma = -zeta * w / (1.0 - zeta * zeta).max(1e-12).sqrt();
+                let g = rng.random_range(0.3..3.0);
+                t[k][k] = sigma;
+                t[k + 1][k + 1] = sigma;
+                t[k][k + 1] = w * g;
+                t[k + 1][k] = -w / g;
+                eigs.push((sigma, w));
+                eigs.push((sigma, -w));
+                k += 2;
+            } else {
+                let sigma = -10f64.powf(rng.random_range(-1.0..1.5));
+                t[k][k] = sigma;
+                eigs.push((sigma, 0.0));
+                k += 1;
+            }
+        }
+        for i in 0..6 {
+            for j in i + 1..6 {
+                if !(j == i + 1 && t[j][i] != 0.0) {
+                    t[i][j] = rng.random_range(-3.0..3.0);
+                }
+            }
+        }
+        (t, eigs)
+    }
+
+    /// The fast path of `write_ride_metrics` (band and W_k integrals by
+    /// partial fractions, rms by Bartels–Stewart, peaks by Newton on the
+    /// partial fractions) against its fallback on the same system (every
+    /// band and W_k by the pole-placed quadrature, peaks by golden section,
+    /// frequency responses by elimination), and each exact band against the
+    /// quadrature of that band cut in 16, on seeded random systems with ζ from
+    /// 1e-5 to 1, a quarter of them near-defective.
+    #[test]
+    fn partial_fractions_match_the_quadrature() {
+        use crate::analysis::iso2631::Weighting;
+        use crate::sweep::ride::WeightedRmsSpec;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let tau = std::f64::consts::TAU;
+        let bands: Vec<(f64, f64, f64)> = (0..24)
+            .map(|k| {
+                let lo = 0.1 * 2f64.powf(k as f64 / 3.0);
+                (lo, lo * 2f64.powf(1.0 / 3.0), 1.0)
+            })
+            .collect();
+        let weighted = WeightedRmsSpec::new(Weighting::Wk, 0.5, 80.0, 1.0);
+        let ride =
+            RideSpec::new((0.02, 30.0), tau, vec![2.0, 0.5], 2, &bands, Some(weighted)).unwrap();
+        let spec = MetricSpec {
+            eigenvalues: false,
+            ride: Some(ride.clone()),
+            max_qr_iterations: 60,
+        };
+        let layout = RecordLayout::new(6, 2, &spec);
+        let (mut exact_bands, mut all_bands, mut modal_points) = (0, 0, 0);
+        let mut worst_band = 0.0f64;
+        for case in 0..120 {
+            let close = case % 4 == 3;
+            let (t, eigs) = random_quasi_triangular(&mut rng, close);
+            let b: [f64; 6] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            let mut c = [[0.0; 6]; MAX_OUTPUTS];
+            for row in c.iter_mut().take(2) {
+                *row = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            }
+            let fast = HessenbergSystem::<6>::new(t, b, c, 2);
+            assert!(fast.quasi_triangular);
+            let mut slow = HessenbergSystem::<6>::new(t, b, c, 2);
+            slow.quasi_triangular = false;
+            let x = lyapunov_quasi_triangular(&t, &b).unwrap();
+            let lyap = output_mean_squares(&x, &c, 2);
+            let mut rec_fast = vec![f64::NAN; layout.len()];
+            let mut rec_slow = vec![f64::NAN; layout.len()];
+            write_ride_metrics(&ride, &layout, &fast, Some(lyap), &eigs, &mut rec_fast);
+            write_ride_metrics(&ride, &layout, &slow, Some(lyap), &eigs, &mut rec_slow);
+            let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+            for i in 0..2 {
+                for (name, off, tol) in [
+                    // The rule's own accuracy (see tests/gpu_vs_cpu.rs).
+                    ("iso_margin", layout.iso_margin.unwrap(), 1e-8),
+                    ("wk_rms", layout.wk_rms.unwrap(), 1e-8),
+                    ("peak_psd", layout.peak_psd.unwrap(), 1e-9),
+                ] {
+                    let (f, s) = (rec_fast[off + i], rec_slow[off + i]);
+                    assert!(
+                        rel(f, s) <= tol,
+                        "case {case} output {i}: {name} fast {f} vs fallback {s}"
+                    );
+                }
+            }
+            let Some(form) = ModalForm::new(&t, &b, &c, 2) else {
+                continue;
+            };
+            if !form.totals_agree(&lyap[..2], LYAPUNOV_AGREEMENT) {
+                assert!(close, "case {case}: totals disagree on a well-separated T");
+                continue;
+            }
+            modal_points += 1;
+            let poles = ride_poles(&eigs, tau, &[]);
+            let mut inc = [Complex::new(0.0, 0.0); MAX_STATES];
+            for &(lo, hi, _) in &bands {
+                form.log_increments(tau * lo, tau * hi, &mut inc);
+                // The band cut in 16: the rule's error falls far below the
+                // 1e-10 nominal that it only approaches on one interval.
+                let seg: Vec<Segment> = (0..16)
+                    .map(|k| Segment {
+                        lo_hz: lo + (hi - lo) * k as f64 / 16.0,
+                        hi_hz: lo + (hi - lo) * (k + 1) as f64 / 16.0,
+                        band: Some(0),
+                        weighted: false,
+                        peak: false,
+                    })
+                    .collect();
+                let mut quad = [0.0; 2];
+                let mut g = [0.0; MAX_OUTPUTS];
+                for_each_node(&ride.rule, &seg, &poles, |_, f, w| {
+                    slow.response(tau * f, &mut g);
+                    for i in 0..2 {
+                        quad[i] += w * tau * g[i];
+                    }
+                });
+                for (i, q) in quad.iter().enumerate() {
+                    all_bands += 1;
+                    if let Some(v) = form.band(i, &inc) {
+                        exact_bands += 1;
+                        worst_band = worst_band.max(rel(v, *q));
+                        assert!(
+                            rel(v, *q) <= 2e-9,
+                            "case {case} output {i} band [{lo}, {hi}]: {v} vs quadrature {q}"
+                        );
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "{modal_points} of 120 points by partial fractions; {exact_bands} of {all_bands} bands exact, worst {worst_band:.2e} from the quadrature"
+        );
+        assert!(modal_points >= 80, "{modal_points}");
+        // Bands far down a steep flank of a ζ = 1e-5 resonance cancel by up to
+        // 1e15 and go to the quadrature: about half of these random ones.
+        assert!(exact_bands * 3 >= all_bands, "{exact_bands} of {all_bands}");
     }
 
     /// A = V · blockdiag(λ) · V⁻¹ with λ = {−0.5 ± 2j, −1, 0.3, −2 ± 0.5j}.

@@ -2,6 +2,7 @@
 //! CPU backends that evaluate it, and the outputs.
 pub mod assemble;
 pub mod backends;
+pub mod bartels_stewart;
 pub mod checkpoint;
 pub mod cpu;
 pub mod driver;
@@ -10,6 +11,7 @@ pub mod gpu;
 pub mod maps;
 pub mod merge;
 pub mod metrics;
+pub mod modal;
 pub mod output;
 pub mod parametric;
 pub mod plan;

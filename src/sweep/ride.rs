@@ -6,10 +6,14 @@
 //! 256-point log grid was off by up to 75 % near the stability boundary). The
 //! total mean square is not integrated at all: it is the Lyapunov value (see
 //! `metrics`). Everything else uses the quadrature defined here, whose nodes
-//! come from the point's own poles. The CPU backend runs this Rust code; the
-//! kernel `shaders/frequency_response.wgsl` runs the same definition (same
+//! come from the point's own poles. The kernel `shaders/frequency_response.wgsl`
+//! runs this definition for every band, the W_k range and the peak (same
 //! tiers, criterion, split rule and golden-section steps, in its precision),
-//! with the tables uploaded from [`QuadratureRule`].
+//! with the tables uploaded from [`QuadratureRule`]. The CPU reference takes
+//! bands and W_k from closed-form partial fractions where their guard holds
+//! (`modal`), and runs this Rust quadrature for the others; its peak search
+//! uses the coarser [`QuadratureRule::peak_search`] nodes, refined by Newton's
+//! method on the partial fractions (golden section where it has none).
 //!
 //! # The rule
 //!
@@ -41,15 +45,19 @@
 //! marks the point's band metrics inexact (they are then written absent). The
 //! depth limit is reached only for ζ below about 1e-15.
 //!
-//! # Peak PSD
+//! # Peak PSD (kernels)
 //!
-//! Over the nodes of the peak segments the largest G_i is kept with its
-//! neighbours; golden-section search then refines the maximum inside the
-//! bracket [previous node, next node] (or the segment ends) in
-//! [`peak_iterations`] steps; where the bracket reaches an end of the peak
-//! range, that end is evaluated too ([`refine_peak`]), and the largest of
-//! these and the best node is the peak. Nodes are spaced a fraction of a resonance's half-power bandwidth
-//! around it, so the bracket holds the peak of any isolated resonance.
+//! Over the nodes of the peak segments the two largest local maxima of each
+//! output's PSD are kept with their neighbours; golden-section search refines
+//! the maximum inside each bracket [previous node, next node] (or the range
+//! ends) in [`peak_iterations`] steps (the second only where its node value is
+//! at least half the first's); where a bracket reaches an end of the peak
+//! range, that end is evaluated too, and the largest of all these and the
+//! best node is the peak. Nodes are spaced a fraction of a resonance's
+//! half-power bandwidth around it, so each bracket holds the top of its
+//! resonance, and two resonances of nearly equal height are both refined.
+//! The CPU's search (`cpu::peak_search`) refines every local maximum of at
+//! least half the largest, on the nodes of [`QuadratureRule::peak_search`].
 use crate::analysis::iso2631::{self, Weighting};
 
 /// Gauss–Legendre tiers: (nodes n, ρ_n with ρ_n^(−2n) = 1e-10), fewest nodes
@@ -70,12 +78,14 @@ pub const MAX_DEPTH: u32 = 60;
 /// Most accepted intervals per point (all segments together).
 pub const MAX_INTERVALS: u32 = 4096;
 
-/// Golden-section steps of the peak refinement (f64 kernels and the CPU).
+/// Golden-section steps of the peak refinement (f64 kernels, and the CPU
+/// where it has no partial fractions).
 /// The bracket starts at most a node spacing wide, which the rule keeps
 /// below about one half-power bandwidth of any resonance; 24 steps shrink it
 /// by 0.618²⁴ ≈ 1e-5, so that an interior peak's value is within about
 /// (1e-5)² relative (the top of a peak is quadratic). A peak at an end of the
-/// range is taken from the end itself (see [`refine_peak`]).
+/// range is taken from the end itself (the end is evaluated where a bracket
+/// reaches it).
 pub const PEAK_ITERATIONS_F64: u32 = 24;
 /// Golden-section steps in f32 kernels (beyond ~20 steps f32 cannot resolve).
 pub const PEAK_ITERATIONS_F32: u32 = 20;
@@ -215,6 +225,27 @@ impl QuadratureRule {
         rule
     }
 }
+
+impl QuadratureRule {
+    /// The node placement of the CPU's peak search: one tier of three nodes,
+    /// accepted where every pole's ellipse has α ≥ [`PEAK_SEARCH_ALPHA`].
+    /// A pole at height γ above an interval's centre then bounds its half
+    /// width by γ/√(α² − 1) = 1.33 γ, so nodes near a resonance of
+    /// half-power half-width γ are at most about 1.03 γ apart: every
+    /// resonance has a node within its half-power band, at ≥ 0.79 of its top
+    /// for a Lorentzian. Its weights are not used.
+    pub fn peak_search() -> QuadratureRule {
+        let (nodes, weights) = gauss_legendre(3);
+        QuadratureRule {
+            tiers: vec![(3, PEAK_SEARCH_ALPHA, 0)],
+            nodes,
+            weights,
+        }
+    }
+}
+
+/// The ellipse bound of [`QuadratureRule::peak_search`] (ρ = 2).
+pub const PEAK_SEARCH_ALPHA: f64 = 1.25;
 
 impl Default for QuadratureRule {
     fn default() -> Self {
@@ -376,81 +407,6 @@ pub fn golden_max(mut a: f64, mut b: f64, iters: u32, mut g: impl FnMut(f64) -> 
     }
 }
 
-/// The peak of one output from its tracker: golden-section search in the
-/// bracket, then the range ends `range` where the bracket reaches them (a
-/// maximum at an end is not quadratic, so the search alone would approach it
-/// only linearly), and the best node if that is larger: (f_hz, value). The
-/// kernel's peak refinement takes the same steps in the same order.
-pub fn refine_peak(
-    t: &PeakTracker,
-    range: (f64, f64),
-    iters: u32,
-    mut g: impl FnMut(f64) -> f64,
-) -> (f64, f64) {
-    let mut best = golden_max(t.lo_hz, t.hi_hz, iters, &mut g);
-    for (end, reached) in [(range.0, t.lo_hz == range.0), (range.1, t.hi_hz == range.1)] {
-        if reached {
-            let v = g(end);
-            if v > best.1 {
-                best = (end, v);
-            }
-        }
-    }
-    if best.1 > t.value {
-        best
-    } else {
-        (t.f_hz, t.value)
-    }
-}
-
-/// The running maximum of one output over the nodes of the peak segments, with
-/// the bracket its golden-section refinement searches.
-#[derive(Clone, Copy, Debug)]
-pub struct PeakTracker {
-    pub value: f64,
-    pub f_hz: f64,
-    /// Previous node (or the range start) and next node (or the range end).
-    pub lo_hz: f64,
-    pub hi_hz: f64,
-    pending: bool,
-}
-
-impl PeakTracker {
-    /// A tracker for the peak range starting at `start_hz`.
-    pub fn new(start_hz: f64) -> PeakTracker {
-        PeakTracker {
-            value: f64::NEG_INFINITY,
-            f_hz: start_hz,
-            lo_hz: start_hz,
-            hi_hz: start_hz,
-            pending: false,
-        }
-    }
-
-    /// Offer node `f` with value `g`; `prev` is the previous peak node's f (or
-    /// the range start).
-    pub fn offer(&mut self, prev_hz: f64, f_hz: f64, g: f64) {
-        if self.pending {
-            self.hi_hz = f_hz;
-            self.pending = false;
-        }
-        if g > self.value {
-            self.value = g;
-            self.f_hz = f_hz;
-            self.lo_hz = prev_hz;
-            self.pending = true;
-        }
-    }
-
-    /// Close the range at `end_hz` (the bracket of a peak at the last node).
-    pub fn finish(&mut self, end_hz: f64) {
-        if self.pending {
-            self.hi_hz = end_hz;
-            self.pending = false;
-        }
-    }
-}
-
 /// Breakpoints and segments of a ride specification: the union of the judged
 /// bands, the weighting range and the peak range, cut at every endpoint.
 /// Bands must not overlap (checked by the caller).
@@ -548,37 +504,6 @@ mod tests {
                 "γ {gamma}: {sum} vs {truth} ({nodes} nodes)"
             );
         }
-    }
-
-    /// A PSD falling from the range start: the peak is the start's own
-    /// value (golden-section alone would stop short of it); an interior
-    /// Lorentzian peak is found to 1e-9 relative from a bracket of one width.
-    #[test]
-    fn refine_peak_takes_a_range_end_and_an_interior_top() {
-        let falling = |f: f64| 1.0 / (1.0 + f * f / 1e-6);
-        let mut t = PeakTracker::new(1e-6);
-        let nodes = [2e-4, 6e-4, 1e-3];
-        let mut prev = 1e-6;
-        for &f in &nodes {
-            t.offer(prev, f, falling(f));
-            prev = f;
-        }
-        t.finish(10.0);
-        let (f, v) = refine_peak(&t, (1e-6, 10.0), PEAK_ITERATIONS_F64, falling);
-        assert_eq!((f, v), (1e-6, falling(1e-6)));
-
-        let (f0, gamma) = (3.0, 0.01);
-        let peak = |f: f64| 1.0 / ((f - f0).powi(2) + gamma * gamma);
-        let mut t = PeakTracker::new(1.0);
-        let mut prev = 1.0;
-        for f in [2.99, 2.996, 3.004, 3.01] {
-            t.offer(prev, f, peak(f));
-            prev = f;
-        }
-        t.finish(10.0);
-        let (f, v) = refine_peak(&t, (1.0, 10.0), PEAK_ITERATIONS_F64, peak);
-        let top = peak(f0);
-        assert!((v - top).abs() <= 1e-9 * top, "{v} vs {top} at {f}");
     }
 
     #[test]
