@@ -33,7 +33,7 @@ use super::metrics::{
     check_inputs, clear_ride_metrics, write_eigen_metrics, MetricSpec, PointSet, RecordLayout,
     RideSpec, SweepError,
 };
-use super::modal::ModalForm;
+use super::modal::{solve_upper, ModalForm};
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
 use super::ride::{for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, Segment};
 use crate::analysis::hqr::{self, HqrOptions};
@@ -393,51 +393,14 @@ impl<const S: usize> HessenbergSystem<S> {
 
     /// (jω̃ I − T) y = b for quasi-triangular T, bottom up: a 1 × 1 block
     /// divides by jω̃ − t_kk, a 2 × 2 block is solved by elimination with
-    /// partial pivoting. T is real, so the sums are real × complex: about a
-    /// quarter of the arithmetic of [`Self::solve_hessenberg`].
+    /// partial pivoting (`modal::solve_upper` at s = jω̃, no pivot floor, so
+    /// a singular matrix gives a non-finite y). T is real, so the sums are
+    /// real × complex: about a quarter of the arithmetic of
+    /// [`Self::solve_hessenberg`].
     fn solve_quasi_triangular(&self, omega: f64) -> ([f64; S], [f64; S]) {
-        let h = &self.h;
-        let mut yr = [0.0f64; S];
-        let mut yi = [0.0f64; S];
-        // b_k − Σ_{j ≥ from} (jω̃ I − T)_kj y_j = b_k + Σ_{j ≥ from} t_kj y_j.
-        let residual = |k: usize, from: usize, yr: &[f64; S], yi: &[f64; S]| {
-            let (mut rr, mut ri) = (self.b[k], 0.0);
-            for j in from..S {
-                rr += h[k][j] * yr[j];
-                ri += h[k][j] * yi[j];
-            }
-            Complex::new(rr, ri)
-        };
-        let mut k = S;
-        while k > 0 {
-            let lo = k - 1;
-            if lo > 0 && h[lo][lo - 1] != 0.0 {
-                let p = lo - 1;
-                let mut r1 = residual(p, k, &yr, &yi);
-                let mut r2 = residual(lo, k, &yr, &yi);
-                // [[jω̃ − t_pp, −t_p,lo], [−t_lo,p, jω̃ − t_lo,lo]] [y_p, y_lo] = [r1, r2].
-                let mut m11 = Complex::new(-h[p][p], omega);
-                let mut m12 = Complex::new(-h[p][lo], 0.0);
-                let mut m21 = Complex::new(-h[lo][p], 0.0);
-                let mut m22 = Complex::new(-h[lo][lo], omega);
-                if m21.norm_sqr() > m11.norm_sqr() {
-                    std::mem::swap(&mut m11, &mut m21);
-                    std::mem::swap(&mut m12, &mut m22);
-                    std::mem::swap(&mut r1, &mut r2);
-                }
-                let mu = m21 / m11;
-                let y2 = (r2 - mu * r1) / (m22 - mu * m12);
-                let y1 = (r1 - m12 * y2) / m11;
-                (yr[p], yi[p], yr[lo], yi[lo]) = (y1.re, y1.im, y2.re, y2.im);
-                k = p;
-            } else {
-                let r = residual(lo, k, &yr, &yi);
-                let y = r / Complex::new(-h[lo][lo], omega);
-                (yr[lo], yi[lo]) = (y.re, y.im);
-                k = lo;
-            }
-        }
-        (yr, yi)
+        let mut y: [Complex<f64>; S] = std::array::from_fn(|k| Complex::new(self.b[k], 0.0));
+        solve_upper(&self.h, Complex::new(0.0, omega), S, &mut y, 0.0);
+        (y.map(|v| v.re), y.map(|v| v.im))
     }
 
     /// (jω̃ I − H) y = b for upper Hessenberg H by Gaussian elimination with

@@ -100,8 +100,14 @@ pub struct ModalForm {
 /// blocks by elimination with partial pivoting). A pivot smaller than `smin`
 /// is replaced by `smin`, as LAPACK's `dtrevc` does, so that an eigenvalue
 /// close to another still gives a finite vector (whose conditioning the
-/// guard then sees).
-fn solve_upper<const S: usize>(t: &[[f64; S]; S], s: C64, n: usize, y: &mut [C64; S], smin: f64) {
+/// guard then sees); `smin = 0` keeps every pivot.
+pub fn solve_upper<const S: usize>(
+    t: &[[f64; S]; S],
+    s: C64,
+    n: usize,
+    y: &mut [C64; S],
+    smin: f64,
+) {
     let pivot = |p: C64| {
         if p.norm_sqr() < smin * smin {
             C64::new(smin, 0.0)
