@@ -43,8 +43,8 @@
 //! wherever its error estimate is below 1e-9 relative (every band of the
 //! TRACV benches), and from the quadrature otherwise; the kernels always use
 //! the quadrature, whose rule aims at 1e-10 per interval (a band was found
-//! 3.6e-9 off, `cpu::tests::partial_fractions_match_the_quadrature`). In f32 kernels every value carries
-//! the f32 rounding of the system itself (≈ 1e-7 ‖A‖), amplified by the
+//! 3.6e-9 off, `cpu::tests::partial_fractions_match_the_quadrature`). In f32
+//! kernels every value carries the f32 rounding of the system itself (≈ 1e-7 ‖A‖), amplified by the
 //! condition κ = ρ(A)/|max Re λ| of the responses: 1e-3 relative is met where
 //! κ ≲ 1e3 (a mode of damping ζ alone gives κ ≈ 1/ζ; a slow real mode beside
 //! fast ones raises κ too, as on the passive vehicle with soft springs).

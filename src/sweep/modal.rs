@@ -108,13 +108,7 @@ pub fn solve_upper<const S: usize>(
     y: &mut [C64; S],
     smin: f64,
 ) {
-    let pivot = |p: C64| {
-        if p.norm_sqr() < smin * smin {
-            C64::new(smin, 0.0)
-        } else {
-            p
-        }
-    };
+    let pivot = |p: C64| floor_pivot(p, smin);
     let mut k = n;
     while k > 0 {
         let lo = k - 1;
@@ -151,13 +145,7 @@ fn solve_lower<const S: usize>(
     y: &mut [C64; S],
     smin: f64,
 ) {
-    let pivot = |p: C64| {
-        if p.norm_sqr() < smin * smin {
-            C64::new(smin, 0.0)
-        } else {
-            p
-        }
-    };
+    let pivot = |p: C64| floor_pivot(p, smin);
     let mut k = from;
     while k < S {
         let res = |c: usize, y: &[C64; S]| {
@@ -182,6 +170,15 @@ fn solve_lower<const S: usize>(
             y[k] = res(k, y) / pivot(s - t[k][k]);
             k += 1;
         }
+    }
+}
+
+/// `p`, or `smin` where |p| < smin (LAPACK `dtrevc`'s perturbation).
+fn floor_pivot(p: C64, smin: f64) -> C64 {
+    if p.norm_sqr() < smin * smin {
+        C64::new(smin, 0.0)
+    } else {
+        p
     }
 }
 

@@ -224,9 +224,7 @@ impl QuadratureRule {
         }
         rule
     }
-}
 
-impl QuadratureRule {
     /// The node placement of the CPU's peak search: one tier of three nodes,
     /// accepted where every pole's ellipse has α ≥ [`PEAK_SEARCH_ALPHA`].
     /// A pole at height γ above an interval's centre then bounds its half
