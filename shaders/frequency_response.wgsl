@@ -5,30 +5,43 @@
 //
 // Why it exists: the ride columns are integrals of the point's PSD, whose
 // resonances can be as narrow as 2ζω with ζ = 1e-5. Totals come from the
-// Lyapunov equation (exact); band mean squares, the W_k-weighted rms and the
-// peak PSD from the pole-placed Gauss–Legendre rule of src/sweep/ride.rs (its
-// doc states the rule and the bound), with the tables uploaded by the host.
-// Its CPU twin is src/sweep/cpu.rs (nalgebra balancing, Hessenberg and LU),
-// compared in tests/gpu_vs_cpu.rs and tests/ride_exact.rs.
+// Lyapunov equation (exact); band mean squares and the W_k-weighted rms from
+// the closed form of the PSD's partial fractions (modal_form.wgsl) where its
+// guard holds, else from the pole-placed Gauss–Legendre rule of
+// src/sweep/ride.rs (its doc states the rule and the bound), with the tables
+// uploaded by the host. Its CPU twin is src/sweep/cpu.rs (nalgebra Schur,
+// bartels_stewart.rs, modal.rs, the same quadrature), compared in
+// tests/gpu_vs_cpu.rs, tests/ride_exact.rs and tests/pathological.rs.
 //
 // Per point:
 //   A ← D⁻¹ A D, d ← D⁻¹ d, C ← C D              (balancing)
 //   H = Qᵀ A Q, b = Qᵀ d, C ← C Q               (Householder Hessenberg)
-//   A X + X Aᵀ + d dᵀ = 0 (balanced A)          (symmetric Kronecker form,
-//                                                 N(N+1)/2 unknowns, Gaussian
-//                                                 elimination with partial pivoting)
+//   T = Zᵀ H Z, b ← Zᵀ b, C ← C Z               (Francis QR, francis_qr.wgsl)
+//   T X + X Tᵀ + b bᵀ = 0                       (Bartels–Stewart on the complex
+//                                                 triangular form of T; where the
+//                                                 QR did not converge or that solve
+//                                                 fails: the symmetric Kronecker
+//                                                 form on the balanced A, N(N+1)/2
+//                                                 unknowns, partial pivoting)
 //   rms_i = √(ms_scale_i · C_i X C_iᵀ)
-// then per quadrature node f (Hz), ω̃ = omega_scale·f:
+// then, for the accel outputs, the partial fractions on T (used where their
+// totals reproduce C_i X C_iᵀ): each judged band and W_k in closed form where
+// its guard holds; the others by the quadrature, per node f (Hz), ω̃ = omega_scale·f:
 //   (jω̃ I − H) y = b                             (Hessenberg elimination, O(n²))
 //   PSD_i = psd_scale_i |Σ_j C_ij y_j|²
-//   band_bi += w PSD_i,  wk_i += w |W(f)|² PSD_i, peak tracking
-// and a golden-section refinement of each accel output's two largest local
-// maxima among the nodes (the second where it is at least half the first;
-// and the range ends where a bracket reaches them). Sentinels:
+//   band_bi += w PSD_i,  wk_i += w |W(f)|² PSD_i
+// The peak: with partial fractions, nodes of the peak-search tier over the
+// peak range and Newton's method on G′ inside the brackets of each accel
+// output's two largest local maxima (the second where it is at least half
+// the first), values by elimination; without, the quadrature's nodes over
+// every segment and golden section in those brackets. The range ends are
+// evaluated where a bracket reaches them. Sentinels:
 // rms_0 = −1 (output rows not finite or the Lyapunov solve failed: no ride),
 // iso/wk = −1 (the quadrature reached its limits: those columns absent).
 
 //#include parametric_system.wgsl
+//#include francis_qr.wgsl
+//#include modal_form.wgsl
 
 const MAX_BAND_ACC: u32 = 256u;
 const NL: u32 = N * (N + 1u) / 2u;   // unknowns of the symmetric Lyapunov equation
@@ -230,7 +243,153 @@ fn sym_index(i: u32, j: u32) -> u32 {
 // C_r X C_rᵀ per output; ok = false if a pivot vanished or a value is not finite.
 struct Lyap {
     q: array<REAL, M>,
+    // C_r X C_rᵀ = q_r·unit_r² (q is formed from a normalised system).
+    unit: array<REAL, M>,
     ok: bool,
+}
+
+// C_r X C_rᵀ for T X + X Tᵀ + b bᵀ = 0 on the real Schur form (`t` scaled
+// to max |t_ij| = 1 by `tmax`), by Bartels–Stewart on the complex triangular
+// form. Each 2 × 2 diagonal block is triangularised by the unitary
+// Q = [u, u⊥] (u a unit eigenvector of the block), applied to T's rows and
+// columns, to b and to C; then, bottom up,
+//   x_ij = −(b_i b̄_j + Σ_{k>i} t_ik x_kj + Σ_{k>j} x_ik t̄_jk)/(t_ii + t̄_jj),
+// X Hermitian (x_ii real). No pivot: t_ii + t̄_jj = λ_i + λ̄_j ≠ 0 for a
+// stable T. b and the rows of C are normalised by their max entries.
+fn schur_lyapunov(t: ptr<function, array<array<REAL, N>, N>>, b: ptr<function, array<REAL, N>>,
+                  c: ptr<function, array<array<REAL, N>, M>>, tmax: REAL) -> Lyap {
+    var res: Lyap;
+    var ct: array<array<CPLX, N>, N>;
+    var cb: array<CPLX, N>;
+    var cm: array<array<CPLX, N>, M>;
+    var bmax = REAL(0.0);
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        bmax = max(bmax, abs((*b)[i]));
+    }
+    bmax = select(bmax, REAL(1.0), bmax == REAL(0.0));
+    var cmax: array<REAL, M>;
+    //#unroll
+    for (var r = 0u; r < M; r++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            cmax[r] = max(cmax[r], abs((*c)[r][j]));
+        }
+        cmax[r] = select(cmax[r], REAL(1.0), cmax[r] == REAL(0.0));
+        res.unit[r] = cmax[r] * bmax / sqrt(tmax);
+    }
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            ct[i][j] = CPLX((*t)[i][j], REAL(0.0));
+        }
+        cb[i] = CPLX((*b)[i] / bmax, REAL(0.0));
+        //#unroll
+        for (var r = 0u; r < M; r++) {
+            cm[r][i] = CPLX((*c)[r][i] / cmax[r], REAL(0.0));
+        }
+    }
+    //#unroll
+    for (var p = 0u; p < N; p++) {
+      if (p + 1u < N) {
+        let q = min(p + 1u, N - 1u);
+        if (ct[q][p].x != REAL(0.0)) {
+            let a = ct[p][p].x;
+            let bb = ct[p][q].x;
+            let cc = ct[q][p].x;
+            let d = ct[q][q].x;
+            let half = REAL(0.5) * (a - d);
+            let disc = half * half + bb * cc;
+            var lam = CPLX(REAL(0.5) * (a + d), sqrt(abs(disc)));
+            if (disc >= REAL(0.0)) {
+                lam = CPLX(lam.x + lam.y, REAL(0.0));
+            }
+            var u0 = CPLX(bb, REAL(0.0));
+            var u1 = lam - CPLX(a, REAL(0.0));
+            let x0 = lam - CPLX(d, REAL(0.0));
+            let x1 = CPLX(cc, REAL(0.0));
+            if (cabs2(x0) + cabs2(x1) > cabs2(u0) + cabs2(u1)) {
+                u0 = x0;
+                u1 = x1;
+            }
+            let nu = sqrt(cabs2(u0) + cabs2(u1));
+            u0 = u0 / nu;
+            u1 = u1 / nu;
+            // Rows p, q ← Qᴴ [rows p; q]; columns p, q ← [columns p, q] Q.
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                let rp = ct[p][j];
+                let rq = ct[q][j];
+                ct[p][j] = cmul(cconj(u0), rp) + cmul(cconj(u1), rq);
+                ct[q][j] = cmul(u0, rq) - cmul(u1, rp);
+            }
+            let bp = cb[p];
+            let bq = cb[q];
+            cb[p] = cmul(cconj(u0), bp) + cmul(cconj(u1), bq);
+            cb[q] = cmul(u0, bq) - cmul(u1, bp);
+            //#unroll
+            for (var i = 0u; i < N; i++) {
+                let cp = ct[i][p];
+                let cq = ct[i][q];
+                ct[i][p] = cmul(cp, u0) + cmul(cq, u1);
+                ct[i][q] = cmul(cq, cconj(u0)) - cmul(cp, cconj(u1));
+            }
+            //#unroll
+            for (var r = 0u; r < M; r++) {
+                let cp = cm[r][p];
+                let cq = cm[r][q];
+                cm[r][p] = cmul(cp, u0) + cmul(cq, u1);
+                cm[r][q] = cmul(cq, cconj(u0)) - cmul(cp, cconj(u1));
+            }
+            ct[q][p] = CPLX(REAL(0.0), REAL(0.0));
+        }
+      }
+    }
+    var x: array<array<CPLX, N>, N>;
+    //#unroll
+    for (var ii = 0u; ii < N; ii++) {
+        let i = N - 1u - ii;
+        //#unroll
+        for (var jj = 0u; jj < N; jj++) {
+            let j = N - 1u - jj;
+            if (j <= i) {
+                var r = -cmul(cb[i], cconj(cb[j]));
+                //#unroll
+                for (var k = 0u; k < N; k++) {
+                    if (k > i) {
+                        r = r - cmul(ct[i][k], x[k][j]);
+                    }
+                    if (k > j) {
+                        r = r - cmul(x[i][k], cconj(ct[j][k]));
+                    }
+                }
+                var v = cdiv(r, ct[i][i] + cconj(ct[j][j]));
+                if (i == j) {
+                    v.y = REAL(0.0);
+                }
+                x[i][j] = v;
+                x[j][i] = cconj(v);
+            }
+        }
+    }
+    res.ok = true;
+    //#unroll
+    for (var r = 0u; r < M; r++) {
+        var q = REAL(0.0);
+        //#unroll
+        for (var i = 0u; i < N; i++) {
+            var xc = CPLX(REAL(0.0), REAL(0.0));
+            //#unroll
+            for (var j = 0u; j < N; j++) {
+                xc = xc + cmul(x[i][j], cconj(cm[r][j]));
+            }
+            q = q + (cm[r][i].x * xc.x - cm[r][i].y * xc.y);
+        }
+        res.q[r] = q;
+        res.ok = res.ok && is_finite_real(q) && q >= REAL(0.0);
+    }
+    return res;
 }
 
 fn lyapunov_outputs(ws: u32) -> Lyap {
@@ -411,8 +570,53 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     hb = b;
     hc = c;
 
-    // ---- totals: the Lyapunov equation ----
-    var ly = lyapunov_outputs(workspace(local));
+    // ---- the real Schur form T = Zᵀ H Z, Zᵀ b, C Z (francis_qr.wgsl),
+    // iterated on H/max|h|; mt = T ----
+    var tq = h;
+    var zb = b;
+    var zc = c;
+    var tmax = REAL(0.0);
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            tmax = max(tmax, abs(tq[i][j]));
+        }
+    }
+    var schur = tmax > REAL(0.0) && is_finite_real(tmax);
+    let inv_t = select(REAL(1.0), REAL(1.0) / tmax, schur);
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            tq[i][j] = tq[i][j] * inv_t;
+        }
+    }
+    schur = francis_qr(&tq, &zb, &zc, true, schur);
+    //#unroll
+    for (var i = 0u; i < N; i++) {
+        //#unroll
+        for (var j = 0u; j < N; j++) {
+            mt[i][j] = tq[i][j] * tmax;
+        }
+    }
+
+    // ---- totals: the Lyapunov equation, by Bartels–Stewart on T; where
+    // the iteration did not converge or that solve fails, in Kronecker form
+    // on the balanced A ----
+    var ly: Lyap;
+    ly.ok = false;
+    if (schur) {
+        ly = schur_lyapunov(&tq, &zb, &zc, tmax);
+    }
+    if (!ly.ok) {
+        schur = false;
+        ly = lyapunov_outputs(workspace(local));
+        //#unroll
+        for (var r = 0u; r < M; r++) {
+            ly.unit[r] = sc[r] * sb / sqrt(sa);
+        }
+    }
     if (!ly.ok) {
         records[rec + P.rms_off] = -REAL(1.0);
         return;
@@ -420,14 +624,53 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     //#unroll
     for (var r = 0u; r < M; r++) {
         records[rec + P.rms_off + r] =
-            sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0))) * (sc[r] * sb / sqrt(sa));
+            sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0))) * ly.unit[r];
     }
     if ((P.flags & 2u) == 0u) {
         return;
     }
+    let omega_scale = data[P.d_consts];
+
+    // ---- closed form (modal_form.wgsl): the partial fractions of the
+    // accel outputs on T, taken (`modal`) where they reproduce the Lyapunov
+    // totals; then each judged band and W_k where its guard holds (for every
+    // accel output), the others by the quadrature below. ----
+    var band: array<REAL, MAX_BAND_ACC>;
+    var band_exact: array<bool, MAX_BAND_ACC>;
+    var wk: array<REAL, NA>;
+    var wk_exact = false;
+    var modal = schur;
+    {
+        modal = modal && modal_form(&zb, &zc);
+        for (var i = 0u; i < min(P.n_accel, NA); i++) {
+            let lyap = ly.q[i] * ly.unit[i] * ly.unit[i];
+            let tot = modal_total(i);
+            modal = modal && is_finite_real(tot) && abs(tot - lyap) <= modal_agreement() * abs(lyap);
+        }
+        var vals: array<REAL, NA>;
+        if (modal && (P.flags & 4u) != 0u) {
+            for (var jb = 0u; jb < P.n_judged; jb++) {
+                let w1 = omega_scale * data[P.d_band_edges + 2u * jb];
+                let w2 = omega_scale * data[P.d_band_edges + 2u * jb + 1u];
+                if (modal_band(w1, w2, &vals)) {
+                    band_exact[jb] = true;
+                    for (var i = 0u; i < NA; i++) {
+                        band[jb * NA + i] = data[P.d_psd_scale + i] / omega_scale * vals[i];
+                    }
+                }
+            }
+        }
+        if (modal && (P.flags & 48u) == 48u) {
+            if (modal_weighted(omega_scale * data[P.d_consts + 4u], omega_scale * data[P.d_consts + 5u], &vals)) {
+                wk_exact = true;
+                for (var i = 0u; i < NA; i++) {
+                    wk[i] = data[P.d_psd_scale + i] / omega_scale * vals[i];
+                }
+            }
+        }
+    }
 
     // ---- poles in the f-plane: eigenvalues, then the weighting's ----
-    let omega_scale = data[P.d_consts];
     var pre: array<REAL, MAX_POLES>;
     var pim: array<REAL, MAX_POLES>;
     var np = 0u;
@@ -440,6 +683,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             np = np + 1u;
         }
     }
+    let np_vehicle = np;   // the peak search's: the PSD's own poles
     for (var k = 0u; k < P.n_extra_poles; k++) {
         if (np < MAX_POLES) {
             pre[np] = data[P.d_extra_poles + 2u * k];
@@ -448,9 +692,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
 
-    // ---- pole-placed quadrature over the segments ----
-    var band: array<REAL, MAX_BAND_ACC>;
-    var wk: array<REAL, NA>;
+    // ---- pole-placed quadrature over the segments. Where `modal`: only the
+    // segments whose band (or W_k) is not exact, then the peak search on one
+    // more segment, the peak range, with the peak-search tier (uploaded
+    // after the quadrature's tiers); else every segment, the peak from
+    // their nodes. ----
     // The two largest local maxima of the peak nodes per output (slot 0 the
     // largest): value, node, bracket [previous node, next node]; and the
     // last node seen (value, f, the node before it, whether it rose).
@@ -480,15 +726,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var st_u: array<REAL, MAX_STACK>;
     var st_v: array<REAL, MAX_STACK>;
     var st_d: array<u32, MAX_STACK>;
-    let last_tier = P.n_tiers - 1u;
-    for (var si = 0u; si < P.n_seg; si++) {
-        let code = index[P.i_seg + si];
-        let band_of = code & 0xFFFFu;
-        let in_w = (code & 0x10000u) != 0u;
-        let in_p = (code & 0x20000u) != 0u;
+    let n_pass = P.n_seg + select(0u, 1u, modal);
+    for (var si = 0u; si < n_pass; si++) {
+        let peak_pass = si == P.n_seg;
+        var band_of = 0xFFFFu;
+        var in_w = false;
+        var in_p = true;
         var sp = 1u;
-        st_u[0] = data[P.d_seg + 2u * si];
-        st_v[0] = data[P.d_seg + 2u * si + 1u];
+        st_u[0] = peak_lo;
+        st_v[0] = peak_hi;
+        if (!peak_pass) {
+            let code = index[P.i_seg + si];
+            band_of = code & 0xFFFFu;
+            in_w = (code & 0x10000u) != 0u;
+            in_p = (code & 0x20000u) != 0u;
+            st_u[0] = data[P.d_seg + 2u * si];
+            st_v[0] = data[P.d_seg + 2u * si + 1u];
+            if (modal) {
+                if (band_of != 0xFFFFu && band_exact[band_of]) {
+                    band_of = 0xFFFFu;
+                }
+                in_w = in_w && !wk_exact;
+                in_p = false;
+                if (band_of == 0xFFFFu && !in_w) {
+                    continue;
+                }
+            }
+        }
+        let tier_first = select(0u, P.n_tiers, peak_pass);
+        let tier_end = select(P.n_tiers, P.n_tiers + 1u, peak_pass);
+        let last_tier = tier_end - 1u;
         st_d[0] = 0u;
         loop {
             if (sp == 0u) {
@@ -503,7 +770,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let inv_h = REAL(1.0) / hw;
             var alpha = HUGE;
             var split_at = cen;
-            for (var k = 0u; k < np; k++) {
+            for (var k = 0u; k < select(np, np_vehicle, peak_pass); k++) {
                 let y = pim[k] * inv_h;
                 let y2 = y * y;
                 for (var sgn = 0u; sgn < 2u; sgn++) {
@@ -520,14 +787,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     }
                 }
             }
-            var tier = P.n_tiers;
-            for (var t = 0u; t < P.n_tiers; t++) {
-                if (tier == P.n_tiers && alpha >= data[P.d_tier_alpha + t]) {
+            var tier = tier_end;
+            for (var t = tier_first; t < tier_end; t++) {
+                if (tier == tier_end && alpha >= data[P.d_tier_alpha + t]) {
                     tier = t;
                 }
             }
             let give_up = depth >= MAX_DEPTH || intervals >= MAX_INTERVALS || sp + 2u > MAX_STACK;
-            if (tier == P.n_tiers) {
+            if (tier == tier_end) {
                 if (!give_up) {
                     let wdt = v - u;
                     var mid = u + REAL(0.5) * wdt;
@@ -543,11 +810,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     sp = sp + 2u;
                     continue;
                 }
-                exact = false;
+                exact = exact && peak_pass;
                 tier = last_tier;
             }
             if (intervals >= MAX_INTERVALS) {
-                exact = false;
+                exact = exact && peak_pass;
                 continue;
             }
             intervals = intervals + 1u;
@@ -604,6 +871,43 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (cand == 1u && !(pk_val[c] > REAL(0.0) && pk_val[c] >= REAL(0.5) * pk_val[2u * i])) {
                 continue;
             }
+            let at_lo = pk_lo[c] == peak_lo;
+            let at_hi = pk_hi[c] == peak_hi;
+            if (modal) {
+                // Newton on the partial fractions' G' (ω̃ = omega_scale·f),
+                // the value by elimination; the node and the range ends a
+                // bracket reaches are candidates too.
+                let nw = modal_refine_max(i, omega_scale * pk_lo[c], omega_scale * pk_hi[c],
+                                          omega_scale * pk_f[c]);
+                if (nw.y != REAL(0.0)) {
+                    var fbest = nw.x / omega_scale;
+                    var ga = psd_at(fbest);
+                    var gbest = ga[min(i, M - 1u)];
+                    if (pk_val[c] > gbest) {
+                        fbest = pk_f[c];
+                        gbest = pk_val[c];
+                    }
+                    if (at_lo) {
+                        ga = psd_at(peak_lo);
+                        if (ga[min(i, M - 1u)] > gbest) {
+                            fbest = peak_lo;
+                            gbest = ga[min(i, M - 1u)];
+                        }
+                    }
+                    if (at_hi) {
+                        ga = psd_at(peak_hi);
+                        if (ga[min(i, M - 1u)] > gbest) {
+                            fbest = peak_hi;
+                            gbest = ga[min(i, M - 1u)];
+                        }
+                    }
+                    if (gbest > best_g) {
+                        best_f = fbest;
+                        best_g = gbest;
+                    }
+                    continue;
+                }
+            }
             var a = pk_lo[c];
             var bb = pk_hi[c];
             var x1 = bb - GOLDEN * (bb - a);
@@ -612,8 +916,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             var g2 = REAL(0.0);
             var g_lo = REAL(0.0);
             var g_hi = REAL(0.0);
-            let at_lo = pk_lo[c] == peak_lo;
-            let at_hi = pk_hi[c] == peak_hi;
             // One evaluation per step (one call site keeps the kernel small):
             // steps 0 and 1 evaluate x1 and x2, then each golden step moves one
             // end; the last two steps evaluate the range ends if reached.

@@ -39,7 +39,7 @@ struct Params {
     n_axes: u32,
     stride: u32,       // record length (REAL values per point)
     max_iter: u32,     // QR iteration cap
-    flags: u32,        // bit 0 eigenvalue columns, 1 accel, 2 iso, 3 scratch, 4 weighted rms
+    flags: u32,        // bit 0 eigenvalue columns, 1 accel, 2 iso, 3 scratch, 4 weighted rms, 5 weighting poles
     eig_off: u32,
     scratch_len: u32,  // per-point workspace after the dispatch's records
     n_seg: u32,        // quadrature segments
@@ -66,21 +66,24 @@ struct Params {
     d_ms_scale: u32,   // per output: psd_scale·π/omega_scale
     d_psd_scale: u32,
     d_limit: u32,      // limit of each judged band
-    d_tier_alpha: u32, // per tier: semi-major axis threshold α_n
+    d_tier_alpha: u32, // per tier: semi-major axis threshold α_n; then the peak-search tier's
     d_wk: u32,         // weighting biquads: n0 n1 n2 d0 d1 d2 in powers of jf
     d_extra_poles: u32,// (|Re|, |Im|) Hz per weighting pole
-    d_consts: u32,     // omega_scale, peak lo, peak hi, weighted-rms unit factor
+    d_consts: u32,     // omega_scale, peak lo, peak hi, weighted-rms unit factor, W_k lo, hi (Hz)
     // offsets into `index` (u32)
     i_varmap: u32,     // 0 = identity, 1 = reciprocal
     i_terms: u32,      // entry, a, b per term
     i_axes: u32,       // param, steps, log, base digit per axis
     i_seg: u32,        // per segment: band (0xFFFF none) | weighted<<16 | peak<<17
-    i_tiers: u32,      // per tier: n, data offset of nodes (weights follow)
+    i_tiers: u32,      // per tier: n, data offset of nodes (weights follow); then the peak-search tier
     n_programs: u32,   // expression programs (src/sweep/program.rs)
     i_programs: u32,   // per program: target entry, first op, op count
     i_ops: u32,        // operations: code | arg << 8
     d_prog_consts: u32,// program constants
-    pad3: u32,
+    n_wpoles: u32,     // the weighting's poles in partial fractions (flags bit 5)
+    d_wpoles: u32,     // per pole: Re, Im, pair (0/1), residue Re, Im (s = jω̃)
+    d_band_edges: u32, // per judged band: lo, hi (Hz)
+    pad4: u32,
 }
 
 const AXIS_DATA: u32 = 34u;

@@ -54,9 +54,20 @@ fn every_shader_validates_in_both_precisions() {
         shader_dir().display()
     );
     let resolve = |name: &str| std::fs::read_to_string(shader_dir().join(name)).ok();
+    // A file another file includes is validated as part of it (it needs the
+    // constants the includer's first include defines).
+    let included: Vec<String> = files
+        .iter()
+        .flat_map(|(_, text)| {
+            text.lines()
+                .filter_map(|l| l.trim().strip_prefix("//#include"))
+                .map(|n| n.trim().to_owned())
+                .collect::<Vec<_>>()
+        })
+        .collect();
     let mut checked = 0;
     let mut failures = Vec::new();
-    for (name, text) in &files {
+    for (name, text) in files.iter().filter(|(n, _)| !included.contains(n)) {
         let expanded = match expand_includes(text, &resolve) {
             Ok(s) => s,
             Err(e) => {

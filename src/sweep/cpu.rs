@@ -628,7 +628,9 @@ fn write_ride_metrics<const S: usize>(
         }
     });
     if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
-        let peaks = peak_search(ride, &poles, modal.as_ref(), na, |f, out| psd(f, out));
+        // Its nodes follow the PSD's own poles (the weighting's do not enter it).
+        let own_poles = ride_poles(eigs, ws, &[]);
+        let peaks = peak_search(ride, &own_poles, modal.as_ref(), na, |f, out| psd(f, out));
         for (i, (f, v)) in peaks.iter().enumerate().take(na) {
             rec[op + i] = *v;
             rec[of + i] = *f;

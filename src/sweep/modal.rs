@@ -545,6 +545,16 @@ pub fn log_increment(z: C64, w1: f64, w2: f64) -> C64 {
     C64::new(re, im.atan2(a_r * b_r - d * d * x2))
 }
 
+/// The poles of the weighting `spec` in s of ω̃ = omega_scale·f with their
+/// residues (the ride kernel's closed-form W_k); `None` where the closed
+/// form does not apply (see [`Weighting::new`]).
+pub fn weighting_partial_fractions(
+    spec: &WeightedRmsSpec,
+    omega_scale: f64,
+) -> Option<Vec<(Pole, C64)>> {
+    Weighting::new(spec, omega_scale).map(|w| w.poles().to_vec())
+}
+
 /// A weighting W(s) = Π N_q(s)/D_q(s) in the Laplace variable s of ω =
 /// omega_scale·f (jf = s/omega_scale), with its poles and residues.
 struct Weighting<'a> {

@@ -52,6 +52,14 @@ pub const SOURCES: &[(&str, &str)] = &[
         include_str!("../../../shaders/parametric_system.wgsl"),
     ),
     (
+        "francis_qr.wgsl",
+        include_str!("../../../shaders/francis_qr.wgsl"),
+    ),
+    (
+        "modal_form.wgsl",
+        include_str!("../../../shaders/modal_form.wgsl"),
+    ),
+    (
         "closed_loop_eigen.wgsl",
         include_str!("../../../shaders/closed_loop_eigen.wgsl"),
     ),

@@ -8,6 +8,7 @@
 //! spec; per chunk only the point count, the grid's base digits (or the sample
 //! vectors) change.
 use super::super::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
+use super::super::modal::weighting_partial_fractions;
 use super::super::parametric::{ParametricSystem, VarMap};
 use super::super::ride::peak_iterations;
 
@@ -87,7 +88,14 @@ pub struct Params {
     pub i_programs: u32,
     pub i_ops: u32,
     pub d_prog_consts: u32,
-    pub pad3: u32,
+    /// The weighting's poles in partial fractions ([`FLAG_WK_POLES`]):
+    /// count, and per pole Re λ, Im λ, pair (0/1), Re and Im of its residue
+    /// (in s of ω̃ = omega_scale·f).
+    pub n_wpoles: u32,
+    pub d_wpoles: u32,
+    /// Per judged band: lo, hi (Hz).
+    pub d_band_edges: u32,
+    pub pad4: u32,
 }
 
 /// Per-point workspace of the ride kernels (see [`Params::scratch_len`]):
@@ -108,6 +116,9 @@ pub const FLAG_ISO: u32 = 4;
 pub const FLAG_SCRATCH: u32 = 8;
 /// Flags bit: weighted-rms columns exist.
 pub const FLAG_WK: u32 = 16;
+/// Flags bit: the weighting's partial fractions are uploaded (the kernel
+/// may take W_k in closed form).
+pub const FLAG_WK_POLES: u32 = 32;
 /// Segment code: no band.
 pub const SEG_NO_BAND: u32 = 0xFFFF;
 /// Segment code bits.
@@ -256,21 +267,37 @@ impl SystemUpload {
             p.n_judged = off(n_judged);
             p.d_limit = off(data.len());
             data.extend(ride.bands.iter().map(|b| b.2));
-            // Quadrature tiers: thresholds, then each tier's nodes and weights.
+            p.d_band_edges = off(data.len());
+            for b in &ride.bands {
+                data.push(b.0);
+                data.push(b.1);
+            }
+            // Quadrature tiers: thresholds, then each tier's nodes and
+            // weights; the peak-search rule's one tier after them (index
+            // n_tiers, not counted in it).
             let rule = &ride.rule;
+            let peak = &ride.peak_rule;
+            let (peak_n, peak_alpha, peak_start) = peak.tiers[0];
             p.n_tiers = off(rule.tiers.len());
             p.d_tier_alpha = off(data.len());
             data.extend(rule.tiers.iter().map(|t| t.1));
+            data.push(peak_alpha);
             p.i_tiers = off(index.len());
-            for &(n, _, start) in &rule.tiers {
+            let tables = rule
+                .tiers
+                .iter()
+                .map(|&(n, _, start)| (rule, n, start))
+                .chain(std::iter::once((peak, peak_n, peak_start)));
+            for (r, n, start) in tables {
                 index.push(off(n));
                 index.push(off(data.len()));
-                data.extend_from_slice(&rule.nodes[start..start + n]);
-                data.extend_from_slice(&rule.weights[start..start + n]);
+                data.extend_from_slice(&r.nodes[start..start + n]);
+                data.extend_from_slice(&r.weights[start..start + n]);
             }
             p.d_wk = off(data.len());
             p.d_extra_poles = off(data.len());
             let mut unit = 0.0;
+            let mut w_range = (0.0, 0.0);
             if let Some(w) = &ride.weighted {
                 p.n_wk = off(w.biquads.len());
                 for q in &w.biquads {
@@ -283,6 +310,21 @@ impl SystemUpload {
                     data.push(im);
                 }
                 unit = w.unit_factor;
+                w_range = (w.lo_hz, w.hi_hz);
+                if let Some(poles) = weighting_partial_fractions(w, ride.omega_scale) {
+                    p.flags |= FLAG_WK_POLES;
+                    p.n_wpoles = off(poles.len());
+                    p.d_wpoles = off(data.len());
+                    for (pole, res) in poles {
+                        data.extend_from_slice(&[
+                            pole.lambda.re,
+                            pole.lambda.im,
+                            f64::from(u8::from(pole.pair)),
+                            res.re,
+                            res.im,
+                        ]);
+                    }
+                }
             }
             p.d_consts = off(data.len());
             data.extend_from_slice(&[
@@ -290,6 +332,8 @@ impl SystemUpload {
                 ride.peak_range_hz.0,
                 ride.peak_range_hz.1,
                 unit,
+                w_range.0,
+                w_range.1,
             ]);
         }
         // Storage bindings may not be empty.
