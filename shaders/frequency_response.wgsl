@@ -305,17 +305,10 @@ fn schur_lyapunov(t: ptr<function, array<array<REAL, N>, N>>, b: ptr<function, a
             if (disc >= REAL(0.0)) {
                 lam = CPLX(lam.x + lam.y, REAL(0.0));
             }
-            var u0 = CPLX(bb, REAL(0.0));
-            var u1 = lam - CPLX(a, REAL(0.0));
-            let x0 = lam - CPLX(d, REAL(0.0));
-            let x1 = CPLX(cc, REAL(0.0));
-            if (cabs2(x0) + cabs2(x1) > cabs2(u0) + cabs2(u1)) {
-                u0 = x0;
-                u1 = x1;
-            }
-            let nu = sqrt(cabs2(u0) + cabs2(u1));
-            u0 = u0 / nu;
-            u1 = u1 / nu;
+            let u = block_eigenvector(a, bb, cc, d, lam);
+            let nu = sqrt(cabs2(u[0]) + cabs2(u[1]));
+            let u0 = u[0] / nu;
+            let u1 = u[1] / nu;
             // Rows p, q ← Qᴴ [rows p; q]; columns p, q ← [columns p, q] Q.
             //#unroll
             for (var j = 0u; j < N; j++) {

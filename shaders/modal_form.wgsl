@@ -249,6 +249,33 @@ fn modal_response(i: u32, s: CPLX) -> CPLX {
     return y;
 }
 
+// (t_pp, t_p,p+1, t_p+1,p, t_p+1,p+1): the 2 × 2 diagonal block at p
+// (clamped at the last row).
+fn diagonal_block(p: u32) -> vec4<REAL> {
+    var blk = vec4<REAL>(REAL(0.0));
+    //#unroll
+    for (var j = 0u; j < N; j++) {
+        if (j == p) {
+            let j1 = min(j + 1u, N - 1u);
+            blk = vec4<REAL>(mt[j][j], mt[j][j1], mt[j1][j], mt[j1][j1]);
+        }
+    }
+    return blk;
+}
+
+// An eigenvector (u0, u1) of [[a, b], [c, d]] for its eigenvalue lam: from
+// the first row, (b, λ − a), or the second, (λ − d, c), whichever is longer.
+fn block_eigenvector(a: REAL, b: REAL, c: REAL, d: REAL, lam: CPLX) -> array<CPLX, 2> {
+    let r0 = CPLX(b, REAL(0.0));
+    let r1 = lam - CPLX(a, REAL(0.0));
+    let s0 = lam - CPLX(d, REAL(0.0));
+    let s1 = CPLX(c, REAL(0.0));
+    if (cabs2(s0) + cabs2(s1) > cabs2(r0) + cabs2(r1)) {
+        return array<CPLX, 2>(s0, s1);
+    }
+    return array<CPLX, 2>(r0, r1);
+}
+
 // The eigenvectors of the diagonal block at p for eigenvalue lam (two: a
 // 2 × 2 block), then the residues of every accel output; false if the pair
 // is degenerate or anything is not finite.
@@ -256,43 +283,23 @@ fn modal_pole(p: u32, lam: CPLX, two: bool, b: ptr<function, array<REAL, N>>,
               c: ptr<function, array<array<REAL, N>, M>>, smin: REAL) -> bool {
     var v: array<CPLX, N>;
     var w: array<CPLX, N>;
-    var a = REAL(0.0);
-    var bb = REAL(0.0);
-    var cc = REAL(0.0);
-    var d = REAL(0.0);
-    //#unroll
-    for (var j = 0u; j < N; j++) {
-        if (j == p) {
-            a = mt[j][j];
-            d = mt[min(j + 1u, N - 1u)][min(j + 1u, N - 1u)];
-            bb = mt[j][min(j + 1u, N - 1u)];
-            cc = mt[min(j + 1u, N - 1u)][j];
-        }
-    }
-    // The block's own components: (B − λI)u = 0 and w(B − λI) = 0 from the
-    // row or column of larger norm.
-    var u0 = CPLX(REAL(1.0), REAL(0.0));
-    var u1 = CPLX(REAL(0.0), REAL(0.0));
-    var g0 = CPLX(REAL(1.0), REAL(0.0));
-    var g1 = CPLX(REAL(0.0), REAL(0.0));
+    let blk = diagonal_block(p);
+    let a = blk.x;
+    let bb = blk.y;
+    let cc = blk.z;
+    let d = blk.w;
+    // The block's own components: (B − λI)u = 0 and w(B − λI) = 0 (the
+    // left vector is the right one of Bᵀ).
+    var u = array<CPLX, 2>(CPLX(REAL(1.0), REAL(0.0)), CPLX(REAL(0.0), REAL(0.0)));
+    var g = u;
     if (two) {
-        u0 = CPLX(bb, REAL(0.0));
-        u1 = lam - CPLX(a, REAL(0.0));
-        let x0 = lam - CPLX(d, REAL(0.0));
-        let x1 = CPLX(cc, REAL(0.0));
-        if (cabs2(x0) + cabs2(x1) > cabs2(u0) + cabs2(u1)) {
-            u0 = x0;
-            u1 = x1;
-        }
-        g0 = CPLX(cc, REAL(0.0));
-        g1 = lam - CPLX(a, REAL(0.0));
-        let z0 = lam - CPLX(d, REAL(0.0));
-        let z1 = CPLX(bb, REAL(0.0));
-        if (cabs2(z0) + cabs2(z1) > cabs2(g0) + cabs2(g1)) {
-            g0 = z0;
-            g1 = z1;
-        }
+        u = block_eigenvector(a, bb, cc, d, lam);
+        g = block_eigenvector(a, cc, bb, d, lam);
     }
+    let u0 = u[0];
+    let u1 = u[1];
+    let g0 = g[0];
+    let g1 = g[1];
     let q = select(p, p + 1u, two);
     //#unroll
     for (var i = 0u; i < N; i++) {
@@ -374,19 +381,11 @@ fn modal_form(b: ptr<function, array<REAL, N>>, c: ptr<function, array<array<REA
         if (p >= N || !ok) {
             break;
         }
-        var a = REAL(0.0);
-        var bb = REAL(0.0);
-        var cc = REAL(0.0);
-        var d = REAL(0.0);
-        //#unroll
-        for (var j = 0u; j < N; j++) {
-            if (j == p) {
-                a = mt[j][j];
-                d = mt[min(j + 1u, N - 1u)][min(j + 1u, N - 1u)];
-                bb = mt[j][min(j + 1u, N - 1u)];
-                cc = mt[min(j + 1u, N - 1u)][j];
-            }
-        }
+        let blk = diagonal_block(p);
+        let a = blk.x;
+        let bb = blk.y;
+        let cc = blk.z;
+        let d = blk.w;
         let two = p + 1u < N && cc != REAL(0.0);
         if (two) {
             let half = REAL(0.5) * (a - d);
