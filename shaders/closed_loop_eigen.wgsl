@@ -12,19 +12,15 @@
 //                                        only if max|a_ij| > 1e30)
 //   A ← A/α, α = max|a_ij|             (keeps f32 products in range)
 //   H = Qᵀ A Q                          (Householder Hessenberg)
-//   Francis double-shift QR on the active window [l, hi] with deflation when
-//   |h_{k,k−1}| ≤ ε (|h_{k−1,k−1}| + |h_{kk}|), a real pair of shifts
-//   collapsed to the one nearer h_{hi,hi} (as dlahqr), LAPACK's exceptional
-//   shifts at 10 and 20 iterations without deflation, and a cap on the total
-//   iterations;
+//   Francis double-shift QR (francis_qr.wgsl) on the active window [l, hi]
+//   with deflation when |h_{k,k−1}| ≤ ε (|h_{k−1,k−1}| + |h_{kk}|), a real
+//   pair of shifts collapsed to the one nearer h_{hi,hi} (as dlahqr),
+//   LAPACK's exceptional shifts at 10 and 20 iterations without deflation,
+//   and a cap on the total iterations;
 //   λ from the 1×1 and 2×2 diagonal blocks, times α.
 //
-// The window [l, hi] differs from lane to lane, so instead of indexing with l
-// and hi every loop runs over all N rows/columns with a lane predicate: the
-// reflectors of a Francis step are applied to whole rows and columns (entries
-// outside the window are either exact zeros or in the upper triangle, which does
-// not affect the eigenvalues), and reads at l or hi are select chains. All
-// indices are then compile-time constants after unrolling.
+// francis_qr.wgsl says how the lane-dependent window is handled with
+// constant indices.
 //
 // Record columns written (REAL): spectral_abscissa, min_damping (2.0 when there is
 // no oscillatory eigenvalue: the host turns it into NaN), stable, converged, and
