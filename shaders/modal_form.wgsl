@@ -113,7 +113,9 @@ fn real_atan2_upper(y: REAL, x: REAL) -> REAL {
 }
 
 // ΔE = [ln(z + jω) − ln(z − jω)]_{ω1}^{ω2} for Re z > 0 without cancellation
-// (modal::log_increment: one log1p of the exact increments, one atan2).
+// (modal::log_increment: one log1p of the exact increments, or the log of
+// the ratio itself where that is below ½ — an edge next to a lightly damped
+// resonance; one atan2).
 fn log_increment(z: CPLX, w1_in: REAL, w2_in: REAL) -> CPLX {
     let sc = abs(z.x) + abs(z.y) + abs(w2_in);
     let x = z.x / sc;
@@ -124,9 +126,17 @@ fn log_increment(z: CPLX, w1_in: REAL, w2_in: REAL) -> CPLX {
     let x2 = x * x;
     let p1 = x2 + (y + w1) * (y + w1);
     let m1 = x2 + (y - w1) * (y - w1);
+    let p2 = x2 + (y + w2) * (y + w2);
+    let m2 = x2 + (y - w2) * (y - w2);
     let dp = d * (REAL(2.0) * y + w1 + w2);
     let dm = d * (w1 + w2 - REAL(2.0) * y);
-    let re = REAL(0.5) * real_log1p((dp * m1 - p1 * dm) / (p1 * (m1 + dm)));
+    let u = (dp * m1 - p1 * dm) / (p1 * m2);
+    var re: REAL;
+    if (u > REAL(-0.5)) {
+        re = REAL(0.5) * real_log1p(u);
+    } else {
+        re = REAL(0.5) * real_ln((p2 * m1) / (p1 * m2));
+    }
     let a_r = x2 + (y + w1) * (y + w2);
     let b_r = x2 + (y - w1) * (y - w2);
     let im = REAL(2.0) * d * x * (x2 + y * y + w1 * w2);

@@ -12,12 +12,16 @@
 //!   specialisation (precision, sizes) applied when a pipeline is built.
 //! * [`upload`]: the flat arrays a kernel reads (system, axes, frequency data) and
 //!   the per-dispatch parameter block.
+//! * [`math_probe`]: the kernels' hand-written ln, log1p, atan2 and band
+//!   increment run on given arguments (for the tests that compare them with
+//!   their Rust twins).
 //! * [`bench`](mod@bench): a synthetic TRACV-sized system and a throughput benchmark for both
 //!   backends.
 //!
 //! Nothing per point is uploaded except sample parameter vectors: grid points
 //! are decoded on the device from the axis descriptors and the global index.
 pub mod context;
+pub mod math_probe;
 pub mod shader;
 pub mod upload;
 
