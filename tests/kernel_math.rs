@@ -16,7 +16,7 @@ mod common;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ridesweep::sweep::gpu::math_probe::{run_math, MathFn};
-use ridesweep::sweep::gpu::Precision;
+use ridesweep::sweep::gpu::{GpuContext, Precision};
 use ridesweep::sweep::modal::log_increment;
 
 use nalgebra::Complex;
@@ -45,19 +45,24 @@ fn max_exp(precision: Precision) -> f64 {
     }
 }
 
-fn precisions(ctx: &ridesweep::sweep::gpu::GpuContext) -> Vec<Precision> {
-    let mut p = vec![Precision::F32];
+/// Runs `body` for f32 and, where the adapter has it, f64 (the skip-or-fail
+/// rule of `common::context` where there is no adapter).
+fn for_each_precision(body: impl Fn(&GpuContext, Precision)) {
+    let Some(ctx) = common::context("kernel_math") else {
+        return;
+    };
+    let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+    body(&ctx, Precision::F32);
     if ctx.supports_f64() {
-        p.push(Precision::F64);
+        body(&ctx, Precision::F64);
     }
-    p
 }
 
 /// Runs `f` on `args` (rounded to `precision`) and returns the worst
 /// relative error in units of the precision's ε times the arguments'
 /// `condition` number, with its case.
 fn worst_error(
-    ctx: &ridesweep::sweep::gpu::GpuContext,
+    ctx: &GpuContext,
     precision: Precision,
     f: MathFn,
     args: &[[f64; 4]],
@@ -93,11 +98,7 @@ fn worst_error(
 
 #[test]
 fn ln_and_log1p_match_libm() {
-    let Some(ctx) = common::context("kernel_math") else {
-        return;
-    };
-    let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-    for precision in precisions(&ctx) {
+    for_each_precision(|ctx, precision| {
         let mut rng = ChaCha8Rng::seed_from_u64(0x1061);
         let e = max_exp(precision);
         let mut ln_args: Vec<[f64; 4]> = (0..4000)
@@ -119,7 +120,7 @@ fn ln_and_log1p_match_libm() {
             .map(|x| [x, 0.0, 0.0, 0.0]),
         );
         let (ln_err, ln_case) = worst_error(
-            &ctx,
+            ctx,
             precision,
             MathFn::Ln,
             &ln_args,
@@ -140,7 +141,7 @@ fn ln_and_log1p_match_libm() {
             .collect();
         l1p_args.extend([0.3, -0.3, 0.4142, -0.2929, 1e-3, -1e-3].map(|x| [x, 0.0, 0.0, 0.0]));
         let (l1p_err, l1p_case) = worst_error(
-            &ctx,
+            ctx,
             precision,
             MathFn::Log1p,
             &l1p_args,
@@ -158,16 +159,12 @@ fn ln_and_log1p_match_libm() {
             l1p_err <= 4.0,
             "{precision:?} log1p off by {l1p_err} ε at {l1p_case}"
         );
-    }
+    });
 }
 
 #[test]
 fn atan2_matches_libm() {
-    let Some(ctx) = common::context("kernel_math") else {
-        return;
-    };
-    let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-    for precision in precisions(&ctx) {
+    for_each_precision(|ctx, precision| {
         let mut rng = ChaCha8Rng::seed_from_u64(0xA7A2);
         // y/x must stay inside the range: the kernels pass scaled arguments.
         let e = max_exp(precision) / 2.5;
@@ -190,7 +187,7 @@ fn atan2_matches_libm() {
             [1.0, -1e-3, 0.0, 0.0],
         ]);
         let (err, case) = worst_error(
-            &ctx,
+            ctx,
             precision,
             MathFn::Atan2Upper,
             &args,
@@ -200,7 +197,7 @@ fn atan2_matches_libm() {
         eprintln!("{precision:?}: atan2 {err:.1} ε ({case})");
         // Measured ≤ 2.3 ε.
         assert!(err <= 4.0, "{precision:?} atan2 off by {err} ε at {case}");
-    }
+    });
 }
 
 /// The relative condition number of ΔE in its arguments (each perturbed by
@@ -230,11 +227,7 @@ fn band_condition(a: &[f64; 4]) -> f64 {
 /// f32 kernel shows its own rounding; the f64 kernel rounds as its twin.
 #[test]
 fn log_increment_matches_the_cpu_twin() {
-    let Some(ctx) = common::context("kernel_math") else {
-        return;
-    };
-    let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-    for precision in precisions(&ctx) {
+    for_each_precision(|ctx, precision| {
         let mut rng = ChaCha8Rng::seed_from_u64(0xDE17A);
         let mut args: Vec<[f64; 4]> = (0..4000)
             .map(|_| {
@@ -263,7 +256,7 @@ fn log_increment_matches_the_cpu_twin() {
             [1.0, 0.0, 0.0, 1e-3],
         ]);
         let (err, case) = worst_error(
-            &ctx,
+            ctx,
             precision,
             MathFn::LogIncrement,
             &args,
@@ -272,5 +265,5 @@ fn log_increment_matches_the_cpu_twin() {
         );
         eprintln!("{precision:?}: log_increment {err:.1} ε ({case})");
         assert!(err <= 4.0, "{precision:?} ΔE off by {err} ε at {case}");
-    }
+    });
 }

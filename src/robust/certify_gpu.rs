@@ -11,6 +11,7 @@
 use super::certify::VertexBackend;
 use super::subbox::{CertSystem, VertexJob, MAX_FREE_AXES, PIVOT_MAX};
 use super::RobustError;
+use crate::sweep::gpu::context::read_mapped;
 use crate::sweep::gpu::shader::{kernel_source, Kernel, Specialization};
 use crate::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
 use crate::sweep::run::RunError;
@@ -276,24 +277,11 @@ impl GpuVertices {
             let mut encoder = device.create_command_encoder(&Default::default());
             encoder.copy_buffer_to_buffer(&result_buf, 0, &readback, 0, size);
             queue.submit([encoder.finish()]);
-            let slice = readback.slice(..);
-            let (tx, rx) = std::sync::mpsc::channel();
-            slice.map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
-            device
-                .poll(wgpu::PollType::wait_indefinitely())
-                .map_err(|e| format!("waiting for the device: {e}"))?;
-            rx.try_recv()
-                .map_err(|_| "the readback buffer was not mapped after the wait".to_string())?
-                .map_err(|e| format!("mapping the readback buffer: {e}"))?;
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| format!("reading the readback buffer: {e:?}"))?;
-            let out: Vec<u32> = bytemuck::cast_slice(&view).to_vec();
-            drop(view);
-            readback.unmap();
-            Ok(out)
+            read_mapped(device, &readback, size, |view| {
+                bytemuck::try_cast_slice::<u8, u32>(view)
+                    .map(<[u32]>::to_vec)
+                    .map_err(|e| format!("readback has an unexpected size or alignment: {e:?}"))
+            })
         });
         if let Some(message) = err {
             return Err(self.ctx.device_error(message));

@@ -239,16 +239,6 @@ impl GpuContext {
                 }
             }));
         }
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("ridesweep sweep bindings"),
             entries: &[
@@ -262,10 +252,10 @@ impl GpuContext {
                     },
                     count: None,
                 },
-                storage(1, true),
-                storage(2, true),
-                storage(3, true),
-                storage(4, false),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, true),
+                storage_entry(4, false),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -678,43 +668,10 @@ impl GpuContext {
                 }
                 encoder.copy_buffer_to_buffer(&buffers.records, 0, &buffers.readback, 0, bytes);
                 self.queue.submit([encoder.finish()]);
-                let slice = buffers.readback.slice(0..bytes);
-                let (tx, rx) = std::sync::mpsc::channel();
-                slice.map_async(wgpu::MapMode::Read, move |r| {
-                    let _ = tx.send(r);
-                });
                 let dst = &mut out[done as usize * stride_us..(done + n) as usize * stride_us];
-                let read = (|| -> Result<(), String> {
-                    self.device
-                        .poll(wgpu::PollType::wait_indefinitely())
-                        .map_err(|e| format!("waiting for the device: {e}"))?;
-                    rx.try_recv()
-                        .map_err(|_| {
-                            "the readback buffer was not mapped after the wait".to_string()
-                        })?
-                        .map_err(|e| format!("mapping the readback buffer: {e}"))?;
-                    let view = slice
-                        .get_mapped_range()
-                        .map_err(|e| format!("reading the readback buffer: {e:?}"))?;
-                    let bad = |e| format!("readback has an unexpected size or alignment: {e:?}");
-                    match precision {
-                        Precision::F32 => {
-                            let src: &[f32] = bytemuck::try_cast_slice(&view).map_err(bad)?;
-                            for (d, s) in dst.iter_mut().zip(src) {
-                                *d = f64::from(*s);
-                            }
-                        }
-                        Precision::F64 => {
-                            let src: &[f64] = bytemuck::try_cast_slice(&view).map_err(bad)?;
-                            dst.copy_from_slice(src);
-                        }
-                    }
-                    Ok(())
-                })();
-                // Unmap on every path (a pending or failed map is cancelled), so
-                // that the next chunk or the next evaluation can map again.
-                buffers.readback.unmap();
-                read
+                read_mapped(&self.device, &buffers.readback, bytes, |view| {
+                    copy_reals(view, precision, dst)
+                })
             });
             if let Some(message) = err {
                 return Err(self.device_error(message));
@@ -738,6 +695,73 @@ impl GpuContext {
     pub fn adapter(&self) -> &wgpu::Adapter {
         &self.adapter
     }
+}
+
+/// A compute-stage storage-buffer entry of a bind group layout.
+pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// Maps the first `bytes` of `buffer` (a MAP_READ buffer the submitted work
+/// has copied into), waits for the device and hands the mapped bytes to
+/// `read`. The buffer is unmapped on every path (a pending or failed map is
+/// cancelled), so that the next readback can map it again.
+pub(crate) fn read_mapped<T>(
+    device: &wgpu::Device,
+    buffer: &wgpu::Buffer,
+    bytes: u64,
+    read: impl FnOnce(&[u8]) -> Result<T, String>,
+) -> Result<T, String> {
+    let slice = buffer.slice(0..bytes);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    let result = (|| {
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| format!("waiting for the device: {e}"))?;
+        rx.try_recv()
+            .map_err(|_| "the readback buffer was not mapped after the wait".to_string())?
+            .map_err(|e| format!("mapping the readback buffer: {e}"))?;
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| format!("reading the readback buffer: {e:?}"))?;
+        read(&view)
+    })();
+    buffer.unmap();
+    result
+}
+
+/// Kernel reals (`precision`) from read-back bytes into `dst`, widened to f64.
+pub(crate) fn copy_reals(
+    bytes: &[u8],
+    precision: Precision,
+    dst: &mut [f64],
+) -> Result<(), String> {
+    let bad = |e| format!("readback has an unexpected size or alignment: {e:?}");
+    match precision {
+        Precision::F32 => {
+            let src: &[f32] = bytemuck::try_cast_slice(bytes).map_err(bad)?;
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d = f64::from(*s);
+            }
+        }
+        Precision::F64 => {
+            let src: &[f64] = bytemuck::try_cast_slice(bytes).map_err(bad)?;
+            dst.copy_from_slice(src);
+        }
+    }
+    Ok(())
 }
 
 /// The kernels write sentinels, not NaN: turn them into the record of

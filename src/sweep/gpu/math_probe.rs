@@ -12,7 +12,7 @@
 //! The probe kernel is the shipped functions' own text, cut out of the
 //! embedded shader files by name, behind the same marker lines the kernels
 //! are specialised with; one invocation per argument tuple.
-use super::context::GpuContext;
+use super::context::{copy_reals, read_mapped, storage_entry, GpuContext};
 use super::shader::{embedded, specialize, Specialization};
 use super::upload::to_real_bytes;
 use super::{GpuError, Precision};
@@ -138,19 +138,9 @@ pub fn run_math(
         .ok_or_else(|| shader_error(format!("{} argument tuples: too many", args.len())))?;
     let source = probe_source(f, precision).map_err(shader_error)?;
     let (device, queue) = ctx.device_and_queue();
-    let entry = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    };
     let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("math probe"),
-        entries: &[entry(0, true), entry(1, false)],
+        entries: &[storage_entry(0, true), storage_entry(1, false)],
     });
     let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
         label: Some("math probe"),
@@ -205,30 +195,10 @@ pub fn run_math(
         }
         encoder.copy_buffer_to_buffer(&result_buf, 0, &readback, 0, size);
         queue.submit([encoder.finish()]);
-        let slice = readback.slice(..);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| format!("waiting for the device: {e}"))?;
-        rx.try_recv()
-            .map_err(|_| "the readback buffer was not mapped after the wait".to_string())?
-            .map_err(|e| format!("mapping the readback buffer: {e}"))?;
-        let view = slice
-            .get_mapped_range()
-            .map_err(|e| format!("reading the readback buffer: {e:?}"))?;
-        let out: Vec<f64> = if f64_kernels {
-            bytemuck::cast_slice::<u8, f64>(&view).to_vec()
-        } else {
-            bytemuck::cast_slice::<u8, f32>(&view)
-                .iter()
-                .map(|&x| f64::from(x))
-                .collect()
-        };
-        drop(view);
-        readback.unmap();
+        let mut out = vec![0.0; 2 * args.len()];
+        read_mapped(device, &readback, size, |view| {
+            copy_reals(view, precision, &mut out)
+        })?;
         Ok(out)
     });
     if let Some(message) = err {
