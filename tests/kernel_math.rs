@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ridesweep::sweep::gpu::math_probe::{run_math, MathFn};
 use ridesweep::sweep::gpu::{GpuContext, Precision};
-use ridesweep::sweep::modal::log_increment;
+use ridesweep::sweep::modal::{log_increment, log_increment_condition};
 
 use nalgebra::Complex;
 type C64 = Complex<f64>;
@@ -200,27 +200,8 @@ fn atan2_matches_libm() {
     });
 }
 
-/// The relative condition number of ΔE in its arguments (each perturbed by
-/// one rounding, |δz| ≤ ε|z|, |δω| ≤ ε ω): from the logarithms,
-/// Σ_e Σ_± (|z| + ω_e)/|z ± jω_e| over |ΔE|, and from the edges' difference
-/// (the kernel scales ω1 and ω2 before it takes ω2 − ω1) ω2/(ω2 − ω1). An
-/// edge next to a lightly damped resonance or a band of relative width δ is
-/// ill conditioned in any precision; a one-third-octave band away from one
-/// has a condition of a few.
-fn band_condition(a: &[f64; 4]) -> f64 {
-    let z = C64::new(a[0], a[1]);
-    let de = log_increment(z, a[2], a[3]).norm();
-    let mut logs = 0.0;
-    for w in [a[2], a[3]] {
-        for sign in [1.0, -1.0] {
-            logs += (z.norm() + w) / (z + C64::new(0.0, sign * w)).norm();
-        }
-    }
-    logs / de + a[3] / (a[3] - a[2])
-}
-
 /// ΔE against the CPU's `modal::log_increment` (libm's ln_1p and atan2 on
-/// the same formula, in f64): a few ε times [`band_condition`] (measured
+/// the same formula, in f64): a few ε times `modal::log_increment_condition` (measured
 /// ≤ 0.3; the form with log1p alone, before the ratio branch near a
 /// resonance, gave 49 in f32), well inside the 450 ε that the closed form's
 /// guard (GUARD_EPS) budgets for a whole band sum. Against the f64 twin the
@@ -261,7 +242,7 @@ fn log_increment_matches_the_cpu_twin() {
             MathFn::LogIncrement,
             &args,
             |a| log_increment(C64::new(a[0], a[1]), a[2], a[3]),
-            band_condition,
+            |a| log_increment_condition(C64::new(a[0], a[1]), a[2], a[3]),
         );
         eprintln!("{precision:?}: log_increment {err:.1} ε ({case})");
         assert!(err <= 4.0, "{precision:?} ΔE off by {err} ε at {case}");

@@ -562,6 +562,22 @@ pub fn log_increment(z: C64, w1: f64, w2: f64) -> C64 {
     C64::new(re, im.atan2(a_r * b_r - d * d * x2))
 }
 
+/// The relative condition number of [`log_increment`] in its arguments, each
+/// perturbed by one rounding (|δz| ≤ ε|z|, |δω| ≤ εω): from the logarithms,
+/// Σ_e Σ_± (|z| + ω_e)/|z ± jω_e| over |ΔE|, and from the edges' difference
+/// (ω1 and ω2 are scaled before ω2 − ω1 is taken) ω2/(ω2 − ω1). An edge next
+/// to a lightly damped resonance, or a band of relative width δ, is ill
+/// conditioned in any precision; a one-third-octave band away from a
+/// resonance has a condition of a few. Both backends' ΔE are within a few ε
+/// of it (the tests below and `tests/kernel_math.rs`).
+pub fn log_increment_condition(z: C64, w1: f64, w2: f64) -> f64 {
+    let logs: f64 = [w1, w2]
+        .iter()
+        .flat_map(|&w| [1.0, -1.0].map(|s| (z.norm() + w) / (z + C64::new(0.0, s * w)).norm()))
+        .sum();
+    logs / log_increment(z, w1, w2).norm() + w2 / (w2 - w1)
+}
+
 /// The poles of the weighting `spec` in s of ω̃ = omega_scale·f with their
 /// residues (the ride kernel's closed-form W_k); `None` where the closed
 /// form does not apply (see [`Weighting::new`]).
@@ -696,7 +712,7 @@ mod tests {
     /// ΔE against 50-digit values (mpmath, from the same f64 arguments) for
     /// poles with ζ = 1e-3, 1e-5, 1e-7 (either sign of Im z) and bands with an
     /// edge at or next to the resonance: within 4 ε of ΔE's condition number
-    /// (as `tests/kernel_math.rs` states it). Before the ratio form these were
+    /// ([`log_increment_condition`]). Before the ratio form these were
     /// off by up to 6e-4.
     #[test]
     fn log_increment_near_a_resonance_matches_50_digit_values() {
@@ -744,13 +760,7 @@ mod tests {
             let z = C64::new(x, y);
             let want = C64::new(re, im);
             let got = log_increment(z, w1, w2);
-            let logs: f64 = [w1, w2]
-                .iter()
-                .flat_map(|&w| {
-                    [1.0, -1.0].map(|s| (z.norm() + w) / (z + C64::new(0.0, s * w)).norm())
-                })
-                .sum();
-            let cond = logs / want.norm() + w2 / (w2 - w1);
+            let cond = log_increment_condition(z, w1, w2);
             let err = (got - want).norm() / want.norm();
             assert!(
                 err <= 4.0 * f64::EPSILON * cond,
