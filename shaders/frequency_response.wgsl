@@ -761,28 +761,25 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let cen = REAL(0.5) * (u + v);
             let hw = REAL(0.5) * (v - u);
             let inv_h = REAL(1.0) / hw;
-            var alpha = HUGE;
+            // ride::min_alpha_sq: α² = (x² + y² + 1 + |z − 1||z + 1|)/2 of
+            // the pole image on the centre's side of 0.
+            var alpha_sq = HUGE;
             var split_at = cen;
             for (var k = 0u; k < select(np, np_vehicle, peak_pass); k++) {
                 let y = pim[k] * inv_h;
                 let y2 = y * y;
-                for (var sgn = 0u; sgn < 2u; sgn++) {
-                    var pr = pre[k];
-                    if (sgn == 1u) {
-                        pr = -pr;
-                    }
-                    let x = (pr - cen) * inv_h;
-                    let a = REAL(0.5) * (sqrt((x - REAL(1.0)) * (x - REAL(1.0)) + y2)
-                        + sqrt((x + REAL(1.0)) * (x + REAL(1.0)) + y2));
-                    if (a < alpha) {
-                        alpha = a;
-                        split_at = pr;
-                    }
+                let pr = select(pre[k], -pre[k], cen < REAL(0.0));
+                let x = (pr - cen) * inv_h;
+                let d2 = ((x - REAL(1.0)) * (x - REAL(1.0)) + y2) * ((x + REAL(1.0)) * (x + REAL(1.0)) + y2);
+                let a2 = REAL(0.5) * (x * x + y2 + REAL(1.0) + sqrt(d2));
+                if (a2 < alpha_sq) {
+                    alpha_sq = a2;
+                    split_at = pr;
                 }
             }
             var tier = tier_end;
             for (var t = tier_first; t < tier_end; t++) {
-                if (tier == tier_end && alpha >= data[P.d_tier_alpha + t]) {
+                if (tier == tier_end && alpha_sq >= data[P.d_tier_alpha_sq + t]) {
                     tier = t;
                 }
             }

@@ -66,7 +66,7 @@ struct Params {
     d_ms_scale: u32,   // per output: psd_scale·π/omega_scale
     d_psd_scale: u32,
     d_limit: u32,      // limit of each judged band
-    d_tier_alpha: u32, // per tier: semi-major axis threshold α_n; then the peak-search tier's
+    d_tier_alpha_sq: u32, // per tier: squared semi-major axis threshold α_n²; then the peak-search tier's
     d_wk: u32,         // weighting biquads: n0 n1 n2 d0 d1 d2 in powers of jf
     d_extra_poles: u32,// (|Re|, |Im|) Hz per weighting pole
     d_consts: u32,     // omega_scale, peak lo, peak hi, weighted-rms unit factor, W_k lo, hi (Hz)

@@ -354,6 +354,73 @@ fn bands_and_weighted_rms_match_an_adaptive_reference() {
 
 /// The real vehicle on grids from a sweep file's text: rms against the
 /// analysis path's Lyapunov solve of the same system.
+/// An independent peak search for the peak columns: max over f in `range`
+/// of psd_scale·|c (j·ws·f I − A)⁻¹ d|² by nalgebra's LU (not the sweep's
+/// Schur or Hessenberg solves) on 4000 log-spaced nodes, plus nodes graded
+/// around every pole (f_k ± γ_k·2^j, j = −3 … 12), then golden section in
+/// the brackets of every local maximum of at least half the largest.
+fn dense_peak(
+    a: &DMatrix<f64>,
+    row: &[f64],
+    d: &[f64],
+    ws: f64,
+    scale: f64,
+    range: (f64, f64),
+) -> f64 {
+    use nalgebra::{Complex, DVector};
+    let n = a.nrows();
+    let dv = DVector::from_fn(n, |i, _| Complex::new(d[i], 0.0));
+    let psd = |f: f64| {
+        let m = DMatrix::from_fn(n, n, |r, c| {
+            let jw = if r == c {
+                Complex::new(0.0, ws * f)
+            } else {
+                Complex::new(0.0, 0.0)
+            };
+            jw - Complex::new(a[(r, c)], 0.0)
+        });
+        let x = m.lu().solve(&dv).expect("not at a pole");
+        let h: Complex<f64> = row.iter().zip(x.iter()).map(|(c, x)| x * *c).sum();
+        scale * h.norm_sqr()
+    };
+    let (lo, hi) = range;
+    let mut nodes: Vec<f64> = (0..4000)
+        .map(|k| lo * (hi / lo).powf(k as f64 / 3999.0))
+        .collect();
+    for e in a.complex_eigenvalues().iter().filter(|e| e.im >= 0.0) {
+        let (fk, gk) = (e.im / ws, e.re.abs() / ws);
+        nodes.push(fk);
+        for j in -3..=12 {
+            nodes.push(fk + gk * 2f64.powi(j));
+            nodes.push(fk - gk * 2f64.powi(j));
+        }
+    }
+    nodes.retain(|f| *f >= lo && *f <= hi);
+    nodes.sort_by(f64::total_cmp);
+    nodes.dedup();
+    let vals: Vec<f64> = nodes.iter().map(|&f| psd(f)).collect();
+    let best = vals.iter().cloned().fold(0.0, f64::max);
+    let mut peak = best;
+    for j in 1..nodes.len() - 1 {
+        if vals[j] >= vals[j - 1] && vals[j] >= vals[j + 1] && vals[j] >= 0.5 * best {
+            let (mut u, mut v) = (nodes[j - 1], nodes[j + 1]);
+            for _ in 0..80 {
+                let (x1, x2) = (
+                    v - 0.618_033_988_749_894_9 * (v - u),
+                    u + 0.618_033_988_749_894_9 * (v - u),
+                );
+                if psd(x1) >= psd(x2) {
+                    v = x2;
+                } else {
+                    u = x1;
+                }
+            }
+            peak = peak.max(psd(0.5 * (u + v)));
+        }
+    }
+    peak
+}
+
 fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> Vec<String> {
     let plan = Plan::from_toml(toml, label, None).expect("plan");
     let sys = plan.family.parametric().expect("parametric");
@@ -372,6 +439,8 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
     let n = sys.n_states;
     let mut failures = Vec::new();
     let mut reference: Vec<Option<Vec<f64>>> = Vec::new();
+    // The largest PSD of each accel output, by dense_peak (stable points).
+    let mut peak_reference: Vec<Vec<f64>> = Vec::new();
     // κ = ρ(A)/|α(A)|: the condition of the responses (f32 is held to 1e-3
     // only where κ ≤ 1e3).
     let mut kappa: Vec<f64> = Vec::new();
@@ -386,9 +455,10 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         kappa.push(rho / alpha.abs());
         let Ok((cov, _)) = system.covariance() else {
             reference.push(None);
+            peak_reference.push(Vec::new());
             continue;
         };
-        let (s, _) = plan.family.assemble(&p);
+        let (s, noise) = plan.family.assemble(&p);
         let rms: Vec<f64> = (0..sys.n_outputs)
             .map(|r| {
                 let row = nalgebra::DVector::from_column_slice(&s[(n + r) * n..(n + r + 1) * n]);
@@ -396,6 +466,23 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
             })
             .collect();
         reference.push(Some(rms));
+        let ride = spec.ride.as_ref().expect("ride");
+        let a = DMatrix::from_row_slice(n, n, &s[..n * n]);
+        peak_reference.push(
+            (0..ride.n_accel)
+                .map(|r| {
+                    let row = &s[(n + r) * n..(n + r + 1) * n];
+                    dense_peak(
+                        &a,
+                        row,
+                        &noise,
+                        ride.omega_scale,
+                        ride.psd_scale[r],
+                        ride.peak_range_hz,
+                    )
+                })
+                .collect(),
+        );
     }
     for backend in backends() {
         let mut out = vec![f64::NAN; count as usize * layout.len()];
@@ -410,6 +497,7 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         }
         let mut worst = (0.0f64, 0u64);
         let mut stable = 0;
+        let mut worst_peak = 0.0f64;
         for (i, rec) in out.chunks(layout.len()).enumerate() {
             let zeta = rec[RecordLayout::MIN_DAMPING];
             let Some(want) = &reference[i] else {
@@ -438,6 +526,19 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
                 }
                 _ => 1e-9,
             };
+            for (r, w) in peak_reference[i].iter().enumerate() {
+                let got = rec[layout.peak_psd.unwrap() + r];
+                let err = (got - w).abs() / w;
+                worst_peak = worst_peak.max(err);
+                if !(err <= f64::max(tol, 1e-6)) {
+                    failures.push(format!(
+                        "{label} {} point {i} (ζ {zeta:e}) {}: peak {got} at {} Hz vs dense search {w} (rel {err:e})",
+                        name(backend),
+                        layout.columns[layout.peak_psd.unwrap() + r],
+                        rec[layout.peak_freq_hz.unwrap() + r]
+                    ));
+                }
+            }
             for (r, w) in want.iter().enumerate() {
                 let got = rec[layout.rms.unwrap() + r];
                 let err = (got - w).abs() / w;
@@ -454,7 +555,7 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
             }
         }
         eprintln!(
-            "{label} {}: {stable} stable points, worst rms error {:e} at point {}",
+            "{label} {}: {stable} stable points, worst rms error {:e} at point {}, worst peak error {worst_peak:e}",
             name(backend),
             worst.0,
             worst.1
@@ -503,6 +604,27 @@ ride = true
 stations = ["cg", "rear"]
 "#,
         "active paths",
+        false,
+    ));
+    // Near the design: at (0.804, 0.804) the c.g. PSD's largest value is a
+    // broad maximum that a two-node peak tier missed (its peak came out
+    // 1.6 % low); the peak columns are checked against `dense_peak`.
+    failures.extend(vehicle_grid_against_analysis(
+        r#"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.5, 1.5]
+steps = 24
+[[axis]]
+param = "path.th_r"
+scale = [0.5, 1.5]
+steps = 24
+[metrics]
+ride = true
+stations = ["cg", "rear"]
+"#,
+        "active paths near the design",
         false,
     ));
     failures.extend(vehicle_grid_against_analysis(

@@ -225,13 +225,17 @@ impl QuadratureRule {
         rule
     }
 
-    /// The node placement of the CPU's peak search: one tier of three nodes,
-    /// accepted where every pole's ellipse has α ≥ [`PEAK_SEARCH_ALPHA`].
-    /// A pole at height γ above an interval's centre then bounds its half
-    /// width by γ/√(α² − 1) = 1.33 γ, so nodes near a resonance of
-    /// half-power half-width γ are at most about 1.03 γ apart: every
-    /// resonance has a node within its half-power band, at ≥ 0.79 of its top
-    /// for a Lorentzian. Its weights are not used.
+    /// The node placement of the peak search (both backends): one tier of
+    /// three Gauss nodes (0, ±√(3/5)), accepted where every pole's ellipse
+    /// has α ≥ [`PEAK_SEARCH_ALPHA`]. A pole at height γ above the point x·h
+    /// of an accepted interval (centre 0, half-width h, |x| ≤ 1) lies outside
+    /// the ellipse x²/α² + y²/(α² − 1) = 1, so h ≤ γ/(0.75·√(1 − x²/α²)),
+    /// and the node nearest to x·h is at most 0.55 γ away (the worst case is
+    /// x ≈ 0.39): every resonance of half-power half-width γ has a node
+    /// within its half-power band, at ≥ 0.77 of its top for a Lorentzian.
+    /// (Two nodes would give 0.94 γ; tried, they also lost a broad maximum
+    /// of the c.g. PSD (1.6 % below the true one) at a point of `active-critical-gains`,
+    /// so the tier keeps three.) Its weights are not used.
     pub fn peak_search() -> QuadratureRule {
         let (nodes, weights) = gauss_legendre(3);
         QuadratureRule {
@@ -300,22 +304,26 @@ pub fn poles_hz(eigs: &[(f64, f64)], omega_scale: f64, extra: &[(f64, f64)]) -> 
     p
 }
 
-/// Smallest semi-major axis α of the Bernstein ellipses (foci u, v) through the
-/// poles ±re + j·im, and the real part of the pole that attains it.
-fn min_alpha(u: f64, v: f64, poles: &[(f64, f64)]) -> (f64, f64) {
+/// Smallest squared semi-major axis α² of the Bernstein ellipses (foci u, v)
+/// through the poles ±re + j·im, and the real part of the pole that attains
+/// it. With d± = |z ∓ 1|, α = (d₊ + d₋)/2 and α² = (x² + y² + 1 + d₊d₋)/2:
+/// one square root per pole. Of a pole's two mirror images only the one on
+/// the centre's side of 0 can attain the minimum (α grows with |x| at fixed
+/// y, and |re − c| ≤ |−re − c| for re ≥ 0 and c ≥ 0), so only that one is
+/// tried; the kernel does the same.
+fn min_alpha_sq(u: f64, v: f64, poles: &[(f64, f64)]) -> (f64, f64) {
     let c = 0.5 * (u + v);
     let inv_h = 2.0 / (v - u);
     let mut best = (f64::INFINITY, c);
     for &(re, im) in poles {
         let y = im * inv_h;
         let y2 = y * y;
-        for sre in [re, -re] {
-            let x = (sre - c) * inv_h;
-            let a =
-                0.5 * (((x - 1.0) * (x - 1.0) + y2).sqrt() + ((x + 1.0) * (x + 1.0) + y2).sqrt());
-            if a < best.0 {
-                best = (a, sre);
-            }
+        let sre = if c < 0.0 { -re } else { re };
+        let x = (sre - c) * inv_h;
+        let d2 = ((x - 1.0) * (x - 1.0) + y2) * ((x + 1.0) * (x + 1.0) + y2);
+        let a2 = 0.5 * (x * x + y2 + 1.0 + d2.sqrt());
+        if a2 < best.0 {
+            best = (a2, sre);
         }
     }
     best
@@ -339,8 +347,8 @@ pub fn for_each_node(
         stack.clear();
         stack.push((seg.lo_hz, seg.hi_hz, 0));
         while let Some((u, v, depth)) = stack.pop() {
-            let (alpha, split_at) = min_alpha(u, v, poles);
-            let tier = rule.tiers.iter().position(|t| alpha >= t.1);
+            let (alpha_sq, split_at) = min_alpha_sq(u, v, poles);
+            let tier = rule.tiers.iter().position(|t| alpha_sq >= t.1 * t.1);
             let give_up = depth >= MAX_DEPTH || intervals >= MAX_INTERVALS;
             let tier = match (tier, give_up) {
                 (Some(t), _) => t,
@@ -502,6 +510,44 @@ mod tests {
                 "γ {gamma}: {sum} vs {truth} ({nodes} nodes)"
             );
         }
+    }
+
+    /// The peak-search nodes put one within 0.55 γ of every resonance
+    /// (f0 + jγ), whatever its width and position, beside other poles: the
+    /// bound of [`QuadratureRule::peak_search`]'s doc.
+    #[test]
+    fn peak_nodes_fall_inside_every_half_power_band() {
+        let rule = QuadratureRule::peak_search();
+        let range = [Segment {
+            lo_hz: 0.05,
+            hi_hz: 80.0,
+            band: None,
+            weighted: false,
+            peak: true,
+        }];
+        let mut worst: f64 = 0.0;
+        let mut state = 12345u64;
+        let mut uniform = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..2000 {
+            let f0 = 0.05 * (1600.0f64).powf(uniform());
+            let gamma = f0 * 10f64.powf(-5.0 + 5.0 * uniform());
+            let others = [(0.0, 0.3 + uniform()), (40.0 * uniform(), 0.1 + uniform())];
+            let poles = [(f0, gamma), others[0], others[1]];
+            let mut nearest = f64::INFINITY;
+            assert!(for_each_node(&rule, &range, &poles, |_, f, _| {
+                nearest = nearest.min((f - f0).abs());
+            }));
+            worst = worst.max(nearest / gamma);
+        }
+        assert!(
+            worst <= 0.55,
+            "a resonance's nearest node is {worst:.3} γ away"
+        );
     }
 
     #[test]

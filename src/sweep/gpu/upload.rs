@@ -68,7 +68,7 @@ pub struct Params {
     pub d_psd_scale: u32,
     pub d_limit: u32,
     /// Per tier: α_n (semi-major axis threshold).
-    pub d_tier_alpha: u32,
+    pub d_tier_alpha_sq: u32,
     /// Weighting biquads, 6 values each (coefficients of (jf)^k).
     pub d_wk: u32,
     /// Extra poles (the weighting's), (|Re|, |Im|) Hz each.
@@ -279,9 +279,9 @@ impl SystemUpload {
             let peak = &ride.peak_rule;
             let (peak_n, peak_alpha, peak_start) = peak.tiers[0];
             p.n_tiers = off(rule.tiers.len());
-            p.d_tier_alpha = off(data.len());
-            data.extend(rule.tiers.iter().map(|t| t.1));
-            data.push(peak_alpha);
+            p.d_tier_alpha_sq = off(data.len());
+            data.extend(rule.tiers.iter().map(|t| t.1 * t.1));
+            data.push(peak_alpha * peak_alpha);
             p.i_tiers = off(index.len());
             let tables = rule
                 .tiers
