@@ -35,7 +35,7 @@ use ridesweep::sweep::gpu::{GpuContext, Precision};
 use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
 use ridesweep::sweep::parametric::ParametricSystem;
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::ride::WeightedRmsSpec;
+use ridesweep::sweep::ride::{WeightedRmsSpec, GOLDEN};
 use ridesweep::sweep::spec::{grid_axes, try_metric_spec};
 
 const TAU: f64 = std::f64::consts::TAU;
@@ -405,10 +405,7 @@ fn dense_peak(
         if vals[j] >= vals[j - 1] && vals[j] >= vals[j + 1] && vals[j] >= 0.5 * best {
             let (mut u, mut v) = (nodes[j - 1], nodes[j + 1]);
             for _ in 0..80 {
-                let (x1, x2) = (
-                    v - 0.618_033_988_749_894_9 * (v - u),
-                    u + 0.618_033_988_749_894_9 * (v - u),
-                );
+                let (x1, x2) = (v - GOLDEN * (v - u), u + GOLDEN * (v - u));
                 if psd(x1) >= psd(x2) {
                     v = x2;
                 } else {
@@ -569,6 +566,27 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
     failures
 }
 
+/// A sweep file of the report's critical paths (`path.h_r` × `path.th_r`,
+/// both scaled over [lo, hi] in `steps` steps) with the c.g. and rear ride.
+fn critical_paths(lo: f64, hi: f64, steps: u32) -> String {
+    format!(
+        r#"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [{lo:?}, {hi:?}]
+steps = {steps}
+[[axis]]
+param = "path.th_r"
+scale = [{lo:?}, {hi:?}]
+steps = {steps}
+[metrics]
+ride = true
+stations = ["cg", "rear"]
+"#
+    )
+}
+
 #[test]
 fn real_vehicle_rms_equals_the_lyapunov_of_analyze() {
     let mut failures = Vec::new();
@@ -589,20 +607,7 @@ stations = ["cg", "rear"]
     ));
     // The report's critical paths, across the boundary.
     failures.extend(vehicle_grid_against_analysis(
-        r#"
-suspension = "active"
-[[axis]]
-param = "path.h_r"
-scale = [0.0, 2.0]
-steps = 9
-[[axis]]
-param = "path.th_r"
-scale = [0.0, 2.0]
-steps = 9
-[metrics]
-ride = true
-stations = ["cg", "rear"]
-"#,
+        &critical_paths(0.0, 2.0, 9),
         "active paths",
         false,
     ));
@@ -610,20 +615,7 @@ stations = ["cg", "rear"]
     // broad maximum that a two-node peak tier missed (its peak came out
     // 1.6 % low); the peak columns are checked against `dense_peak`.
     failures.extend(vehicle_grid_against_analysis(
-        r#"
-suspension = "active"
-[[axis]]
-param = "path.h_r"
-scale = [0.5, 1.5]
-steps = 24
-[[axis]]
-param = "path.th_r"
-scale = [0.5, 1.5]
-steps = 24
-[metrics]
-ride = true
-stations = ["cg", "rear"]
-"#,
+        &critical_paths(0.5, 1.5, 24),
         "active paths near the design",
         false,
     ));
