@@ -234,8 +234,9 @@ impl QuadratureRule {
     /// x ≈ 0.39): every resonance of half-power half-width γ has a node
     /// within its half-power band, at ≥ 0.77 of its top for a Lorentzian.
     /// (Two nodes would give 0.94 γ; tried, they also lost a broad maximum
-    /// of the c.g. PSD (1.6 % below the true one) at a point of `active-critical-gains`,
-    /// so the tier keeps three.) Its weights are not used.
+    /// of the c.g. PSD, 1.6 % below the true one, at a point of
+    /// `active-critical-gains`, so the tier keeps three.) Its weights are
+    /// not used.
     pub fn peak_search() -> QuadratureRule {
         let (nodes, weights) = gauss_legendre(3);
         QuadratureRule {
@@ -455,6 +456,7 @@ pub fn segments(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     #[test]
     fn gauss_legendre_is_exact_for_polynomials() {
@@ -526,13 +528,8 @@ mod tests {
             peak: true,
         }];
         let mut worst: f64 = 0.0;
-        let mut state = 12345u64;
-        let mut uniform = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x9EA4);
+        let mut uniform = || rng.random::<f64>();
         for _ in 0..2000 {
             let f0 = 0.05 * (1600.0f64).powf(uniform());
             let gamma = f0 * 10f64.powf(-5.0 + 5.0 * uniform());

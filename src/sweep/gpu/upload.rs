@@ -67,7 +67,7 @@ pub struct Params {
     pub d_ms_scale: u32,
     pub d_psd_scale: u32,
     pub d_limit: u32,
-    /// Per tier: α_n (semi-major axis threshold).
+    /// Per tier: α_n² (squared semi-major axis threshold; `ride::min_alpha_sq`).
     pub d_tier_alpha_sq: u32,
     /// Weighting biquads, 6 values each (coefficients of (jf)^k).
     pub d_wk: u32,
