@@ -27,15 +27,16 @@
 
 mod common;
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use ridesweep::analysis::iso2631::Weighting;
 use ridesweep::analysis::quadrature::{integrate, integrate_to_infinity};
+use ridesweep::analysis::spectra::FrequencyResponse;
 use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
 use ridesweep::sweep::gpu::{GpuContext, Precision};
 use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
 use ridesweep::sweep::parametric::ParametricSystem;
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::ride::{WeightedRmsSpec, GOLDEN};
+use ridesweep::sweep::ride::{golden_max, WeightedRmsSpec};
 use ridesweep::sweep::spec::{grid_axes, try_metric_spec};
 
 const TAU: f64 = std::f64::consts::TAU;
@@ -80,7 +81,7 @@ fn transformed(a: &DMatrix<f64>, c: &DMatrix<f64>, d: &[f64]) -> ParametricSyste
     let t = similarity(a.nrows());
     let ti = t.clone().try_inverse().unwrap();
     let a2 = &ti * a * &t;
-    let dv = &ti * nalgebra::DVector::from_column_slice(d);
+    let dv = &ti * DVector::from_column_slice(d);
     let c2 = c * &t;
     fixed_system(&a2, &c2, dv.as_slice())
 }
@@ -352,13 +353,12 @@ fn bands_and_weighted_rms_match_an_adaptive_reference() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// The real vehicle on grids from a sweep file's text: rms against the
-/// analysis path's Lyapunov solve of the same system.
-/// An independent peak search for the peak columns: max over f in `range`
-/// of psd_scale·|c (j·ws·f I − A)⁻¹ d|² by nalgebra's LU (not the sweep's
-/// Schur or Hessenberg solves) on 4000 log-spaced nodes, plus nodes graded
-/// around every pole (f_k ± γ_k·2^j, j = −3 … 12), then golden section in
-/// the brackets of every local maximum of at least half the largest.
+/// An independent peak search for the peak columns: the largest PSD over
+/// `range` of psd_scale·|c (j·ws·f I − A)⁻¹ d|², from the analysis path's
+/// `FrequencyResponse` (nalgebra's LU, not the sweep's Schur or Hessenberg
+/// solves) on 4000 log-spaced nodes, plus nodes graded around every pole
+/// (f_k ± γ_k·2^j, j = −3 … 12), then golden section in the brackets of
+/// every local maximum of at least half the largest.
 fn dense_peak(
     a: &DMatrix<f64>,
     row: &[f64],
@@ -367,22 +367,13 @@ fn dense_peak(
     scale: f64,
     range: (f64, f64),
 ) -> f64 {
-    use nalgebra::{Complex, DVector};
-    let n = a.nrows();
-    let dv = DVector::from_fn(n, |i, _| Complex::new(d[i], 0.0));
-    let psd = |f: f64| {
-        let m = DMatrix::from_fn(n, n, |r, c| {
-            let jw = if r == c {
-                Complex::new(0.0, ws * f)
-            } else {
-                Complex::new(0.0, 0.0)
-            };
-            jw - Complex::new(a[(r, c)], 0.0)
-        });
-        let x = m.lu().solve(&dv).expect("not at a pole");
-        let h: Complex<f64> = row.iter().zip(x.iter()).map(|(c, x)| x * *c).sum();
-        scale * h.norm_sqr()
-    };
+    // FrequencyResponse's PSD is 2τ·k²|H(j 2π f τ)|²: τ = ws/2π and
+    // k = √(scale/2τ) give the sweep's psd_scale·|H(j ws f)|².
+    let tau = ws / TAU;
+    let k = (scale / (2.0 * tau)).sqrt();
+    let fr = FrequencyResponse::new(a, &DVector::from_column_slice(d), tau);
+    let row = DVector::from_column_slice(row);
+    let psd = |f: f64| fr.psd(&row, k, f);
     let (lo, hi) = range;
     let mut nodes: Vec<f64> = (0..4000)
         .map(|k| lo * (hi / lo).powf(k as f64 / 3999.0))
@@ -403,21 +394,15 @@ fn dense_peak(
     let mut peak = best;
     for j in 1..nodes.len() - 1 {
         if vals[j] >= vals[j - 1] && vals[j] >= vals[j + 1] && vals[j] >= 0.5 * best {
-            let (mut u, mut v) = (nodes[j - 1], nodes[j + 1]);
-            for _ in 0..80 {
-                let (x1, x2) = (v - GOLDEN * (v - u), u + GOLDEN * (v - u));
-                if psd(x1) >= psd(x2) {
-                    v = x2;
-                } else {
-                    u = x1;
-                }
-            }
-            peak = peak.max(psd(0.5 * (u + v)));
+            peak = peak.max(golden_max(nodes[j - 1], nodes[j + 1], 80, psd).1);
         }
     }
     peak
 }
 
+/// The real vehicle on grids from a sweep file's text: rms against the
+/// analysis path's Lyapunov solve of the same system, and the peak columns
+/// against `dense_peak`.
 fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> Vec<String> {
     let plan = Plan::from_toml(toml, label, None).expect("plan");
     let sys = plan.family.parametric().expect("parametric");
@@ -458,7 +443,7 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         let (s, noise) = plan.family.assemble(&p);
         let rms: Vec<f64> = (0..sys.n_outputs)
             .map(|r| {
-                let row = nalgebra::DVector::from_column_slice(&s[(n + r) * n..(n + r + 1) * n]);
+                let row = DVector::from_column_slice(&s[(n + r) * n..(n + r + 1) * n]);
                 scales[r] * (row.transpose() * &cov * &row)[(0, 0)].sqrt()
             })
             .collect();
