@@ -72,7 +72,7 @@ struct Params {
     d_consts: u32,     // omega_scale, peak lo, peak hi, weighted-rms unit factor, W_k lo, hi (Hz)
     // offsets into `index` (u32)
     i_varmap: u32,     // 0 = identity, 1 = reciprocal
-    i_terms: u32,      // entry, a, b per term
+    i_terms: u32,      // entry, variable bits 0–31, bits 32–63 per term
     i_axes: u32,       // param, steps, log, base digit per axis
     i_seg: u32,        // per segment: band (0xFFFF none) | weighted<<16 | peak<<17
     i_tiers: u32,      // per tier: n, data offset of nodes (weights follow); then the peak-search tier
@@ -180,12 +180,30 @@ fn point_deltas(local: u32, delta: ptr<function, array<REAL, MAX_DELTAS>>) {
     }
 }
 
-// S = S̄ + Σ_t coef_t δ_{a_t} δ_{b_t} on the first `entries` entries of
+// S = S̄ + Σ_t coef_t Π_{k ∈ V_t} δ_k on the first `entries` entries of
 // [A; C; dᵀ] (the noise column d is uploaded right after S̄, so entry
 // (N + M)·N + i is d_i), then the expression programs assign theirs.
 // Arrays are passed by pointer: a by-value array indexed at run time is copied
 // whole at every access by the SPIR-V backend. (The term loop has uniform
 // indices: cheap even though they are dynamic.)
+// coef_t Π_{k ∈ V_t} δ_k of term t (index: entry, then V_t's bits 0–31 and
+// 32–63; δ_k = delta[k + 1]), multiplied from the highest variable down as
+// the CPU twin `Term::value` does.
+fn term_value(delta: ptr<function, array<REAL, MAX_DELTAS>>, t: u32) -> REAL {
+    let it = P.i_terms + 3u * t;
+    var x = data[P.d_coef + t];
+    for (var w = 1u; w < 3u; w++) {
+        var m = index[it + 3u - w];
+        let base = 1u + 32u * (2u - w);
+        while (m != 0u) {
+            let k = firstLeadingBit(m);
+            x = x * (*delta)[base + k];
+            m = m & ~(1u << k);
+        }
+    }
+    return x;
+}
+
 fn form_system(
     delta: ptr<function, array<REAL, MAX_DELTAS>>,
     s: ptr<function, array<REAL, MAX_ENTRIES>>,
@@ -198,7 +216,7 @@ fn form_system(
         let it = P.i_terms + 3u * t;
         let e = index[it];
         if (e < entries) {
-            (*s)[e] = (*s)[e] + data[P.d_coef + t] * (*delta)[index[it + 1u]] * (*delta)[index[it + 2u]];
+            (*s)[e] = (*s)[e] + term_value(delta, t);
         }
     }
     for (var q = 0u; q < P.n_programs; q++) {

@@ -40,8 +40,8 @@ struct Params {
     d_centre: u32,    // offsets into `data`: z̄ per variable
     d_consts: u32,    // model_tol, tiny, pivot_max
     d_jobs: u32,      // per job: lo (n_vars), hi (n_vars), P (N·N)
-    i_terms: u32,     // offsets into `index`: entry, a, b per term
-    i_per_entry: u32, // terms per entry (N·N)
+    i_terms: u32,     // offsets into `index`: entry, variable bits 0–31, bits 32–63 per term
+    i_per_entry: u32, // per entry the k of the γ_k bounding its rounding (N·N)
     i_jobs: u32,      // per job: JOB_INDEX values
 }
 
@@ -130,20 +130,30 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var t = 0u; t < P.n_terms; t++) {
         let e = index[P.i_terms + 3u * t];
-        let ia = index[P.i_terms + 3u * t + 1u];
-        let ib = index[P.i_terms + 3u * t + 2u];
-        let c = data[NN + t];
-        a[e] += c * delta[ia] * delta[ib];
-        let gab = (abs(delta[ia]) + err[ia]) * (abs(delta[ib]) + err[ib]);
-        r[e] += abs(c) * gab;
-        ex[e] += abs(c * delta[ia] * delta[ib]);
+        // The term's variables (bit k: δ_k = delta[k + 1]), multiplied from the
+        // highest down as the CPU twin does.
+        var x = data[NN + t];
+        var g = abs(x);
+        for (var w = 1u; w < 3u; w++) {
+            var m = index[P.i_terms + 3u * t + 3u - w];
+            let base = 1u + 32u * (2u - w);
+            while (m != 0u) {
+                let k = firstLeadingBit(m);
+                x = x * delta[base + k];
+                g = g * (abs(delta[base + k]) + err[base + k]);
+                m = m & ~(1u << k);
+            }
+        }
+        a[e] += x;
+        r[e] += g;
+        ex[e] += abs(x);
     }
     let model_tol = data[P.d_consts];
     let tiny = data[P.d_consts + 1u];
     let pivot_max = data[P.d_consts + 2u];
     for (var e = 0u; e < NN; e++) {
         let propagated = max(r[e] - ex[e], REAL(0.0));
-        let sum_rounding = gamma(index[P.i_per_entry + e] + 3u) * r[e];
+        let sum_rounding = gamma(index[P.i_per_entry + e]) * r[e];
         r[e] = REAL(1.01) * (propagated + sum_rounding) + model_tol;
     }
 

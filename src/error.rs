@@ -126,6 +126,7 @@ impl FamilyError {
     pub fn kind(&self) -> ErrorKind {
         match self {
             FamilyError::Design(e) => e.kind(),
+            FamilyError::Inconsistent(_) => ErrorKind::Other,
             _ => ErrorKind::BadInput,
         }
     }

@@ -15,6 +15,7 @@ pub mod error;
 pub mod figures;
 pub mod lti;
 pub mod model;
+pub mod numeric;
 pub mod report;
 pub mod robust;
 pub mod study;

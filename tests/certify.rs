@@ -106,12 +106,7 @@ fn companion(abar: &[f64]) -> ParametricSystem {
         noise: vec![0.0; n],
         vars: abar.iter().map(|&a| (VarMap::Identity, a)).collect(),
         terms: (0..n)
-            .map(|i| Term {
-                entry: ((n - 1) * n + i) as u32,
-                a: i as u32 + 1,
-                b: 0,
-                coef: -1.0,
-            })
+            .map(|i| Term::linear(((n - 1) * n + i) as u32, i, -1.0))
             .collect(),
     }
 }
@@ -243,21 +238,16 @@ fn random_system(rng: &mut ChaCha8Rng, n: usize, vars: usize) -> ParametricSyste
     for e in 0..n * n {
         for a in 1..=vars {
             if rng.random_bool(0.4) {
-                terms.push(Term {
-                    entry: e as u32,
-                    a: a as u32,
-                    b: 0,
-                    coef: rng.random_range(-2.0..2.0),
-                });
+                terms.push(Term::linear(e as u32, a - 1, rng.random_range(-2.0..2.0)));
             }
             for b in 1..a {
                 if rng.random_bool(0.1) {
-                    terms.push(Term {
-                        entry: e as u32,
-                        a: a as u32,
-                        b: b as u32,
-                        coef: rng.random_range(-1.0..1.0),
-                    });
+                    terms.push(Term::pair(
+                        e as u32,
+                        a - 1,
+                        b - 1,
+                        rng.random_range(-1.0..1.0),
+                    ));
                 }
             }
         }

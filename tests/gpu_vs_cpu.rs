@@ -85,7 +85,7 @@ fn error_scale(sys: &ParametricSystem, p: &[f64]) -> f64 {
     let mut bound: Vec<f64> = sys.nominal[..n * n].iter().map(|v| v.abs()).collect();
     for t in &sys.terms {
         if (t.entry as usize) < n * n {
-            bound[t.entry as usize] += t.coef.abs() * m[t.a as usize] * m[t.b as usize];
+            bound[t.entry as usize] += t.variables().fold(t.coef.abs(), |x, k| x * m[k + 1]);
         }
     }
     let formed = bound.iter().map(|v| v * v).sum::<f64>().sqrt();

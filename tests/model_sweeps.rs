@@ -293,7 +293,7 @@ fn certify_refuses_a_box_whose_state_matrix_is_an_expression_program() {
         2,
     );
     assert!(
-        e.contains("expression program") && e.contains("multi-affine"),
+        e.contains("multi-affine") && e.contains("`sqrt`") && e.contains("`k`"),
         "{e}"
     );
 }

@@ -202,7 +202,19 @@ fn disk_margins_match_python_control() {
                     got.gain_margin_db
                 );
             }
-            let pm = want["phase_margin_deg"].as_f64().unwrap();
+            // python-control writes 90° wherever γ_max = N/D is exactly ∞ in
+            // floating point (D = 1 − α(1 + σ)/2 = 0, here a state that K does
+            // not feed back: S_ii = 1, α = 2/(1 + σ)) and the angle where the
+            // unit circle meets the disk's boundary everywhere else; ours is
+            // that angle throughout (acos γ_min at D = 0), issue 23 §5.
+            let d = 1.0 - 0.5 * w * (1.0 + skew);
+            let pm = match want["phase_margin_deg"].as_f64().unwrap() {
+                pm if pm == 90.0 && d.abs() < 1e-12 => {
+                    let g_min = (1.0 - 0.5 * w * (1.0 - skew)) / (1.0 + 0.5 * w * (1.0 + skew));
+                    g_min.acos().to_degrees()
+                }
+                pm => pm,
+            };
             assert!(
                 (got.phase_margin_deg - pm).abs() <= 1e-3 * pm.max(1.0),
                 "{name} {what}: phase {} vs {pm}",

@@ -189,12 +189,7 @@ fn system(n: usize, a: &[f64], var: VarMap, terms: Vec<Term>) -> ParametricSyste
 /// A += p·I.
 fn shift_terms(n: usize) -> Vec<Term> {
     (0..n)
-        .map(|i| Term {
-            entry: (i * n + i) as u32,
-            a: 1,
-            b: 0,
-            coef: 1.0,
-        })
+        .map(|i| Term::linear((i * n + i) as u32, 0, 1.0))
         .collect()
 }
 
@@ -483,12 +478,7 @@ fn cases() -> Vec<Case> {
     // ---- singular A ----
     // [[-1,1],[p,-1]]: p = 1 singular (λ = 0, −2), 0.99 nearly (−0.005), 1.01 unstable.
     let a = [-1.0, 1.0, 0.0, -1.0];
-    let terms = vec![Term {
-        entry: 2,
-        a: 1,
-        b: 0,
-        coef: 1.0,
-    }];
+    let terms = vec![Term::linear(2, 0, 1.0)];
     let ps = vec![1.0, 0.99, 1.01];
     let t = ps
         .iter()
@@ -544,12 +534,7 @@ fn cases() -> Vec<Case> {
     // Reciprocal variable, A[0][0] += 1/p: p = 0 → ∞, p = 1 → finite.
     let mut blk = diag(&[-1.0, -2.0, -3.0]);
     blk[1] = 0.5;
-    let terms = vec![Term {
-        entry: 0,
-        a: 1,
-        b: 0,
-        coef: 1.0,
-    }];
+    let terms = vec![Term::linear(0, 0, 1.0)];
     let fin = truth(real(&[0.0, -2.0, -3.0]), 1, 4.0);
     add(
         "A[0][0] += 1/p",
@@ -560,20 +545,7 @@ fn cases() -> Vec<Case> {
         false,
     );
     // ∞ − ∞ = NaN in A[1][1].
-    let terms = vec![
-        Term {
-            entry: 4,
-            a: 1,
-            b: 0,
-            coef: 1.0,
-        },
-        Term {
-            entry: 4,
-            a: 1,
-            b: 0,
-            coef: -1.0,
-        },
-    ];
+    let terms = vec![Term::linear(4, 0, 1.0), Term::linear(4, 0, -1.0)];
     add(
         "A[1][1] += 1/p - 1/p (NaN)",
         system(3, &blk, VarMap::Reciprocal, terms),
@@ -583,12 +555,7 @@ fn cases() -> Vec<Case> {
         false,
     );
     // Output row only: C[0][1] += 1/p, A finite and stable.
-    let terms = vec![Term {
-        entry: 10,
-        a: 1,
-        b: 0,
-        coef: 1.0,
-    }];
+    let terms = vec![Term::linear(10, 0, 1.0)];
     let mut t = truth(real(&[-1.0, -2.0, -3.0]), 1, 4.0);
     t.ride_absent = true;
     add(

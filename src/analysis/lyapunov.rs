@@ -49,7 +49,10 @@ pub fn covariance(
     let ev = eigenvalues(a)?;
     let bad = unstable(&ev);
     if !bad.is_empty() {
-        return Err(AnalysisError::Unstable { eigenvalues: bad });
+        return Err(AnalysisError::Unstable {
+            eigenvalues: bad,
+            unit: super::A_TIME_UNIT,
+        });
     }
     let w = e * e.transpose();
     let (x, res) = solve_lyapunov(a, &w)?;

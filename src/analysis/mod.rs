@@ -19,22 +19,55 @@ pub enum AnalysisError {
     #[error("the eigenvalue (Schur) iteration did not converge within {iterations} iterations")]
     NotConverged { iterations: usize },
     #[error(
-        "the system matrix has an entry {value:e}, beyond ±{limit:e} (or not finite): the model is too badly scaled to analyse; check the vehicle file's derivatives and constants"
+        "the system matrix has an entry {value:e}, beyond ±{limit:e} (or not finite): the model is too badly scaled to analyse; check the vehicle or model file's values"
     )]
     BadlyScaled { value: f64, limit: f64 },
     #[error("{what} overflows f64 (a value {value}): the model is too badly scaled or too unstable to integrate")]
     Overflow { what: &'static str, value: f64 },
     #[error(
-        "the system is unstable, so it has no steady-state rms; unstable eigenvalues (1/tau_D): {}",
+        "the system is unstable, so it has no steady-state rms; unstable eigenvalues ({unit}): {}",
         format_eigenvalues(.eigenvalues)
     )]
-    Unstable { eigenvalues: Vec<Complex<f64>> },
+    Unstable {
+        eigenvalues: Vec<Complex<f64>>,
+        /// The eigenvalues' unit: [`A_TIME_UNIT`] where the caller knows no
+        /// better ([`AnalysisError::in_seconds`] converts).
+        unit: &'static str,
+    },
     #[error("the {what} equation is singular: {detail}")]
     Singular { what: &'static str, detail: String },
     #[error("no stabilising Riccati solution: {0}")]
     NoStabilisingSolution(String),
     #[error(transparent)]
     Quadrature(#[from] quadrature::QuadratureError),
+}
+
+/// The unit of eigenvalues of a matrix whose time unit is not known here.
+pub const A_TIME_UNIT: &str = "1/time unit of A";
+
+impl AnalysisError {
+    /// [`AnalysisError::Unstable`] with its eigenvalues said to be in `unit`
+    /// (the caller knows A's time unit); any other error unchanged.
+    pub fn in_unit(self, unit: &'static str) -> Self {
+        match self {
+            AnalysisError::Unstable { eigenvalues, .. } => {
+                AnalysisError::Unstable { eigenvalues, unit }
+            }
+            e => e,
+        }
+    }
+
+    /// [`AnalysisError::Unstable`] with its eigenvalues converted to 1/s, A's
+    /// time unit being `seconds_per_unit` s; any other error unchanged.
+    pub fn in_seconds(self, seconds_per_unit: f64) -> Self {
+        match self {
+            AnalysisError::Unstable { eigenvalues, .. } => AnalysisError::Unstable {
+                eigenvalues: eigenvalues.iter().map(|z| z / seconds_per_unit).collect(),
+                unit: "1/s",
+            },
+            e => e,
+        }
+    }
 }
 
 /// `a ± bi` list for messages.

@@ -82,7 +82,8 @@ pub fn run(args: DiskArgs) -> CliResult {
             args.skew
         )));
     }
-    let (input, output) = disk_margins(&l.a, &l.b, &l.k, args.skew)?;
+    let (input, output) =
+        disk_margins(&l.a, &l.b, &l.k, args.skew).map_err(|e| e.in_seconds(seconds))?;
     if args.common.json {
         print_json(&json!({
             "skew": args.skew,

@@ -18,6 +18,8 @@
 use std::collections::BTreeSet;
 use std::fmt;
 
+use crate::numeric::polynomial::Symbolic;
+
 /// A parsed expression; parameters by index into the model's parameter list.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Expr {
@@ -124,6 +126,28 @@ impl Expr {
                 }
             }
             Expr::Call(f, e) => f.apply(e.eval(p)),
+        }
+    }
+
+    /// The same tree evaluated exactly ([`Symbolic`]): `leaf` gives each
+    /// parameter's value (a constant, or a variable of the expansion), and
+    /// sub-trees of constants are computed as [`Expr::eval`] computes them.
+    pub fn symbolic(&self, leaf: &dyn Fn(usize) -> Symbolic) -> Symbolic {
+        match self {
+            Expr::Num(x) => Symbolic::Const(*x),
+            Expr::Param(i) => leaf(*i),
+            Expr::Neg(e) => -e.symbolic(leaf),
+            Expr::Bin(op, a, b) => {
+                let (x, y) = (a.symbolic(leaf), b.symbolic(leaf));
+                match op {
+                    BinOp::Add => x + y,
+                    BinOp::Sub => x - y,
+                    BinOp::Mul => x * y,
+                    BinOp::Div => x / y,
+                    BinOp::Pow => x.pow(y, pow),
+                }
+            }
+            Expr::Call(f, e) => e.symbolic(leaf).apply(f.name(), |x| f.apply(x)),
         }
     }
 

@@ -13,7 +13,7 @@ use std::str::FromStr;
 
 use nalgebra::{DMatrix, DVector, SMatrix};
 
-use super::guideway::GuidewayFilter;
+use super::equations::{self, Constants, Equations, Quantities};
 use super::vehicle::{Station, Vehicle};
 use crate::analysis::lyapunov::{self, output_rms};
 use crate::analysis::modes::{self, Mode};
@@ -141,6 +141,7 @@ impl System {
             &self.a,
             &DMatrix::from_column_slice(self.n(), 1, self.d.as_slice()),
         )
+        .map_err(|e| e.in_unit("1/tau_D"))
     }
 
     /// Frequency responses to the guideway noise; `tau_d` = τ_D in seconds.
@@ -174,69 +175,91 @@ pub fn report_initial_state(n: usize, theta_r0: f64, h_r_dot0: f64) -> DVector<f
     x
 }
 
-/// The plant matrices (report eq. 5 in state form).
+/// The plant matrices (report eq. 5 in state form; [`equations::plant`]).
 pub fn plant(v: &Vehicle) -> Plant {
-    let s = v.sqrt_2mu();
-    let dv = &v.derivatives;
-    let cd = &v.control;
-    // −C = (2μ)^-½ [[C_L_Dh, C_L_Dθ], [C_M_Dh, C_M_Dθ]], −K = [[C_L_h, C_L_θ], [C_M_h, C_M_θ]].
-    let minus_c = [
-        [dv.CL_Dh / s, dv.CL_Dtheta / s],
-        [dv.CM_Dh / s, dv.CM_Dtheta / s],
-    ];
-    let minus_k = [[dv.CL_h, dv.CL_theta], [dv.CM_h, dv.CM_theta]];
-    let f = [[cd.CL_dw1, cd.CL_dw2], [cd.CM_dw1, cd.CM_dw2]];
-    let g = GuidewayFilter::of(v);
-    let mut a = DMatrix::zeros(6, 6);
-    for r in 0..2 {
-        // −C x_r' with x_r' = (h̄_v' − (2μ)^½ θ_ga, θ_v' − θ_ga')
-        a[(r, 0)] = minus_c[r][0];
-        a[(r, 1)] = minus_c[r][1];
-        a[(r, 5)] = -minus_c[r][0] * s;
-        a[(r, 4)] = -minus_c[r][1];
-        // −K x_r
-        a[(r, 2)] = minus_k[r][0];
-        a[(r, 3)] = minus_k[r][1];
+    let (a, b, d) = equations::plant(
+        &Constants::of(v),
+        &quantities(v, &Springs::of(v), &Gains::zeros()),
+    );
+    Plant {
+        a: matrix(&a),
+        b: matrix(&b),
+        d: DVector::from_vec(d),
     }
-    a[(2, 0)] = 1.0;
-    a[(2, 5)] = -s;
-    a[(3, 1)] = 1.0;
-    a[(3, 4)] = -1.0;
-    a[(4, 4)] = -g.c1;
-    a[(4, 5)] = -g.c0;
-    a[(5, 4)] = 1.0;
-    let mut b = DMatrix::zeros(6, 2);
-    for r in 0..2 {
-        b[(r, 0)] = f[r][0];
-        b[(r, 1)] = f[r][1];
+}
+
+/// The vehicle's values of everything a family may vary.
+pub fn quantities(v: &Vehicle, springs: &Springs, gains: &Gains) -> Quantities<f64> {
+    let d = &v.derivatives;
+    let c = &v.control;
+    Quantities {
+        derivatives: [
+            d.CL_h,
+            d.CL_theta,
+            d.CM_h,
+            d.CM_theta,
+            d.CL_Dh,
+            d.CL_Dtheta,
+            d.CM_Dh,
+            d.CM_Dtheta,
+        ],
+        controls: [c.CL_dw1, c.CL_dw2, c.CM_dw1, c.CM_dw2],
+        springs: [springs.k1, springs.k2],
+        dampers: [springs.b1, springs.b2],
+        hinge_moment: v.passive.hinge_moment_scale_ftlb,
+        centre_of_pressure: v.passive.centre_of_pressure,
+        gains: [
+            std::array::from_fn(|c| gains[(0, c)]),
+            std::array::from_fn(|c| gains[(1, c)]),
+        ],
     }
-    let mut d = DVector::zeros(6);
-    d[4] = g.gain;
-    Plant { a, b, d }
+}
+
+fn matrix(rows: &[Vec<f64>]) -> DMatrix<f64> {
+    DMatrix::from_fn(rows.len(), rows[0].len(), |r, c| rows[r][c])
+}
+
+/// One suspension's system from its [`equations`].
+pub fn system(v: &Vehicle, suspension: Suspension, springs: &Springs, gains: &Gains) -> System {
+    let e = equations::equations(
+        suspension,
+        &Constants::of(v),
+        &quantities(v, springs, gains),
+    );
+    let state_names = if suspension == Suspension::Passive {
+        PASSIVE_STATES.to_vec()
+    } else {
+        RIGID_STATES.to_vec()
+    };
+    let gains = match suspension {
+        Suspension::Active => Some(*gains),
+        Suspension::Blind => Some(blind_gains(gains)),
+        _ => None,
+    };
+    System {
+        suspension,
+        a: matrix(&e.a),
+        d: DVector::from_vec(e.d),
+        controls: matrix(&e.controls),
+        state_names,
+        gains,
+    }
 }
 
 /// The rigid vehicle (winglets fixed): 6 states.
 pub fn rigid(v: &Vehicle) -> System {
-    let p = plant(v);
-    System {
-        suspension: Suspension::Rigid,
-        a: p.a,
-        d: p.d,
-        controls: DMatrix::zeros(2, 6),
-        state_names: RIGID_STATES.to_vec(),
-        gains: None,
-    }
+    system(v, Suspension::Rigid, &Springs::of(v), &Gains::zeros())
 }
 
 /// Active suspension with full state feedback u = G x: A + B G (report eq. 35
 /// with G = −Kᵀ).
 pub fn active(v: &Vehicle, gains: &Gains) -> System {
-    closed_loop(v, gains, Suspension::Active)
+    system(v, Suspension::Active, &Springs::of(v), gains)
 }
 
 /// Partially blind active suspension: only G's columns on h̄_r and θ_r.
 pub fn blind(v: &Vehicle, gains: &Gains) -> System {
-    closed_loop(v, &blind_gains(gains), Suspension::Blind)
+    system(v, Suspension::Blind, &Springs::of(v), gains)
 }
 
 /// G with every column but h̄_r and θ_r set to zero.
@@ -248,19 +271,6 @@ pub fn blind_gains(gains: &Gains) -> Gains {
     g
 }
 
-fn closed_loop(v: &Vehicle, gains: &Gains, suspension: Suspension) -> System {
-    let p = plant(v);
-    let g = DMatrix::from_fn(2, 6, |r, c| gains[(r, c)]);
-    System {
-        suspension,
-        a: &p.a + &p.b * &g,
-        d: p.d,
-        controls: g,
-        state_names: RIGID_STATES.to_vec(),
-        gains: Some(*gains),
-    }
-}
-
 /// Passive suspension (report eq. 19–20): the winglet deflections are states,
 ///
 /// ```text
@@ -270,38 +280,7 @@ fn closed_loop(v: &Vehicle, gains: &Gains, suspension: Suspension) -> System {
 /// where ΔC_L, ΔC_M are the right-hand sides of rows 1–2 (damping, stiffness and
 /// control terms).
 pub fn passive(v: &Vehicle, springs: &Springs) -> System {
-    let p = plant(v);
-    let mut a = DMatrix::zeros(8, 8);
-    a.view_mut((0, 0), (6, 6)).copy_from(&p.a);
-    a.view_mut((0, 6), (6, 2)).copy_from(&p.b);
-    let hm = v.passive.hinge_moment_scale_ftlb;
-    let tau = v.flight.tau_dynamic_s;
-    let arm = [
-        hm * v.passive.centre_of_pressure,
-        hm * v.geometry.radius_of_gyration.powi(2),
-    ];
-    let k = [springs.k1, springs.k2];
-    let b = [springs.b1 / tau, springs.b2 / tau];
-    for w in 0..2 {
-        let row = a.row(w).clone_owned() * arm[w];
-        a.row_mut(6 + w).copy_from(&row);
-        a[(6 + w, 6 + w)] -= k[w];
-        let scaled = a.row(6 + w) / b[w];
-        a.row_mut(6 + w).copy_from(&scaled);
-    }
-    let mut d = DVector::zeros(8);
-    d[4] = p.d[4];
-    let mut controls = DMatrix::zeros(2, 8);
-    controls[(0, 6)] = 1.0;
-    controls[(1, 7)] = 1.0;
-    System {
-        suspension: Suspension::Passive,
-        a,
-        d,
-        controls,
-        state_names: PASSIVE_STATES.to_vec(),
-        gains: None,
-    }
+    system(v, Suspension::Passive, springs, &Gains::zeros())
 }
 
 /// What an output measures.
@@ -362,57 +341,56 @@ impl Output {
 /// two winglet deflections (rad; omitted for the rigid vehicle).
 pub fn outputs(v: &Vehicle, sys: &System, stations: &[Station]) -> Vec<Output> {
     let n = sys.n();
-    let xcg = v.geometry.x_cg;
+    let e = Equations {
+        a: (0..n)
+            .map(|r| sys.a.row(r).iter().copied().collect())
+            .collect(),
+        d: sys.d.iter().copied().collect(),
+        controls: (0..2)
+            .map(|r| sys.controls.row(r).iter().copied().collect())
+            .collect(),
+    };
+    let xs: Vec<f64> = stations.iter().map(|s| s.x).collect();
+    let mut rows = equations::output_rows(&Constants::of(v), &e, &xs).into_iter();
+    let mut row = || DVector::from_vec(rows.next().expect("one row per output"));
     let mut out = Vec::new();
     for st in stations {
-        let row = (sys.a.row(0) - sys.a.row(1) * (st.x - xcg)).transpose();
         out.push(Output {
             quantity: Quantity::Accel(st.clone()),
             name: format!("accel_g_{}", st.name),
             unit: "g",
-            row,
+            row: row(),
             scale: 1.0 / v.flight.lift_coefficient,
         });
     }
-    let u1 = sys.controls.row(0).transpose();
-    let u2 = sys.controls.row(1).transpose();
-    let mut heave = DVector::zeros(n);
-    heave[H_R] = 1.0;
-    heave += &u1 * (v.geometry.winglet_span_ft / v.geometry.chord_ft);
-    heave *= 0.707;
-    let mut pitch = DVector::zeros(n);
-    pitch[TH_R] = 1.0;
-    pitch += &u2;
     let inches = v.geometry.chord_ft * 12.0;
     out.push(Output {
         quantity: Quantity::GapLe,
         name: "gap_in_le".into(),
         unit: "in",
-        row: &heave + &pitch * xcg,
+        row: row(),
         scale: inches,
     });
     out.push(Output {
         quantity: Quantity::GapTe,
         name: "gap_in_te".into(),
         unit: "in",
-        row: &heave - &pitch * (1.0 - xcg),
+        row: row(),
         scale: inches,
     });
     if sys.suspension != Suspension::Rigid {
-        out.push(Output {
-            quantity: Quantity::Dw1,
-            name: "dw_rad_dw1".into(),
-            unit: "rad",
-            row: u1,
-            scale: 1.0,
-        });
-        out.push(Output {
-            quantity: Quantity::Dw2,
-            name: "dw_rad_dw2".into(),
-            unit: "rad",
-            row: u2,
-            scale: 1.0,
-        });
+        for (r, (quantity, name)) in [(Quantity::Dw1, "dw_rad_dw1"), (Quantity::Dw2, "dw_rad_dw2")]
+            .into_iter()
+            .enumerate()
+        {
+            out.push(Output {
+                quantity,
+                name: name.into(),
+                unit: "rad",
+                row: sys.controls.row(r).transpose(),
+                scale: 1.0,
+            });
+        }
     }
     out
 }

@@ -36,7 +36,11 @@
 //! U − L ≤ width · U and the question "stable on the box itself (k = 1)?" is
 //! decided (L ≥ 1 or U ≤ 1), or at the time or sub-box limit with the interval
 //! reached so far (anytime). Without a counterexample in the region, the upper
-//! bound is absent and the lower bound reaches K.
+//! bound is absent and K stands in for U: a sub-box with d ≥ K(1 − width) that
+//! fails is not split but kept open (back in the queue if a counterexample
+//! turns up), so the search ends with L ≥ K(1 − width) even when the margin
+//! is K exactly (boxes touching the boundary can never be proven), and with
+//! L = K when every box is proven.
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
@@ -51,6 +55,7 @@ use super::subbox::{
     first_failing_vertex, lyapunov_certificate, CertSystem, SubBox, VertexJob, MAX_FREE_AXES,
 };
 use super::{dominant_eigenvalue, RobustError};
+use crate::sweep::family::{FamilyError, Scope};
 use crate::sweep::plan::{Plan, Points};
 use rand::{Rng, SeedableRng};
 
@@ -607,6 +612,8 @@ pub fn certify(
     });
     next_id += 1;
     let mut stuck: Vec<(f64, SubBox)> = Vec::new();
+    // Failed sub-boxes within width of K while there is no counterexample.
+    let mut retired: Vec<Queued> = Vec::new();
     // Sub-boxes are clipped to the box scaled by the target when taken: the
     // parts beyond it are never tested, so the proof covers ν < clipped_at.
     let mut clipped_at = f64::INFINITY;
@@ -707,7 +714,14 @@ pub fn certify(
         if let Some(c) = found.into_iter().next() {
             offer(Some(c), &mut best);
         }
+        if best.is_some() {
+            heap.extend(retired.drain(..));
+        }
         for q in to_split {
+            if best.is_none() && q.d >= k_max * (1.0 - opts.width) {
+                retired.push(q);
+                continue;
+            }
             match split(problem, &q.bx) {
                 Some((l, r)) => {
                     cert.boxes.split += 1;
@@ -726,7 +740,8 @@ pub fn certify(
         let lower = heap
             .peek()
             .map_or(f64::INFINITY, |q| q.d)
-            .min(stuck.iter().map(|s| s.0).fold(f64::INFINITY, f64::min));
+            .min(stuck.iter().map(|s| s.0).fold(f64::INFINITY, f64::min))
+            .min(retired.iter().map(|q| q.d).fold(f64::INFINITY, f64::min));
         progress(&CertifyProgress {
             lower: lower
                 .min(clipped_at)
@@ -739,6 +754,7 @@ pub fn certify(
     }
     let upper = best.as_ref().map(|c| c.scale);
     let u = upper.unwrap_or(k_max);
+    heap.extend(retired);
     let open_min = heap
         .iter()
         .map(|q| q.d)
@@ -797,9 +813,11 @@ pub struct PlanCertificate {
     pub names: Vec<String>,
     pub nominal: Vec<f64>,
     pub axis_margins: Vec<AxisMargin>,
-    /// Largest |parametric expansion − direct assembly| of A found at the
-    /// region's vertices and 64 seeded points, relative to max |A|; the proof
-    /// treats 10× this (absolute) as an entry uncertainty.
+    /// Largest |exact form − direct f64 assembly| of A found at the region's
+    /// vertices and 64 seeded points, relative to max |A|: a check of the
+    /// implementation (both sides round), which the proof does not use — the
+    /// form is the exact expansion and its coefficients' rounding is in the
+    /// vertex bound.
     pub expansion_error: f64,
     /// The searched region's scale K.
     pub max_scale: f64,
@@ -822,7 +840,15 @@ pub fn certify_plan(
         )));
     };
     let family = &plan.family;
-    let psys = family.parametric()?;
+    // Stability involves A alone: its entries must be multi-affine, whatever
+    // the output rows and the noise column are.
+    let psys = family.exact_form(Scope::StateMatrix).map_err(|e| match e {
+        FamilyError::NotMultiAffine(why) => RobustError::BadInput(format!(
+            "{}: certify needs a state matrix that is multi-affine in the box's parameters (each entering as p or 1/p, products of any number of them allowed), so that its vertices decide the whole box; {why}",
+            plan.source
+        )),
+        e => e.into(),
+    })?;
     let mut nominal = family.nominal();
     let mut axes = Vec::new();
     for a in grid {
@@ -848,7 +874,7 @@ pub fn certify_plan(
     }
     let reference = |p: &[f64]| family.state_matrix(p);
     // How far the expansion is from direct assembly over the region.
-    let mut sys = CertSystem::new(&psys, 0.0).map_err(RobustError::BadInput)?;
+    let sys = CertSystem::new(&psys, 0.0).map_err(RobustError::BadInput)?;
     let probe = CertifyProblem {
         sys: sys.clone(),
         nominal: nominal.clone(),
@@ -887,7 +913,6 @@ pub fn certify_plan(
         })
         .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
     let expansion_error = worst / scale.max(f64::MIN_POSITIVE);
-    sys.model_tol = 10.0 * worst;
     let problem = CertifyProblem {
         sys,
         nominal: nominal.clone(),
@@ -982,12 +1007,7 @@ mod tests {
             nominal: vec![-1.0, 0.0, 1.0, -1.0],
             noise: vec![0.0; 2],
             vars: vec![(VarMap::Identity, 0.0); 2],
-            terms: vec![Term {
-                entry: 1,
-                a: 2,
-                b: 1,
-                coef: 1.0,
-            }],
+            terms: vec![Term::pair(1, 1, 0, 1.0)],
         };
         CertSystem::new(&sys, 0.0).unwrap()
     }

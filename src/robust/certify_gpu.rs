@@ -157,10 +157,10 @@ impl GpuVertices {
             .collect();
         let i_terms = index.len();
         for t in &sys.terms {
-            index.extend([t.entry, t.a, t.b]);
+            index.extend([t.entry, t.vars as u32, (t.vars >> 32) as u32]);
         }
         let i_per_entry = index.len();
-        index.extend(&sys.terms_per_entry);
+        index.extend(&sys.rounding_count);
         let i_jobs = index.len();
         let mut total = 0u64;
         for job in jobs {

@@ -16,11 +16,26 @@
 //!
 //! with μ over complex scalar perturbations of each channel: |·| for one loop
 //! broken at a time (the others closed), and for all channels at once the
-//! D-scaled upper bound min_D σ̄(D M D⁻¹) (exact for up to three channels).
+//! D-scaled upper bound min_D σ̄(D M D⁻¹) (exact for up to three channels),
+//! never above σ̄(M) (D = I is a scaling too).
+//!
+//! **Where L has poles on the imaginary axis** (an integrator, an undamped
+//! oscillator), L is not defined there but S is: the sensitivities are
+//! computed from the stable closed loop A_cl = A + BK alone,
+//!
+//! ```text
+//!   S_in(s) = I + K (sI − A_cl)⁻¹ B,    S_out(s) = I + (sI − A_cl)⁻¹ B K,
+//! ```
+//!
+//! (the matrix inversion lemma on (I + L)⁻¹), which are continuous on the
+//! whole imaginary axis and equal the limits of (I + L)⁻¹ at L's poles (a
+//! scalar integrator's S → 0 at ω = 0). One loop broken at a time, the others
+//! closed, has the sensitivity S_ii, the diagonal entry.
+//!
 //! The maximum over ω is taken on a log grid spanning the eigenvalues'
-//! magnitudes, then refined by golden-section search around the worst grid
-//! points (the multiloop bound is scaled by Osborne balancing on the grid and
-//! by a coordinate search in log D at the refined points).
+//! magnitudes (and ω = 0), then refined by golden-section search around the
+//! worst grid points (the multiloop bound is scaled by Osborne balancing on
+//! the grid and by a coordinate search in log D at the refined points).
 use nalgebra::{Complex, DMatrix};
 
 use crate::analysis::modes::eigenvalues;
@@ -54,56 +69,44 @@ pub struct DiskMargins {
     pub multiloop: DiskMargin,
 }
 
-/// Gain margin (dB) and phase margin (degrees) of a balanced disk of radius α.
+/// Gain margin (dB) and phase margin (degrees) of a balanced disk of radius α:
+/// (1 + α/2)/(1 − α/2) (∞ for α ≥ 2) and 2·atan(α/2) below α = 2
+/// ([`disk_gain_phase_skewed`] with σ = 0).
 pub fn disk_gain_phase(alpha: f64) -> (f64, f64) {
-    let gm = if alpha >= 2.0 {
-        f64::INFINITY
-    } else {
-        20.0 * ((1.0 + alpha / 2.0) / (1.0 - alpha / 2.0)).log10()
-    };
-    let pm = if alpha >= 2.0 {
-        90.0
-    } else {
-        (2.0 * (alpha / 2.0).atan()).to_degrees()
-    };
-    (gm, pm)
+    disk_gain_phase_skewed(alpha, 0.0)
 }
 
 /// Gain margin (dB) and phase margin (degrees) of the disk of radius α and
-/// skew σ, exactly as python-control's `disk_margins` computes them: the disk
-/// meets the real axis at γ_min = (1 − α(1 − σ)/2)/(1 + α(1 + σ)/2) and γ_max =
-/// (1 + α(1 − σ)/2)/(1 − α(1 + σ)/2) (∞ when the denominator is 0, which is
-/// taken as |1 − α(1 + σ)/2| ≤ 1e-9 so that a peak reached at ω → ∞ lands
-/// there despite rounding); the gain margin is min(1/γ_min, γ_max) in dB (∞ when
-/// that is not a positive number), the phase margin 90° when γ_max = ∞, else
-/// acos((1 + γ_min γ_max)/(γ_min + γ_max)) (∞ beyond ±1). σ = 0 is
-/// [`disk_gain_phase`].
+/// skew σ, as python-control's `disk_margins` defines them: the disk meets the
+/// real axis at γ_min = (1 − α(1 − σ)/2)/(1 + α(1 + σ)/2) and γ_max = N/D,
+/// N = 1 + α(1 − σ)/2, D = 1 − α(1 + σ)/2 (∞ for D ≤ 0: every larger gain is
+/// inside); the gain margin is min(1/γ_min, γ_max) in dB (1/γ_min = ∞ for
+/// γ_min ≤ 0), and the phase margin is the angle where the unit circle meets
+/// the disk's boundary, cos θ = (1 + γ_min γ_max)/(γ_min + γ_max), written as
+/// (D + γ_min N)/(γ_min D + N) so that it is continuous through D = 0 (σ = 1,
+/// α = 1: acos(1/2) = 60°, i.e. 2·asin(α/2)); ∞ where the circle misses the
+/// boundary (|cos θ| > 1).
 pub fn disk_gain_phase_skewed(alpha: f64, skew: f64) -> (f64, f64) {
-    if skew == 0.0 {
-        return disk_gain_phase(alpha);
-    }
-    let den_max = 1.0 - 0.5 * alpha * (1.0 + skew);
+    let num = 1.0 + 0.5 * alpha * (1.0 - skew);
+    let den = 1.0 - 0.5 * alpha * (1.0 + skew);
     let g_min = (1.0 - 0.5 * alpha * (1.0 - skew)) / (1.0 + 0.5 * alpha * (1.0 + skew));
-    let g_max = if den_max.abs() <= 1e-9 {
-        f64::INFINITY
+    let lower = if g_min > 0.0 {
+        1.0 / g_min
     } else {
-        (1.0 + 0.5 * alpha * (1.0 - skew)) / den_max
+        f64::INFINITY
     };
-    let g = (1.0 / g_min).min(g_max);
-    let gm = if g > 0.0 && g.is_finite() {
+    let upper = if den > 0.0 { num / den } else { f64::INFINITY };
+    let g = lower.min(upper);
+    let gm = if g.is_finite() {
         20.0 * g.log10()
     } else {
         f64::INFINITY
     };
-    let pm = if g_max.is_infinite() {
-        90.0
+    let c = (den + g_min * num) / (g_min * den + num);
+    let pm = if c.abs() <= 1.0 {
+        c.acos().to_degrees()
     } else {
-        let c = (1.0 + g_min * g_max) / (g_min + g_max);
-        if c.abs() >= 1.0 {
-            f64::INFINITY
-        } else {
-            c.acos().to_degrees()
-        }
+        f64::INFINITY
     };
     (gm, pm)
 }
@@ -138,16 +141,12 @@ fn resolvent(a: &DMatrix<f64>, x: &CMat, omega: f64) -> Option<CMat> {
     m.lu().solve(x)
 }
 
-/// S + (σ − 1)/2 I of a square loop transfer L, S = (I + L)⁻¹; for σ = 0 the
-/// balanced (S − T)/2 = (I − L)(I + L)⁻¹/2.
-fn skewed_sensitivity(l: &CMat, skew: f64) -> Option<CMat> {
-    let k = l.nrows();
-    let eye = CMat::identity(k, k);
-    let s = (&eye + l).try_inverse()?;
-    if skew == 0.0 {
-        return Some((&eye - l) * s * Complex::new(0.5, 0.0));
+/// S + (σ − 1)/2 I of a sensitivity S (for σ = 0 the balanced (S − T)/2).
+fn skewed(mut s: CMat, skew: f64) -> CMat {
+    for i in 0..s.nrows() {
+        s[(i, i)] += Complex::new(0.5 * (skew - 1.0), 0.0);
     }
-    Some(s + eye * Complex::new(0.5 * (skew - 1.0), 0.0))
+    s
 }
 
 /// σ̄ of a complex matrix.
@@ -196,8 +195,16 @@ fn mu_upper(m: &CMat, refine: bool) -> f64 {
     if k == 1 {
         return m[(0, 0)].norm();
     }
+    // D = I is a scaling too: the bound never exceeds σ̄(M).
+    let plain = sigma_max(m);
     let mut logd = osborne(m);
-    let mut best = sigma_max(&scaled(m, &logd));
+    let balanced = sigma_max(&scaled(m, &logd));
+    let mut best = if balanced <= plain {
+        balanced
+    } else {
+        logd = vec![0.0; k];
+        plain
+    };
     if !refine {
         return best;
     }
@@ -320,7 +327,10 @@ pub fn disk_margins(
     let ev = eigenvalues(&cl)?;
     let bad: Vec<_> = ev.iter().filter(|z| z.re >= 0.0).copied().collect();
     if !bad.is_empty() {
-        return Err(AnalysisError::Unstable { eigenvalues: bad });
+        return Err(AnalysisError::Unstable {
+            eigenvalues: bad,
+            unit: crate::analysis::A_TIME_UNIT,
+        });
     }
     let ev_a = eigenvalues(a)?;
     let mags: Vec<f64> = ev
@@ -332,48 +342,31 @@ pub fn disk_margins(
     let lo = 1e-3 * mags.iter().copied().fold(f64::INFINITY, f64::min).min(1.0);
     let hi = 1e3 * mags.iter().copied().fold(0.0, f64::max).max(1.0);
     let (n, m) = (a.nrows(), b.ncols());
-    let bk = complex(&(b * k));
-    let kc = complex(k);
-    let bc = complex(b);
-    let l_in = |w: f64| resolvent(a, &bc, w).map(|x| -(&kc * x));
-    let l_out = |w: f64| resolvent(a, &bk, w).map(|x| -x);
-    let mu_of = |l: Option<CMat>, refine: bool| {
-        l.and_then(|l| skewed_sensitivity(&l, skew))
-            .map_or(f64::INFINITY, |s| mu_upper(&s, refine))
+    let (kc, bc, bkc) = (complex(k), complex(b), complex(&(b * k)));
+    let eye = |d: usize| CMat::identity(d, d);
+    // S_in = I + K (jωI − A_cl)⁻¹ B and S_out = I + (jωI − A_cl)⁻¹ B K (module doc).
+    let s_in = |w: f64| resolvent(&cl, &bc, w).map(|x| eye(m) + &kc * x);
+    let s_out = |w: f64| resolvent(&cl, &bkc, w).map(|x| eye(n) + x);
+    let mu_of = |s: Option<CMat>, refine: bool| {
+        s.map_or(f64::INFINITY, |s| mu_upper(&skewed(s, skew), refine))
     };
-    let multi = |l: &dyn Fn(f64) -> Option<CMat>| {
-        let (v, w) = peak(lo, hi, |w| mu_of(l(w), false), |w| mu_of(l(w), true));
+    let multi = |s: &dyn Fn(f64) -> Option<CMat>| {
+        let (v, w) = peak(lo, hi, |w| mu_of(s(w), false), |w| mu_of(s(w), true));
         margin(v, w, skew)
     };
-    // One channel broken, the others closed: A_i = A + B K − b_i k_i at the
-    // input, A_j = A + B K − (B K)_{:, j} e_jᵀ at the output.
-    let loop_at = |ai: DMatrix<f64>, col: DMatrix<f64>, row: DMatrix<f64>| {
-        let colc = complex(&col);
-        let rowc = complex(&row);
-        let l = |w: f64| resolvent(&ai, &colc, w).map(|x| -(&rowc * x));
-        let (v, w) = peak(lo, hi, |w| mu_of(l(w), false), |w| mu_of(l(w), false));
+    // One channel broken, the others closed: the diagonal entry S_ii.
+    let loop_at = |s: &dyn Fn(f64) -> Option<CMat>, i: usize| {
+        let v = |w: f64| s(w).map_or(f64::INFINITY, |s| (s[(i, i)] + 0.5 * (skew - 1.0)).norm());
+        let (v, w) = peak(lo, hi, v, v);
         margin(v, w, skew)
     };
     let input = DiskMargins {
-        loops: (0..m)
-            .map(|i| {
-                let (bi, ki) = (b.columns(i, 1).into_owned(), k.rows(i, 1).into_owned());
-                loop_at(&cl - &bi * &ki, bi, ki)
-            })
-            .collect(),
-        multiloop: multi(&l_in),
+        loops: (0..m).map(|i| loop_at(&s_in, i)).collect(),
+        multiloop: multi(&s_in),
     };
-    let bkr = b * k;
     let output = DiskMargins {
-        loops: (0..n)
-            .map(|j| {
-                let col = bkr.columns(j, 1).into_owned();
-                let mut ej = DMatrix::zeros(1, n);
-                ej[(0, j)] = 1.0;
-                loop_at(&cl - &col * &ej, col, ej)
-            })
-            .collect(),
-        multiloop: multi(&l_out),
+        loops: (0..n).map(|j| loop_at(&s_out, j)).collect(),
+        multiloop: multi(&s_out),
     };
     Ok((input, output))
 }
@@ -402,7 +395,11 @@ mod tests {
                 );
             }
         }
-        assert_eq!(disk_gain_phase(1.0).1, (2.0 * 0.5f64.atan()).to_degrees());
+        let pm = disk_gain_phase(1.0).1;
+        assert!(
+            (pm - (2.0 * 0.5f64.atan()).to_degrees()).abs() < 1e-12,
+            "{pm}"
+        );
     }
 
     /// The skewed formulas tend to the balanced ones as σ → 0, and σ = 1 (the

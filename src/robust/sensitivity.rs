@@ -243,7 +243,7 @@ pub fn matrix_derivative(family: &Family, row: usize) -> Result<MatrixDerivative
         Ok(sys) => {
             // S's entries, then the noise column's.
             let mut l = vec![0.0; s0.len() + d0.len()];
-            for t in sys.terms.iter().filter(|t| t.a == 1 && t.b == 0) {
+            for t in sys.terms.iter().filter(|t| t.vars == 1) {
                 l[t.entry as usize] += t.coef;
             }
             let dz_dp = match sys.vars[0].0 {

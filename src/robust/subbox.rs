@@ -4,10 +4,23 @@
 //! `shaders/subbox_vertices.wgsl`.
 //!
 //! The closed loop the sweeper evaluates is the exact expansion
-//! A(δ) = Ā + Σ δ_k L_k + Σ_{k<l} δ_k δ_l Q_kl (`sweep::parametric`) in the
-//! variables z_k = p_k or 1/p_k; it has no squared terms, so A is
+//! A(δ) = Ā + Σ_V c_V Π_{k ∈ V} δ_k (`sweep::parametric`, every monomial) in
+//! the variables z_k = p_k or 1/p_k. `sweep::family::exact` admits it only
+//! when the family's expression tree, expanded in exact arithmetic, has every
+//! exponent of p_k in {0, 1} (or {0, −1}): no monomial has a square, so A is
 //! **multi-affine**: affine in each δ_k with the others fixed. A box in p is a
 //! box in z (each map is monotone), and its vertices are the vertices in z.
+//!
+//! **Coordinates.** [`CertSystem::new`] first applies the diagonal
+//! similarity D⁻¹ A D that balances the nominal matrix's off-diagonal part
+//! (Osborne: every state's row and column norms equal, a fixed point that any
+//! diagonal similarity of A shares): eigenvalues, and so what is proven, are
+//! A's own, but a P for states of sizes 1 and 10⁶ is no longer
+//! ill-conditioned, so a system and its diagonal similarity transforms get
+//! the same interval in about the same time. D is whatever f64 diagonal the
+//! iteration ends with (a real similarity, exact as a statement); the stored
+//! coefficients c·fl(d_j/d_i) are within 2u more of D⁻¹AD's than the
+//! conversion's 2u, which the rounding count below carries.
 //!
 //! **The test.** From the box centre c, P solves A(c)ᵀP + P A(c) = −I. If P ≻ 0
 //! and M(δ) = A(δ)ᵀP + P A(δ) ≺ 0 at every vertex of the box, then V = xᵀPx is
@@ -20,9 +33,11 @@
 //! **Rounding** (u = 2⁻⁵³, γ_k = k u / (1 − k u)). At a vertex the computed
 //! Ã differs from the exact A(δ*) entrywise by at most R (`entry_bounds`): the
 //! rounding of z = 1/p (4u|z|, covering a GPU divide) and δ = z − z̄, of each
-//! product and of the sum over an entry's T terms (γ_{T+3} times the sum of
-//! absolute terms), plus the expansion's measured disagreement with direct
-//! assembly (`model_tol`). Then for the exact vertex matrix
+//! coefficient's conversion from its exact rational and its scaling by
+//! d_j/d_i (4u), of each term's d products and of the sum over an entry's T
+//! terms (together γ_{T+d+7} times
+//! the sum of absolute terms, d the entry's highest degree), plus `model_tol`
+//! (0 for the exact expansions). Then for the exact vertex matrix
 //!
 //! ```text
 //!   −M(δ*) ⪰ H − (E_form + E_A) I,   H = −fl(ÃᵀP + PÃ),
@@ -45,6 +60,51 @@ use super::dominant_eigenvalue;
 use crate::analysis::lyapunov::solve_lyapunov;
 use crate::sweep::parametric::{ParametricSystem, Term, VarMap, MAX_STATES};
 
+/// Osborne's balancing of the n × n pattern `size` (row-major, ≥ 0): the d
+/// with ‖row i‖ = ‖column i‖ of D⁻¹ S D off the diagonal (to 1e-6), found by
+/// d_i ← d_i (r_i / c_i)^½ sweeps (at most 200); a state with an empty row or
+/// column keeps d_i = 1. `None` if the pattern is not finite or a factor is.
+fn osborne_diagonal(n: usize, size: &[f64]) -> Option<Vec<f64>> {
+    if !size.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let amax = size.iter().fold(0.0f64, |m, &x| m.max(x));
+    if amax == 0.0 {
+        return Some(vec![1.0; n]);
+    }
+    let mut m: Vec<f64> = size.iter().map(|x| x / amax).collect();
+    let mut d = vec![1.0; n];
+    for _ in 0..200 {
+        let mut converged = true;
+        for i in 0..n {
+            let (mut r, mut c) = (0.0f64, 0.0f64);
+            for k in (0..n).filter(|&k| k != i) {
+                r += m[i * n + k] * m[i * n + k];
+                c += m[k * n + i] * m[k * n + i];
+            }
+            if !(r > 0.0 && c > 0.0) {
+                continue;
+            }
+            let f = (r / c).sqrt().sqrt();
+            if !(f.is_finite() && f > 0.0) {
+                return None;
+            }
+            if (f - 1.0).abs() > 1e-6 {
+                converged = false;
+            }
+            for k in 0..n {
+                m[k * n + i] *= f;
+                m[i * n + k] /= f;
+            }
+            d[i] *= f;
+        }
+        if converged {
+            break;
+        }
+    }
+    d.iter().all(|x| x.is_normal()).then_some(d)
+}
+
 /// Unit roundoff of f64.
 const U: f64 = f64::EPSILON / 2.0;
 
@@ -64,19 +124,23 @@ pub struct CertSystem {
     pub n: usize,
     /// Ā, n × n row-major.
     pub nominal: Vec<f64>,
-    /// The terms of A's entries (entry < n²), `Term` convention.
+    /// The terms of A's entries (entry < n²), `Term` convention: every
+    /// monomial of the exact multi-affine expansion.
     pub terms: Vec<Term>,
-    /// Terms per entry (for the rounding bound).
-    pub terms_per_entry: Vec<u32>,
+    /// Per entry, the k of the γ_k that bounds its rounding (module doc):
+    /// its term count + its highest degree + 7.
+    pub rounding_count: Vec<u32>,
     /// Variable maps and nominal z̄, one per parameter.
     pub vars: Vec<(VarMap, f64)>,
-    /// Absolute bound on |expansion − direct assembly| per entry (added to R).
+    /// An absolute bound per entry added to R for anything the expansion
+    /// does not represent exactly (0 for the exact expansions of
+    /// `sweep::family`, which carry their coefficients' rounding in γ).
     pub model_tol: f64,
 }
 
 impl CertSystem {
-    /// The A rows of `sys`. Refused when a term is squared or an entry is
-    /// an expression program (not multi-affine).
+    /// The A rows of `sys`. Refused when an entry of A is an expression
+    /// program (not multi-affine).
     pub fn new(sys: &ParametricSystem, model_tol: f64) -> Result<CertSystem, String> {
         let n = sys.n_states;
         if n > MAX_STATES {
@@ -93,31 +157,67 @@ impl CertSystem {
                 e.target
             ));
         }
-        if let Some(t) = sys.terms.iter().find(|t| t.b >= 1 && t.a == t.b) {
-            return Err(format!(
-                "entry {} has the square of variable {}: the state matrix is not multi-affine in the box's variables, so the vertex test is not sound",
-                t.entry,
-                t.a - 1
-            ));
-        }
         let terms: Vec<Term> = sys
             .terms
             .iter()
             .copied()
             .filter(|t| (t.entry as usize) < n * n)
             .collect();
-        let mut terms_per_entry = vec![0u32; n * n];
+        let mut count = vec![0u32; n * n];
+        let mut degree = vec![0u32; n * n];
         for t in &terms {
-            terms_per_entry[t.entry as usize] += 1;
+            count[t.entry as usize] += 1;
+            degree[t.entry as usize] = degree[t.entry as usize].max(t.degree() as u32);
         }
         Ok(CertSystem {
             n,
             nominal: sys.nominal[..n * n].to_vec(),
             terms,
-            terms_per_entry,
+            rounding_count: count.iter().zip(&degree).map(|(c, d)| c + d + 7).collect(),
             vars: sys.vars.clone(),
             model_tol,
-        })
+        }
+        .balanced())
+    }
+
+    /// The same family in the coordinates D⁻¹ A(δ) D (module doc), D from
+    /// [`osborne_diagonal`] of its size pattern (|Ā_ij|, or Σ |c_V| where
+    /// Ā_ij = 0). Left as it is if a scaled coefficient would leave the
+    /// normal range.
+    fn balanced(self) -> CertSystem {
+        let n = self.n;
+        let mut size = vec![0.0; n * n];
+        for (e, x) in self.nominal.iter().enumerate() {
+            size[e] = x.abs();
+        }
+        for t in &self.terms {
+            let e = t.entry as usize;
+            if self.nominal[e] == 0.0 {
+                size[e] += t.coef.abs();
+            }
+        }
+        let Some(d) = osborne_diagonal(n, &size) else {
+            return self;
+        };
+        let factor: Vec<f64> = (0..n * n).map(|e| d[e % n] / d[e / n]).collect();
+        let scaled = |x: f64, e: usize| {
+            let y = x * factor[e];
+            (x == 0.0 || y.is_normal()).then_some(y)
+        };
+        let nominal: Option<Vec<f64>> = (0..n * n).map(|e| scaled(self.nominal[e], e)).collect();
+        let terms: Option<Vec<Term>> = self
+            .terms
+            .iter()
+            .map(|t| scaled(t.coef, t.entry as usize).map(|coef| Term { coef, ..*t }))
+            .collect();
+        match (nominal, terms) {
+            (Some(nominal), Some(terms)) => CertSystem {
+                nominal,
+                terms,
+                ..self
+            },
+            _ => self,
+        }
     }
 
     /// δ (index 0 is the constant 1) and a bound on each δ's rounding error.
@@ -146,7 +246,7 @@ impl CertSystem {
         self.deltas(p, &mut delta, &mut err);
         a.copy_from_slice(&self.nominal);
         for t in &self.terms {
-            a[t.entry as usize] += t.coef * delta[t.a as usize] * delta[t.b as usize];
+            a[t.entry as usize] += t.value(&delta);
         }
     }
 
@@ -156,23 +256,26 @@ impl CertSystem {
         let mut err = [0.0; 1 + 64];
         self.deltas(p, &mut delta, &mut err);
         a.copy_from_slice(&self.nominal);
-        // r first accumulates Σ|coef| g_a g_b (g = |δ| + its error), and
-        // `exact` Σ|coef δ_a δ_b| for the propagated part.
+        // r first accumulates Σ|coef| Π g_k (g = |δ| + its error), and
+        // `exact` Σ|coef Π δ_k| for the propagated part.
         let mut exact = [0.0; MAX_STATES * MAX_STATES];
         for (e, x) in r.iter_mut().enumerate() {
             *x = self.nominal[e].abs();
             exact[e] = self.nominal[e].abs();
         }
         for t in &self.terms {
-            let (ia, ib, e) = (t.a as usize, t.b as usize, t.entry as usize);
-            a[e] += t.coef * delta[ia] * delta[ib];
-            let g = (delta[ia].abs() + err[ia]) * (delta[ib].abs() + err[ib]);
-            r[e] += t.coef.abs() * g;
-            exact[e] += (t.coef * delta[ia] * delta[ib]).abs();
+            let e = t.entry as usize;
+            let value = t.value(&delta);
+            a[e] += value;
+            let g = t
+                .variables()
+                .fold(t.coef.abs(), |x, k| x * (delta[k + 1].abs() + err[k + 1]));
+            r[e] += g;
+            exact[e] += value.abs();
         }
         for e in 0..r.len() {
             let propagated = r[e] - exact[e];
-            let sum_rounding = gamma(self.terms_per_entry[e] as usize + 3) * r[e];
+            let sum_rounding = gamma(self.rounding_count[e] as usize) * r[e];
             r[e] = 1.01 * (propagated.max(0.0) + sum_rounding) + self.model_tol;
         }
     }
@@ -187,11 +290,14 @@ impl CertSystem {
         let mut grad = vec![0.0; nv * self.n * self.n];
         let nn = self.n * self.n;
         for t in &self.terms {
-            let (a, b, e) = (t.a as usize, t.b as usize, t.entry as usize);
-            // ∂/∂δ_a of coef δ_a δ_b is coef δ_b (δ_0 = 1), and symmetrically.
-            grad[(a - 1) * nn + e] += t.coef * delta[b];
-            if b >= 1 {
-                grad[(b - 1) * nn + e] += t.coef * delta[a];
+            let e = t.entry as usize;
+            // ∂/∂δ_k of coef Π δ_j is coef Π_{j ≠ k} δ_j.
+            for k in t.variables() {
+                let rest = t
+                    .variables()
+                    .filter(|&j| j != k)
+                    .fold(t.coef, |x, j| x * delta[j + 1]);
+                grad[k * nn + e] += rest;
             }
         }
         (0..nv)
@@ -412,12 +518,7 @@ mod tests {
         let sys = system(
             2,
             vec![-1.0, 0.0, 1.0, -1.0],
-            vec![Term {
-                entry: 1,
-                a: 2,
-                b: 1,
-                coef: 1.0,
-            }],
+            vec![Term::pair(1, 1, 0, 1.0)],
             2,
         );
         let bx = |h: f64| SubBox {
@@ -447,26 +548,5 @@ mod tests {
         let a = [-1e-12, 0.0, 0.0, -1.0];
         assert!(vertex_proven(&a, &[0.0; 4], &p, 2));
         assert!(!vertex_proven(&a, &[1e-12, 0.0, 0.0, 0.0], &p, 2));
-    }
-
-    #[test]
-    fn squared_terms_are_refused() {
-        let sys = ParametricSystem {
-            programs: Default::default(),
-            n_states: 1,
-            n_outputs: 0,
-            nominal: vec![-1.0],
-            noise: vec![0.0],
-            vars: vec![(VarMap::Identity, 0.0)],
-            terms: vec![Term {
-                entry: 0,
-                a: 1,
-                b: 1,
-                coef: 1.0,
-            }],
-        };
-        assert!(CertSystem::new(&sys, 0.0)
-            .unwrap_err()
-            .contains("multi-affine"));
     }
 }

@@ -1032,12 +1032,7 @@ mod tests {
             vars: vec![(VarMap::Reciprocal, 1.0)],
             // A += δ·I shifts every eigenvalue by δ = 1/p − 1.
             terms: (0..n)
-                .map(|i| Term {
-                    entry: (i * n + i) as u32,
-                    a: 1,
-                    b: 0,
-                    coef: 1.0,
-                })
+                .map(|i| Term::linear((i * n + i) as u32, 0, 1.0))
                 .collect(),
         };
         let mut eigs = vec![
@@ -1122,12 +1117,7 @@ mod tests {
             nominal: vec![-a, 1.0],
             noise: vec![1.0],
             vars: vec![(VarMap::Identity, 0.0)],
-            terms: vec![Term {
-                entry: 0,
-                a: 1,
-                b: 0,
-                coef: 1.0,
-            }], // A = −a + p
+            terms: vec![Term::linear(0, 0, 1.0)], // A = −a + p
         };
         let (f_lo, f_hi) = (1e-5, 1e4);
         let ride = RideSpec::new(

@@ -509,10 +509,10 @@ pub fn validate_system(sys: &ParametricSystem) -> Result<(), SweepError> {
         if t.entry as usize >= with_noise {
             return bad(format!("term {k} entry {} outside {with_noise}", t.entry));
         }
-        if t.a as usize > p || t.b as usize > p {
+        if p < 64 && t.vars >> p != 0 {
             return bad(format!(
-                "term {k} uses variable {}/{} but there are {p}",
-                t.a, t.b
+                "term {k} uses variable {} but there are {p}",
+                63 - t.vars.leading_zeros()
             ));
         }
         if !t.coef.is_finite() {

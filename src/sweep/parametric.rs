@@ -10,15 +10,18 @@
 //!     S(z) = [A(z); C(z)]        (n + m) × n, row-major; A the state matrix, C the output rows
 //! ```
 //!
-//! is an exact polynomial of degree ≤ 2 in the deviations `δ_k = z_k − z̄_k` with no
-//! squared terms (every entry of the TRACV matrices is multi-affine in the
-//! derivatives, gains, springs and inverse dampers):
+//! is an exact multi-affine polynomial in the deviations `δ_k = z_k − z̄_k`
+//! (affine in each δ_k, with products of any number of them: every entry of
+//! the TRACV matrices is multi-affine in the derivatives, gains, springs and
+//! inverse dampers):
 //!
 //! ```text
-//!     S(z) = S̄ + Σ_k δ_k L_k + Σ_{k<l} δ_k δ_l Q_kl
+//!     S(z) = S̄ + Σ_{∅ ≠ V ⊆ vars} c_V Π_{k ∈ V} δ_k
 //! ```
 //!
-//! stored sparsely as a list of [`Term`]s. The noise input column `d` (n) follows
+//! stored sparsely as a list of [`Term`]s, every monomial the exact expansion
+//! has (`sweep::family::exact`: decided and expanded from the expression tree,
+//! never fitted). The noise input column `d` (n) follows
 //! S's entries: a term with entry (n + m)·n + i adds to d_i, so d may depend on
 //! the swept parameters too.
 //!
@@ -38,14 +41,58 @@ pub enum VarMap {
     Reciprocal,
 }
 
-/// One sparse term: `S[entry] += coef · δ_a · δ_b`, where variable index 0 means
-/// the constant 1 (so `a ≥ 1, b = 0` is a linear term and `a > b ≥ 1` a pair term).
+/// One sparse term: `S[entry] += coef · Π_{k ∈ vars} δ_k`, with bit k of
+/// `vars` for variable k (0-based; at most 64 variables).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Term {
     pub entry: u32,
-    pub a: u32,
-    pub b: u32,
+    pub vars: u64,
     pub coef: f64,
+}
+
+impl Term {
+    /// `coef · δ_k`.
+    pub fn linear(entry: u32, k: usize, coef: f64) -> Term {
+        Term {
+            entry,
+            vars: 1 << k,
+            coef,
+        }
+    }
+
+    /// `coef · δ_k · δ_l` (k ≠ l).
+    pub fn pair(entry: u32, k: usize, l: usize, coef: f64) -> Term {
+        debug_assert_ne!(k, l);
+        Term {
+            entry,
+            vars: (1 << k) | (1 << l),
+            coef,
+        }
+    }
+
+    /// Number of factors δ_k.
+    pub fn degree(&self) -> usize {
+        self.vars.count_ones() as usize
+    }
+
+    /// The variables, from the highest index down: the order in which every
+    /// backend multiplies them (so a pair is `coef · δ_hi · δ_lo`).
+    pub fn variables(&self) -> impl Iterator<Item = usize> {
+        let mut m = self.vars;
+        std::iter::from_fn(move || {
+            (m != 0).then(|| {
+                let k = 63 - m.leading_zeros() as usize;
+                m &= !(1 << k);
+                k
+            })
+        })
+    }
+
+    /// `coef · Π δ_k` with `delta[k + 1] = δ_k` (`delta[0]` is the constant 1),
+    /// multiplied in [`Term::variables`] order.
+    pub fn value(&self, delta: &[f64]) -> f64 {
+        self.variables().fold(self.coef, |x, k| x * delta[k + 1])
+    }
 }
 
 /// The whole family of systems, ready to be uploaded once.
@@ -99,7 +146,7 @@ impl ParametricSystem {
         }
         for t in &self.terms {
             if let Some(x) = out.get_mut(t.entry as usize) {
-                *x += t.coef * delta[t.a as usize] * delta[t.b as usize];
+                *x += t.value(&delta);
             }
         }
         self.programs.run(params, out);

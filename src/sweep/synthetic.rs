@@ -145,35 +145,29 @@ pub fn synthetic_system(n: usize, m: usize, n_params: usize, seed: u64) -> Param
     let mut terms = Vec::new();
     // δ₁ · 0.3 · I: every eigenvalue moves by 0.3 δ₁, δ₁ ∈ [−0.5, 0.5].
     for i in 0..n {
-        terms.push(Term {
-            entry: (i * n + i) as u32,
-            a: 1,
-            b: 0,
-            coef: 0.3,
-        });
+        terms.push(Term::linear((i * n + i) as u32, 0, 0.3));
     }
     let entries = (n + m) * n;
     for var in 1..=n_params as u32 {
         for _ in 0..n.max(2) {
             let entry = rng.random_range(0..entries) as u32;
-            terms.push(Term {
+            terms.push(Term::linear(
                 entry,
-                a: var,
-                b: 0,
-                coef: rng.random_range(-0.08..0.08),
-            });
+                var as usize - 1,
+                rng.random_range(-0.08..0.08),
+            ));
         }
     }
     for a in 2..=n_params as u32 {
         for _ in 0..2 {
             let entry = rng.random_range(0..n * n) as u32;
             let b = rng.random_range(1..a);
-            terms.push(Term {
+            terms.push(Term::pair(
                 entry,
-                a,
-                b,
-                coef: rng.random_range(-0.05..0.05),
-            });
+                a as usize - 1,
+                b as usize - 1,
+                rng.random_range(-0.05..0.05),
+            ));
         }
     }
     ParametricSystem {

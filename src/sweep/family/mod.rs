@@ -10,24 +10,23 @@
 //! - [`model`]: any model file (`ks`, `ms`, `K[1,2]`, ...).
 //!
 //! Everything downstream (plans, backends, margins, certify) sees only this
-//! type. [`Family::parametric`] identifies the polynomial form of
-//! [`ParametricSystem`] from [`Family::assemble`] by exact central differences
-//! around the nominal point — S is multi-affine in the variables z = p or 1/p,
-//! so the differences are exact up to rounding — then checks the expansion
-//! against `assemble` at random points and refuses it, naming the entry, if
-//! the family is not of that form (e.g. three swept parameters multiplied
-//! together, or `sqrt(ks*ms)`).
+//! type. [`Family::parametric`] gives the kernels' form: the exact
+//! multi-affine expansion of [`exact`] (decided and expanded from the
+//! expression tree, every monomial kept), or for a model file whose entries
+//! have none (`sqrt(ks*ms)`, `1/(q - 1.37)`, `ks^2`), expression programs.
+//! Seeded points compare either with [`Family::assemble`] as a check of the
+//! implementation.
+pub mod exact;
 pub mod model;
 pub mod tracv;
 
-use nalgebra::DMatrix;
-use rand::{Rng, SeedableRng};
-
-use super::parametric::{ParametricSystem, Term, VarMap};
+use super::parametric::{ParametricSystem, VarMap};
 use crate::lti::model::Model;
 use crate::model::statespace::{Gains, Springs, Suspension};
 use crate::model::vehicle::{Station, Vehicle};
+pub use exact::Scope;
 pub use model::{ModelFamily, ModelParam};
+use nalgebra::DMatrix;
 pub use tracv::{parameter_names, Param, TracvFamily, CONTROL_DERIVATIVES, DERIVATIVES};
 
 /// Why a family could not be built.
@@ -45,6 +44,9 @@ pub enum FamilyError {
     Duplicate(String),
     #[error("{0}")]
     NotMultiAffine(String),
+    /// The exact form disagrees with direct assembly: a bug, not an input.
+    #[error("internal inconsistency: {0}")]
+    Inconsistent(String),
     #[error("the base design failed: {0}")]
     Design(#[from] crate::analysis::AnalysisError),
 }
@@ -254,73 +256,9 @@ impl Family {
         }
     }
 
-    /// How each swept parameter becomes a polynomial variable.
-    pub fn var_maps(&self) -> Result<Vec<VarMap>, FamilyError> {
-        match &self.source {
-            Source::Tracv(t) => Ok(t.params.iter().map(Param::var_map).collect()),
-            Source::Model(_) => (0..self.names.len())
-                .map(|k| self.detect_var_map(k))
-                .collect(),
-        }
-    }
-
-    /// z = p if S is affine in p along parameter `k` alone, else z = 1/p if
-    /// it is affine in 1/p, else an error naming the entry.
-    fn detect_var_map(&self, k: usize) -> Result<VarMap, FamilyError> {
-        let p0 = self.nominal();
-        let mut worst = (0.0, 0usize);
-        for map in [VarMap::Identity, VarMap::Reciprocal] {
-            if map == VarMap::Reciprocal && p0[k] == 0.0 {
-                break;
-            }
-            let z0 = to_z(map, p0[k]);
-            let at = |t: f64| {
-                let mut p = p0.clone();
-                let z = if z0 != 0.0 { z0 * (1.0 + t) } else { t };
-                p[k] = from_z(map, z);
-                let (mut s, d) = self.assemble(&p);
-                s.extend(d);
-                s
-            };
-            let (lo, hi) = (at(-0.5), at(0.5));
-            let mid = [(-0.25, at(-0.25)), (0.3, at(0.3))];
-            let norm = lo
-                .iter()
-                .chain(&hi)
-                .fold(0.0f64, |a, x| a.max(x.abs()))
-                .max(1e-300);
-            let mut err = (0.0f64, 0usize);
-            for (t, s) in &mid {
-                let w = t + 0.5; // from t = −0.5 to 0.5
-                for e in 0..s.len() {
-                    let line = lo[e] + w * (hi[e] - lo[e]);
-                    let d = (s[e] - line).abs() / norm;
-                    if !(d <= err.0) {
-                        err = (if d.is_nan() { f64::INFINITY } else { d }, e);
-                    }
-                }
-            }
-            if err.0 <= 1e-10 {
-                return Ok(map);
-            }
-            if map == VarMap::Identity {
-                worst = err;
-            }
-        }
-        Err(FamilyError::NotMultiAffine(format!(
-            "parameter `{}` enters {} neither affinely nor as 1/{} (deviation from a line {:.1e} relative), \
-             which the sweep kernels' expansion (S = S̄ + Σ δ_k L_k + Σ δ_k δ_l Q_kl in z = p or 1/p) cannot \
-             represent; sweep a parameter that enters linearly (e.g. write the model in terms of it)",
-            self.names[k],
-            self.entry_name(worst.1),
-            self.names[k],
-            worst.0
-        )))
-    }
-
-    /// The kernels' form of the family, verified at random points: the exact
-    /// polynomial expansion where the family has one; for a model file
-    /// without one, expression programs (chosen automatically).
+    /// The kernels' form of the family: the exact polynomial expansion
+    /// where the family has one ([`exact`]); for a model file without one,
+    /// expression programs (chosen automatically).
     pub fn parametric(&self) -> Result<ParametricSystem, FamilyError> {
         match (self.polynomial(), &self.source) {
             (Ok(sys), _) => Ok(sys),
@@ -334,7 +272,8 @@ impl Family {
     }
 
     /// A model family as expression programs (whether or not it has a
-    /// polynomial form: `bench` compares the two), verified at random points.
+    /// polynomial form: `bench` compares the two), checked against direct
+    /// assembly at seeded points.
     pub fn programmed(&self) -> Result<ParametricSystem, FamilyError> {
         let Source::Model(m) = &self.source else {
             return Err(FamilyError::NotMultiAffine(
@@ -353,131 +292,14 @@ impl Family {
             terms: Vec::new(),
             programs: m.programs().map_err(FamilyError::NotMultiAffine)?,
         };
-        self.verify(&sys, &nominal)?;
+        self.check_against_assembly(&sys, Scope::Whole)?;
         Ok(sys)
     }
 
-    /// The exact polynomial expansion (S and the noise column), verified at
-    /// random points.
+    /// The exact multi-affine expansion of S and the noise column
+    /// ([`exact`]), or the entry and parameter that have none.
     pub fn polynomial(&self) -> Result<ParametricSystem, FamilyError> {
-        let nominal = self.nominal();
-        let maps = self.var_maps()?;
-        let centre: Vec<f64> = nominal
-            .iter()
-            .zip(&maps)
-            .map(|(&p, &m)| to_z(m, p))
-            .collect();
-        // Identified over S's entries and then the noise column's.
-        let stacked = |p: &[f64]| {
-            let (mut s, d) = self.assemble(p);
-            s.extend(d);
-            s
-        };
-        let eval_z = |z: &[f64]| {
-            let p: Vec<f64> = z.iter().zip(&maps).map(|(&z, &m)| from_z(m, z)).collect();
-            stacked(&p)
-        };
-        let s0 = stacked(&nominal);
-        let n = self.n_states();
-        let s_len = s0.len() - n;
-        let m = s_len / n - n;
-        let np = nominal.len();
-        let step: Vec<f64> = centre
-            .iter()
-            .map(|&z| if z != 0.0 { 0.5 * z.abs() } else { 1.0 })
-            .collect();
-        let shifted = |pairs: &[(usize, f64)]| {
-            let mut z = centre.clone();
-            for &(k, s) in pairs {
-                z[k] += s * step[k];
-            }
-            eval_z(&z)
-        };
-        let norm = s0.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-300);
-        let mut terms = Vec::new();
-        let push =
-            |terms: &mut Vec<Term>, entry: usize, a: usize, b: usize, coef: f64, size: f64| {
-                if (coef * size).abs() > 1e-13 * norm {
-                    terms.push(Term {
-                        entry: entry as u32,
-                        a: a as u32,
-                        b: b as u32,
-                        coef,
-                    });
-                }
-            };
-        for (k, &h) in step.iter().enumerate() {
-            let plus = shifted(&[(k, 1.0)]);
-            let minus = shifted(&[(k, -1.0)]);
-            for e in 0..s0.len() {
-                let lin = (plus[e] - minus[e]) / (2.0 * h);
-                push(&mut terms, e, k + 1, 0, lin, h);
-            }
-        }
-        for k in 0..np {
-            for l in 0..k {
-                let pp = shifted(&[(k, 1.0), (l, 1.0)]);
-                let pm = shifted(&[(k, 1.0), (l, -1.0)]);
-                let mp = shifted(&[(k, -1.0), (l, 1.0)]);
-                let mm = shifted(&[(k, -1.0), (l, -1.0)]);
-                for e in 0..s0.len() {
-                    let q = (pp[e] - pm[e] - mp[e] + mm[e]) / (4.0 * step[k] * step[l]);
-                    push(&mut terms, e, k + 1, l + 1, q, step[k] * step[l]);
-                }
-            }
-        }
-        let sys = ParametricSystem {
-            programs: Default::default(),
-            n_states: n,
-            n_outputs: m,
-            nominal: s0[..s_len].to_vec(),
-            noise: s0[s_len..].to_vec(),
-            vars: maps.iter().copied().zip(centre.iter().copied()).collect(),
-            terms,
-        };
-        self.verify(&sys, &nominal)?;
-        Ok(sys)
-    }
-
-    /// Check the expansion against direct assembly at random points within
-    /// ±90 % of nominal (a zero nominal: −1…1).
-    fn verify(&self, sys: &ParametricSystem, nominal: &[f64]) -> Result<(), FamilyError> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x7AC7);
-        let mut got = vec![0.0; sys.nominal.len() + sys.n_states];
-        for _ in 0..24 {
-            let p: Vec<f64> = nominal
-                .iter()
-                .map(|&x| {
-                    if x != 0.0 {
-                        x * rng.random_range(0.1..1.9)
-                    } else {
-                        rng.random_range(-1.0..1.0)
-                    }
-                })
-                .collect();
-            let (mut want, d) = self.assemble(&p);
-            want.extend(d);
-            sys.evaluate(&p, &mut got);
-            let scale = want.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-300);
-            let (worst, at) = want
-                .iter()
-                .zip(&got)
-                .enumerate()
-                .map(|(e, (a, b))| ((a - b).abs(), e))
-                .fold((0.0, 0), |w, x| if !(x.0 <= w.0) { x } else { w });
-            if !(worst <= 1e-9 * scale) {
-                return Err(FamilyError::NotMultiAffine(format!(
-                    "the parameters {} enter {} of {} as a product of three or more of them \
-                     (or nonlinearly), which the sweep kernels cannot represent (expansion error {:.1e} \
-                     relative); sweep fewer of them together",
-                    self.names.join(", "),
-                    self.entry_name(at),
-                    self.label(),
-                    worst / scale
-                )));
-            }
-        }
-        Ok(())
+        self.exact_form(Scope::Whole)
     }
 }
 
@@ -488,15 +310,4 @@ fn check_duplicates(names: &[String]) -> Result<(), FamilyError> {
         }
     }
     Ok(())
-}
-
-fn to_z(map: VarMap, p: f64) -> f64 {
-    match map {
-        VarMap::Identity => p,
-        VarMap::Reciprocal => 1.0 / p,
-    }
-}
-
-fn from_z(map: VarMap, z: f64) -> f64 {
-    to_z(map, z)
 }

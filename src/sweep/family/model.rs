@@ -14,6 +14,7 @@ use nalgebra::DMatrix;
 use super::{FamilyError, Judged};
 use crate::lti::expr::{BinOp, Expr};
 use crate::lti::model::{acceleration_unit_ms2, ControlLaw, ExprMatrix, Model};
+use crate::numeric::polynomial::Symbolic;
 use crate::sweep::program::{Leaf, Programs};
 
 /// What a swept model parameter is.
@@ -109,21 +110,21 @@ impl ModelFamily {
         (s, noise)
     }
 
-    /// Expression programs for every entry of S (then the noise column) that
-    /// depends on a swept parameter: A + BK and C + DK written out as trees
-    /// (a swept gain entry is a leaf of its own, an `[lqr]` gain a number),
-    /// constant sub-trees folded.
-    pub fn programs(&self) -> Result<Programs, String> {
+    /// The expression tree of every entry of S (row-major), then of the noise
+    /// column: A + BK and C + DK written out (a swept gain entry is a leaf of
+    /// its own, at index np + u·ns + c; an `[lqr]` gain a number), and how
+    /// each leaf is bound.
+    fn entry_trees(&self) -> (Vec<Expr>, impl Fn(usize) -> Leaf + '_) {
         let m = &self.model;
         let np = m.param_names.len();
         let ns = m.n_states();
-        let swept_gain = |u: usize, c: usize| {
+        let swept_gain = move |u: usize, c: usize| {
             self.params
                 .iter()
                 .position(|p| *p == ModelParam::Gain(u, c))
         };
         // Leaves: model parameters, then K[u,c] at np + u·ns + c.
-        let leaf = |i: usize| -> Leaf {
+        let leaf = move |i: usize| -> Leaf {
             if i < np {
                 match self
                     .params
@@ -164,29 +165,65 @@ impl ModelFamily {
             }
             e
         };
-        let mut out = Programs::default();
-        let mut target = 0;
+        let mut trees = Vec::new();
         for r in 0..ns {
-            for c in 0..ns {
-                out.add(target, &closed(&m.a, &m.b, r, c), &leaf)
-                    .map_err(|e| format!("A[{},{}]: {e}", r + 1, c + 1))?;
-                target += 1;
-            }
+            trees.extend((0..ns).map(|c| closed(&m.a, &m.b, r, c)));
         }
         for &o in &self.order {
-            for c in 0..ns {
-                out.add(target, &closed(&m.c, &m.d, o, c), &leaf)
-                    .map_err(|e| format!("C[{},{}]: {e}", m.outputs[o], c + 1))?;
-                target += 1;
-            }
+            trees.extend((0..ns).map(|c| closed(&m.c, &m.d, o, c)));
         }
-        if m.e.cols > 0 {
-            for i in 0..ns {
-                out.add(target + i, m.e.get(i, 0), &leaf)
-                    .map_err(|e| format!("E[{},1]: {e}", i + 1))?;
-            }
+        for i in 0..ns {
+            trees.push(if m.e.cols > 0 {
+                m.e.get(i, 0).clone()
+            } else {
+                Expr::Num(0.0)
+            });
         }
+        (trees, leaf)
+    }
+
+    /// Expression programs for every entry of S (then the noise column) that
+    /// depends on a swept parameter ([`Self::entry_trees`]), constant
+    /// sub-trees folded.
+    pub fn programs(&self) -> Result<Programs, String> {
+        let (trees, leaf) = self.entry_trees();
+        let ns = self.model.n_states();
+        let mut out = Programs::default();
+        for (target, tree) in trees.iter().enumerate() {
+            out.add(target, tree, &leaf)
+                .map_err(|e| format!("{}: {e}", self.entry_label(target)))?;
+        }
+        debug_assert_eq!(trees.len(), (ns + self.order.len() + 1) * ns);
         Ok(out)
+    }
+
+    /// Every entry of S, then of the noise column, evaluated exactly
+    /// (`numeric::polynomial`): the swept parameters are the variables.
+    pub fn symbolic(&self) -> (Vec<Symbolic>, Vec<Symbolic>) {
+        let (trees, leaf) = self.entry_trees();
+        let nv = self.params.len();
+        let bind = |i: usize| match leaf(i) {
+            Leaf::Swept(k) => Symbolic::variable(nv, k),
+            Leaf::Fixed(x) => Symbolic::Const(x),
+        };
+        let mut all: Vec<Symbolic> = trees.iter().map(|t| t.symbolic(&bind)).collect();
+        let noise = all.split_off(all.len() - self.model.n_states());
+        (all, noise)
+    }
+
+    /// `A[r,c]`, `C[output,c]` or `E[i,1]` of entry `target` of S and the
+    /// noise column.
+    fn entry_label(&self, target: usize) -> String {
+        let m = &self.model;
+        let ns = m.n_states();
+        let (r, c) = (target / ns, target % ns);
+        if r < ns {
+            format!("A[{},{}]", r + 1, c + 1)
+        } else if r < ns + self.order.len() {
+            format!("C[{},{}]", m.outputs[self.order[r - ns]], c + 1)
+        } else {
+            format!("E[{},1]", c + 1)
+        }
     }
 
     /// Output names in the order of S's rows.

@@ -5,11 +5,12 @@
 //! stations, then the two gaps) directly from the model at any parameter vector.
 use super::FamilyError;
 use crate::design::lqr;
+use crate::model::equations::{self, Constants, Quantities};
 use crate::model::statespace::{
     self, outputs, Gains, Quantity, Springs, Suspension, System, RIGID_STATES,
 };
 use crate::model::vehicle::{Station, Vehicle};
-use crate::sweep::parametric::VarMap;
+use crate::numeric::polynomial::Symbolic;
 
 /// What a named parameter changes.
 #[derive(Clone, Debug, PartialEq)]
@@ -104,14 +105,6 @@ impl Param {
                 parameter_names().join(", ")
             ))
         })
-    }
-
-    /// How the parameter enters the polynomial form.
-    pub fn var_map(&self) -> VarMap {
-        match self {
-            Param::Damper(_) => VarMap::Reciprocal,
-            _ => VarMap::Identity,
-        }
     }
 
     /// True for a scale-factor parameter (its value is a factor, not a quantity).
@@ -295,6 +288,56 @@ impl TracvFamily {
     }
 }
 
+impl TracvFamily {
+    /// S(p) = [A; C] (row-major) and the noise column evaluated exactly
+    /// (`numeric::polynomial`) by the same [`equations`] the f64 assembly
+    /// runs: the swept parameters are the variables.
+    pub fn symbolic(&self) -> (Vec<Symbolic>, Vec<Symbolic>) {
+        let nv = self.params.len();
+        let base = statespace::quantities(&self.vehicle, &self.springs, &self.gains);
+        let c = Symbolic::Const;
+        let mut q = Quantities {
+            derivatives: base.derivatives.map(c),
+            controls: base.controls.map(c),
+            springs: base.springs.map(c),
+            dampers: base.dampers.map(c),
+            hinge_moment: c(base.hinge_moment),
+            centre_of_pressure: c(base.centre_of_pressure),
+            gains: base.gains.map(|r| r.map(c)),
+        };
+        let mut path: [Symbolic; 6] = std::array::from_fn(|_| c(1.0));
+        for (k, param) in self.params.iter().enumerate() {
+            let x = Symbolic::variable(nv, k);
+            match *param {
+                Param::Derivative(i) => q.derivatives[i] = x,
+                Param::Control(i) => q.controls[i] = x,
+                Param::Spring(i) => q.springs[i] = x,
+                Param::Damper(i) => q.dampers[i] = x,
+                Param::HingeMoment => q.hinge_moment = x,
+                Param::CentreOfPressure => q.centre_of_pressure = x,
+                Param::Gain(r, col) => q.gains[r][col] = x,
+                Param::Path(col) => path[col] = x,
+            }
+        }
+        // As `system`: every gain column times its path factor (1 unless swept).
+        for row in q.gains.iter_mut() {
+            for (g, s) in row.iter_mut().zip(&path) {
+                *g = g.clone() * s.clone();
+            }
+        }
+        let constants = Constants::of(&self.vehicle);
+        let e = equations::equations(self.suspension, &constants, &q);
+        let xs: Vec<f64> = self.stations.iter().map(|s| s.x).collect();
+        let mut s: Vec<Symbolic> = e.a.iter().flatten().cloned().collect();
+        s.extend(
+            equations::output_rows(&constants, &e, &xs)
+                .into_iter()
+                .flatten(),
+        );
+        (s, e.d)
+    }
+}
+
 fn derivatives(v: &Vehicle) -> [f64; 8] {
     let d = &v.derivatives;
     [
@@ -334,6 +377,7 @@ fn set_derivatives(v: &mut Vehicle, d: &[f64; 8], c: &[f64; 4]) {
 mod tests {
     use super::super::Family;
     use super::*;
+    use crate::sweep::parametric::VarMap;
 
     fn stations(v: &Vehicle) -> Vec<Station> {
         v.stations.clone()
@@ -383,8 +427,10 @@ mod tests {
     }
 
     #[test]
-    fn triple_products_are_refused() {
-        // h_m · ȳ_cp · (1/B1) appears in the winglet row: degree three.
+    fn triple_products_are_represented_exactly() {
+        // h_m · ȳ_cp · (1/B1) appears in the winglet row: degree three, and
+        // multi-affine in (h_m, ȳ_cp, 1/B1). The exact form keeps the
+        // monomial (a pair expansion would drop it).
         let v = Vehicle::tracv_1977();
         let names: Vec<String> = [
             "passive.hinge_moment_scale_ftlb",
@@ -403,10 +449,20 @@ mod tests {
             None,
         )
         .unwrap();
-        assert!(matches!(
-            f.parametric(),
-            Err(FamilyError::NotMultiAffine(_))
-        ));
+        let sys = f.parametric().unwrap();
+        assert!(sys.programs.is_empty());
+        assert!(sys.terms.iter().any(|t| t.degree() == 3));
+        assert_eq!(
+            sys.vars.iter().map(|v| v.0).collect::<Vec<_>>(),
+            [VarMap::Identity, VarMap::Identity, VarMap::Reciprocal]
+        );
+        let p: Vec<f64> = f.nominal().iter().map(|x| x * 2.9).collect();
+        let (want, _) = f.assemble(&p);
+        let mut got = vec![0.0; want.len()];
+        sys.evaluate(&p, &mut got);
+        for (a, b) in want.iter().zip(&got) {
+            assert!((a - b).abs() <= 1e-12 * (1.0 + a.abs()), "{a} vs {b}");
+        }
     }
 
     #[test]

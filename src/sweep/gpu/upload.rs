@@ -173,7 +173,8 @@ impl SystemUpload {
         }));
         p.i_terms = off(index.len());
         for t in &sys.terms {
-            index.extend_from_slice(&[t.entry, t.a, t.b]);
+            // The variable set as two words: bits 0–31, then 32–63.
+            index.extend_from_slice(&[t.entry, t.vars as u32, (t.vars >> 32) as u32]);
         }
         let progs = &sys.programs;
         p.n_programs = off(progs.entries.len());
