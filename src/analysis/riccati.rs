@@ -8,13 +8,23 @@
 //! Ã = A − B R⁻¹ Nᵀ, Q̃ = Q − N R⁻¹ Nᵀ, S = B R⁻¹ Bᵀ,
 //! H = [[Ã, −S], [−Q̃, −Ãᵀ]], then polished by Newton–Kleinman steps. The report
 //! integrated the differential Riccati equation backwards; the stabilising
-//! solution is the same. The residual and the closed-loop eigenvalues are
-//! returned so that callers can check them; no stabilising solution is an error.
+//! solution is the same.
+//!
+//! A stabilising solution exists only if H has no eigenvalue on the imaginary
+//! axis (then exactly n lie left of it), so H's spectrum is checked first, as
+//! SLICOT's SB02MD and scipy do; where it fails, the message names the
+//! eigenvalues and the condition behind them: an indefinite cost
+//! [[Q, N], [Nᵀ, R]], a mode the inputs cannot reach, or a mode on the axis
+//! that the cost does not see. The sign iteration stops when its change is at
+//! rounding level (below 1e-13, or no longer shrinking once below 1e-8), and
+//! the Newton steps run until the residual stops falling; the answer is judged
+//! by its residual relative to the size of the equation's terms
+//! ([`RiccatiSolution::relative_residual`]), never by the iteration count.
 use nalgebra::{Complex, DMatrix};
 
 use super::lyapunov::solve_lyapunov;
 use super::modes::{check_finite, eigenvalues, spectral_abscissa};
-use super::AnalysisError;
+use super::{format_eigenvalues, AnalysisError};
 
 /// The stabilising solution and its checks.
 #[derive(Clone, Debug)]
@@ -22,11 +32,51 @@ pub struct RiccatiSolution {
     pub p: DMatrix<f64>,
     /// Optimal feedback u = G x, G = −R⁻¹ (Nᵀ + Bᵀ P) (report eq. 33 with G = −Kᵀ).
     pub gain: DMatrix<f64>,
-    /// ‖residual‖_F / max(‖Q‖_F, ‖P‖_F·‖A‖_F).
+    /// ‖residual‖_F / (‖Q‖_F + 2‖P A‖_F + ‖(P B + N) R⁻¹ (Bᵀ P + Nᵀ)‖_F): the
+    /// residual relative to the terms it is the sum of (a backward error).
     pub relative_residual: f64,
     /// Eigenvalues of A + B G.
     pub closed_loop: Vec<Complex<f64>>,
     pub sign_iterations: usize,
+}
+
+/// A solution whose relative residual is above this is refused.
+const RESIDUAL_LIMIT: f64 = 1e-8;
+
+/// The CARE's data and its reduced form.
+struct Care<'a> {
+    a: &'a DMatrix<f64>,
+    b: &'a DMatrix<f64>,
+    q: &'a DMatrix<f64>,
+    r: &'a DMatrix<f64>,
+    n_cross: &'a DMatrix<f64>,
+    r_inv: DMatrix<f64>,
+    a_t: DMatrix<f64>,
+    q_t: DMatrix<f64>,
+    s: DMatrix<f64>,
+}
+
+impl Care<'_> {
+    fn hamiltonian(&self) -> DMatrix<f64> {
+        let n = self.a.nrows();
+        let mut h = DMatrix::zeros(2 * n, 2 * n);
+        h.view_mut((0, 0), (n, n)).copy_from(&self.a_t);
+        h.view_mut((0, n), (n, n)).copy_from(&(-&self.s));
+        h.view_mut((n, 0), (n, n)).copy_from(&(-&self.q_t));
+        h.view_mut((n, n), (n, n))
+            .copy_from(&(-self.a_t.transpose()));
+        h
+    }
+
+    /// [`RiccatiSolution::relative_residual`] of a candidate P.
+    fn relative_residual(&self, p: &DMatrix<f64>) -> f64 {
+        let pa = p * self.a;
+        let pbn = p * self.b + self.n_cross;
+        let quad = &pbn * &self.r_inv * pbn.transpose();
+        let residual = pa.transpose() + &pa - &quad + self.q;
+        let scale = self.q.norm() + 2.0 * pa.norm() + quad.norm();
+        residual.norm() / scale.max(f64::MIN_POSITIVE)
+    }
 }
 
 /// Solve the CARE; `q` (n×n), `r` (m×m) symmetric, `n_cross` (n×m).
@@ -47,48 +97,131 @@ pub fn solve_care(
             )
         })?
         .inverse();
-    let a_t = a - b * &r_inv * n_cross.transpose();
-    let q_t = q - n_cross * &r_inv * n_cross.transpose();
-    let s = b * &r_inv * b.transpose();
-
-    let mut h = DMatrix::zeros(2 * n, 2 * n);
-    h.view_mut((0, 0), (n, n)).copy_from(&a_t);
-    h.view_mut((0, n), (n, n)).copy_from(&(-&s));
-    h.view_mut((n, 0), (n, n)).copy_from(&(-&q_t));
-    h.view_mut((n, n), (n, n)).copy_from(&(-a_t.transpose()));
-
+    let care = Care {
+        a_t: a - b * &r_inv * n_cross.transpose(),
+        q_t: q - n_cross * &r_inv * n_cross.transpose(),
+        s: b * &r_inv * b.transpose(),
+        r_inv,
+        a,
+        b,
+        q,
+        r,
+        n_cross,
+    };
+    let h = care.hamiltonian();
     // A Hamiltonian beyond ±1e150 (a badly scaled model) is refused as the
     // eigenvalue path refuses it, before any iteration.
     check_finite(&h)?;
     check_finite(b)?;
-    // Newton iteration for sign(H) with determinant scaling.
+
+    // Eigenvalues on the axis, to within the rounding of a simple eigenvalue
+    // (a few ε‖H‖), mean no stabilising solution: say why before iterating.
+    // (nalgebra's Schur can stall on a Hamiltonian's ± pairs: then the
+    // Francis QR of `hqr`; if both fail, the check is skipped, never the
+    // solve.)
+    let h_eigs = eigenvalues(&h)
+        .ok()
+        .or_else(|| super::hqr::eigenvalues(&h, super::hqr::HqrOptions::capped(60 * 2 * n.max(1))))
+        .unwrap_or_default();
+    let h_norm = h.norm();
+    let on_axis = near_axis(&h_eigs, 1e3 * (2 * n) as f64 * f64::EPSILON * h_norm);
+    if !on_axis.is_empty() {
+        return Err(no_solution(&care, &on_axis));
+    }
+    // Otherwise a failure below is reported with the eigenvalues nearest the
+    // axis to within √ε‖H‖ (a defective pair splits by that much).
+    let fail = |detail: String| {
+        let close = near_axis(&h_eigs, f64::EPSILON.sqrt() * h_norm);
+        if !close.is_empty() {
+            return no_solution(&care, &close);
+        }
+        AnalysisError::NoStabilisingSolution(match unreachable_mode(&care) {
+            Some(why) => format!("{why} ({detail})"),
+            None => detail,
+        })
+    };
+
+    let (z, iterations) = sign_function(h).map_err(&fail)?;
+    let mut p = stable_subspace_solution(&z, n)?;
+
+    // Newton–Kleinman polish, (Ã − S P_k)ᵀ P + P (Ã − S P_k) = −(Q̃ + P_k S P_k),
+    // while the residual falls (at most 10 steps).
+    let mut residual = care.relative_residual(&p);
+    for _ in 0..10 {
+        let ak = &care.a_t - &care.s * &p;
+        let w = &care.q_t + &p * &care.s * &p;
+        let Ok((next, _)) = solve_lyapunov(&ak.transpose(), &w) else {
+            break;
+        };
+        let next = (&next + next.transpose()) * 0.5;
+        let next_residual = care.relative_residual(&next);
+        if !(next_residual < residual) {
+            break;
+        }
+        let done = next_residual > 0.5 * residual;
+        (p, residual) = (next, next_residual);
+        if done {
+            break;
+        }
+    }
+
+    let gain = -(&care.r_inv * (n_cross.transpose() + b.transpose() * &p));
+    let closed_loop = eigenvalues(&(a + b * &gain))?;
+    if !(spectral_abscissa(&closed_loop) < 0.0) {
+        return Err(fail(format!(
+            "the solution found does not stabilise the plant (max Re λ = {:.3e})",
+            spectral_abscissa(&closed_loop)
+        )));
+    }
+    if !(residual < RESIDUAL_LIMIT) {
+        return Err(fail(format!(
+            "the Riccati residual is too large ({residual:.2e} relative, limit {RESIDUAL_LIMIT:.0e})"
+        )));
+    }
+    Ok(RiccatiSolution {
+        p,
+        gain,
+        relative_residual: residual,
+        closed_loop,
+        sign_iterations: iterations,
+    })
+}
+
+/// sign(H) by Newton's iteration with determinant scaling, stopped when the
+/// change is at rounding level: below 1e-13, or below 1e-8 and no longer
+/// halving (quadratic convergence has stalled on rounding).
+fn sign_function(h: DMatrix<f64>) -> Result<(DMatrix<f64>, usize), String> {
+    const MAX_ITER: usize = 100;
+    let dim = h.nrows();
     let mut z = h;
-    let mut iterations = 0;
-    let max_iter = 100;
-    loop {
-        iterations += 1;
+    let mut previous = f64::INFINITY;
+    for iterations in 1..=MAX_ITER {
         let lu = z.clone().lu();
         let det = lu.determinant();
-        let z_inv = lu.try_inverse().ok_or_else(|| {
-            AnalysisError::NoStabilisingSolution(
-                "the Hamiltonian has eigenvalues on the imaginary axis (the plant is not stabilisable or detectable with these weights)".into(),
-            )
-        })?;
-        let c = det.abs().powf(-1.0 / (2.0 * n as f64));
+        let z_inv = lu
+            .try_inverse()
+            .ok_or_else(|| "the sign-function iteration met a singular matrix".to_string())?;
+        let c = det.abs().powf(-1.0 / dim as f64);
         let c = if c.is_finite() && c > 0.0 { c } else { 1.0 };
         let next = (&z * c + z_inv / c) * 0.5;
         let change = (&next - &z).norm() / next.norm();
         z = next;
-        if change < 1e-13 {
+        if !change.is_finite() {
             break;
         }
-        if iterations >= max_iter || !change.is_finite() {
-            return Err(AnalysisError::NoStabilisingSolution(format!(
-                "the sign-function iteration did not converge in {iterations} iterations"
-            )));
+        if change < 1e-13 || (change < 1e-8 && change > 0.5 * previous) {
+            return Ok((z, iterations));
         }
+        previous = change;
     }
-    // Stable invariant subspace: (W + I) [I; P] = 0 → [W12; W22 + I] P = −[W11 + I; W21].
+    Err(format!(
+        "the sign-function iteration did not converge in {MAX_ITER} iterations"
+    ))
+}
+
+/// P from the stable invariant subspace of H: (W + I) [I; P] = 0 with W =
+/// sign(H), i.e. [W12; W22 + I] P = −[W11 + I; W21], by least squares.
+fn stable_subspace_solution(z: &DMatrix<f64>, n: usize) -> Result<DMatrix<f64>, AnalysisError> {
     let eye = DMatrix::<f64>::identity(n, n);
     let mut lhs = DMatrix::zeros(2 * n, n);
     lhs.view_mut((0, 0), (n, n))
@@ -114,41 +247,120 @@ pub fn solve_care(
                 .into(),
         ));
     }
-    let mut p = (&p + p.transpose()) * 0.5;
+    Ok((&p + p.transpose()) * 0.5)
+}
 
-    // Newton–Kleinman polish: (Ã − S P_k)ᵀ P + P (Ã − S P_k) = −(Q̃ + P_k S P_k).
-    for _ in 0..3 {
-        let ak = &a_t - &s * &p;
-        let w = &q_t + &p * &s * &p;
-        match solve_lyapunov(&ak.transpose(), &w) {
-            Ok((next, _)) => p = next,
-            Err(_) => break,
-        }
-    }
+/// The eigenvalues with |Re λ| ≤ `tol`, upper half-plane (and real) ones only.
+fn near_axis(eigs: &[Complex<f64>], tol: f64) -> Vec<Complex<f64>> {
+    let mut v: Vec<_> = eigs
+        .iter()
+        .filter(|z| z.re.abs() <= tol && z.im >= 0.0)
+        .map(|z| Complex::new(0.0, z.im))
+        .collect();
+    v.sort_by(|x, y| y.im.total_cmp(&x.im));
+    v.dedup_by(|x, y| (x.im - y.im).abs() <= tol);
+    v
+}
 
-    let gain = -(&r_inv * (n_cross.transpose() + b.transpose() * &p));
-    let pbn = &p * b + n_cross;
-    let residual = a.transpose() * &p + &p * a - &pbn * &r_inv * pbn.transpose() + q;
-    let scale = q.norm().max(p.norm() * a.norm()).max(f64::MIN_POSITIVE);
-    let relative_residual = residual.norm() / scale;
-    let closed_loop = eigenvalues(&(a + b * &gain))?;
-    if !(spectral_abscissa(&closed_loop) < 0.0) {
-        return Err(AnalysisError::NoStabilisingSolution(format!(
-            "the solution found does not stabilise the plant (max Re λ = {:.3e})",
-            spectral_abscissa(&closed_loop)
-        )));
+/// The error for a Hamiltonian with eigenvalues `on_axis` on the imaginary
+/// axis, naming the condition that fails.
+fn no_solution(care: &Care, on_axis: &[Complex<f64>]) -> AnalysisError {
+    let list = on_axis
+        .iter()
+        .map(|z| format!("±{:.4}j", z.im))
+        .collect::<Vec<_>>()
+        .join(", ")
+        .replace("±0.0000j", "0");
+    let mut why = format!("the Hamiltonian has eigenvalues on the imaginary axis ({list})");
+    let reason = indefinite_cost(care)
+        .or_else(|| unreachable_mode(care))
+        .or_else(|| unweighted_mode(care, on_axis));
+    match reason {
+        Some(r) => why += &format!(": {r}"),
+        None => why += ": the weights give this plant no optimal stabilising feedback",
     }
-    if !(relative_residual < 1e-8) {
-        return Err(AnalysisError::NoStabilisingSolution(format!(
-            "the Riccati residual is too large ({relative_residual:.2e} relative)"
-        )));
-    }
-    Ok(RiccatiSolution {
-        p,
-        gain,
-        relative_residual,
-        closed_loop,
-        sign_iterations: iterations,
+    AnalysisError::NoStabilisingSolution(why)
+}
+
+/// The cost [[Q, N], [Nᵀ, R]] is indefinite: the LQR problem has no minimum.
+fn indefinite_cost(care: &Care) -> Option<String> {
+    let (n, m) = (care.a.nrows(), care.b.ncols());
+    let mut w = DMatrix::zeros(n + m, n + m);
+    w.view_mut((0, 0), (n, n)).copy_from(care.q);
+    w.view_mut((0, n), (n, m)).copy_from(care.n_cross);
+    w.view_mut((n, 0), (m, n))
+        .copy_from(&care.n_cross.transpose());
+    w.view_mut((n, n), (m, m)).copy_from(care.r);
+    let w = (&w + w.transpose()) * 0.5;
+    let lowest = w.symmetric_eigenvalues().min();
+    (lowest < -1e-12 * w.norm()).then(|| {
+        format!(
+            "the cost [[Q, N], [Nᵀ, R]] is indefinite (smallest eigenvalue {lowest:.4e}); \
+             an LQR cost must be positive semidefinite: reduce N or raise Q and R"
+        )
+    })
+}
+
+/// Smallest singular value of a complex matrix (capped SVD; ∞ if it fails).
+fn sigma_min(m: DMatrix<Complex<f64>>) -> f64 {
+    let cap = 100 * m.nrows().max(m.ncols()).max(1);
+    nalgebra::SVD::try_new(m, false, false, 5.0 * f64::EPSILON, cap)
+        .map_or(f64::INFINITY, |s| s.singular_values.min())
+}
+
+/// A mode of A with Re λ ≥ 0 that B cannot reach (PBH: [λI − A, B] loses rank).
+fn unreachable_mode(care: &Care) -> Option<String> {
+    let (n, m) = (care.a.nrows(), care.b.ncols());
+    let scale = care.a.norm() + care.b.norm();
+    let eigs = eigenvalues(care.a).ok()?;
+    let bad: Vec<_> = eigs
+        .into_iter()
+        .filter(|l| l.re >= -1e-9 * scale.max(1.0) && l.im >= 0.0)
+        .filter(|&l| {
+            let mut pbh = DMatrix::zeros(n, n + m);
+            pbh.view_mut((0, 0), (n, n))
+                .copy_from(&care.a.map(|x| Complex::new(-x, 0.0)));
+            for i in 0..n {
+                pbh[(i, i)] += l;
+            }
+            pbh.view_mut((0, n), (n, m))
+                .copy_from(&care.b.map(|x| Complex::new(x, 0.0)));
+            sigma_min(pbh) <= 1e-10 * (scale + l.norm()).max(f64::MIN_POSITIVE)
+        })
+        .collect();
+    (!bad.is_empty()).then(|| {
+        format!(
+            "the plant is not stabilisable: the inputs cannot reach its mode(s) {}",
+            format_eigenvalues(&bad)
+        )
+    })
+}
+
+/// A mode of Ã on the imaginary axis that the cost Q̃ does not see (PBH:
+/// [λI − Ã; Q̃] loses rank).
+fn unweighted_mode(care: &Care, on_axis: &[Complex<f64>]) -> Option<String> {
+    let n = care.a.nrows();
+    let scale = care.a_t.norm() + care.q_t.norm();
+    let bad: Vec<_> = on_axis
+        .iter()
+        .copied()
+        .filter(|&l| {
+            let mut pbh = DMatrix::zeros(2 * n, n);
+            pbh.view_mut((0, 0), (n, n))
+                .copy_from(&care.a_t.map(|x| Complex::new(-x, 0.0)));
+            for i in 0..n {
+                pbh[(i, i)] += l;
+            }
+            pbh.view_mut((n, 0), (n, n))
+                .copy_from(&care.q_t.map(|x| Complex::new(x, 0.0)));
+            sigma_min(pbh) <= 1e-10 * (scale + l.norm()).max(f64::MIN_POSITIVE)
+        })
+        .collect();
+    (!bad.is_empty()).then(|| {
+        format!(
+            "the cost does not weight the mode(s) {} on the imaginary axis: give them weight in Q",
+            format_eigenvalues(&bad)
+        )
     })
 }
 
@@ -198,8 +410,89 @@ mod tests {
             &DMatrix::zeros(2, 1),
         );
         assert!(
-            matches!(e, Err(AnalysisError::NoStabilisingSolution(_))),
+            matches!(&e, Err(AnalysisError::NoStabilisingSolution(m)) if m.contains("not stabilisable") && m.contains("1.0000+0.0000i")),
             "{e:?}"
         );
+    }
+
+    fn m(rows: usize, v: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_row_slice(rows, v.len() / rows, v)
+    }
+
+    /// python-control's statefbk_test case with an indefinite [[Q, N], [Nᵀ,
+    /// R]]: its Hamiltonian has eigenvalues ±2.40480525j and ±1.33975086j
+    /// and the cost's smallest eigenvalue is −1.44948974 (numpy's `eigvals`
+    /// and `eigvalsh`), so there is no stabilising solution, and the message
+    /// says so and why.
+    #[test]
+    fn an_indefinite_cost_is_named_with_the_axis_eigenvalues() {
+        let e = solve_care(
+            &m(3, &[-2.0, 3.0, 1.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0]),
+            &m(3, &[-1.0, 0.0, 0.0]),
+            &DMatrix::identity(3, 3),
+            &m(1, &[1.0]),
+            &m(3, &[1.0, 1.0, 2.0]),
+        )
+        .unwrap_err()
+        .to_string();
+        for want in [
+            "imaginary axis",
+            "±2.4048j",
+            "±1.3398j",
+            "indefinite",
+            "-1.4495",
+        ] {
+            assert!(e.contains(want), "{want}: {e}");
+        }
+        assert!(!e.contains("residual"), "{e}");
+    }
+
+    /// An undamped oscillator that the cost does not weight (Q = 0): H has
+    /// ±1j (twice), and the stabilising solution does not exist.
+    #[test]
+    fn an_unweighted_mode_on_the_axis_is_named() {
+        let e = solve_care(
+            &m(2, &[0.0, 1.0, -1.0, 0.0]),
+            &m(2, &[0.0, 1.0]),
+            &DMatrix::zeros(2, 2),
+            &m(1, &[1.0]),
+            &DMatrix::zeros(2, 1),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("±1.0000j") && e.contains("does not weight"),
+            "{e}"
+        );
+    }
+
+    /// The scalar closed form at control weights from 1 down to 1e-12: the
+    /// iteration stops on rounding, not on a count, and the residual is at
+    /// rounding level relative to the equation's terms.
+    #[test]
+    fn tiny_control_weights_converge_to_the_closed_form() {
+        let (a, b, q) = (0.5, 2.0, 3.0);
+        for k in 0..=12 {
+            let r = 10f64.powi(-k);
+            let s = solve_care(
+                &m(1, &[a]),
+                &m(1, &[b]),
+                &m(1, &[q]),
+                &m(1, &[r]),
+                &DMatrix::zeros(1, 1),
+            )
+            .unwrap();
+            let p = r * (a + (a * a + b * b * q / r).sqrt()) / (b * b);
+            assert!(
+                (s.p[(0, 0)] - p).abs() < 1e-12 * p,
+                "R = {r}: {} vs {p}",
+                s.p[(0, 0)]
+            );
+            assert!(
+                s.relative_residual < 1e-14,
+                "R = {r}: {}",
+                s.relative_residual
+            );
+        }
     }
 }
