@@ -416,6 +416,44 @@ impl Builder<'_> {
         Ok(())
     }
 
+    /// A weight matrix must be symmetric at the nominal parameters (to within
+    /// 1e-12 of its largest entry): LQR weighs xᵀQx, which sees only the
+    /// symmetric part, so a non-symmetric one is a mistake in the file.
+    fn symmetric_at(
+        &self,
+        key: &str,
+        raw: Option<&RawMatrix>,
+        m: &ExprMatrix,
+        p: &[f64],
+    ) -> Result<(), ModelError> {
+        let v = |i: usize, j: usize| m.get(i, j).eval(p);
+        let scale = (0..m.rows)
+            .flat_map(|i| (0..m.cols).map(move |j| (i, j)))
+            .fold(0.0f64, |acc, (i, j)| acc.max(v(i, j).abs()));
+        for i in 0..m.rows {
+            for j in i + 1..m.cols {
+                let (a, b) = (v(i, j), v(j, i));
+                if (a - b).abs() > 1e-12 * scale {
+                    let at = raw
+                        .and_then(|r| r.get_ref().get(i))
+                        .and_then(|row| row.get_ref().get(j))
+                        .map(|e| e.span().start);
+                    return Err(self.err(
+                        at,
+                        format!(
+                            "`{key}` is not symmetric: [{}][{}] = {a} but [{}][{}] = {b} at the nominal parameters; a weight matrix must be symmetric",
+                            i + 1,
+                            j + 1,
+                            j + 1,
+                            i + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     fn build(&self, raw: RawModel) -> Result<Model, ModelError> {
         let (time_unit, seconds_per_unit) = match raw.time_unit.as_ref() {
             None => ("s".to_string(), 1.0),
@@ -600,6 +638,13 @@ impl Builder<'_> {
                     ("lqr.Qy", l.Qy.as_ref(), &qy),
                 ] {
                     self.finite_at(key, raw, mx, &nominal)?;
+                }
+                for (key, raw, mx) in [
+                    ("lqr.Q", l.Q.as_ref(), &q_m),
+                    ("lqr.R", Some(&l.R), &r_m),
+                    ("lqr.Qy", l.Qy.as_ref(), &qy),
+                ] {
+                    self.symmetric_at(key, raw, mx, &nominal)?;
                 }
                 ControlLaw::Lqr {
                     q: q_m,

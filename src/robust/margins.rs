@@ -238,10 +238,15 @@ pub fn margin_along_at(
             })
         }
         None => {
-            return Err(RobustError::BadInput(
-                "the nominal system cannot be judged (non-finite matrix or no Schur convergence)"
-                    .into(),
-            ))
+            // The analysis path's own error (an entry beyond 1e150, no Schur
+            // convergence): a numerical failure, as `analyze` reports it.
+            let a = family.state_matrix(nominal);
+            return Err(match crate::analysis::modes::eigenvalues(&a) {
+                Err(e) => RobustError::Analysis(e),
+                Ok(_) => RobustError::Analysis(crate::analysis::AnalysisError::NotConverged {
+                    iterations: crate::analysis::modes::schur_iteration_cap(a.nrows()),
+                }),
+            });
         }
     }
     if span == 0.0 {

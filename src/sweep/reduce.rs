@@ -140,13 +140,22 @@ impl Reduction {
     }
 }
 
-/// The seeded draws of the verification pool, in draw order (the first N are
-/// what `--verify N` checks).
+/// The seeded draws of the verification pool, distinct, in draw order (the
+/// first N are what `--verify N` checks: N points, or every point of a sweep
+/// of fewer). A repeated draw is skipped; the draws before it are those of
+/// v0.2, so records kept by a v0.2 run are still found.
 fn verify_pool(total: u64) -> Vec<u64> {
     let mut rng = ChaCha8Rng::seed_from_u64(0x5EED);
-    (0..VERIFY_POOL)
-        .map(|_| rng.random_range(0..total.max(1)))
-        .collect()
+    let size = VERIFY_POOL.min(usize::try_from(total).unwrap_or(usize::MAX));
+    let mut seen = std::collections::HashSet::with_capacity(size);
+    let mut pool = Vec::with_capacity(size);
+    while pool.len() < size {
+        let i = rng.random_range(0..total);
+        if seen.insert(i) {
+            pool.push(i);
+        }
+    }
+    pool
 }
 
 /// The fixed-size, order-independent state of a sweep's reductions (see the
@@ -616,6 +625,23 @@ impl Reader<'_> {
 mod tests {
     use super::*;
     use crate::sweep::spec::metric_spec;
+
+    /// `--verify N` checks N distinct points (issue 23: 50 checked 48, the
+    /// draws being with replacement), or every point of a smaller sweep.
+    #[test]
+    fn the_verification_pool_is_distinct_and_full() {
+        for total in [1u64, 7, 999, 1000, 1001, 2000, 1 << 40] {
+            let pool = verify_pool(total);
+            let distinct: std::collections::HashSet<_> = pool.iter().collect();
+            assert_eq!(
+                pool.len(),
+                (VERIFY_POOL as u64).min(total) as usize,
+                "{total}"
+            );
+            assert_eq!(distinct.len(), pool.len(), "{total}");
+            assert!(pool.iter().all(|&i| i < total));
+        }
+    }
 
     const TWO_AXES: &str = r#"
 title = "t"
