@@ -393,3 +393,41 @@ fn sensitivity_of_a_model_file_runs_and_refuses_an_unknown_output() {
         "{e}"
     );
 }
+
+/// Issue 23 §5, the smaller items, each against what it must say: an entry of
+/// 1e200 is a numerical failure (exit 3) in `margins` as in `analyze`; a
+/// non-symmetric `Qy` is bad input (exit 2) naming the entries; an unstable
+/// loop in a model counted in milliseconds is reported in 1/s.
+#[test]
+fn refusals_name_the_right_kind_and_unit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let write = |name: &str, text: &str| std::fs::write(d.join(name), text).unwrap();
+    write(
+        "big.toml",
+        "[parameters]\np = 1.0\n[system]\nstates = [\"x1\", \"x2\"]\nnoises = [\"w\"]\noutputs = [\"y\"]\nA = [[-1, \"1e200*p\"], [0, -2]]\nE = [[1], [1]]\nC = [[1, 0]]\n",
+    );
+    for cmd in ["analyze", "margins"] {
+        let e = exits(&run_in(d, &[cmd, "--model", "big.toml"]), 3);
+        assert!(e.contains("1e200"), "{cmd}: {e}");
+    }
+    write(
+        "qy.toml",
+        "[parameters]\np = 1.0\n[system]\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y1\", \"y2\"]\nA = [[0, 1], [-1, \"-0.1*p\"]]\nB = [[0], [1]]\nC = [[1, 0], [0, 1]]\n[lqr]\nQy = [[1, 0.5], [0, 1]]\nR = [[1]]\n",
+    );
+    let e = exits(&run_in(d, &["analyze", "--model", "qy.toml"]), 2);
+    assert!(
+        e.contains("`lqr.Qy` is not symmetric") && e.contains("[1][2] = 0.5"),
+        "{e}"
+    );
+    write(
+        "unstable-ms.toml",
+        "time_unit = \"ms\"\n[parameters]\np = 1.0\n[system]\nstates = [\"x1\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\nA = [[1]]\nB = [[1]]\nC = [[1]]\n[feedback]\nK = [[0.5]]\n",
+    );
+    let e = exits(
+        &run_in(d, &["disk-margins", "--model", "unstable-ms.toml"]),
+        3,
+    );
+    assert!(e.contains("(1/s): 1500.0000"), "{e}");
+    assert!(!e.contains("tau_D"), "{e}");
+}

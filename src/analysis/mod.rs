@@ -25,7 +25,7 @@ pub enum AnalysisError {
     #[error("{what} overflows f64 (a value {value}): the model is too badly scaled or too unstable to integrate")]
     Overflow { what: &'static str, value: f64 },
     #[error(
-        "the system is unstable, so it has no steady-state rms; unstable eigenvalues ({unit}): {}",
+        "the system is unstable, so it has no steady state (no rms, no disk margins); unstable eigenvalues ({unit}): {}",
         format_eigenvalues(.eigenvalues)
     )]
     Unstable {
