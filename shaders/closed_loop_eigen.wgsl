@@ -153,13 +153,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let y = ei[k] * inv_s;
         radius = max(radius, sqrt(x * x + y * y));
     }
+    // metrics::OSCILLATORY_REL and REAL_AXIS_SQRT_EPS: a pair within
+    // 8·√ε·|λ| of the real axis is a double real pole split by rounding (a
+    // variable: naga does not fold sqrt of an f64 constant).
+    var eps = EPS;
+    let near_real = REAL(8.0) * sqrt(eps);
     var zeta = REAL(2.0);
     //#unroll
     for (var k = 0u; k < N; k++) {
         let x = er[k] * inv_s;
         let y = ei[k] * inv_s;
-        if (abs(y) > REAL(1e-9) * radius) {
-            zeta = min(zeta, -x / sqrt(x * x + y * y));
+        let modulus = sqrt(x * x + y * y);
+        if (abs(y) > max(REAL(1e-9) * radius, near_real * modulus)) {
+            zeta = min(zeta, -x / modulus);
         }
     }
     var abscissa = -REAL(3.0e38);

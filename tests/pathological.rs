@@ -323,6 +323,30 @@ fn cases() -> Vec<Case> {
         t,
         false,
     );
+    // A gust filter's double real pole beside a simple one, in a rotated basis
+    // (so that rounding splits it).
+    let mut a = jordan(3, -2.0);
+    a[5] = 0.0;
+    a[8] = -0.5;
+    let a = rotate(3, &a);
+    let t = ps
+        .iter()
+        .map(|p| {
+            truth(
+                real(&[p - 2.0, p - 2.0, p - 0.5]),
+                2,
+                frobenius(&a) + 3.0 * p,
+            )
+        })
+        .collect();
+    add(
+        "double pole Q [[-2,1,0],[0,-2,0],[0,0,-0.5]] Q' + pI",
+        system(3, &a, VarMap::Identity, shift_terms(3)),
+        0,
+        ps.clone(),
+        t,
+        false,
+    );
     let a = rotate(4, &jordan(4, -1.0));
     let t = ps
         .iter()
@@ -794,13 +818,27 @@ fn check(case: &Case, backend: Backend, i: usize, rec: &[f64], t: &Truth) -> Vec
     if zeta.is_nan() {
         let oscillatory = computed.iter().any(|e| e.1 != 0.0);
         let radius = computed.iter().map(|e| e.0.hypot(e.1)).fold(0.0, f64::max);
-        if oscillatory && computed.iter().any(|e| e.1.abs() > 1e-6 * radius) {
+        // Oscillatory beyond doubt: off the real axis by more than twice the
+        // band of metrics::REAL_AXIS_SQRT_EPS.
+        let beyond =
+            |e: &(f64, f64)| e.1.abs() > (1e-6 * radius).max(16.0 * eps.sqrt() * e.0.hypot(e.1));
+        if oscillatory && computed.iter().any(beyond) {
             fail(format!(
                 "min_damping NaN with oscillatory eigenvalues {computed:?}"
             ));
         }
     } else if !(-1.0..=1.0).contains(&zeta) {
         fail(format!("min_damping {zeta} outside [-1, 1]"));
+    }
+    // A double real pole split by rounding (by about √ε|λ|) is real on every
+    // backend alike (metrics::REAL_AXIS_SQRT_EPS; issue 23: f32 gave ζ =
+    // 0.99999994 where f64 gave two reals).
+    if let Some(exact) = &t.eigs {
+        if t.jordan == 2 && exact.iter().all(|e| e.1 == 0.0) && !zeta.is_nan() {
+            fail(format!(
+                "min_damping {zeta} for a real spectrum with a double pole: {computed:?}"
+            ));
+        }
     }
     // Eigenvalues against the exact ones.
     let Some(exact) = &t.eigs else {

@@ -21,7 +21,8 @@
 //!
 //! ```text
 //!   spectral_abscissa = max_k Re λ_k
-//!   min_damping       = min_{k : |Im λ_k| > 1e-9·ρ} (−Re λ_k / |λ_k|),   ρ = max_k |λ_k|
+//!   min_damping       = min_{k oscillatory} (−Re λ_k / |λ_k|),   ρ = max_k |λ_k|,
+//!                       oscillatory: |Im λ_k| > max(1e-9·ρ, 8·√ε·|λ_k|)  (ε of the precision)
 //!   stable            = 1 if converged and spectral_abscissa < 0, else 0
 //!   y_i(jω̃)           = C_i (jω̃ I − A)⁻¹ d,   ω̃ = omega_scale · f
 //!   PSD_i(f)          = psd_scale_i · |y_i(jω̃)|²              (one-sided, units²/Hz)
@@ -71,6 +72,14 @@ pub const MAX_VARS: usize = 64;
 /// Threshold, relative to the spectral radius, above which |Im λ| makes an
 /// eigenvalue oscillatory for `min_damping`.
 pub const OSCILLATORY_REL: f64 = 1e-9;
+
+/// A pair within this many √ε·|λ| of the real axis is real for `min_damping`
+/// (ε of the precision that computed it): rounding splits a double real pole
+/// by about √ε·|λ|, into two reals or a complex pair at random (issue 23: the
+/// f32 kernel gave a gust filter's double pole ζ = 0.99999994 where f64 gave
+/// two reals). Such a pair has ζ > √(1 − 64ε) ≈ 1 − 32ε. The CPU (f64) and
+/// both kernels (`closed_loop_eigen.wgsl`, with their own ε) apply it alike.
+pub const REAL_AXIS_SQRT_EPS: f64 = 8.0;
 
 /// Why a sweep evaluation was refused. Numerical trouble at a point is never an
 /// error (it is a record with `converged = 0`); these are malformed inputs.
@@ -692,9 +701,10 @@ pub fn write_eigen_metrics(
     let abscissa = eigs.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
     let radius = eigs.iter().map(modulus).fold(0.0, f64::max);
     let threshold = OSCILLATORY_REL * radius;
+    let near_real = REAL_AXIS_SQRT_EPS * f64::EPSILON.sqrt();
     let min_damping = eigs
         .iter()
-        .filter(|e| e.1.abs() * inv_s > threshold)
+        .filter(|e| e.1.abs() * inv_s > threshold.max(near_real * modulus(e)))
         .map(|e| -e.0 * inv_s / modulus(e))
         .fold(f64::NAN, f64::min);
     let stable = abscissa < 0.0;

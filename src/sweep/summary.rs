@@ -533,7 +533,15 @@ pub fn verify(
                 ToleranceScale::PeakAbscissa => t.factor * eps.sqrt() * r.abs(),
             };
             let abs = if b.is_nan() != r.is_nan() {
-                f64::INFINITY
+                // min_damping: a pair the other side counts as real
+                // (metrics::REAL_AXIS_SQRT_EPS, ζ > 1 − 32ε) is absent on
+                // one side and ≈ 1 on the other; the band is twice that.
+                let value = if b.is_nan() { r } else { b };
+                if t.scale == ToleranceScale::Damping && value >= 1.0 - 64.0 * eps {
+                    0.0
+                } else {
+                    f64::INFINITY
+                }
             } else {
                 (b - r).abs()
             };
