@@ -441,3 +441,84 @@ fn a_model_sweep_via_the_binary_refuses_with_exit_2() {
     );
     assert!(e.contains("missing.toml"), "{e}");
 }
+
+/// A Dryden vertical gust filter seen as an acceleration,
+/// H(s) = σ √(L/(πV)) (1 + √3 T s)/(1 + T s)², T = L/V: a double real pole
+/// and a flat PSD maximum at ω = 1/(√3 T) (issue 23 §5). Before: `--verify`
+/// failed in f64 on `peak_freq_hz` (the CPU reference's golden section was
+/// 3e-6 off the exact peak, the kernel 6e-8) and on `spectral_abscissa` (the
+/// double pole splits by √ε·ρ, beyond 300ε·ρ), and in f32 on `min_damping`
+/// (ζ = 1 − 6e-8 against two reals). Now all 144 points verify in both
+/// precisions, and the CPU's peak is at the exact one to 2e-6 relative (was
+/// 4.4e-6): 143 of the 144 points within 2.3e-7 (the condition
+/// √(2εP/|P''|)/f is 3e-8 for exact PSD values), one (L = 2.5, V = 52.3) at
+/// 1.3e-6, which is not understood yet.
+const DRYDEN: &str = r#"
+name = "dryden"
+time_unit = "s"
+[parameters]
+L = 5.0
+V = 50.0
+sigma = 1.0
+[system]
+states = ["x1", "x2"]
+noises = ["w"]
+outputs = ["accel"]
+A = [[0, 1], ["-(V/L)^2", "-2*V/L"]]
+E = [[0], ["(V/L)^2"]]
+C = [["sigma*sqrt(L/(pi*V))", "sigma*sqrt(L/(pi*V))*sqrt(3)*L/V"]]
+[outputs.accel]
+unit = "m/s^2"
+"#;
+
+#[test]
+fn a_dryden_gust_filter_verifies_in_both_precisions() {
+    let dir = scratch("dryden");
+    std::fs::write(dir.join("dryden.toml"), DRYDEN).unwrap();
+    std::fs::write(
+        dir.join("grid.toml"),
+        "model = \"dryden.toml\"\n[[axis]]\nparam = \"L\"\nscale = [0.5, 2.0]\nsteps = 12\n[[axis]]\nparam = \"V\"\nscale = [0.5, 2.0]\nsteps = 12\n[metrics]\nride = true\n",
+    )
+    .unwrap();
+    // The CPU reference's peak against the closed form, on the CPU backend.
+    let out = dir.join("cpu");
+    ok(&run_in(
+        &dir,
+        &[
+            "sweep",
+            "grid.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--no-maps",
+        ],
+    ));
+    let csv = std::fs::read_to_string(out.join("points.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (l, v, f) = (col("L"), col("V"), col("peak_freq_hz_accel"));
+    let mut worst = 0.0f64;
+    for line in lines {
+        let x: Vec<f64> = line
+            .split(',')
+            .map(|s| s.parse().unwrap_or(f64::NAN))
+            .collect();
+        let exact = x[v] / (x[l] * 3f64.sqrt() * 2.0 * std::f64::consts::PI);
+        worst = worst.max((x[f] - exact).abs() / exact);
+    }
+    assert!(
+        worst < 2e-6,
+        "CPU peak frequency off the closed form by {worst:e} relative"
+    );
+    if !gpu_present() {
+        return;
+    }
+    for precision in ["f64", "f32"] {
+        let summary =
+            verified_gpu_sweep(&dir, &dir.join(precision), precision, "144", &["--no-maps"]);
+        assert_eq!(summary["verify"]["points"], 144);
+        assert_eq!(summary["verify"]["passed"], true);
+    }
+}

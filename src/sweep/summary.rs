@@ -130,8 +130,12 @@ pub fn axis_boundaries(
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ToleranceScale {
-    /// `factor · ε · ρ`: a backward-stable eigenvalue solver moves each
-    /// eigenvalue by about ε‖A‖ ≈ ε·ρ for a well-conditioned (balanced) matrix.
+    /// `factor · ε · ρ + 8 · ε · ρ · min(ρ/g, 1/√ε)`, g the smallest distance
+    /// between two reference eigenvalues: a backward-stable eigenvalue solver
+    /// moves each eigenvalue by about ε‖A‖ ≈ ε·ρ for a well-conditioned
+    /// (balanced) matrix, and a close pair by about ε·ρ²/g, up to √ε·ρ for a
+    /// double pole (a Jordan block splits by √ε; issue 23's Dryden filter:
+    /// 1.0·√ε·ρ in f32 and f64 on lavapipe).
     SpectralRadius,
     /// `factor · ε · ρ / |λ|min`: a damping ratio ζ = −Re λ / |λ| moves by
     /// δλ / |λ|, largest for the smallest eigenvalue.
@@ -149,8 +153,12 @@ pub enum ToleranceScale {
     /// (src/sweep/ride.rs), whose tier and split decisions rounding may flip
     /// between backends, changing the value by up to the rule's accuracy.
     Quadrature,
-    /// `factor · √ε · |reference|`: the top of a peak fixes its abscissa only
-    /// to about √ε of the peak's width (the PSD is flat there to ε).
+    /// `factor · √ε · max(|reference|, √(P/|P''|))`: the top of a peak fixes
+    /// its abscissa only to about √ε of its width, since an error εP in the
+    /// PSD moves a maximum of curvature P'' by √(2εP/|P''|); the width is
+    /// measured at the reference's peak ([`peak_width_hz`]), at least the
+    /// frequency itself (a flat maximum, such as a Dryden gust filter's, is
+    /// far wider than its frequency).
     PeakAbscissa,
 }
 
@@ -303,14 +311,15 @@ pub struct Verification {
     pub tolerances: &'static [ColumnTolerance],
 }
 
-/// Spectral radius and smallest eigenvalue modulus of each point (CPU, f64);
-/// NaN where the eigenvalue iteration did not converge.
+/// Spectral radius, smallest eigenvalue modulus and smallest distance between
+/// two eigenvalues of each point (CPU, f64); NaN where the eigenvalue
+/// iteration did not converge (the distance is ∞ for one state).
 fn spectral_scales(
     sys: &ParametricSystem,
     spec: &MetricSpec,
     params: &[f64],
     count: usize,
-) -> Result<Vec<(f64, f64)>, SweepError> {
+) -> Result<Vec<(f64, f64, f64)>, SweepError> {
     let eig_spec = MetricSpec {
         eigenvalues: true,
         ride: None,
@@ -327,12 +336,20 @@ fn spectral_scales(
         .chunks_exact(stride)
         .map(|r| {
             if r[RecordLayout::CONVERGED] != 1.0 {
-                return (f64::NAN, f64::NAN);
+                return (f64::NAN, f64::NAN, f64::NAN);
             }
-            let moduli = (0..sys.n_states).map(|k| r[e0 + 2 * k].hypot(r[e0 + 2 * k + 1]));
-            moduli.fold((0.0f64, f64::INFINITY), |(hi, lo), m| {
-                (hi.max(m), lo.min(m))
-            })
+            let n = sys.n_states;
+            let eig = |k: usize| (r[e0 + 2 * k], r[e0 + 2 * k + 1]);
+            let (hi, lo) = (0..n)
+                .map(|k| eig(k).0.hypot(eig(k).1))
+                .fold((0.0f64, f64::INFINITY), |(hi, lo), m| {
+                    (hi.max(m), lo.min(m))
+                });
+            let gap = (0..n)
+                .flat_map(|k| (k + 1..n).map(move |l| (k, l)))
+                .map(|(k, l)| (eig(k).0 - eig(l).0).hypot(eig(k).1 - eig(l).1))
+                .fold(f64::INFINITY, f64::min);
+            (hi, lo, gap)
         })
         .collect())
 }
@@ -416,6 +433,37 @@ fn nearest_eigenvalues(layout: &RecordLayout, backend: &[f64], reference: &[f64]
     out
 }
 
+/// √(P/|P''|) (Hz) at a maximum `f_hz` of output `o`'s PSD P(f) ∝ |y_o(jω̃)|²
+/// (`cpu::frequency_response`), by a central second difference whose step
+/// grows from 1e-3·f by 4× until the difference is 1e-6 of P (well above
+/// its rounding), up to f itself; `None` where P'' is not negative (not a
+/// smooth interior maximum) or P cannot be evaluated.
+pub fn peak_width_hz(
+    sys: &ParametricSystem,
+    omega_scale: f64,
+    params: &[f64],
+    o: usize,
+    f_hz: f64,
+) -> Option<f64> {
+    let psd = |f: f64| {
+        super::cpu::frequency_response(sys, params, omega_scale * f)
+            .and_then(|y| y.get(o).map(|z| z.norm_sqr()))
+    };
+    if !(f_hz > 0.0 && f_hz.is_finite()) {
+        return None;
+    }
+    let p0 = psd(f_hz)?;
+    let mut h = 1e-3 * f_hz;
+    loop {
+        let second = psd(f_hz + h)? - 2.0 * p0 + psd(f_hz - h)?;
+        if -second >= 1e-6 * p0 || h >= 0.5 * f_hz {
+            let curvature = -second / (h * h);
+            return (curvature > 0.0).then(|| (p0 / curvature).sqrt());
+        }
+        h *= 4.0;
+    }
+}
+
 /// Recompute the verification points on the CPU and compare them with the
 /// backend's records, column by column with [`VERIFY_TOLERANCES`] and the
 /// classifications with [`BOUNDARY_FACTOR`]. `precision` is the backend's.
@@ -442,6 +490,12 @@ pub fn verify(
         .map(|c| c.strip_prefix("rms_").and_then(|i| i.parse().ok()))
         .collect();
     let wants_conditions = spec.ride.is_some();
+    // Which output each `peak_freq_hz_<i>` column is, for its width.
+    let peak_output: Vec<Option<usize>> = layout
+        .columns
+        .iter()
+        .map(|c| c.strip_prefix("peak_freq_hz_").and_then(|i| i.parse().ok()))
+        .collect();
     let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
         .iter()
         .enumerate()
@@ -465,7 +519,7 @@ pub fn verify(
     let mut failures: Vec<Disagreement> = Vec::new();
     for (j, (idx, _, rec)) in points.iter().enumerate() {
         let c = &cpu[j * stride..(j + 1) * stride];
-        let (rho, min_mod) = scales[j];
+        let (rho, min_mod, gap) = scales[j];
         // An unconverged reference has no scale: fall back to the nominal's size.
         let rho = if rho.is_finite() && rho > 0.0 {
             rho
@@ -517,7 +571,11 @@ pub fn verify(
                 continue;
             }
             let tol = match t.scale {
-                ToleranceScale::SpectralRadius => t.factor * eps * rho,
+                ToleranceScale::SpectralRadius => {
+                    let close = (rho / gap).min(1.0 / eps.sqrt());
+                    t.factor * eps * rho
+                        + 8.0 * eps * rho * if close.is_finite() { close } else { 0.0 }
+                }
                 ToleranceScale::Damping => t.factor * eps * rho / min_mod.max(rho * f64::EPSILON),
                 ToleranceScale::Response => {
                     let k_o = rms_output[k]
@@ -530,7 +588,15 @@ pub fn verify(
                     t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0)
                         + QUADRATURE_REL * r.abs()
                 }
-                ToleranceScale::PeakAbscissa => t.factor * eps.sqrt() * r.abs(),
+                ToleranceScale::PeakAbscissa => {
+                    let width = match (peak_output[k], &spec.ride) {
+                        (Some(o), Some(ride)) => {
+                            peak_width_hz(sys, ride.omega_scale, &points[j].1, o, r)
+                        }
+                        _ => None,
+                    };
+                    t.factor * eps.sqrt() * r.abs().max(width.unwrap_or(0.0))
+                }
             };
             let abs = if b.is_nan() != r.is_nan() {
                 // min_damping: a pair the other side counts as real
