@@ -444,15 +444,15 @@ fn a_model_sweep_via_the_binary_refuses_with_exit_2() {
 
 /// A Dryden vertical gust filter seen as an acceleration,
 /// H(s) = σ √(L/(πV)) (1 + √3 T s)/(1 + T s)², T = L/V: a double real pole
-/// and a flat PSD maximum at ω = 1/(√3 T) (issue 23 §5). Before: `--verify`
-/// failed in f64 on `peak_freq_hz` (the CPU reference's golden section was
-/// 3e-6 off the exact peak, the kernel 6e-8) and on `spectral_abscissa` (the
-/// double pole splits by √ε·ρ, beyond 300ε·ρ), and in f32 on `min_damping`
-/// (ζ = 1 − 6e-8 against two reals). Now all 144 points verify in both
-/// precisions, and the CPU's peak is at the exact one to 2e-6 relative (was
-/// 4.4e-6): 143 of the 144 points within 2.3e-7 (the condition
-/// √(2εP/|P''|)/f is 3e-8 for exact PSD values), one (L = 2.5, V = 52.3) at
-/// 1.3e-6, which is not understood yet.
+/// and a flat PSD maximum at ω = 1/(√3 T) (issue 23 §5). v0.2's `--verify`
+/// failed in f64 on `peak_freq_hz` (CPU and kernel, each within 1e-5 of its
+/// golden-section bracket, took different refinements: 4.4e-6 apart) and on
+/// `spectral_abscissa` (the double pole splits by √ε·ρ, beyond 300ε·ρ), and
+/// in f32 on `min_damping` (ζ = 1 − 6e-8 against two reals). Now all 144
+/// points verify in both precisions; the CPU's peak is within the golden
+/// section's 1e-5 of the closed form (polishing it further, on the resolvent,
+/// was tried and left out: the kernels share the golden section, and the
+/// polished CPU then disagreed with them beyond the other tests' bounds).
 const DRYDEN: &str = r#"
 name = "dryden"
 time_unit = "s"
@@ -509,9 +509,10 @@ fn a_dryden_gust_filter_verifies_in_both_precisions() {
         worst = worst.max((x[f] - exact).abs() / exact);
     }
     assert!(
-        worst < 2e-6,
+        worst < 1e-5,
         "CPU peak frequency off the closed form by {worst:e} relative"
     );
+    println!("CPU peak frequency within {worst:.1e} of the closed form");
     if !gpu_present() {
         return;
     }

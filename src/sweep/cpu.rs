@@ -35,10 +35,7 @@ use super::metrics::{
 };
 use super::modal::{solve_upper, ModalForm};
 use super::parametric::{ParametricSystem, MAX_OUTPUTS, MAX_STATES};
-use super::ride::{
-    for_each_node, golden_max, golden_max_to_rounding, peak_iterations, poles_hz as ride_poles,
-    Segment,
-};
+use super::ride::{for_each_node, golden_max, peak_iterations, poles_hz as ride_poles, Segment};
 use crate::analysis::hqr::{self, HqrOptions};
 use crate::analysis::power_of_two_exponent;
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
@@ -740,26 +737,6 @@ fn peak_search(
                     .0
                 }
             };
-            // The reference's peak frequency to the precision its condition
-            // allows: the golden section above leaves 1e-5 of the bracket
-            // (enough for the value), and the partial fractions' Newton step
-            // loses accuracy at a nearly double pole, so polish on the
-            // resolvent itself within 1e-4 of the bracket (10× wider, up to
-            // three times, while the maximum lands at the window's edge).
-            let (mut f, mut h) = (f, 1e-4 * (b - a));
-            for _ in 0..4 {
-                let (lo, hi) = ((f - h).max(a), (f + h).min(b));
-                f = golden_max_to_rounding(lo, hi, 80, |f| {
-                    psd(f, &mut g);
-                    g[i]
-                })
-                .0;
-                let at_edge = (f - lo < 0.1 * h && lo > a) || (hi - f < 0.1 * h && hi < b);
-                if !at_edge {
-                    break;
-                }
-                h *= 10.0;
-            }
             consider(f, &mut g);
             // A range end is its own candidate; so is a node the refinement
             // fell below (it should not, inside a bracket of one maximum).

@@ -414,48 +414,6 @@ pub fn golden_max(mut a: f64, mut b: f64, iters: u32, mut g: impl FnMut(f64) -> 
     }
 }
 
-/// [`golden_max`] continued until the maximum is located as well as `g`'s
-/// rounding allows: it stops once the two interior values agree to 8ε (at the
-/// top of a peak the values differ by ~P''·h², so beyond that point the
-/// comparison is decided by rounding: the arg-max is then known to about
-/// √(ε P/|P''|), its condition), or the bracket is at rounding level, or
-/// after `max_iters` steps.
-pub fn golden_max_to_rounding(
-    mut a: f64,
-    mut b: f64,
-    max_iters: u32,
-    mut g: impl FnMut(f64) -> f64,
-) -> (f64, f64) {
-    let mut x1 = b - GOLDEN * (b - a);
-    let mut x2 = a + GOLDEN * (b - a);
-    let mut g1 = g(x1);
-    let mut g2 = g(x2);
-    for _ in 0..max_iters {
-        let flat = (g1 - g2).abs() <= 8.0 * f64::EPSILON * g1.abs().max(g2.abs());
-        if flat || b - a <= 4.0 * f64::EPSILON * a.abs().max(b.abs()) {
-            break;
-        }
-        if g1 >= g2 {
-            b = x2;
-            x2 = x1;
-            g2 = g1;
-            x1 = b - GOLDEN * (b - a);
-            g1 = g(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            g1 = g2;
-            x2 = a + GOLDEN * (b - a);
-            g2 = g(x2);
-        }
-    }
-    if g1 >= g2 {
-        (x1, g1)
-    } else {
-        (x2, g2)
-    }
-}
-
 /// Breakpoints and segments of a ride specification: the union of the judged
 /// bands, the weighting range and the peak range, cut at every endpoint.
 /// Bands must not overlap (checked by the caller).

@@ -153,7 +153,8 @@ pub enum ToleranceScale {
     /// (src/sweep/ride.rs), whose tier and split decisions rounding may flip
     /// between backends, changing the value by up to the rule's accuracy.
     Quadrature,
-    /// `factor · √ε · max(|reference|, √(P/|P''|))`: the top of a peak fixes
+    /// `factor · √ε · max(|reference|, √(P/|P''|))` plus [`PEAK_KERNEL_REL`] ·
+    /// |reference| (the kernels' golden section): the top of a peak fixes
     /// its abscissa only to about √ε of its width, since an error εP in the
     /// PSD moves a maximum of curvature P'' by √(2εP/|P''|); the width is
     /// measured at the reference's peak ([`peak_width_hz`]), at least the
@@ -236,6 +237,15 @@ pub const VERIFY_TOLERANCES: &[ColumnTolerance] = &[
         factor: 100.0,
     },
 ];
+
+/// The peak frequency of the kernels and the CPU reference alike is their
+/// golden section's, which stops at 0.618²⁴ ≈ 1e-5 of the bracket between
+/// neighbouring peak nodes (about the frequency itself at most): enough for
+/// `peak_psd`, whose top is quadratic, but where the two take different
+/// refinements (Newton on the partial fractions on one side, golden section
+/// on the other: issue 23's Dryden filter, 4.4e-6 apart) they differ by up to
+/// that. Allowed relative to the frequency, twice that.
+pub const PEAK_KERNEL_REL: f64 = 2e-5;
 
 /// Relative accuracy allowance of the quadrature columns (the rule aims at
 /// 1e-10 per interval; a flipped tier changes a band by less than 1e-9).
@@ -596,6 +606,7 @@ pub fn verify(
                         _ => None,
                     };
                     t.factor * eps.sqrt() * r.abs().max(width.unwrap_or(0.0))
+                        + PEAK_KERNEL_REL * r.abs()
                 }
             };
             let abs = if b.is_nan() != r.is_nan() {
