@@ -308,25 +308,39 @@ fn sigma_min(m: DMatrix<Complex<f64>>) -> f64 {
         .map_or(f64::INFINITY, |s| s.singular_values.min())
 }
 
+/// PBH: whether [λI − M, X] (`beside`) or [λI − M; X] loses rank (its
+/// smallest singular value within 1e-10 of the data's size).
+fn loses_rank(m: &DMatrix<f64>, x: &DMatrix<f64>, beside: bool, l: Complex<f64>) -> bool {
+    let n = m.nrows();
+    let c = |a: &DMatrix<f64>| a.map(|v| Complex::new(v, 0.0));
+    let mut shifted = c(m).map(|v| -v);
+    for i in 0..n {
+        shifted[(i, i)] += l;
+    }
+    let (r, k) = if beside {
+        (n, n + x.ncols())
+    } else {
+        (n + x.nrows(), n)
+    };
+    let mut pbh = DMatrix::zeros(r, k);
+    pbh.view_mut((0, 0), (n, n)).copy_from(&shifted);
+    if beside {
+        pbh.view_mut((0, n), (n, x.ncols())).copy_from(&c(x));
+    } else {
+        pbh.view_mut((n, 0), (x.nrows(), n)).copy_from(&c(x));
+    }
+    let scale = m.norm() + x.norm() + l.norm();
+    sigma_min(pbh) <= 1e-10 * scale.max(f64::MIN_POSITIVE)
+}
+
 /// A mode of A with Re λ ≥ 0 that B cannot reach (PBH: [λI − A, B] loses rank).
 fn unreachable_mode(care: &Care) -> Option<String> {
-    let (n, m) = (care.a.nrows(), care.b.ncols());
     let scale = care.a.norm() + care.b.norm();
     let eigs = eigenvalues(care.a).ok()?;
     let bad: Vec<_> = eigs
         .into_iter()
         .filter(|l| l.re >= -1e-9 * scale.max(1.0) && l.im >= 0.0)
-        .filter(|&l| {
-            let mut pbh = DMatrix::zeros(n, n + m);
-            pbh.view_mut((0, 0), (n, n))
-                .copy_from(&care.a.map(|x| Complex::new(-x, 0.0)));
-            for i in 0..n {
-                pbh[(i, i)] += l;
-            }
-            pbh.view_mut((0, n), (n, m))
-                .copy_from(&care.b.map(|x| Complex::new(x, 0.0)));
-            sigma_min(pbh) <= 1e-10 * (scale + l.norm()).max(f64::MIN_POSITIVE)
-        })
+        .filter(|&l| loses_rank(care.a, care.b, true, l))
         .collect();
     (!bad.is_empty()).then(|| {
         format!(
@@ -339,22 +353,10 @@ fn unreachable_mode(care: &Care) -> Option<String> {
 /// A mode of Ã on the imaginary axis that the cost Q̃ does not see (PBH:
 /// [λI − Ã; Q̃] loses rank).
 fn unweighted_mode(care: &Care, on_axis: &[Complex<f64>]) -> Option<String> {
-    let n = care.a.nrows();
-    let scale = care.a_t.norm() + care.q_t.norm();
     let bad: Vec<_> = on_axis
         .iter()
         .copied()
-        .filter(|&l| {
-            let mut pbh = DMatrix::zeros(2 * n, n);
-            pbh.view_mut((0, 0), (n, n))
-                .copy_from(&care.a_t.map(|x| Complex::new(-x, 0.0)));
-            for i in 0..n {
-                pbh[(i, i)] += l;
-            }
-            pbh.view_mut((n, 0), (n, n))
-                .copy_from(&care.q_t.map(|x| Complex::new(x, 0.0)));
-            sigma_min(pbh) <= 1e-10 * (scale + l.norm()).max(f64::MIN_POSITIVE)
-        })
+        .filter(|&l| loses_rank(&care.a_t, &care.q_t, false, l))
         .collect();
     (!bad.is_empty()).then(|| {
         format!(

@@ -213,6 +213,13 @@ impl Model {
 }
 
 /// 1-based line of byte offset `at`.
+/// Where entry (i, j) of a raw matrix starts in the file, if it was written.
+fn entry_start(raw: Option<&RawMatrix>, i: usize, j: usize) -> Option<usize> {
+    raw.and_then(|r| r.get_ref().get(i))
+        .and_then(|row| row.get_ref().get(j))
+        .map(|e| e.span().start)
+}
+
 fn line_of(text: &str, at: usize) -> usize {
     text[..at.min(text.len())].matches('\n').count() + 1
 }
@@ -402,10 +409,7 @@ impl Builder<'_> {
             for j in 0..m.cols {
                 let v = m.get(i, j).eval(p);
                 if !v.is_finite() {
-                    let at = raw
-                        .and_then(|r| r.get_ref().get(i))
-                        .and_then(|row| row.get_ref().get(j))
-                        .map(|e| e.span().start);
+                    let at = entry_start(raw, i, j);
                     return Err(self.err(
                         at,
                         format!("`{key}[{}][{}]` is {v} at the nominal parameters: give it a finite value", i + 1, j + 1),
@@ -434,10 +438,7 @@ impl Builder<'_> {
             for j in i + 1..m.cols {
                 let (a, b) = (v(i, j), v(j, i));
                 if (a - b).abs() > 1e-12 * scale {
-                    let at = raw
-                        .and_then(|r| r.get_ref().get(i))
-                        .and_then(|row| row.get_ref().get(j))
-                        .map(|e| e.span().start);
+                    let at = entry_start(raw, i, j);
                     return Err(self.err(
                         at,
                         format!(

@@ -188,21 +188,26 @@ pub fn plant(v: &Vehicle) -> Plant {
     }
 }
 
+/// The eight stability derivatives in `Quantities::derivatives` order.
+pub fn derivative_values(v: &Vehicle) -> [f64; 8] {
+    let d = &v.derivatives;
+    [
+        d.CL_h,
+        d.CL_theta,
+        d.CM_h,
+        d.CM_theta,
+        d.CL_Dh,
+        d.CL_Dtheta,
+        d.CM_Dh,
+        d.CM_Dtheta,
+    ]
+}
+
 /// The vehicle's values of everything a family may vary.
 pub fn quantities(v: &Vehicle, springs: &Springs, gains: &Gains) -> Quantities<f64> {
-    let d = &v.derivatives;
     let c = &v.control;
     Quantities {
-        derivatives: [
-            d.CL_h,
-            d.CL_theta,
-            d.CM_h,
-            d.CM_theta,
-            d.CL_Dh,
-            d.CL_Dtheta,
-            d.CM_Dh,
-            d.CM_Dtheta,
-        ],
+        derivatives: derivative_values(v),
         controls: [c.CL_dw1, c.CL_dw2, c.CM_dw1, c.CM_dw2],
         springs: [springs.k1, springs.k2],
         dampers: [springs.b1, springs.b2],

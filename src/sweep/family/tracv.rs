@@ -7,7 +7,7 @@ use super::FamilyError;
 use crate::design::lqr;
 use crate::model::equations::{self, Constants, Quantities};
 use crate::model::statespace::{
-    self, outputs, Gains, Quantity, Springs, Suspension, System, RIGID_STATES,
+    self, derivative_values, outputs, Gains, Quantity, Springs, Suspension, System, RIGID_STATES,
 };
 use crate::model::vehicle::{Station, Vehicle};
 use crate::numeric::polynomial::Symbolic;
@@ -189,7 +189,7 @@ impl TracvFamily {
         self.params
             .iter()
             .map(|p| match *p {
-                Param::Derivative(i) => derivatives(v)[i],
+                Param::Derivative(i) => derivative_values(v)[i],
                 Param::Control(i) => controls(v)[i],
                 Param::Spring(0) => self.springs.k1,
                 Param::Spring(_) => self.springs.k2,
@@ -208,7 +208,7 @@ impl TracvFamily {
         let mut v = self.vehicle.clone();
         let mut springs = self.springs;
         let mut gains = self.gains;
-        let mut d = derivatives(&v);
+        let mut d = derivative_values(&v);
         let mut c = controls(&v);
         let mut path = [1.0; 6];
         for (param, &x) in self.params.iter().zip(p) {
@@ -336,20 +336,6 @@ impl TracvFamily {
         );
         (s, e.d)
     }
-}
-
-fn derivatives(v: &Vehicle) -> [f64; 8] {
-    let d = &v.derivatives;
-    [
-        d.CL_h,
-        d.CL_theta,
-        d.CM_h,
-        d.CM_theta,
-        d.CL_Dh,
-        d.CL_Dtheta,
-        d.CM_Dh,
-        d.CM_Dtheta,
-    ]
 }
 
 fn controls(v: &Vehicle) -> [f64; 4] {
