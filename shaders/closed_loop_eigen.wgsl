@@ -3,7 +3,7 @@
 //
 // Why it exists: the stability map (spectral abscissa, minimum damping, stable /
 // converged flags, optionally every eigenvalue) is the core of a sweep and the
-// part worth running on a GPU. Its CPU twin is src/sweep/cpu.rs (nalgebra's
+// part worth running on a GPU. Its CPU twin is src/eval/cpu.rs (nalgebra's
 // Schur), compared in tests/gpu_vs_cpu.rs.
 //
 // Per point:

@@ -8,8 +8,8 @@
 // Lyapunov equation (exact); band mean squares and the W_k-weighted rms from
 // the closed form of the PSD's partial fractions (modal_form.wgsl) where its
 // guard holds, else from the pole-placed Gauss–Legendre rule of
-// src/sweep/ride.rs (its doc states the rule and the bound), with the tables
-// uploaded by the host. Its CPU twin is src/sweep/cpu.rs (nalgebra Schur,
+// src/eval/ride.rs (its doc states the rule and the bound), with the tables
+// uploaded by the host. Its CPU twin is src/eval/cpu.rs (nalgebra Schur,
 // bartels_stewart.rs, modal.rs, the same quadrature), compared in
 // tests/gpu_vs_cpu.rs, tests/ride_exact.rs and tests/pathological.rs.
 //

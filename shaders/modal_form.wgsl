@@ -6,7 +6,7 @@
 // peak's derivatives are integrals and derivatives of a rational function
 // with known poles, which have closed forms: where the point's eigenvectors
 // are well conditioned no quadrature node is needed. This is the kernel form
-// of src/sweep/modal.rs (its doc derives every formula; the names match):
+// of src/eval/modal.rs (its doc derives every formula; the names match):
 // on the real Schur form T = Zᵀ H Z (francis_qr.wgsl), with b = Zᵀ d and
 // the accel rows c_i,
 //

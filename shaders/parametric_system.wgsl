@@ -6,7 +6,7 @@
 // per-point matrices uploaded; and every kernel needs the same balancing and
 // Householder Hessenberg reduction. One copy of that code lives here.
 //
-// Precision and sizes are substituted by the loader (src/sweep/gpu/shader.rs):
+// Precision and sizes are substituted by the loader (src/eval/gpu/shader.rs):
 // the six lines below (and `const WG` further down) are replaced verbatim, so
 // keep them exactly as written.
 // Sizes are compile-time so that every loop over states has constant bounds,
@@ -29,7 +29,7 @@ const MAX_DELTAS: u32 = 65u;     // δ_0 = 1 and one per parameter
 const MAX_ENTRIES: u32 = (N + M + 1u) * N;   // [A; C], then the noise column d
 const WG: u32 = 64u;
 
-// Per-dispatch parameters (mirrors `Params` in src/sweep/gpu/upload.rs).
+// Per-dispatch parameters (mirrors `Params` in src/eval/gpu/upload.rs).
 struct Params {
     count: u32,        // points in this dispatch
     row_width: u32,    // invocations per dispatch row: x-workgroups × WG
@@ -76,7 +76,7 @@ struct Params {
     i_axes: u32,       // param, steps, log, base digit per axis
     i_seg: u32,        // per segment: band (0xFFFF none) | weighted<<16 | peak<<17
     i_tiers: u32,      // per tier: n, data offset of nodes (weights follow); then the peak-search tier
-    n_programs: u32,   // expression programs (src/sweep/program.rs)
+    n_programs: u32,   // expression programs (src/family/program.rs)
     i_programs: u32,   // per program: target entry, first op, op count
     i_ops: u32,        // operations: code | arg << 8
     d_prog_consts: u32,// program constants
@@ -228,7 +228,7 @@ fn form_system(
     }
 }
 
-// ---- Expression programs (src/sweep/program.rs has the encoding and the
+// ---- Expression programs (src/family/program.rs has the encoding and the
 // CPU twin). A model's entries that are not polynomial in the swept
 // parameters are stack programs over p (the family's variables then have
 // centre 0, so δ_{k+1} = p_k exactly). WGSL has no f64 exp/ln/sin/cos, so

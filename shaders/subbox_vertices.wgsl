@@ -29,7 +29,7 @@ const MAX_DELTAS: u32 = 65u;
 const MAX_FREE: u32 = 20u;
 const JOB_INDEX: u32 = 22u;      // per job in `index`: first vertex, free-axis count, 20 axes
 
-// Mirrors `VertexParams` in src/sweep/gpu/vertices.rs.
+// Mirrors `VertexParams` in src/eval/gpu/vertices.rs.
 struct Params {
     n_jobs: u32,
     n_vars: u32,

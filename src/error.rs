@@ -1,24 +1,13 @@
 //! One error type for everything a command can fail on, with its [`ErrorKind`]:
 //! the library's layered errors (plan, vehicle, family, run, checkpoint,
-//! analysis, robustness, figures) each say here which kind they are, in one
-//! place, so that the same failure has the same kind whichever command met it.
+//! numeric, robustness, figures) each say which kind they are by implementing
+//! [`Kinded`] beside their definition, so that the same failure has the same
+//! kind whichever command met it. This file sits below every layer and imports
+//! nothing from the crate.
 //! The binary maps a kind to an exit code in one function
 //! (`cli::exit_code`): 2 bad input, 3 numerical failure, 4 device failure,
 //! 130 interrupted, 1 anything else.
 use std::fmt;
-
-use crate::analysis::AnalysisError;
-use crate::figures::FigureError;
-use crate::lti::model::ModelError;
-use crate::model::vehicle::VehicleError;
-use crate::robust::RobustError;
-use crate::sweep::checkpoint::CheckpointError;
-use crate::sweep::family::FamilyError;
-use crate::sweep::gpu::GpuError;
-use crate::sweep::metrics::SweepError;
-use crate::sweep::output::LockError;
-use crate::sweep::plan::PlanError;
-use crate::sweep::run::{ChunkError, RunError};
 
 /// What kind of failure an [`Error`] is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -103,151 +92,18 @@ impl fmt::Debug for Error {
     }
 }
 
-impl SweepError {
-    /// A backend refusing its inputs is bad input; a wrong output buffer is ours.
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            SweepError::OutputSize { .. } => ErrorKind::Other,
-            _ => ErrorKind::BadInput,
-        }
+/// How each layer's error type says which [`ErrorKind`] it is: implemented next
+/// to the type, so that this file imports nothing from the crate and every
+/// layer's error converts into an [`Error`] with its kind.
+pub trait Kinded: std::error::Error + Send + Sync + 'static {
+    fn kind(&self) -> ErrorKind;
+}
+
+impl<E: Kinded> From<E> for Error {
+    fn from(e: E) -> Error {
+        Error::new(e.kind(), e)
     }
 }
-
-impl GpuError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            GpuError::Input(e) => e.kind(),
-            _ => ErrorKind::Device,
-        }
-    }
-}
-
-impl FamilyError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            FamilyError::Design(e) => e.kind(),
-            FamilyError::Inconsistent(_) => ErrorKind::Other,
-            _ => ErrorKind::BadInput,
-        }
-    }
-}
-
-impl AnalysisError {
-    pub fn kind(&self) -> ErrorKind {
-        ErrorKind::Numerical
-    }
-}
-
-impl RunError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            RunError::Sweep(e) => e.kind(),
-            RunError::Gpu(e) => e.kind(),
-            RunError::Family(e) => e.kind(),
-        }
-    }
-}
-
-impl CheckpointError {
-    /// A checkpoint of another plan, or one that cannot be read as one, is the
-    /// user's to fix (another `--out`, delete it); failing to read or write it is I/O.
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            CheckpointError::Io(_) => ErrorKind::Io,
-            _ => ErrorKind::BadInput,
-        }
-    }
-}
-
-impl ModelError {
-    /// A model file that cannot be read or is wrong is the user's to fix.
-    pub fn kind(&self) -> ErrorKind {
-        ErrorKind::BadInput
-    }
-}
-
-impl LockError {
-    /// Another run holding the directory is the user's to resolve (exit 2).
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            LockError::Held { .. } => ErrorKind::BadInput,
-            LockError::Io { .. } => ErrorKind::Io,
-        }
-    }
-}
-
-impl ChunkError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            ChunkError::Run(e) => e.kind(),
-            ChunkError::Io(_) => ErrorKind::Io,
-            ChunkError::Checkpoint(e) => e.kind(),
-        }
-    }
-}
-
-impl VehicleError {
-    /// Every vehicle file error is bad input, a missing or unreadable file
-    /// included (as for a sweep file: the user named it).
-    pub fn kind(&self) -> ErrorKind {
-        ErrorKind::BadInput
-    }
-}
-
-impl PlanError {
-    /// Every sweep file error is bad input, a missing file included.
-    pub fn kind(&self) -> ErrorKind {
-        ErrorKind::BadInput
-    }
-}
-
-impl FigureError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            FigureError::Io { .. } => ErrorKind::Io,
-            _ => ErrorKind::Other,
-        }
-    }
-}
-
-impl RobustError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            RobustError::BadInput(_) => ErrorKind::BadInput,
-            RobustError::Family(e) => e.kind(),
-            RobustError::NominalUnstable { .. } | RobustError::Optimiser(_) => ErrorKind::Numerical,
-            RobustError::Analysis(e) => e.kind(),
-            RobustError::Run(e) => e.kind(),
-            RobustError::Figure(e) => e.kind(),
-        }
-    }
-}
-
-macro_rules! from_kinded {
-    ($($t:ty),*) => {$(
-        impl From<$t> for Error {
-            fn from(e: $t) -> Error {
-                Error::new(e.kind(), e)
-            }
-        }
-    )*};
-}
-
-from_kinded!(
-    SweepError,
-    GpuError,
-    FamilyError,
-    AnalysisError,
-    RunError,
-    CheckpointError,
-    ChunkError,
-    LockError,
-    ModelError,
-    VehicleError,
-    PlanError,
-    FigureError,
-    RobustError
-);
 
 impl From<std::io::Error> for Error {
     fn from(e: std::io::Error) -> Error {

@@ -12,11 +12,12 @@
 pub mod analysis;
 pub mod design;
 pub mod error;
+pub mod eval;
+pub mod family;
 pub mod figures;
 pub mod lti;
-pub mod model;
 pub mod numeric;
-pub mod report;
 pub mod robust;
 pub mod study;
 pub mod sweep;
+pub mod vehicle;

@@ -37,11 +37,11 @@ fn mentions(dir: &str, forbidden: &[&str]) -> Vec<String> {
 #[test]
 fn analysis_and_lti_know_nothing_of_the_vehicle_or_the_sweeper() {
     let above = [
-        "crate::model",
+        "crate::vehicle",
         "crate::sweep",
         "crate::robust",
         "crate::study",
-        "crate::report",
+        "crate::study::report",
         "crate::figures",
         "crate::design",
         "wgpu",

@@ -8,6 +8,7 @@ use std::process::Command;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
 use ridesweep::robust::certify::{
     certify, certify_plan, BoxAxis, CertifyOptions, CertifyProblem, CpuVertices,
 };
@@ -15,7 +16,6 @@ use ridesweep::robust::dominant_eigenvalue;
 use ridesweep::robust::subbox::{
     first_failing_vertex, lyapunov_certificate, CertSystem, SubBox, VertexJob,
 };
-use ridesweep::sweep::parametric::{ParametricSystem, Term, VarMap};
 use ridesweep::sweep::plan::Plan;
 
 mod common;
@@ -276,7 +276,7 @@ fn random_system(rng: &mut ChaCha8Rng, n: usize, vars: usize) -> ParametricSyste
 fn the_gpu_vertex_kernel_matches_its_cpu_twin() {
     let mut gpu = match ridesweep::robust::certify_gpu::GpuVertices::open() {
         Ok(g) => g,
-        Err(ridesweep::sweep::gpu::GpuError::NoAdapter { wanted }) => {
+        Err(ridesweep::eval::gpu::GpuError::NoAdapter { wanted }) => {
             if std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
                 panic!("RIDESWEEP_REQUIRE_GPU=1 but no GPU adapter was found ({wanted})");
             }

@@ -8,7 +8,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
-const VEHICLE: &str = include_str!("../src/model/tracv-1977.toml");
+const VEHICLE: &str = include_str!("../src/vehicle/tracv-1977.toml");
 
 fn run(args: &[&str]) -> Output {
     Command::new(BIN)
@@ -98,7 +98,7 @@ fn the_reference_vehicle_file_loads_as_it_is() {
         Ok(text) => assert_eq!(
             text,
             VEHICLE,
-            "src/model/tracv-1977.toml differs from {}",
+            "src/vehicle/tracv-1977.toml differs from {}",
             shared.display()
         ),
         Err(_) => eprintln!(
@@ -111,7 +111,7 @@ fn the_reference_vehicle_file_loads_as_it_is() {
         "-s",
         "rigid",
         "--vehicle",
-        "src/model/tracv-1977.toml",
+        "src/vehicle/tracv-1977.toml",
         "--json",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -180,7 +180,9 @@ fn report_json_lists_every_paper_id() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
     let ids: Vec<&str> = rows.iter().map(|r| r["id"].as_str().unwrap()).collect();
-    let paper: toml::Table = include_str!("../src/paper-values.toml").parse().unwrap();
+    let paper: toml::Table = include_str!("../src/study/paper-values.toml")
+        .parse()
+        .unwrap();
     let mut n = 0;
     for (group, t) in &paper {
         for key in t.as_table().unwrap().keys() {
@@ -662,7 +664,7 @@ fn the_worst_point_ignores_absent_values() {
 
 #[test]
 fn verify_on_the_gpu_passes_and_writes_its_section() {
-    // Exit 0 with every point within the tolerances of src/sweep/summary.rs;
+    // Exit 0 with every point within the tolerances of src/sweep/outputs/summary.rs;
     // needs a Vulkan adapter (skipped without one unless RIDESWEEP_REQUIRE_GPU=1).
     let dir = tempfile::tempdir().unwrap();
     let s = sweep_file(

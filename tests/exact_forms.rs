@@ -12,9 +12,9 @@ use std::process::Command;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use ridesweep::family::Scope;
 use ridesweep::robust::certify::{certify_plan, CertifyOptions, CpuVertices, PlanCertificate};
 use ridesweep::robust::dominant_eigenvalue;
-use ridesweep::sweep::family::Scope;
 use ridesweep::sweep::plan::Plan;
 
 mod common;

@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-const VEHICLE: &str = include_str!("../src/model/tracv-1977.toml");
+const VEHICLE: &str = include_str!("../src/vehicle/tracv-1977.toml");
 const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
 
 /// A run longer than this is a hang.

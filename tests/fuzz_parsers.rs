@@ -13,12 +13,12 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use ridesweep::model::vehicle::Vehicle;
 use ridesweep::sweep::plan::{Plan, Points};
 use ridesweep::sweep::run::{check_distribution, draw_samples};
 use ridesweep::sweep::spec::try_metric_spec;
+use ridesweep::vehicle::file::Vehicle;
 
-const VEHICLE: &str = include_str!("../src/model/tracv-1977.toml");
+const VEHICLE: &str = include_str!("../src/vehicle/tracv-1977.toml");
 /// Every key a sweep file may have, so that mutations reach every check.
 const EVERY_KEY_GRID: &str = r#"
 title = "every key"

@@ -37,11 +37,11 @@ use common::Worst;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
-use ridesweep::sweep::gpu::{GpuContext, GpuError, Precision};
-use ridesweep::sweep::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
-use ridesweep::sweep::parametric::{ParametricSystem, VarMap};
-use ridesweep::sweep::synthetic::{synthetic_axes, synthetic_ride, synthetic_system};
+use ridesweep::eval::cpu::{evaluate_cpu, frequency_response};
+use ridesweep::eval::gpu::{GpuContext, GpuError, Precision};
+use ridesweep::eval::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
+use ridesweep::eval::synthetic::{synthetic_axes, synthetic_ride, synthetic_system};
+use ridesweep::family::parametric::{ParametricSystem, VarMap};
 use std::sync::Mutex;
 
 fn context() -> Option<&'static Mutex<GpuContext>> {

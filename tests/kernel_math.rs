@@ -15,9 +15,9 @@ mod common;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use ridesweep::sweep::gpu::math_probe::{run_math, MathFn};
-use ridesweep::sweep::gpu::{GpuContext, Precision};
-use ridesweep::sweep::modal::{log_increment, log_increment_condition};
+use ridesweep::eval::gpu::math_probe::{run_math, MathFn};
+use ridesweep::eval::gpu::{GpuContext, Precision};
+use ridesweep::eval::modal::{log_increment, log_increment_condition};
 
 use nalgebra::Complex;
 type C64 = Complex<f64>;

@@ -317,7 +317,7 @@ fn kernel_form(
     name: &str,
     model: &str,
     axes: &str,
-) -> ridesweep::sweep::parametric::ParametricSystem {
+) -> ridesweep::family::parametric::ParametricSystem {
     let dir = scratch(name);
     std::fs::write(dir.join("m.toml"), model).unwrap();
     let text = format!("model = \"m.toml\"\n{axes}");

@@ -11,9 +11,9 @@ use serde_json::Value;
 
 use common::cli::{exits, ok, run_in};
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::analysis::riccati::solve_care;
 use ridesweep::lti::analysis::analyze;
 use ridesweep::lti::model::Model;
+use ridesweep::numeric::riccati::solve_care;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
@@ -249,7 +249,7 @@ fn rms_under_fixed_gain(m: &Model, p: &[f64], k: &DMatrix<f64>, o: usize) -> f64
     let c = m.c.eval(p) + m.d.eval(p) * k;
     let e = m.e.eval(p);
     let (sigma, _) =
-        ridesweep::analysis::lyapunov::solve_lyapunov(&a, &(&e * e.transpose())).unwrap();
+        ridesweep::numeric::lyapunov::solve_lyapunov(&a, &(&e * e.transpose())).unwrap();
     (c.row(o) * sigma * c.row(o).transpose())[(0, 0)].sqrt()
 }
 
@@ -317,9 +317,9 @@ fn model_sensitivities_match_differences_and_closed_forms() {
 /// control derivatives, and the gain entries as K[i,j]).
 #[test]
 fn tracv_model_sensitivities_are_the_built_in_ones() {
-    use ridesweep::model::statespace::{Suspension, RIGID_STATES};
-    use ridesweep::model::vehicle::Vehicle;
     use ridesweep::robust::sensitivity::{model_sensitivities, sensitivities};
+    use ridesweep::vehicle::file::Vehicle;
+    use ridesweep::vehicle::statespace::{Suspension, RIGID_STATES};
     let theirs = sensitivities(&Vehicle::tracv_1977(), Suspension::Active).unwrap();
     let mine =
         model_sensitivities(&load("sweeps/models/tracv-active.toml"), Some("accel_g_cg")).unwrap();

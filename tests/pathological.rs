@@ -42,10 +42,10 @@
 //! only the CPU half runs, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
 mod common;
 
-use ridesweep::sweep::cpu::evaluate_cpu;
-use ridesweep::sweep::gpu::{GpuContext, GpuError, Precision};
-use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
-use ridesweep::sweep::parametric::{ParametricSystem, Term, VarMap};
+use ridesweep::eval::cpu::evaluate_cpu;
+use ridesweep::eval::gpu::{GpuContext, GpuError, Precision};
+use ridesweep::eval::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
+use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
 use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};

@@ -42,10 +42,10 @@ mod common;
 use common::Worst;
 
 use nalgebra::DMatrix;
-use ridesweep::sweep::cpu::evaluate_cpu;
-use ridesweep::sweep::gpu::{GpuContext, Precision};
-use ridesweep::sweep::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
-use ridesweep::sweep::parametric::{ParametricSystem, VarMap};
+use ridesweep::eval::cpu::evaluate_cpu;
+use ridesweep::eval::gpu::{GpuContext, Precision};
+use ridesweep::eval::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
+use ridesweep::family::parametric::{ParametricSystem, VarMap};
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::spec::{grid_axes, metric_spec};
 use std::sync::Mutex;

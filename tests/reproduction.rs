@@ -3,10 +3,10 @@
 //! "report" vs "this parameter set"), never tolerances fitted to our output.
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
 use ridesweep::design::lqr;
-use ridesweep::model::statespace::{outputs, Suspension};
-use ridesweep::model::vehicle::Vehicle;
-use ridesweep::report::paper_values;
+use ridesweep::study::report::paper_values;
 use ridesweep::study::{study, system, StudyOptions};
+use ridesweep::vehicle::file::Vehicle;
+use ridesweep::vehicle::statespace::{outputs, Suspension};
 
 fn paper(id: &str) -> f64 {
     paper_values()

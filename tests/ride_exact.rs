@@ -1,5 +1,5 @@
 //! The ride columns are the quantities their names say, to the accuracy the
-//! docs state (src/sweep/metrics.rs, src/sweep/ride.rs), on both backends.
+//! docs state (src/eval/metrics.rs, src/eval/ride.rs), on both backends.
 //!
 //! This test exists because v0.1's ride columns were sums on a 256-point grid,
 //! off by up to 75 % near the stability boundary. It checks, on the CPU
@@ -29,14 +29,15 @@ mod common;
 
 use nalgebra::{DMatrix, DVector};
 use ridesweep::analysis::iso2631::Weighting;
-use ridesweep::analysis::quadrature::{integrate, integrate_to_infinity};
 use ridesweep::analysis::spectra::FrequencyResponse;
-use ridesweep::sweep::cpu::{evaluate_cpu, frequency_response};
-use ridesweep::sweep::gpu::{GpuContext, Precision};
-use ridesweep::sweep::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
-use ridesweep::sweep::parametric::ParametricSystem;
+use ridesweep::eval::cpu::{evaluate_cpu, frequency_response};
+use ridesweep::eval::gpu::{GpuContext, Precision};
+use ridesweep::eval::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
+use ridesweep::eval::ride::WeightedRmsSpec;
+use ridesweep::family::parametric::ParametricSystem;
+use ridesweep::numeric::quadrature::{integrate, integrate_to_infinity};
+use ridesweep::numeric::search::golden_max;
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::ride::{golden_max, WeightedRmsSpec};
 use ridesweep::sweep::spec::{grid_axes, try_metric_spec};
 
 const TAU: f64 = std::f64::consts::TAU;

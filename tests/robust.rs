@@ -9,16 +9,16 @@ use std::process::{Command, Output};
 use nalgebra::Complex;
 use rayon::prelude::*;
 
-use ridesweep::analysis::modes::eigenvalues;
-use ridesweep::model::statespace::{outputs, Suspension};
-use ridesweep::model::vehicle::Vehicle;
+use ridesweep::family::Family;
+use ridesweep::numeric::eig::eigenvalues;
 use ridesweep::robust::margins::{abscissa_at, all_margins, Direction, MarginOptions};
 use ridesweep::robust::sensitivity::sensitivities_of;
 use ridesweep::robust::worst_case::{worst_case, WorstCaseOptions, WorstMetric};
 use ridesweep::robust::{applicable_parameters, base_design, cg_station, RobustError};
-use ridesweep::sweep::family::Family;
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::run::Backend;
+use ridesweep::vehicle::file::Vehicle;
+use ridesweep::vehicle::statespace::{outputs, Suspension};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
 

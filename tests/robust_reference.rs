@@ -9,7 +9,7 @@
 use nalgebra::DMatrix;
 use serde_json::Value;
 
-use ridesweep::analysis::riccati::solve_care;
+use ridesweep::numeric::riccati::solve_care;
 use ridesweep::robust::disk::{disk_margins, DiskMargin};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");

@@ -6,10 +6,8 @@
 //! machine without any GPU, and so that a kernel that is never compiled cannot
 //! rot. It fails if no shader is found: a test that finds nothing and passes
 //! would be a defect.
-use ridesweep::sweep::gpu::shader::{
-    embedded, expand_includes, specialize, Kernel, Specialization,
-};
-use ridesweep::sweep::gpu::Precision;
+use ridesweep::eval::gpu::shader::{embedded, expand_includes, specialize, Kernel, Specialization};
+use ridesweep::eval::gpu::Precision;
 use std::path::PathBuf;
 
 fn shader_dir() -> PathBuf {
@@ -114,7 +112,7 @@ fn kernels_have_an_entry_point_and_match_the_embedded_copy() {
             workgroup_size: 64,
             program_math: true,
         };
-        let src = ridesweep::sweep::gpu::shader::kernel_source(kernel, &spec).unwrap();
+        let src = ridesweep::eval::gpu::shader::kernel_source(kernel, &spec).unwrap();
         let module = validate(kernel.file_name(), &src).unwrap();
         assert!(
             module.entry_points.iter().any(|e| e.name == "main"),

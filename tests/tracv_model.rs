@@ -13,8 +13,8 @@ use common::cli::{ok, run_in};
 use common::points_csv;
 use ridesweep::design::lqr::vehicle_gains;
 use ridesweep::lti::model::Model;
-use ridesweep::model::statespace::{self, Gains, Suspension, System};
-use ridesweep::model::vehicle::Vehicle;
+use ridesweep::vehicle::file::Vehicle;
+use ridesweep::vehicle::statespace::{self, Gains, Suspension, System};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 

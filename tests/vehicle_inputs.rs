@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
-const VEHICLE: &str = include_str!("../src/model/tracv-1977.toml");
+const VEHICLE: &str = include_str!("../src/vehicle/tracv-1977.toml");
 
 /// The keys the dimensional inputs fix, as the built-in file states them.
 const DERIVABLE: [&str; 7] = [

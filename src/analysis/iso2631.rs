@@ -19,7 +19,7 @@ use nalgebra::Complex;
 use thiserror::Error;
 
 use crate::analysis::octave::Band;
-use crate::analysis::quadrature::{integrate, integrate_log, QuadratureError};
+use crate::numeric::quadrature::{integrate, integrate_log, QuadratureError};
 
 /// Standard gravity, m/s² (to convert accelerations given in g).
 pub const G_MS2: f64 = 9.80665;
@@ -78,6 +78,10 @@ pub enum Exposure {
     /// 1 minute.
     Min1,
 }
+
+/// Integration range of the 1997 weighted rms (ISO 2631-1: 0.5–80 Hz).
+pub const WEIGHTED_LO_HZ: f64 = 0.5;
+pub const WEIGHTED_HI_HZ: f64 = 80.0;
 
 /// ISO 2631:1978 vertical (a_z) fatigue-decreased proficiency boundary:
 /// the flat level a_48 (rms, m/s², 4–8 Hz) for each exposure time.

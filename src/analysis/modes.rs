@@ -1,172 +1,11 @@
-//! Eigenvalues and natural modes (report Tables I–III): period, frequency,
-//! damping ratio and the heave/pitch mode ratio h̄_r/θ_r of each oscillatory mode,
-//! time constants of the real ones.
-//!
-//! Eigenvalues come from nalgebra's Schur decomposition after an exact
-//! power-of-two scaling and a bounded Parlett–Reinsch balancing, with a capped
-//! iteration count; eigenvectors (nalgebra has none for general matrices) from the
-//! right singular vector of A − λI belonging to its smallest singular value, by a
-//! capped SVD. Every loop here is bounded: a badly scaled matrix is an error
-//! ([`AnalysisError::BadlyScaled`] or [`AnalysisError::NotConverged`]), never a
-//! hang.
-use nalgebra::{Complex, DMatrix, DVector};
+//! Natural modes (report Tables I–III): period, frequency, damping ratio and
+//! the heave/pitch mode ratio h̄_r/θ_r of each oscillatory mode, time constants
+//! of the real ones. The eigenvalues and eigenvectors come from the crate's one
+//! eigenvalue path, [`crate::numeric::eig`].
+use nalgebra::DMatrix;
 
-use super::AnalysisError;
-
-/// Cap on the Schur (Francis QR) iterations for an n × n matrix: 30 per eigenvalue.
-pub fn schur_iteration_cap(n: usize) -> usize {
-    30 * n.max(1)
-}
-
-/// Entries beyond this are refused, as the sweep's CPU reference does: no
-/// physical matrix comes near it, and the balancing norms of a matrix that does
-/// square it past f64.
-pub const MAX_ENTRY: f64 = 1e150;
-
-/// Cap on the balancing sweeps: each accepted rescaling lowers the row-plus-column
-/// norm by ≥ 5 %, so a finite matrix scaled to max |a_ij| ∈ [1, 2) needs far fewer.
-const BALANCE_SWEEPS: usize = 100;
-
-/// Refuse a matrix the eigenvalue path cannot judge: a non-finite entry, or one
-/// beyond ±[`MAX_ENTRY`].
-pub fn check_finite(a: &DMatrix<f64>) -> Result<(), AnalysisError> {
-    match a.iter().find(|x| !(x.is_finite() && x.abs() <= MAX_ENTRY)) {
-        None => Ok(()),
-        Some(&x) => Err(AnalysisError::BadlyScaled {
-            value: x,
-            limit: MAX_ENTRY,
-        }),
-    }
-}
-
-/// The exact power of two 2^e that brings max |a_ij| into [1, 2) (1 for a zero
-/// matrix): dividing by it changes no eigenvalue direction and no rounding.
-pub fn power_of_two_scale(a: &DMatrix<f64>) -> f64 {
-    let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    2f64.powi(super::power_of_two_exponent(amax))
-}
-
-/// Parlett–Reinsch balancing D⁻¹AD with radix 2 (as nalgebra's
-/// `balance_parlett_reinsch`, which loops without end once a norm overflows),
-/// with a cap on the sweeps and no rescaling of a row or column whose norm is
-/// zero or not finite. Exact (powers of two): the eigenvalues do not change.
-fn balance_bounded(m: &mut DMatrix<f64>) {
-    let n = m.nrows();
-    for _ in 0..BALANCE_SWEEPS {
-        let mut converged = true;
-        for i in 0..n {
-            let c2 = m.column(i).norm_squared();
-            let r2 = m.row(i).norm_squared();
-            let (mut c, mut r) = (c2.sqrt(), r2.sqrt());
-            if !(c > 0.0 && r > 0.0 && c.is_finite() && r.is_finite()) {
-                continue;
-            }
-            let s = c2 + r2;
-            let mut f = 1.0f64;
-            // At most ~2100 halvings/doublings span the f64 exponent range.
-            for _ in 0..2100 {
-                if c >= r / 2.0 {
-                    break;
-                }
-                c *= 2.0;
-                r /= 2.0;
-                f *= 2.0;
-            }
-            for _ in 0..2100 {
-                if c < r * 2.0 {
-                    break;
-                }
-                c /= 2.0;
-                r *= 2.0;
-                f /= 2.0;
-            }
-            if c * c + r * r < 0.95 * s && f.is_finite() && f > 0.0 {
-                converged = false;
-                m.column_mut(i).scale_mut(f);
-                m.row_mut(i).unscale_mut(f);
-            }
-        }
-        if converged {
-            return;
-        }
-    }
-}
-
-/// Eigenvalues of a real square matrix, sorted by descending imaginary part then
-/// descending real part (conjugate pairs adjacent, +Im first).
-///
-/// As the sweep's CPU reference: entries beyond ±1e150 are refused, the matrix
-/// is scaled by an exact power of two to max |a_ij| ∈ [1, 2) (so no norm
-/// overflows or underflows), balanced with a bounded sweep count, and reduced by
-/// a capped Schur iteration; the eigenvalues are scaled back.
-pub fn eigenvalues(a: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, AnalysisError> {
-    check_finite(a)?;
-    let scale = power_of_two_scale(a);
-    let mut m = a / scale;
-    balance_bounded(&mut m);
-    let cap = schur_iteration_cap(a.nrows());
-    let schur = nalgebra::Schur::try_new(m, f64::EPSILON, cap)
-        .ok_or(AnalysisError::NotConverged { iterations: cap })?;
-    let mut ev: Vec<Complex<f64>> = schur
-        .complex_eigenvalues()
-        .iter()
-        .map(|z| z * scale)
-        .collect();
-    if ev.iter().any(|z| !(z.re.is_finite() && z.im.is_finite())) {
-        return Err(AnalysisError::NotConverged { iterations: cap });
-    }
-    ev.sort_by(|x, y| y.im.total_cmp(&x.im).then(y.re.total_cmp(&x.re)));
-    Ok(ev)
-}
-
-/// max Re λ (1/τ_D).
-pub fn spectral_abscissa(ev: &[Complex<f64>]) -> f64 {
-    ev.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)
-}
-
-/// Eigenvalues with Re λ ≥ 0.
-pub fn unstable(ev: &[Complex<f64>]) -> Vec<Complex<f64>> {
-    ev.iter().copied().filter(|z| z.re >= 0.0).collect()
-}
-
-/// Unit right eigenvector of `a` for eigenvalue `lambda`: the right singular
-/// vector of A − λI with the smallest singular value. A − λI is scaled by an
-/// exact power of two first, and the SVD iteration is capped: a failure is
-/// [`AnalysisError::NotConverged`], never an endless loop.
-pub fn eigenvector(
-    a: &DMatrix<f64>,
-    lambda: Complex<f64>,
-) -> Result<DVector<Complex<f64>>, AnalysisError> {
-    check_finite(a)?;
-    let n = a.nrows();
-    let m = DMatrix::from_fn(n, n, |r, c| {
-        Complex::new(a[(r, c)], 0.0)
-            - if r == c {
-                lambda
-            } else {
-                Complex::new(0.0, 0.0)
-            }
-    });
-    let amax = m.iter().fold(0.0f64, |x, z| x.max(z.norm()));
-    let scale = 2f64.powi(super::power_of_two_exponent(amax));
-    let m = m.unscale(scale);
-    let cap = 100 * n.max(1);
-    let svd = nalgebra::SVD::try_new(m, false, true, 5.0 * f64::EPSILON, cap)
-        .ok_or(AnalysisError::NotConverged { iterations: cap })?;
-    let v_t = svd.v_t.expect("v_t was requested");
-    let k = svd
-        .singular_values
-        .iter()
-        .enumerate()
-        .min_by(|x, y| x.1.total_cmp(y.1))
-        .map(|(i, _)| i)
-        .unwrap_or(0);
-    let v = v_t.row(k).transpose().map(|z| z.conj());
-    if v.iter().any(|z| !(z.re.is_finite() && z.im.is_finite())) {
-        return Err(AnalysisError::NotConverged { iterations: cap });
-    }
-    Ok(v)
-}
+use crate::numeric::eig::{eigenvalues, eigenvector};
+use crate::numeric::NumericError;
 
 /// One natural mode.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -196,7 +35,7 @@ pub fn modes(
     a: &DMatrix<f64>,
     tau_d: f64,
     shape: Option<(usize, usize)>,
-) -> Result<Vec<Mode>, AnalysisError> {
+) -> Result<Vec<Mode>, NumericError> {
     let ev = eigenvalues(a)?;
     let scale = a.norm().max(1.0);
     let mut out = Vec::new();
@@ -238,43 +77,4 @@ pub fn modes(
         }
     }
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn eigenvalues_of_a_known_block_matrix() {
-        // Blocks [[a, b], [-b, a]] have eigenvalues a ± bi; a similarity keeps them.
-        let mut d = DMatrix::zeros(4, 4);
-        d[(0, 0)] = -1.0;
-        d[(0, 1)] = 2.0;
-        d[(1, 0)] = -2.0;
-        d[(1, 1)] = -1.0;
-        d[(2, 2)] = -0.5;
-        d[(3, 3)] = 3.0;
-        let t = DMatrix::from_fn(4, 4, |r, c| {
-            if r == c {
-                2.0
-            } else {
-                0.1 * (r + 2 * c) as f64
-            }
-        });
-        let a = &t * d * t.clone().try_inverse().unwrap();
-        let ev = eigenvalues(&a).unwrap();
-        let want = [
-            Complex::new(-1.0, 2.0),
-            Complex::new(3.0, 0.0),
-            Complex::new(-0.5, 0.0),
-            Complex::new(-1.0, -2.0),
-        ];
-        for (g, w) in ev.iter().zip(want) {
-            assert!((g - w).norm() < 1e-10, "{g} vs {w}");
-        }
-        assert_eq!(unstable(&ev).len(), 1);
-        let v = eigenvector(&a, ev[0]).unwrap();
-        let r = &a.map(|x| Complex::new(x, 0.0)) * &v - &v * ev[0];
-        assert!(r.norm() < 1e-10);
-    }
 }

@@ -10,7 +10,7 @@
 //! and its rms the square root. A one-sided angular-frequency PSD Φ(ω)
 //! converts as G(f) = 2π·Φ(2πf).
 
-use crate::analysis::quadrature::{integrate_log, QuadratureError};
+use crate::numeric::quadrature::{integrate_log, QuadratureError};
 
 /// Nominal mid-band mantissas of one decade (IEC 61260-1 Annex E).
 const NOMINAL_MANTISSA: [f64; 10] = [1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0];
@@ -108,7 +108,7 @@ pub fn band_mean_squares(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::analysis::quadrature::integrate;
+    use crate::numeric::quadrature::integrate;
 
     #[test]
     fn point_one_to_eighty_hz_is_thirty_bands() {

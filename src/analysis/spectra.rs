@@ -14,8 +14,8 @@
 //! PSD in dynamic time, folded to f ≥ 0 and converted from ω̃ to Hz).
 use nalgebra::{Complex, DMatrix, DVector};
 
-use super::quadrature;
-use super::AnalysisError;
+use crate::numeric::quadrature;
+use crate::numeric::NumericError;
 
 /// Precomputed complex copies of A and d for repeated frequency responses.
 pub struct FrequencyResponse {
@@ -68,7 +68,7 @@ impl FrequencyResponse {
         f_lo: f64,
         f_hi: f64,
         tol: f64,
-    ) -> Result<f64, AnalysisError> {
+    ) -> Result<f64, NumericError> {
         let f = |x: f64| self.psd(row, scale, x);
         let v = if f_hi.is_infinite() {
             let split = 1.0;

@@ -4,8 +4,8 @@
 //! squaring of our own for large ‖A Δt̃‖), not by a numerical integrator.
 use nalgebra::{DMatrix, DVector};
 
-use super::modes::check_finite;
-use super::AnalysisError;
+use crate::numeric::eig::check_finite;
+use crate::numeric::NumericError;
 
 /// A sampled time history.
 #[derive(Clone, Debug)]
@@ -30,7 +30,7 @@ const EXPM_DIRECT_NORM: f64 = 1e6;
 
 /// e^M by scaling and squaring, bounded: M/2^s has ‖·‖₁ ≤ 1 (s ≤ ~1100 for any
 /// finite M), and a square that overflows stops with an error.
-pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, AnalysisError> {
+pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, NumericError> {
     check_finite(m)?;
     let norm1 = (0..m.ncols())
         .map(|c| m.column(c).iter().map(|x| x.abs()).sum::<f64>())
@@ -50,10 +50,10 @@ pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, AnalysisError> {
     finite_or_overflow(e)
 }
 
-fn finite_or_overflow(e: DMatrix<f64>) -> Result<DMatrix<f64>, AnalysisError> {
+fn finite_or_overflow(e: DMatrix<f64>) -> Result<DMatrix<f64>, NumericError> {
     match e.iter().find(|x| !x.is_finite()) {
         None => Ok(e),
-        Some(&x) => Err(AnalysisError::Overflow {
+        Some(&x) => Err(NumericError::Overflow {
             what: "the transition matrix e^(A dt)",
             value: x,
         }),
@@ -69,7 +69,7 @@ pub fn free_response(
     tau_d: f64,
     duration_s: f64,
     steps: usize,
-) -> Result<History, AnalysisError> {
+) -> Result<History, NumericError> {
     let dt = duration_s / steps as f64;
     let phi = expm(&(a * (dt / tau_d)))?;
     let mut t_s = Vec::with_capacity(steps + 1);
@@ -77,7 +77,7 @@ pub fn free_response(
     let mut cur = x0.clone();
     for k in 0..=steps {
         if let Some(&v) = cur.iter().find(|v| !v.is_finite()) {
-            return Err(AnalysisError::Overflow {
+            return Err(NumericError::Overflow {
                 what: "the free response",
                 value: v,
             });

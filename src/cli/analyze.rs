@@ -4,9 +4,9 @@ use clap::Args;
 use serde_json::{json, Map, Value};
 
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::model::statespace::{Gains, Quantity, Springs, Suspension, H_R, TH_R};
-use ridesweep::model::vehicle::{Station, Vehicle};
 use ridesweep::study::{study, study_extras, Extras, Study, StudyOptions};
+use ridesweep::vehicle::file::{Station, Vehicle};
+use ridesweep::vehicle::statespace::{Gains, Quantity, Springs, Suspension, H_R, TH_R};
 
 use super::{load_vehicle, num, print_json, CliError, CliResult};
 use crate::Common;

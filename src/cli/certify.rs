@@ -40,7 +40,7 @@ pub struct CertifyArgs {
     pub box_axes: Vec<String>,
     /// With --box: the suspension.
     #[arg(long, short, value_name = "NAME", default_value = "active")]
-    pub suspension: ridesweep::model::statespace::Suspension,
+    pub suspension: ridesweep::vehicle::statespace::Suspension,
     /// With --box: a vehicle file instead of the built-in TRACV.
     #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,

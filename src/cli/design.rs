@@ -3,10 +3,10 @@
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
-use ridesweep::analysis::modes::spectral_abscissa;
 use ridesweep::design::{lqr, passive};
-use ridesweep::model::statespace::{Springs, RIGID_STATES};
-use ridesweep::report::springs_text;
+use ridesweep::numeric::eig::spectral_abscissa;
+use ridesweep::study::report::springs_text;
+use ridesweep::vehicle::statespace::{Springs, RIGID_STATES};
 
 use super::{load_vehicle, print_json, CliResult};
 use crate::Common;

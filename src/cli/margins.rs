@@ -7,10 +7,11 @@ use serde_json::{json, Value};
 
 use std::path::PathBuf;
 
+use ridesweep::family::model_parameters;
 use ridesweep::lti::model::Model;
-use ridesweep::model::statespace::Suspension;
 use ridesweep::robust::margins::{all_margins, margins_of_family, Margin, MarginOptions};
-use ridesweep::robust::{model_parameters, parameter_unit, RobustError};
+use ridesweep::robust::{parameter_unit, RobustError};
+use ridesweep::vehicle::statespace::Suspension;
 
 use super::{load_vehicle, num, print_json, CliError, CliResult};
 use crate::Common;
@@ -133,7 +134,7 @@ pub fn run(args: MarginsArgs) -> CliResult {
 /// `margins --model FILE`.
 fn run_model(args: &MarginsArgs, path: &std::path::Path, opts: &MarginOptions) -> CliResult {
     let model = Model::load(path)?;
-    let family = model_parameters(&model).map_err(robust_error)?;
+    let family = model_parameters(&model).map_err(|e| robust_error(e.into()))?;
     let margins = margins_of_family(&family, opts).map_err(robust_error)?;
     let unit = &model.time_unit;
     if args.common.json {

@@ -5,7 +5,7 @@
 //! failure, 130 interrupted (Ctrl-C, partial outputs written), 1 anything else.
 use std::path::Path;
 
-use ridesweep::model::vehicle::Vehicle;
+use ridesweep::vehicle::file::Vehicle;
 
 pub mod analyze;
 pub mod bench;

@@ -6,11 +6,11 @@ use std::path::Path;
 use serde_json::{json, Map, Value};
 
 use nalgebra::{Complex, DMatrix};
-use ridesweep::analysis::format_eigenvalues;
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::analysis::modes::{eigenvalues, spectral_abscissa};
 use ridesweep::lti::analysis::{analyze as analyze_model, ModelAnalysis};
 use ridesweep::lti::model::{ControlLaw, Model};
+use ridesweep::numeric::eig::{eigenvalues, spectral_abscissa};
+use ridesweep::numeric::format_eigenvalues;
 
 use super::{print_json, CliError, CliResult};
 

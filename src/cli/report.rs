@@ -6,7 +6,7 @@ use clap::Args;
 use serde_json::json;
 
 use ridesweep::figures::FigureError;
-use ridesweep::report::{reproduce, springs_text, write_figures, Row};
+use ridesweep::study::report::{reproduce, springs_text, write_figures, Row};
 use ridesweep::study::StudyOptions;
 
 use super::{load_vehicle, num, print_json, CliError, CliResult};

@@ -9,11 +9,11 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use ridesweep::lti::model::Model;
-use ridesweep::model::statespace::Suspension;
 use ridesweep::robust::sensitivity::{
     model_sensitivities, sensitivities, write_figures, DerivativeSource, Sensitivities,
 };
 use ridesweep::robust::{frequency_hz, is_oscillatory};
+use ridesweep::vehicle::statespace::Suspension;
 
 use super::margins::robust_error;
 use super::{load_vehicle, num, print_json, CliError, CliResult};

@@ -10,15 +10,15 @@ use std::sync::Arc;
 
 use clap::{Args, ValueEnum};
 
-use ridesweep::sweep::assemble::Assembled;
 use ridesweep::sweep::backends::{self, AdapterChoice, BackendRequest};
 use ridesweep::sweep::driver::{
     run_sweep, RunObserver, RunStart, ShardReport, StderrNotes, SweepOutcome, SweepRequest,
 };
+use ridesweep::sweep::outputs::assemble::Assembled;
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::reduce::VERIFY_POOL;
 use ridesweep::sweep::run::MAX_CHUNK_POINTS;
 use ridesweep::sweep::shard::Shard;
+use ridesweep::sweep::store::reduce::VERIFY_POOL;
 
 use super::{print_json, CliResult};
 

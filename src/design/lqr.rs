@@ -7,10 +7,10 @@
 //! Riccati equation (eq. 34).
 use nalgebra::DMatrix;
 
-use crate::analysis::riccati::{solve_care, RiccatiSolution};
-use crate::analysis::AnalysisError;
-use crate::model::statespace::{plant, Gains, H_R, TH_R};
-use crate::model::vehicle::{Vehicle, Weights};
+use crate::numeric::riccati::{solve_care, RiccatiSolution};
+use crate::numeric::NumericError;
+use crate::vehicle::file::{Vehicle, Weights};
+use crate::vehicle::statespace::{plant, Gains, H_R, TH_R};
 
 /// The cost's output map M = [Mₓ Mᵤ] (6 × 8) in nondimensional units.
 pub fn cost_outputs(v: &Vehicle) -> DMatrix<f64> {
@@ -48,7 +48,7 @@ pub struct Lqr {
 }
 
 /// Design the active suspension's gains from the weights.
-pub fn design(v: &Vehicle, weights: &Weights) -> Result<Lqr, AnalysisError> {
+pub fn design(v: &Vehicle, weights: &Weights) -> Result<Lqr, NumericError> {
     let p = plant(v);
     let m = cost_outputs(v);
     let z = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&weights.as_array()));
@@ -63,7 +63,7 @@ pub fn design(v: &Vehicle, weights: &Weights) -> Result<Lqr, AnalysisError> {
 }
 
 /// The vehicle's active gains: the file's explicit `active.gains`, or the LQR design.
-pub fn vehicle_gains(v: &Vehicle) -> Result<Gains, AnalysisError> {
+pub fn vehicle_gains(v: &Vehicle) -> Result<Gains, NumericError> {
     match v.gains {
         Some(g) => Ok(Gains::from_fn(|r, c| g[r][c])),
         None => Ok(design(v, &v.weights)?.gains),

@@ -17,10 +17,10 @@
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 
-use crate::analysis::modes::{eigenvalues, spectral_abscissa};
-use crate::analysis::AnalysisError;
-use crate::model::statespace::{outputs, passive, Quantity, Springs};
-use crate::model::vehicle::{Station, Vehicle};
+use crate::numeric::eig::{eigenvalues, spectral_abscissa};
+use crate::numeric::NumericError;
+use crate::vehicle::file::{Station, Vehicle};
+use crate::vehicle::statespace::{outputs, passive, Quantity, Springs};
 
 /// ḧ_max of eq. 24 (g).
 pub const ACCEL_MAX_G: f64 = 0.01;
@@ -46,7 +46,7 @@ impl Default for SearchBounds {
 }
 
 /// The report's passive cost J for a spring/damper set, or None if unstable.
-pub fn passive_cost(v: &Vehicle, springs: &Springs) -> Result<Option<f64>, AnalysisError> {
+pub fn passive_cost(v: &Vehicle, springs: &Springs) -> Result<Option<f64>, NumericError> {
     passive_cost_within(v, springs, f64::INFINITY)
 }
 
@@ -55,7 +55,7 @@ pub fn passive_cost_within(
     v: &Vehicle,
     springs: &Springs,
     max_time_constant_s: f64,
-) -> Result<Option<f64>, AnalysisError> {
+) -> Result<Option<f64>, NumericError> {
     if ![springs.k1, springs.k2, springs.b1, springs.b2]
         .iter()
         .all(|x| x.is_finite() && *x > 0.0)
@@ -73,7 +73,7 @@ pub fn passive_cost_within(
     };
     let cov = match sys.covariance() {
         Ok((cov, _)) => cov,
-        Err(AnalysisError::Unstable { .. }) => return Ok(None),
+        Err(NumericError::Unstable { .. }) => return Ok(None),
         Err(e) => return Err(e),
     };
     let mut j = 0.0;
@@ -95,7 +95,7 @@ struct Problem<'a> {
     /// The first numerical failure of a cost evaluation. The cost itself is then
     /// +∞: argmin's Nelder–Mead unwraps the costs of its initial simplex, so an
     /// `Err` there would be a panic. `optimise` returns the failure after the run.
-    failure: &'a std::cell::RefCell<Option<AnalysisError>>,
+    failure: &'a std::cell::RefCell<Option<NumericError>>,
 }
 
 fn springs_of(logp: &[f64]) -> Springs {
@@ -179,7 +179,7 @@ pub fn optimise(
     starts: &[Springs],
     bounds: SearchBounds,
     max_iters: u64,
-) -> Result<PassiveOptimum, AnalysisError> {
+) -> Result<PassiveOptimum, NumericError> {
     let f = Springs::of(v);
     let centre = [f.k1.ln(), f.k2.ln(), f.b1.ln(), f.b2.ln()];
     let mut runs = Vec::new();
@@ -194,7 +194,7 @@ pub fn optimise(
         }
         let solver = NelderMead::new(simplex)
             .with_sd_tolerance(1e-10)
-            .map_err(|e| AnalysisError::NoStabilisingSolution(e.to_string()))?;
+            .map_err(|e| NumericError::NoStabilisingSolution(e.to_string()))?;
         let res = Executor::new(
             Problem {
                 vehicle: v,
@@ -211,10 +211,10 @@ pub fn optimise(
         }
         let res = match res {
             Ok(r) => r,
-            Err(e) => match e.downcast::<AnalysisError>() {
+            Err(e) => match e.downcast::<NumericError>() {
                 Ok(a) => return Err(a),
                 Err(e) => {
-                    return Err(AnalysisError::NoStabilisingSolution(format!(
+                    return Err(NumericError::NoStabilisingSolution(format!(
                         "optimiser failed: {e}"
                     )))
                 }
@@ -244,7 +244,7 @@ pub fn optimise(
         .filter(|r| r.cost.is_finite())
         .min_by(|a, b| a.cost.total_cmp(&b.cost))
         .ok_or_else(|| {
-            AnalysisError::NoStabilisingSolution("no start gave a stable passive suspension".into())
+            NumericError::NoStabilisingSolution("no start gave a stable passive suspension".into())
         })?;
     Ok(PassiveOptimum {
         best: best.best,

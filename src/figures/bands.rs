@@ -11,8 +11,8 @@ use plotters::prelude::*;
 
 use crate::analysis::octave::{band_index, nominal_centre_hz};
 
-use super::spectrum::positive_points;
-use super::{
+use crate::figures::spectrum::positive_points;
+use crate::figures::{
     cell, column_name, csv_path, extent, label_font, padded_range, render_png, series_colour,
     tick_font, tick_label, title_font, write_csv, FigureError, Series, FIGURE_SIZE, GRID_GREY,
 };
@@ -149,7 +149,7 @@ pub fn band_plot(
             }
         }
         if any_label {
-            super::draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle)?;
+            crate::figures::draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle)?;
         }
         Ok(())
     })

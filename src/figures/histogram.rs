@@ -8,7 +8,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::{
+use crate::figures::{
     column_name, csv_path, extent, label_font, linear_tick_label, padded_range, render_png,
     series_colour, tick_font, tick_label, title_font, write_csv, FigureError, FIGURE_SIZE,
     GRID_GREY,
@@ -139,7 +139,7 @@ pub fn histogram(
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2))
                 });
-            super::draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+            crate::figures::draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
         Ok(())
     })

@@ -9,7 +9,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::{
+use crate::figures::{
     column_name, draw_lines_with_legend, extent, linear_chart, padded_range, render_png,
     FigureError, Series, FIGURE_SIZE,
 };
@@ -47,7 +47,7 @@ pub fn time_history(
         column_name(x_label),
         "value".to_string(),
     ];
-    super::write_series_csv(path, header, series, &drawn)?;
+    crate::figures::write_series_csv(path, header, series, &drawn)?;
 
     let (x0, x1) = match extent(drawn.iter().flatten().map(|p| p.0)) {
         // Time axes start where the data start: no left margin.

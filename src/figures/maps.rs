@@ -16,7 +16,7 @@ use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{
+use crate::figures::{
     cell, column_name, csv_path, label_font, linear_tick_label, render_png, tick_font, tick_label,
     title_font, write_csv, DrawResult, FigureError, FIGURE_SIZE,
 };
@@ -65,7 +65,7 @@ struct ColourScale {
 impl ColourScale {
     fn from_values(values: &[f64]) -> ColourScale {
         let finite = values.iter().copied().filter(|v| v.is_finite());
-        match super::extent(finite) {
+        match crate::figures::extent(finite) {
             Some((lo, hi)) if hi > lo => ColourScale { lo, hi },
             Some((v, _)) => {
                 let pad = if v == 0.0 { 0.5 } else { 0.05 * v.abs() };

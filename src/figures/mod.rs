@@ -20,6 +20,7 @@ pub mod maps;
 pub mod poles;
 pub mod spectrum;
 
+use crate::error::{ErrorKind, Kinded};
 pub use bands::band_plot;
 pub use histogram::histogram;
 pub use history::time_history;
@@ -102,7 +103,7 @@ pub enum FigureError {
     Font,
     /// The figure's data could not be computed (a numerical failure).
     #[error(transparent)]
-    Analysis(#[from] crate::analysis::AnalysisError),
+    Analysis(#[from] crate::numeric::NumericError),
 }
 
 /// Result of a drawing closure; plotters' errors convert into it with `?`.
@@ -482,6 +483,15 @@ pub(crate) fn label_font() -> TextStyle<'static> {
 }
 pub(crate) fn tick_font() -> TextStyle<'static> {
     (FONT, 13).into_font().into()
+}
+
+impl Kinded for FigureError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            FigureError::Io { .. } => ErrorKind::Io,
+            _ => ErrorKind::Other,
+        }
+    }
 }
 
 #[cfg(test)]

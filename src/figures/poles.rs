@@ -12,7 +12,7 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{
+use crate::figures::{
     cell, csv_path, extent, linear_chart, padded_range, render_png, series_colour, write_csv,
     DrawResult, FigureError, LinearChart, Series, FIGURE_SIZE,
 };
@@ -69,7 +69,7 @@ pub fn pole_map(path: &Path, title: &str, sets: &[Series]) -> Result<(), FigureE
         "re_per_tau_d".to_string(),
         "im_per_tau_d".to_string(),
     ];
-    super::write_series_csv(path, header, sets, &drawn)?;
+    crate::figures::write_series_csv(path, header, sets, &drawn)?;
     let (xr, yr) = ranges(drawn.iter().flatten().copied());
 
     render_png(path, FIGURE_SIZE, |root| -> DrawResult {
@@ -111,7 +111,7 @@ pub fn pole_map(path: &Path, title: &str, sets: &[Series]) -> Result<(), FigureE
             }
         }
         if any_label {
-            super::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+            crate::figures::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
         Ok(())
     })

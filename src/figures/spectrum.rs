@@ -10,8 +10,8 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-pub use super::Series;
-use super::{
+pub use crate::figures::Series;
+use crate::figures::{
     column_name, draw_lines_with_legend, extent, label_font, padded_range, render_png, tick_font,
     tick_label, title_font, FigureError, FIGURE_SIZE, GRID_GREY,
 };
@@ -50,7 +50,7 @@ pub fn psd_plot(
         column_name(x_label),
         column_name(y_label),
     ];
-    super::write_series_csv(path, header, series, &drawn)?;
+    crate::figures::write_series_csv(path, header, series, &drawn)?;
 
     let (x0, x1) = padded_range(extent(drawn.iter().flatten().map(|p| p.0)), true);
     let (y0, y1) = padded_range(extent(drawn.iter().flatten().map(|p| p.1)), true);

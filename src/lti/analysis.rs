@@ -10,12 +10,12 @@
 //! G_i(f) = 2 T Σ_j |H_ij(j 2π f T)|² for a time unit of T seconds.
 use nalgebra::{Complex, DMatrix};
 
-use super::model::{acceleration_unit_ms2, ClosedLoop, Model};
 use crate::analysis::iso2631::{self, BandComparison, Boundary1978, Exposure, Weighting};
-use crate::analysis::lyapunov::covariance;
-use crate::analysis::modes::{eigenvalues, unstable};
 use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
-use crate::analysis::AnalysisError;
+use crate::lti::model::{acceleration_unit_ms2, ClosedLoop, Model};
+use crate::numeric::eig::{eigenvalues, unstable};
+use crate::numeric::lyapunov::covariance;
+use crate::numeric::NumericError;
 
 /// One eigenvalue as a mode.
 #[derive(Clone, Debug, PartialEq)]
@@ -106,7 +106,7 @@ pub fn analyze(
     p: &[f64],
     boundary: Boundary1978,
     exposure: Exposure,
-) -> Result<ModelAnalysis, AnalysisError> {
+) -> Result<ModelAnalysis, NumericError> {
     let closed = model.closed_loop(p)?;
     let ev = eigenvalues(&closed.a)?;
     let bad = unstable(&ev);
@@ -151,7 +151,7 @@ pub fn analyze(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::analysis::quadrature::{integrate_log, integrate_to_infinity};
+    use crate::numeric::quadrature::{integrate_log, integrate_to_infinity};
 
     /// x' = −a x + √(2a) σ w: variance σ² for any a, in any time unit; the
     /// one-sided PSD integrates to it.

@@ -18,13 +18,14 @@
 //! is A + B K with outputs C + D K; an `[lqr]` design is that K,
 //! K = −R⁻¹(BᵀP + Nᵀ); w is unit-intensity white noise,
 //! E[w(t) w(s)ᵀ] = I δ(t − s).
+use crate::error::{ErrorKind, Kinded};
 use nalgebra::DMatrix;
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::expr::Expr;
-use crate::analysis::riccati::{solve_care, RiccatiSolution};
-use crate::analysis::AnalysisError;
+use crate::lti::expr::Expr;
+use crate::numeric::riccati::{solve_care, RiccatiSolution};
+use crate::numeric::NumericError;
 
 /// Why a model file was refused: where, and what to fix.
 #[derive(Debug, thiserror::Error)]
@@ -166,7 +167,7 @@ impl Model {
 
     /// The numeric closed loop at parameter values `p` (an `[lqr]` law is
     /// designed at `p`).
-    pub fn closed_loop(&self, p: &[f64]) -> Result<ClosedLoop, AnalysisError> {
+    pub fn closed_loop(&self, p: &[f64]) -> Result<ClosedLoop, NumericError> {
         let (a, b, e, c, d) = (
             self.a.eval(p),
             self.b.eval(p),
@@ -502,7 +503,7 @@ impl Builder<'_> {
             written.into_iter().map(|(_, k, v)| (k, v)).unzip();
         let p_at = raw.parameters.as_ref().map(|p| p.span().start);
         for (i, (n, v)) in params.iter().zip(&nominal).enumerate() {
-            if !is_name(n) || n == "pi" || super::expr::Func::ALL.iter().any(|f| f.0 == n) {
+            if !is_name(n) || n == "pi" || crate::lti::expr::Func::ALL.iter().any(|f| f.0 == n) {
                 return Err(self.err(p_at, format!("parameter `{n}`: not a usable name (letters, digits and _, not pi or a function name)")));
             }
             if params[..i].contains(n) {
@@ -712,7 +713,9 @@ impl Builder<'_> {
         written.sort_by_key(|(_, v)| v.span().start);
         for (name, entry) in written {
             let at = Some(entry.span().start);
-            if !is_name(name) || name == "pi" || super::expr::Func::ALL.iter().any(|f| f.0 == name)
+            if !is_name(name)
+                || name == "pi"
+                || crate::lti::expr::Func::ALL.iter().any(|f| f.0 == name)
             {
                 return Err(self.err(at, format!("definition `{name}`: not a usable name (letters, digits and _, not pi or a function name)")));
             }
@@ -743,6 +746,13 @@ fn is_name(s: &str) -> bool {
     c.next()
         .is_some_and(|f| f.is_ascii_alphabetic() || f == '_')
         && c.all(|x| x.is_ascii_alphanumeric() || x == '_')
+}
+
+impl Kinded for ModelError {
+    /// A model file that cannot be read or is wrong is the user's to fix.
+    fn kind(&self) -> ErrorKind {
+        ErrorKind::BadInput
+    }
 }
 
 #[cfg(test)]

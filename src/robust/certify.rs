@@ -17,7 +17,7 @@
 //! (a batch of them at a time: the batch's vertex checks run in one backend
 //! call, on the GPU or the CPU twin). Each is
 //!
-//! - **proven** by the common-Lyapunov vertex test of [`super::subbox`] (sound
+//! - **proven** by the common-Lyapunov vertex test of [`crate::robust::subbox`] (sound
 //!   with rounding; P from the sub-box centre), and dropped; or
 //! - **split** in two along its widest axis (widths relative to a_i + b_i),
 //!   after the eigenvalues at its centre and at its first failing vertex are
@@ -50,12 +50,12 @@ use argmin::solver::neldermead::NelderMead;
 use nalgebra::{Complex, DMatrix};
 use rayon::prelude::*;
 
-use super::margins::{margin_along_at, value_at, Direction, MarginOptions};
-use super::subbox::{
+use crate::family::{FamilyError, Scope};
+use crate::robust::margins::{margin_along_at, value_at, Direction, MarginOptions};
+use crate::robust::subbox::{
     first_failing_vertex, lyapunov_certificate, CertSystem, SubBox, VertexJob, MAX_FREE_AXES,
 };
-use super::{dominant_eigenvalue, RobustError};
-use crate::sweep::family::{FamilyError, Scope};
+use crate::robust::{dominant_eigenvalue, RobustError};
 use crate::sweep::plan::{Plan, Points};
 use rand::{Rng, SeedableRng};
 
@@ -509,7 +509,7 @@ fn validate(problem: &CertifyProblem, opts: &CertifyOptions) -> Result<(), Robus
     }
     let region = problem.scaled_box(opts.max_scale);
     for (k, &(map, _)) in problem.sys.vars.iter().enumerate() {
-        if map == crate::sweep::parametric::VarMap::Reciprocal && !(region.lo[k] > 0.0) {
+        if map == crate::family::parametric::VarMap::Reciprocal && !(region.lo[k] > 0.0) {
             let name = problem
                 .axes
                 .iter()
@@ -794,7 +794,7 @@ pub fn certify(
 
 /// One parameter's own margin in box-scale units (every other parameter at
 /// nominal): the first crossing below and above the nominal from
-/// [`super::margins::margin_along`], None when there is none up to `max_scale`.
+/// [`crate::robust::margins::margin_along`], None when there is none up to `max_scale`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AxisMargin {
     pub name: String,
@@ -996,7 +996,7 @@ pub fn certify_plan(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::parametric::{ParametricSystem, Term, VarMap};
+    use crate::family::parametric::{ParametricSystem, Term, VarMap};
 
     /// A = [[-1, δ1 δ2], [1, -1]]: unstable exactly where δ1 δ2 ≥ 1.
     fn bilinear() -> CertSystem {

@@ -8,14 +8,14 @@ use std::path::Path;
 use plotters::prelude::*;
 use rayon::prelude::*;
 
-use super::bars::{bar_chart, Bar};
-use super::certify::PlanCertificate;
-use super::dominant_eigenvalue;
+use crate::family::Family;
 use crate::figures::{
     contour_segments, csv_path, linear_chart, render_png, series_colour, write_csv, FigureError,
     FIGURE_SIZE,
 };
-use crate::sweep::family::Family;
+use crate::robust::bars::{bar_chart, Bar};
+use crate::robust::certify::PlanCertificate;
+use crate::robust::dominant_eigenvalue;
 
 /// Bars: the certified lower bound with all axes together, then each axis alone.
 pub fn margin_bars(path: &Path, title: &str, pc: &PlanCertificate) -> Result<(), FigureError> {
@@ -96,7 +96,7 @@ pub fn partition_figure(
         .iter()
         .map(|s| s.to_string())
         .collect();
-    let rect = |b: &super::subbox::SubBox| {
+    let rect = |b: &crate::robust::subbox::SubBox| {
         [
             b.lo[ax.param],
             b.hi[ax.param],

@@ -8,12 +8,12 @@
 //! terms), and per sub-box its lo, hi, P and free axes: the sub-box data the
 //! test needs, no per-vertex matrices. The result per sub-box is the smallest
 //! failing vertex index (atomicMin), or `u32::MAX` when every vertex passed.
-use super::certify::VertexBackend;
-use super::subbox::{CertSystem, VertexJob, MAX_FREE_AXES, PIVOT_MAX};
-use super::RobustError;
-use crate::sweep::gpu::context::read_mapped;
-use crate::sweep::gpu::shader::{kernel_source, Kernel, Specialization};
-use crate::sweep::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
+use crate::eval::gpu::context::read_mapped;
+use crate::eval::gpu::shader::{kernel_source, Kernel, Specialization};
+use crate::eval::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
+use crate::robust::certify::VertexBackend;
+use crate::robust::subbox::{CertSystem, VertexJob, MAX_FREE_AXES, PIVOT_MAX};
+use crate::robust::RobustError;
 use crate::sweep::run::RunError;
 
 /// Invocations per workgroup.
@@ -153,7 +153,7 @@ impl GpuVertices {
         let mut index: Vec<u32> = sys
             .vars
             .iter()
-            .map(|v| u32::from(v.0 == crate::sweep::parametric::VarMap::Reciprocal))
+            .map(|v| u32::from(v.0 == crate::family::parametric::VarMap::Reciprocal))
             .collect();
         let i_terms = index.len();
         for t in &sys.terms {

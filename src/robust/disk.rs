@@ -38,14 +38,14 @@
 //! the grid and by a coordinate search in log D at the refined points).
 use nalgebra::{Complex, DMatrix};
 
-use crate::analysis::modes::eigenvalues;
-use crate::analysis::AnalysisError;
 use crate::design::lqr;
 use crate::error::Error;
 use crate::lti::model::{ControlLaw, Model};
-use crate::model::statespace::{plant, RIGID_STATES};
-use crate::model::vehicle::Vehicle;
-use crate::sweep::ride::golden_max;
+use crate::numeric::eig::eigenvalues;
+use crate::numeric::search::golden_max;
+use crate::numeric::NumericError;
+use crate::vehicle::file::Vehicle;
+use crate::vehicle::statespace::{plant, RIGID_STATES};
 
 /// One disk margin and where it is attained.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -322,14 +322,14 @@ pub fn disk_margins(
     b: &DMatrix<f64>,
     k: &DMatrix<f64>,
     skew: f64,
-) -> Result<(DiskMargins, DiskMargins), AnalysisError> {
+) -> Result<(DiskMargins, DiskMargins), NumericError> {
     let cl = a + b * k;
     let ev = eigenvalues(&cl)?;
     let bad: Vec<_> = ev.iter().filter(|z| z.re >= 0.0).copied().collect();
     if !bad.is_empty() {
-        return Err(AnalysisError::Unstable {
+        return Err(NumericError::Unstable {
             eigenvalues: bad,
-            unit: crate::analysis::A_TIME_UNIT,
+            unit: crate::numeric::A_TIME_UNIT,
         });
     }
     let ev_a = eigenvalues(a)?;
@@ -429,8 +429,8 @@ mod tests {
 #[cfg(test)]
 mod data {
     use crate::design::lqr;
-    use crate::model::statespace::plant;
-    use crate::model::vehicle::Vehicle;
+    use crate::vehicle::file::Vehicle;
+    use crate::vehicle::statespace::plant;
 
     /// `tests/data/tracv_active_loop.json` (the input of the disk-margin
     /// reference in `tests/data/model_reference.py`) is the built-in active

@@ -31,10 +31,10 @@
 //! against a 20001-point scan.
 use nalgebra::Complex;
 
-use super::{dominant_eigenvalue, frequency_hz, is_oscillatory, RobustError};
-use crate::model::statespace::{Gains, Springs, Suspension};
-use crate::model::vehicle::Vehicle;
-use crate::sweep::family::Family;
+use crate::family::Family;
+use crate::robust::{dominant_eigenvalue, frequency_hz, is_oscillatory, RobustError};
+use crate::vehicle::file::Vehicle;
+use crate::vehicle::statespace::{Gains, Springs, Suspension};
 
 /// Which way a parameter is moved from nominal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -241,10 +241,10 @@ pub fn margin_along_at(
             // The analysis path's own error (an entry beyond 1e150, no Schur
             // convergence): a numerical failure, as `analyze` reports it.
             let a = family.state_matrix(nominal);
-            return Err(match crate::analysis::modes::eigenvalues(&a) {
+            return Err(match crate::numeric::eig::eigenvalues(&a) {
                 Err(e) => RobustError::Analysis(e),
-                Ok(_) => RobustError::Analysis(crate::analysis::AnalysisError::NotConverged {
-                    iterations: crate::analysis::modes::schur_iteration_cap(a.nrows()),
+                Ok(_) => RobustError::Analysis(crate::numeric::NumericError::NotConverged {
+                    iterations: crate::numeric::eig::schur_iteration_cap(a.nrows()),
                 }),
             });
         }
@@ -318,7 +318,7 @@ pub fn all_margins(
     opts: &MarginOptions,
 ) -> Result<Vec<Margin>, RobustError> {
     opts.validate()?;
-    let (gains, springs) = super::base_design(vehicle, suspension)?;
+    let (gains, springs) = crate::robust::base_design(vehicle, suspension)?;
     all_margins_of(vehicle, suspension, &gains, &springs, opts)
 }
 
@@ -331,12 +331,12 @@ pub fn all_margins_of(
     opts: &MarginOptions,
 ) -> Result<Vec<Margin>, RobustError> {
     opts.validate()?;
-    let names = super::applicable_parameters(vehicle, suspension, gains, springs)?;
+    let names = crate::robust::applicable_parameters(vehicle, suspension, gains, springs)?;
     let family = Family::new(
         vehicle.clone(),
         suspension,
         &names,
-        vec![super::cg_station(vehicle)],
+        vec![crate::robust::cg_station(vehicle)],
         Some(*gains),
         Some(*springs),
     )?;
@@ -372,7 +372,7 @@ mod tests {
             v.clone(),
             Suspension::Active,
             &names,
-            vec![super::super::cg_station(&v)],
+            vec![crate::robust::cg_station(&v)],
             None,
             None,
         )

@@ -13,13 +13,14 @@
 //! Everything here works on a [`Family`] (named parameters → direct model
 //! assembly); nothing here knows clap. [`bars`] draws the sensitivity bar chart
 //! with the [`crate::figures`] plumbing.
+use crate::error::{ErrorKind, Kinded};
 use nalgebra::{Complex, DMatrix};
 
-use crate::analysis::modes::eigenvalues;
-use crate::analysis::AnalysisError;
-use crate::model::statespace::{Gains, Springs, Suspension};
-use crate::model::vehicle::{Station, Vehicle};
-use crate::sweep::family::{parameter_names, Family, FamilyError};
+use crate::family::{parameter_names, Family, FamilyError};
+use crate::numeric::eig::eigenvalues;
+use crate::numeric::NumericError;
+use crate::vehicle::file::{Station, Vehicle};
+use crate::vehicle::statespace::{Gains, Springs, Suspension};
 
 pub mod bars;
 pub mod certify;
@@ -53,7 +54,7 @@ pub enum RobustError {
     #[error(transparent)]
     Family(#[from] FamilyError),
     #[error(transparent)]
-    Analysis(#[from] AnalysisError),
+    Analysis(#[from] NumericError),
     #[error(transparent)]
     Run(#[from] crate::sweep::run::RunError),
     #[error(transparent)]
@@ -116,44 +117,6 @@ pub fn applicable_parameters(
     Ok(out)
 }
 
-/// Every parameter of `model` and every entry `K[i,j]` of its gain for which
-/// `changes(family, x0, x1)` holds: the one-parameter family of that name,
-/// moved from its nominal x0 to x1 = 1.5·x0 (1 from 0).
-pub fn model_parameter_names(
-    model: &crate::lti::model::Model,
-    changes: impl Fn(&Family, f64, f64) -> bool,
-) -> Result<Vec<String>, RobustError> {
-    let all = Family::from_model(model.clone(), &[])?;
-    let mut names: Vec<String> = model.param_names.clone();
-    if let Some(k) = all.model().and_then(|m| m.base_gain.as_ref()) {
-        for r in 0..k.nrows() {
-            for c in 0..k.ncols() {
-                names.push(format!("K[{},{}]", r + 1, c + 1));
-            }
-        }
-    }
-    let mut keep = Vec::new();
-    for name in names {
-        let fam = Family::from_model(model.clone(), std::slice::from_ref(&name))?;
-        let x0 = fam.nominal()[0];
-        let x1 = if x0 != 0.0 { 1.5 * x0 } else { 1.0 };
-        if changes(&fam, x0, x1) {
-            keep.push(name);
-        }
-    }
-    Ok(keep)
-}
-
-/// The family over every parameter of `model` and every gain entry `K[i,j]`
-/// that changes its closed-loop state matrix (the test of
-/// [`applicable_parameters`]): the family a model's `margins` run over.
-pub fn model_parameters(model: &crate::lti::model::Model) -> Result<Family, RobustError> {
-    let keep = model_parameter_names(model, |f, x0, x1| {
-        f.state_matrix(&[x0]) != f.state_matrix(&[x1])
-    })?;
-    Ok(Family::from_model(model.clone(), &keep)?)
-}
-
 /// Spectral abscissa max Re λ(A) (1/τ_D) and the eigenvalue that attains it
 /// (for a conjugate pair, the member with Im ≥ 0). `None` when A is not finite or
 /// the Schur iteration does not converge: the point cannot be judged.
@@ -185,9 +148,22 @@ pub fn frequency_hz(lambda: Complex<f64>, tau_d: f64) -> f64 {
 }
 
 /// Whether an eigenvalue is oscillatory: |Im λ| > 1e-9 · max(|λ|, 1), the sweep
-/// metrics' threshold ([`crate::sweep::metrics::OSCILLATORY_REL`]).
+/// metrics' threshold ([`crate::eval::metrics::OSCILLATORY_REL`]).
 pub fn is_oscillatory(lambda: Complex<f64>) -> bool {
-    lambda.im.abs() > crate::sweep::metrics::OSCILLATORY_REL * lambda.norm().max(1.0)
+    lambda.im.abs() > crate::eval::metrics::OSCILLATORY_REL * lambda.norm().max(1.0)
+}
+
+impl Kinded for RobustError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            RobustError::BadInput(_) => ErrorKind::BadInput,
+            RobustError::Family(e) => e.kind(),
+            RobustError::NominalUnstable { .. } | RobustError::Optimiser(_) => ErrorKind::Numerical,
+            RobustError::Analysis(e) => e.kind(),
+            RobustError::Run(e) => e.kind(),
+            RobustError::Figure(e) => e.kind(),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -52,16 +52,16 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Complex, DMatrix, DVector};
 
-use super::bars::{bar_chart, Bar};
-use super::{cg_station, parameter_unit, RobustError};
-use crate::analysis::lyapunov::solve_lyapunov;
-use crate::analysis::modes::{eigenvalues, eigenvector};
-use crate::analysis::AnalysisError;
+use crate::family::parametric::VarMap;
+use crate::family::Family;
 use crate::lti::model::Model;
-use crate::model::statespace::{Gains, Springs, Suspension};
-use crate::model::vehicle::Vehicle;
-use crate::sweep::family::Family;
-use crate::sweep::parametric::VarMap;
+use crate::numeric::eig::{eigenvalues, eigenvector};
+use crate::numeric::lyapunov::solve_lyapunov;
+use crate::numeric::NumericError;
+use crate::robust::bars::{bar_chart, Bar};
+use crate::robust::{cg_station, parameter_unit, RobustError};
+use crate::vehicle::file::Vehicle;
+use crate::vehicle::statespace::{Gains, Springs, Suspension};
 
 /// Where ∂A/∂p came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -157,7 +157,7 @@ struct EigenBasis {
 }
 
 impl EigenBasis {
-    fn new(a: &DMatrix<f64>, ev: &[Complex<f64>]) -> Result<EigenBasis, AnalysisError> {
+    fn new(a: &DMatrix<f64>, ev: &[Complex<f64>]) -> Result<EigenBasis, NumericError> {
         let at = a.transpose();
         let mut b = EigenBasis {
             v: Vec::new(),
@@ -192,7 +192,7 @@ pub fn eigenvalue_derivatives(
     a: &DMatrix<f64>,
     da: &DMatrix<f64>,
     ev: &[Complex<f64>],
-) -> Result<Vec<Complex<f64>>, AnalysisError> {
+) -> Result<Vec<Complex<f64>>, NumericError> {
     let b = EigenBasis::new(a, ev)?;
     Ok((0..ev.len()).map(|i| b.derivative(i, da)).collect())
 }
@@ -288,7 +288,7 @@ pub fn sensitivities(
     vehicle: &Vehicle,
     suspension: Suspension,
 ) -> Result<Sensitivities, RobustError> {
-    let (gains, springs) = super::base_design(vehicle, suspension)?;
+    let (gains, springs) = crate::robust::base_design(vehicle, suspension)?;
     sensitivities_of(vehicle, suspension, &gains, &springs)
 }
 
@@ -299,7 +299,7 @@ pub fn sensitivities_of(
     gains: &Gains,
     springs: &Springs,
 ) -> Result<Sensitivities, RobustError> {
-    let names = super::applicable_parameters(vehicle, suspension, gains, springs)?;
+    let names = crate::robust::applicable_parameters(vehicle, suspension, gains, springs)?;
     let station = cg_station(vehicle);
     let family = |names: &[String]| {
         Family::new(
@@ -337,8 +337,9 @@ pub fn model_sensitivities(
     let one = |name: &String| Family::from_model(model.clone(), std::slice::from_ref(name));
     let base = Family::from_model(model.clone(), &[])?;
     // What changes the closed loop or its noise input (S or d).
-    let names =
-        super::model_parameter_names(model, |f, x0, x1| f.assemble(&[x0]) != f.assemble(&[x1]))?;
+    let names = crate::family::model_parameter_names(model, |f, x0, x1| {
+        f.assemble(&[x0]) != f.assemble(&[x1])
+    })?;
     let rows = base.output_names();
     let row = match output {
         None => 0,
@@ -512,7 +513,7 @@ pub fn write_figures(s: &Sensitivities, dir: &Path) -> Result<Vec<PathBuf>, Robu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::statespace::outputs;
+    use crate::vehicle::statespace::outputs;
 
     #[test]
     fn eigenvalue_derivatives_of_a_known_matrix() {
@@ -542,7 +543,7 @@ mod tests {
     #[test]
     fn rms_derivative_matches_central_difference() {
         let v = Vehicle::tracv_1977();
-        let (g, sp) = super::super::base_design(&v, Suspension::Active).unwrap();
+        let (g, sp) = crate::robust::base_design(&v, Suspension::Active).unwrap();
         let s = sensitivities_of(&v, Suspension::Active, &g, &sp).unwrap();
         let r0 = *s.rms.as_ref().unwrap();
         let cg = cg_station(&v);

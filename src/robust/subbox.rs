@@ -56,9 +56,9 @@
 //! P need not be accurate: any symmetric P with these two properties is a proof.
 use nalgebra::DMatrix;
 
-use super::dominant_eigenvalue;
-use crate::analysis::lyapunov::solve_lyapunov;
-use crate::sweep::parametric::{ParametricSystem, Term, VarMap, MAX_STATES};
+use crate::family::parametric::{ParametricSystem, Term, VarMap, MAX_STATES};
+use crate::numeric::lyapunov::solve_lyapunov;
+use crate::robust::dominant_eigenvalue;
 
 /// Osborne's balancing of the n × n pattern `size` (row-major, ≥ 0): the d
 /// with ‖row i‖ = ‖column i‖ of D⁻¹ S D off the diagonal (to 1e-6), found by

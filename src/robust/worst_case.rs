@@ -29,11 +29,11 @@
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 
-use super::{dominant_eigenvalue, RobustError};
-use crate::sweep::cpu::evaluate_cpu;
-use crate::sweep::family::Family;
-use crate::sweep::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
-use crate::sweep::parametric::ParametricSystem;
+use crate::eval::cpu::evaluate_cpu;
+use crate::eval::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
+use crate::family::parametric::ParametricSystem;
+use crate::family::Family;
+use crate::robust::{dominant_eigenvalue, RobustError};
 use crate::sweep::plan::{Plan, Points};
 use crate::sweep::run::Backend;
 use crate::sweep::spec::{grid_axes, try_metric_spec};
@@ -332,7 +332,7 @@ pub fn worst_case(
         )));
     };
     let mut coarse_best_params = vec![0.0; nominal.len()];
-    crate::sweep::metrics::grid_point(&axes, &nominal, best_idx as u64, &mut coarse_best_params);
+    crate::eval::metrics::grid_point(&axes, &nominal, best_idx as u64, &mut coarse_best_params);
     let multi = |i: usize| {
         let mut rest = i as u64;
         steps

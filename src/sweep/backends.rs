@@ -4,10 +4,10 @@
 //! commands (`sweep`, `bench`, `worst-case`) only name what they want.
 use crate::error::Error;
 
-use super::gpu::context::list_adapters;
-use super::gpu::{AdapterSelection, GpuContext, GpuError};
-use super::precision::Precision;
-use super::run::Backend;
+use crate::eval::gpu::context::list_adapters;
+use crate::eval::gpu::{AdapterSelection, GpuContext, GpuError};
+use crate::eval::precision::Precision;
+use crate::sweep::run::Backend;
 
 /// Which backend to open.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

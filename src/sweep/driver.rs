@@ -45,23 +45,23 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
 use std::time::Instant;
 
-use crate::error::{Error, ErrorKind};
+use crate::error::{Error, ErrorKind, Kinded};
 
-use super::assemble::{assemble, Assembled, Assembly, Source};
-use super::backends::{open_backends, BackendChoice, BackendRequest};
-use super::checkpoint::{
+use crate::eval::metrics::{validate_system, MetricSpec, RecordLayout};
+use crate::eval::precision::Precision;
+use crate::family::parametric::ParametricSystem;
+use crate::sweep::backends::{open_backends, BackendChoice, BackendRequest};
+use crate::sweep::outputs::assemble::{assemble, Assembled, Assembly, Source};
+use crate::sweep::plan::{Plan, PlanError, Points};
+use crate::sweep::run::{check_distribution, compute, default_chunk_points, ChunkError};
+use crate::sweep::shard::Shard;
+use crate::sweep::spec::{column_names, try_metric_spec};
+use crate::sweep::store::checkpoint::{
     self, Checkpoint, CheckpointError, ChunkSet, Manifest, Session, SweepIdentity,
     REDUCTION_SAVE_INTERVAL_S, REDUCTION_SMALL_BYTES,
 };
-use super::metrics::{validate_system, MetricSpec, RecordLayout};
-use super::output::{create_dir, DirLock};
-use super::parametric::ParametricSystem;
-use super::plan::{Plan, PlanError, Points};
-use super::precision::Precision;
-use super::reduce::Accumulator;
-use super::run::{check_distribution, compute, default_chunk_points, ChunkError};
-use super::shard::Shard;
-use super::spec::{column_names, try_metric_spec};
+use crate::sweep::store::output::{create_dir, DirLock};
+use crate::sweep::store::reduce::Accumulator;
 
 /// What to run, as the `sweep` command's options say it.
 #[derive(Clone, Debug)]

@@ -12,14 +12,14 @@ use std::path::PathBuf;
 
 use crate::error::Error;
 
-use super::assemble::{assemble, Assembled, Assembly, Source};
-use super::checkpoint::{vehicle_hash, Checkpoint, CheckpointError};
-use super::driver::checked_spec;
-use super::metrics::RecordLayout;
-use super::output::DirLock;
-use super::plan::Plan;
-use super::reduce::Accumulator;
-use super::spec::column_names;
+use crate::eval::metrics::RecordLayout;
+use crate::sweep::driver::checked_spec;
+use crate::sweep::outputs::assemble::{assemble, Assembled, Assembly, Source};
+use crate::sweep::plan::Plan;
+use crate::sweep::spec::column_names;
+use crate::sweep::store::checkpoint::{vehicle_hash, Checkpoint, CheckpointError};
+use crate::sweep::store::output::DirLock;
+use crate::sweep::store::reduce::Accumulator;
 
 /// What to join, and where.
 #[derive(Clone, Debug)]

@@ -37,17 +37,18 @@
 //!                                # DEFAULT_ROWS_LIMIT points); false: only the
 //!                                # reductions (summary, maps, histograms)
 //! ```
+use crate::error::{ErrorKind, Kinded};
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::family::{Family, FamilyError};
-use super::parametric::{MAX_OUTPUTS, MAX_STATES};
 use crate::analysis::iso2631::{Boundary1978, Exposure};
+use crate::family::parametric::{MAX_OUTPUTS, MAX_STATES};
+use crate::family::{Family, FamilyError};
 use crate::lti::model::{Model, ModelError};
-use crate::model::statespace::{Gains, Springs, Suspension};
-use crate::model::vehicle::{Station, Vehicle, VehicleError};
+use crate::vehicle::file::{Station, Vehicle, VehicleError};
+use crate::vehicle::statespace::{Gains, Springs, Suspension};
 
 /// Most points a sweep may have.
 pub const MAX_POINTS: u64 = 1_000_000_000;
@@ -771,6 +772,13 @@ impl Plan {
             )));
         }
         Ok(plan)
+    }
+}
+
+impl Kinded for PlanError {
+    /// Every sweep file error is bad input, a missing file included.
+    fn kind(&self) -> ErrorKind {
+        ErrorKind::BadInput
     }
 }
 

@@ -3,6 +3,7 @@
 //! (`checkpoint.rs`: a chunk file of rows, or a fold into the reduction state
 //! of `reduce.rs`; one or several adapters, Ctrl-C), and the replay of stored
 //! chunk files into the point files and the reductions.
+use crate::error::{ErrorKind, Kinded};
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
@@ -11,15 +12,15 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution as _, Normal};
 
-use super::checkpoint::{Checkpoint, CheckpointError, Manifest};
-use super::cpu::evaluate_cpu;
-use super::gpu::{GpuContext, GpuError, Precision};
-use super::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
-use super::output::RecordSink;
-use super::parametric::ParametricSystem;
-use super::plan::{Distribution, Plan, Points};
-use super::reduce::Accumulator;
-use super::spec::grid_axes;
+use crate::eval::cpu::evaluate_cpu;
+use crate::eval::gpu::{GpuContext, GpuError, Precision};
+use crate::eval::metrics::{MetricSpec, PointSet, RecordLayout, SweepError};
+use crate::family::parametric::ParametricSystem;
+use crate::sweep::plan::{Distribution, Plan, Points};
+use crate::sweep::spec::grid_axes;
+use crate::sweep::store::checkpoint::{Checkpoint, CheckpointError, Manifest};
+use crate::sweep::store::output::RecordSink;
+use crate::sweep::store::reduce::Accumulator;
 
 /// Samples are drawn in blocks of this many points, each block from its own
 /// random stream, so the same seed gives the same points whatever the chunking.
@@ -33,7 +34,7 @@ pub enum RunError {
     #[error(transparent)]
     Gpu(#[from] GpuError),
     #[error(transparent)]
-    Family(#[from] super::family::FamilyError),
+    Family(#[from] crate::family::FamilyError),
 }
 
 /// Why computing chunks into a checkpoint, or assembling them, failed.
@@ -210,7 +211,7 @@ fn chunk_rows(
         Points::Grid(_) => {
             params.resize(n * np, 0.0);
             for (j, row) in params.chunks_mut(np.max(1)).enumerate().take(n) {
-                super::metrics::grid_point(&axes, &nominal, first + j as u64, row);
+                crate::eval::metrics::grid_point(&axes, &nominal, first + j as u64, row);
             }
         }
     }
@@ -344,6 +345,26 @@ pub fn replay(
         acc.add(first, &rows);
     }
     Ok(())
+}
+
+impl Kinded for RunError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            RunError::Sweep(e) => e.kind(),
+            RunError::Gpu(e) => e.kind(),
+            RunError::Family(e) => e.kind(),
+        }
+    }
+}
+
+impl Kinded for ChunkError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            ChunkError::Run(e) => e.kind(),
+            ChunkError::Io(_) => ErrorKind::Io,
+            ChunkError::Checkpoint(e) => e.kind(),
+        }
+    }
 }
 
 #[cfg(test)]

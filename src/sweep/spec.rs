@@ -5,12 +5,11 @@
 //! worst case, so that none of them depends on another for it.
 use std::f64::consts::PI;
 
-use super::metrics::{GridAxis, MetricSpec, RecordLayout, RideSpec, SweepError};
-use super::plan::{Plan, Points};
-use super::ride::WeightedRmsSpec;
 use crate::analysis::iso2631::{boundary_ms2, Weighting};
 use crate::analysis::octave::third_octave_bands;
-use crate::study;
+use crate::eval::metrics::{GridAxis, MetricSpec, RecordLayout, RideSpec, SweepError};
+use crate::eval::ride::WeightedRmsSpec;
+use crate::sweep::plan::{Plan, Points};
 
 /// The metric specification of a plan (frequency grid, PSD scales, ISO bands),
 /// or why the plan's frequency range gives none (e.g. `f_max_hz / f_min_hz`
@@ -36,8 +35,8 @@ pub fn try_metric_spec(plan: &Plan) -> Result<MetricSpec, SweepError> {
         // prints it (the judged outputs' unit → m/s²).
         let weighted = WeightedRmsSpec::new(
             Weighting::Wk,
-            study::WEIGHTED_LO_HZ,
-            study::WEIGHTED_HI_HZ,
+            crate::analysis::iso2631::WEIGHTED_LO_HZ,
+            crate::analysis::iso2631::WEIGHTED_HI_HZ,
             judged.unit_ms2,
         );
         Some(RideSpec::new(

@@ -8,14 +8,14 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::error::Error;
+use crate::family::model_parameters;
 use crate::lti::model::Model;
-use crate::robust::model_parameters;
 
-use super::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
-use super::parametric::ParametricSystem;
-use super::plan::Plan;
-use super::run::Backend;
-use super::spec::{grid_axes, metric_spec};
+use crate::eval::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout};
+use crate::family::parametric::ParametricSystem;
+use crate::sweep::plan::Plan;
+use crate::sweep::run::Backend;
+use crate::sweep::spec::{grid_axes, metric_spec};
 
 const ACTIVE: &str = r#"
 title = "bench: active closed loop"

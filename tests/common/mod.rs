@@ -6,7 +6,7 @@ use std::sync::{Mutex, OnceLock};
 
 pub mod cli;
 
-use ridesweep::sweep::gpu::{AdapterSelection, GpuContext, GpuError};
+use ridesweep::eval::gpu::{AdapterSelection, GpuContext, GpuError};
 
 /// One context for the whole test binary (pipelines are cached in it);
 /// `who` names the binary in the adapter line.
