@@ -31,7 +31,7 @@ pub const EXIT_INTERRUPTED: u8 = 130;
 
 pub type CliResult = Result<(), CliError>;
 
-/// The one mapping from an error's kind to the exit code (README, "Exit codes").
+/// The one mapping from an error's kind to the exit code (docs/guide.md, "Exit codes").
 pub fn exit_code(kind: ErrorKind) -> u8 {
     match kind {
         ErrorKind::BadInput => EXIT_BAD_INPUT,

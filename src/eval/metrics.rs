@@ -28,8 +28,9 @@
 //!   PSD_i(f)          = psd_scale_i · |y_i(jω̃)|²              (one-sided, units²/Hz)
 //!   rms_i             = √( ∫_0^∞ PSD_i df ) = √( psd_scale_i·π/omega_scale · C_i X C_iᵀ ),
 //!                       A X + X Aᵀ + d dᵀ = 0                  (exact: Lyapunov)
-//!   band_b,i          = ∫_{band b} PSD_i df                    (CPU: partial fractions, guarded;
-//!                                                               kernels: pole-placed Gauss–Legendre)
+//!   band_b,i          = ∫_{band b} PSD_i df                    (both backends: partial fractions
+//!                                                               where guarded, else pole-placed
+//!                                                               Gauss–Legendre)
 //!   iso_margin_i      = max_{b judged} √band_b,i / limit_b
 //!   wk_rms_i          = unit · √( ∫_{0.5}^{80} |W_k(f)|² PSD_i df )   (m/s², ISO 2631-1:1997)
 //!   peak_psd_i        = max_{f ∈ [f_min, f_max]} PSD_i(f),  peak_freq_hz_i its arg-max
@@ -39,12 +40,12 @@
 //! Lyapunov value of the f64 system; band mean squares, iso_margin and wk_rms to
 //! 1e-6 relative of an adaptive Gauss–Kronrod reference for damping ratios from
 //! 1e-5 to 1; peak_psd to 1e-6 relative for an isolated resonance of any width.
-//! Within that, the CPU reference takes a band or the W_k integral from the
-//! closed form of the rational PSD's partial fractions ([`crate::eval::modal`])
-//! wherever its error estimate is below 1e-9 relative (every band of the
-//! TRACV benches), and from the quadrature otherwise; the kernels always use
-//! the quadrature, whose rule aims at 1e-10 per interval (a band was found
-//! 3.6e-9 off, `cpu::tests::partial_fractions_match_the_quadrature`). In f32
+//! Within that, both backends take a band or the W_k integral from the
+//! closed form of the rational PSD's partial fractions ([`crate::eval::modal`],
+//! `shaders/modal_form.wgsl`) wherever its error estimate is below 1e-9
+//! relative (every band of the TRACV benches), and from the quadrature of
+//! [`crate::eval::ride`] otherwise, whose rule aims at 1e-10 per interval (a
+//! band was found 3.6e-9 off, `cpu::tests::partial_fractions_match_the_quadrature`). In f32
 //! kernels every value carries the f32 rounding of the system itself (≈ 1e-7 ‖A‖), amplified by the
 //! condition κ = ρ(A)/|max Re λ| of the responses: 1e-3 relative is met where
 //! κ ≲ 1e3 (a mode of damping ζ alone gives κ ≈ 1/ζ; a slow real mode beside
