@@ -1,10 +1,14 @@
 //! ridesweep: ride quality and robustness of actively and passively suspended
 //! vehicles. The library holds everything; `main.rs` only parses the command line.
 //!
-//! Data flows one way (see ARCHITECTURE.md):
-//! vehicle file → [`model`] → state space → [`analysis`] / [`design`] (CPU, f64);
-//! sweep file → [`sweep`] plan → parametric expansion → backend (gpu | cpu) →
-//! metrics → outputs and [`figures`].
+//! The layers, from the ground up (each uses only those before it; see
+//! ARCHITECTURE.md): [`error`], [`numeric`], [`analysis`], [`vehicle`], [`lti`],
+//! [`design`], [`figures`], [`family`], [`eval`], [`sweep`], [`robust`],
+//! [`study`]. Data flows one way:
+//! vehicle or model file → [`vehicle`] / [`lti`] → state space → [`analysis`] /
+//! [`design`] (CPU, f64) → [`study`]; sweep file → [`sweep`] plan → [`family`]
+//! S(p) → [`eval`] (gpu | cpu) → [`sweep`] storage and outputs, [`figures`];
+//! [`robust`] answers over boxes on the same families and evaluators.
 // `!(x > 0.0)` is written on purpose throughout: it is true for NaN, so a
 // non-finite value fails the check instead of slipping through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

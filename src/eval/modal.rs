@@ -580,7 +580,7 @@ pub fn log_increment_condition(z: C64, w1: f64, w2: f64) -> f64 {
 
 /// The poles of the weighting `spec` in s of ω̃ = omega_scale·f with their
 /// residues (the ride kernel's closed-form W_k); `None` where the closed
-/// form does not apply (see [`Weighting::new`]).
+/// form does not apply (see `Weighting::new`).
 pub fn weighting_partial_fractions(
     spec: &WeightedRmsSpec,
     omega_scale: f64,

@@ -183,7 +183,7 @@ impl ModelFamily {
     }
 
     /// Expression programs for every entry of S (then the noise column) that
-    /// depends on a swept parameter ([`Self::entry_trees`]), constant
+    /// depends on a swept parameter (`Self::entry_trees`), constant
     /// sub-trees folded.
     pub fn programs(&self) -> Result<Programs, String> {
         let (trees, leaf) = self.entry_trees();

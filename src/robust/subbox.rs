@@ -425,7 +425,7 @@ impl SubBox {
             .collect()
     }
 
-    /// Vertex `v` of the free axes `free` (bit j of v picks hi on free[j]).
+    /// Vertex `v` of the free axes `free` (bit j of v picks hi on `free[j]`).
     pub fn vertex(&self, free: &[usize], v: u64, out: &mut [f64]) {
         out.copy_from_slice(&self.lo);
         for (j, &k) in free.iter().enumerate() {
