@@ -1,6 +1,8 @@
 // closed_loop_eigen.wgsl — eigenvalues and stability of A(p), one invocation per
 // sweep point.
 //
+// CPU twin: src/eval/cpu.rs
+//
 // Why it exists: the stability map (spectral abscissa, minimum damping, stable /
 // converged flags, optionally every eigenvalue) is the core of a sweep and the
 // part worth running on a GPU. Its CPU twin is src/eval/cpu.rs (nalgebra's

@@ -2,13 +2,15 @@
 // eigen kernel and the ride kernel (the loader pastes it where a kernel says
 // `//#include francis_qr.wgsl`, after parametric_system.wgsl).
 //
+// CPU twin: src/numeric/hqr.rs
+//
 // Why it exists: the eigen kernel needs the eigenvalues of the Hessenberg
 // matrix; the ride kernel needs its real Schur form T = Zᵀ H Z with Zᵀ b and
 // C Z, from which it takes the partial fractions of the PSD (modal_form.wgsl).
 // One iteration serves both: every reflector of a step is applied to whole
 // rows and columns of H (so H becomes T, not only a matrix with T's
 // eigenvalues), and, with `with_io`, to io_b from the left and to io_c's rows from
-// the right. Its CPU twin is analysis::hqr (the same dlahqr-style iteration);
+// the right. Its CPU twin is src/numeric/hqr.rs (the same dlahqr-style iteration);
 // the eigen kernel's doc states the deflation and shift rules.
 //
 // The window [l, hi] differs from lane to lane, so instead of indexing with l

@@ -3,6 +3,8 @@
 // that kernel found not stable; it reads the eigenvalues that kernel left in
 // the record's scratch columns).
 //
+// CPU twin: src/eval/cpu.rs, src/eval/ride.rs
+//
 // Why it exists: the ride columns are integrals of the point's PSD, whose
 // resonances can be as narrow as 2ζω with ζ = 1e-5. Totals come from the
 // Lyapunov equation (exact); band mean squares and the W_k-weighted rms from

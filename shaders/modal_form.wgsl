@@ -2,6 +2,8 @@
 // fractions, for the ride kernel (pasted where frequency_response.wgsl says
 // `//#include modal_form.wgsl`, after parametric_system.wgsl).
 //
+// CPU twin: src/eval/modal.rs
+//
 // Why it exists: band mean squares, the W_k-weighted mean square and the
 // peak's derivatives are integrals and derivatives of a rational function
 // with known poles, which have closed forms: where the point's eigenvectors

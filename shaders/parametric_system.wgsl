@@ -1,6 +1,8 @@
 // parametric_system.wgsl — shared by every sweep kernel (the loader pastes it
 // where a kernel says `//#include parametric_system.wgsl`).
 //
+// CPU twin: src/family/parametric.rs, src/family/program.rs
+//
 // Why it exists: every kernel must form the same system S(p) = [A; C] from the
 // uploaded ParametricSystem and the point's parameters, on the device, with no
 // per-point matrices uploaded; and every kernel needs the same balancing and
@@ -29,7 +31,7 @@ const MAX_DELTAS: u32 = 65u;     // δ_0 = 1 and one per parameter
 const MAX_ENTRIES: u32 = (N + M + 1u) * N;   // [A; C], then the noise column d
 const WG: u32 = 64u;
 
-// Per-dispatch parameters (mirrors `Params` in src/eval/gpu/upload.rs).
+// Per-dispatch parameters (mirrors `Params` in src/eval/gpu/buffers.rs).
 struct Params {
     count: u32,        // points in this dispatch
     row_width: u32,    // invocations per dispatch row: x-workgroups × WG

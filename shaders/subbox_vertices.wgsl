@@ -1,5 +1,7 @@
 // subbox_vertices.wgsl — the vertex checks of `ridesweep certify`.
 //
+// CPU twin: src/robust/subbox.rs
+//
 // Why it exists: one branch-and-bound level of certify tests a batch of
 // sub-boxes, each at its 2^d vertices; every vertex is independent, so the
 // batch is one dispatch with one invocation per (sub-box, vertex). The CPU twin

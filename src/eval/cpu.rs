@@ -1,5 +1,7 @@
 //! The CPU reference backend: every sweep metric in f64 with nalgebra.
 //!
+//! GPU twin: `shaders/closed_loop_eigen.wgsl`, `shaders/frequency_response.wgsl`.
+//!
 //! This file exists to be the independent twin of the GPU kernels. It is
 //! deliberately *not* a transliteration of the shaders: eigenvalues come from
 //! nalgebra's balancing and real Schur decomposition, the rms from

@@ -1,6 +1,8 @@
 //! Exact band integrals of a point's PSD by partial fractions, for the CPU
 //! reference backend.
 //!
+//! GPU twin: `shaders/modal_form.wgsl`.
+//!
 //! This file exists because the band mean squares and the W_k-weighted mean
 //! square are integrals of a rational function with known poles, which have a
 //! closed form: no quadrature node is needed where the point's eigenvectors

@@ -1,5 +1,7 @@
 //! Where a point's PSD is evaluated for its ride metrics, shared by both backends.
 //!
+//! GPU twin: `shaders/frequency_response.wgsl`.
+//!
 //! This file exists because band mean squares, the W_k-weighted rms and the peak
 //! PSD are integrals and maxima of a rational PSD whose resonances may be as
 //! narrow as 2ζω with ζ = 1e-5: a fixed frequency grid misses them (the v0.1

@@ -2,6 +2,8 @@
 //! kernel (GPU shader or CPU twin) can evaluate at any point of a sweep without
 //! per-point matrices being uploaded.
 //!
+//! GPU twin: `shaders/parametric_system.wgsl`.
+//!
 //! A point is a vector of parameter values `p` (one per swept parameter). Each
 //! parameter is mapped to a variable `z_k = p_k` or `z_k = 1/p_k` (a damper enters
 //! the passive equations as `1/B`), and the stacked system

@@ -3,6 +3,8 @@
 //! `sqrt(V)` — compiled to a small stack bytecode that the kernels evaluate
 //! per point, and its CPU twin here.
 //!
+//! GPU twin: `shaders/parametric_system.wgsl`.
+//!
 //! A model file's entries are expression trees ([`crate::lti::expr::Expr`]).
 //! When the family's polynomial identification fails, every entry that
 //! depends on a swept parameter is compiled: sub-trees that depend on none are

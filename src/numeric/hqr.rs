@@ -1,6 +1,8 @@
 //! Eigenvalues of an upper Hessenberg matrix by Francis double-shift QR with
 //! exceptional shifts (LAPACK `dlahqr`, eigenvalues only), in f64.
 //!
+//! GPU twin: `shaders/francis_qr.wgsl`.
+//!
 //! Why it exists: nalgebra's real Schur decomposition has no exceptional
 //! shifts, so it stalls wherever the standard double shift (the eigenvalues of
 //! the trailing 2×2) makes no progress — the cyclic permutation matrices are the

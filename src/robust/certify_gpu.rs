@@ -8,7 +8,7 @@
 //! terms), and per sub-box its lo, hi, P and free axes: the sub-box data the
 //! test needs, no per-vertex matrices. The result per sub-box is the smallest
 //! failing vertex index (atomicMin), or `u32::MAX` when every vertex passed.
-use crate::eval::gpu::context::read_mapped;
+use crate::eval::gpu::dispatch::read_mapped;
 use crate::eval::gpu::shader::{kernel_source, Kernel, Specialization};
 use crate::eval::gpu::{AdapterSelection, GpuContext, GpuError, Precision};
 use crate::robust::certify::VertexBackend;

@@ -3,6 +3,8 @@
 //! point operation accounted for. This is the CPU twin of
 //! `shaders/subbox_vertices.wgsl`.
 //!
+//! GPU twin: `shaders/subbox_vertices.wgsl`.
+//!
 //! The closed loop the sweeper evaluates is the exact expansion
 //! A(δ) = Ā + Σ_V c_V Π_{k ∈ V} δ_k (`sweep::parametric`, every monomial) in
 //! the variables z_k = p_k or 1/p_k. `sweep::family::exact` admits it only

@@ -4,7 +4,7 @@
 //! commands (`sweep`, `bench`, `worst-case`) only name what they want.
 use crate::error::Error;
 
-use crate::eval::gpu::context::list_adapters;
+use crate::eval::gpu::device::list_adapters;
 use crate::eval::gpu::{AdapterSelection, GpuContext, GpuError};
 use crate::eval::precision::Precision;
 use crate::sweep::run::Backend;

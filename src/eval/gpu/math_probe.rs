@@ -12,9 +12,11 @@
 //! The probe kernel is the shipped functions' own text, cut out of the
 //! embedded shader files by name, behind the same marker lines the kernels
 //! are specialised with; one invocation per argument tuple.
-use crate::eval::gpu::context::{copy_reals, read_mapped, storage_entry, GpuContext};
+use crate::eval::gpu::buffers::to_real_bytes;
+use crate::eval::gpu::dispatch::{copy_reals, read_mapped};
+use crate::eval::gpu::pipelines::storage_entry;
 use crate::eval::gpu::shader::{embedded, specialize, Specialization};
-use crate::eval::gpu::upload::to_real_bytes;
+use crate::eval::gpu::GpuContext;
 use crate::eval::gpu::{GpuError, Precision};
 
 /// One of the kernels' math functions.

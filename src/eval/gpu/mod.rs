@@ -6,28 +6,38 @@
 //! with the same metric definitions and record layout as the CPU reference
 //! ([`crate::eval::cpu`]).
 //!
-//! * [`context`]: [`GpuContext`], the long-lived device, queue, cached pipelines
-//!   and reused buffers (setup), and [`GpuContext::evaluate`] (dispatch).
+//! * [`device`]: [`GpuContext`] (the long-lived device, queue, cached pipelines
+//!   and reused buffers), adapter enumeration and selection, device creation
+//!   ([`GpuContext::new`]) and the error scopes every wgpu call runs in.
+//! * [`pipelines`]: the shared bind group and pipeline layouts, kernel
+//!   compilation and the cache of compiled pipelines.
+//! * [`buffers`]: the byte-level contract with the shaders: the flat arrays a
+//!   kernel reads (system, axes, frequency data), the per-dispatch parameter
+//!   block, and the reused device buffers.
+//! * [`dispatch`]: [`GpuContext::evaluate`]: chunking, dispatch, readback and
+//!   the absence rules.
 //! * [`shader`]: the embedded `shaders/*.wgsl`, the `//#include` expansion and the
 //!   specialisation (precision, sizes) applied when a pipeline is built.
-//! * [`upload`]: the flat arrays a kernel reads (system, axes, frequency data) and
-//!   the per-dispatch parameter block.
 //! * [`math_probe`]: the kernels' hand-written ln, log1p, atan2 and band
 //!   increment run on given arguments (for the tests that compare them with
 //!   their Rust twins).
-//! * [`bench`](mod@bench): a synthetic TRACV-sized system and a throughput benchmark for both
-//!   backends.
+//!
+//! The synthetic TRACV-sized systems the comparisons run on are in
+//! [`crate::eval::synthetic`]; the throughput benchmark of both backends is
+//! `ridesweep bench` (`src/cli/bench.rs`).
 //!
 //! Nothing per point is uploaded except sample parameter vectors: grid points
 //! are decoded on the device from the axis descriptors and the global index.
-pub mod context;
+pub mod buffers;
+pub mod device;
+pub mod dispatch;
 pub mod math_probe;
+pub mod pipelines;
 pub mod shader;
-pub mod upload;
 
 use crate::error::{ErrorKind, Kinded};
 pub use crate::eval::precision::Precision;
-pub use context::{AdapterSelection, AdapterSummary, GpuContext};
+pub use device::{list_adapters, AdapterSelection, AdapterSummary, GpuContext};
 
 use thiserror::Error;
 
