@@ -11,11 +11,14 @@
 //! (22 px a bar), so that every label stays readable.
 use std::path::Path;
 
+use plotters::coord::ranged1d::SegmentedCoord;
+use plotters::coord::types::{RangedCoordf64, RangedCoordi32};
 use plotters::prelude::*;
 
 use crate::figures::{
     column_name, csv_path, extent, label_font, linear_tick_label, padded_range, render_png,
-    series_colour, tick_font, title_font, write_csv, FigureError, FIGURE_SIZE, GRID_GREY,
+    series_colour, tick_font, title_font, write_csv, DrawResult, FigureError, FIGURE_SIZE,
+    GRID_GREY,
 };
 
 /// One bar: a label and its value (NaN: no bar, empty CSV cell).
@@ -60,17 +63,7 @@ pub fn bar_chart(
             reason: "no bars; pass at least one (label, value)".to_string(),
         });
     }
-    let column = if column.is_empty() {
-        column_name(value_label)
-    } else {
-        column.to_string()
-    };
-    let header = vec!["label".to_string(), column];
-    let rows: Vec<Vec<String>> = bars
-        .iter()
-        .map(|b| vec![b.label.clone(), crate::figures::cell(b.value)])
-        .collect();
-    write_csv(&csv_path(path), &header, &rows)?;
+    write_bar_csv(path, value_label, column, bars)?;
 
     let n = bars.len();
     let finite = bars
@@ -87,8 +80,6 @@ pub fn bar_chart(
     let label_area = (20 + 8 * longest as u32).clamp(80, 340);
     let labels: Vec<String> = bars.iter().map(|b| b.label.clone()).collect();
     let last = n as i32 - 1;
-    // Bar i sits in segment last − i, so the first bar is at the top.
-    let segment = |i: usize| last - i as i32;
     render_png(path, bar_chart_size(n), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, title_font())
@@ -114,38 +105,72 @@ pub fn bar_chart(
             .light_line_style(WHITE)
             .bold_line_style(GRID_GREY)
             .draw()?;
-        let top = |j: i32| {
-            if j == last {
-                SegmentValue::Last
-            } else {
-                SegmentValue::Exact(j + 1)
-            }
-        };
-        chart.draw_series(
-            bars.iter()
-                .enumerate()
-                .filter(|(_, b)| b.value.is_finite())
-                .map(|(i, b)| {
-                    let j = segment(i);
-                    let colour = if b.value >= 0.0 {
-                        series_colour(0)
-                    } else {
-                        series_colour(1)
-                    };
-                    let mut r = Rectangle::new(
-                        [(0.0, SegmentValue::Exact(j)), (b.value, top(j))],
-                        colour.filled(),
-                    );
-                    r.set_margin(3, 3, 0, 0);
-                    r
-                }),
-        )?;
-        chart.draw_series(std::iter::once(PathElement::new(
-            vec![(0.0, SegmentValue::Exact(0)), (0.0, SegmentValue::Last)],
-            BLACK.stroke_width(1),
-        )))?;
-        Ok(())
+        draw_bars(&mut chart, bars, last)
     })
+}
+
+/// The chart of [`bar_chart`]: values across, one segment per bar down.
+type BarChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<RangedCoordf64, SegmentedCoord<RangedCoordi32>>,
+>;
+
+/// Write `<stem>.csv` beside `path`: columns `label,<column>` (module doc).
+fn write_bar_csv(
+    path: &Path,
+    value_label: &str,
+    column: &str,
+    bars: &[Bar],
+) -> Result<(), FigureError> {
+    let column = if column.is_empty() {
+        column_name(value_label)
+    } else {
+        column.to_string()
+    };
+    let header = vec!["label".to_string(), column];
+    let rows: Vec<Vec<String>> = bars
+        .iter()
+        .map(|b| vec![b.label.clone(), crate::figures::cell(b.value)])
+        .collect();
+    write_csv(&csv_path(path), &header, &rows)
+}
+
+/// The bars (finite values only; blue positive, vermillion negative) and the
+/// line at zero. Bar i sits in segment last − i, so the first bar is at the top.
+fn draw_bars(chart: &mut BarChart<'_, '_>, bars: &[Bar], last: i32) -> DrawResult {
+    let segment = |i: usize| last - i as i32;
+    let top = |j: i32| {
+        if j == last {
+            SegmentValue::Last
+        } else {
+            SegmentValue::Exact(j + 1)
+        }
+    };
+    chart.draw_series(
+        bars.iter()
+            .enumerate()
+            .filter(|(_, b)| b.value.is_finite())
+            .map(|(i, b)| {
+                let j = segment(i);
+                let colour = if b.value >= 0.0 {
+                    series_colour(0)
+                } else {
+                    series_colour(1)
+                };
+                let mut r = Rectangle::new(
+                    [(0.0, SegmentValue::Exact(j)), (b.value, top(j))],
+                    colour.filled(),
+                );
+                r.set_margin(3, 3, 0, 0);
+                r
+            }),
+    )?;
+    chart.draw_series(std::iter::once(PathElement::new(
+        vec![(0.0, SegmentValue::Exact(0)), (0.0, SegmentValue::Last)],
+        BLACK.stroke_width(1),
+    )))?;
+    Ok(())
 }
 
 #[cfg(test)]

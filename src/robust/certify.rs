@@ -549,37 +549,89 @@ pub fn certify(
         open_boxes: Vec::new(),
         backend: backend.name(),
     };
-    // The nominal itself.
-    match problem.reference_eigenvalue(&problem.nominal) {
-        Some(z) if z.re < 0.0 => {}
-        Some(z) => {
-            cert.stable_for_all = Some(false);
-            cert.upper = Some(0.0);
-            cert.counterexample = Some(Counterexample {
-                params: problem.nominal.clone(),
-                scale: 0.0,
-                eigenvalue: z,
-            });
-            return Ok(cert);
-        }
-        None => {
-            return Err(RobustError::BadInput(
-                "the nominal system cannot be judged (non-finite matrix or no Schur convergence)"
-                    .into(),
-            ))
-        }
+    if let Some(c) = unstable_nominal(problem)? {
+        cert.stable_for_all = Some(false);
+        cert.upper = Some(0.0);
+        cert.counterexample = Some(c);
+        return Ok(cert);
     }
     let k_max = opts.max_scale;
     let region = problem.scaled_box(k_max);
     let mut best: Option<Counterexample> = None;
-    let offer = |c: Option<Counterexample>, best: &mut Option<Counterexample>| {
-        if let Some(c) = c {
-            if c.scale <= k_max && best.as_ref().is_none_or(|b| c.scale < b.scale) {
-                *best = Some(refine_counterexample(problem, c));
-            }
+    offer(
+        problem,
+        k_max,
+        seed_counterexample(problem, &region, seeds),
+        &mut best,
+    );
+    let mut search = Search::new(problem, region, best);
+    loop {
+        let t = search.target(opts);
+        let batch = search.take_batch(problem, t, opts.batch);
+        if batch.is_empty() {
+            break;
         }
-    };
-    // Seeds: the given points, and the region's vertices when they are few.
+        if let Some(why) = limit_reached(cert.tested, opts, start) {
+            cert.stopped = Some(why);
+            search.heap.extend(batch);
+            break;
+        }
+        let (centres, verdicts) = check_batch(problem, backend, &batch)?;
+        cert.tested += batch.len() as u64;
+        let (to_split, cands) = sort_verdicts(&mut cert, opts, batch, centres, verdicts);
+        let found = search.counterexample_among(problem, &cands);
+        offer(problem, k_max, found, &mut search.best);
+        if search.best.is_some() {
+            search.heap.extend(search.retired.drain(..));
+        }
+        search.split_failed(problem, opts, to_split, &mut cert.boxes);
+        progress(&search.progress(k_max, &cert));
+    }
+    search.finish(&mut cert, opts);
+    cert.elapsed_s = start.elapsed().as_secs_f64();
+    cert.boxes_per_s = cert.tested as f64 / cert.elapsed_s.max(1e-9);
+    Ok(cert)
+}
+
+/// The nominal's verdict: `Some` counterexample (at scale 0) when it is not
+/// Hurwitz, an error when it cannot be judged.
+fn unstable_nominal(problem: &CertifyProblem) -> Result<Option<Counterexample>, RobustError> {
+    match problem.reference_eigenvalue(&problem.nominal) {
+        Some(z) if z.re < 0.0 => Ok(None),
+        Some(z) => Ok(Some(Counterexample {
+            params: problem.nominal.clone(),
+            scale: 0.0,
+            eigenvalue: z,
+        })),
+        None => Err(RobustError::BadInput(
+            "the nominal system cannot be judged (non-finite matrix or no Schur convergence)"
+                .into(),
+        )),
+    }
+}
+
+/// Make `c` the best counterexample (refined by [`refine_counterexample`]) when
+/// it lies in the region and below the best so far.
+fn offer(
+    problem: &CertifyProblem,
+    k_max: f64,
+    c: Option<Counterexample>,
+    best: &mut Option<Counterexample>,
+) {
+    if let Some(c) = c {
+        if c.scale <= k_max && best.as_ref().is_none_or(|b| c.scale < b.scale) {
+            *best = Some(refine_counterexample(problem, c));
+        }
+    }
+}
+
+/// The least counterexample found from the seeds and, when they are few, the
+/// region's vertices (each moved in along its ray from the nominal).
+fn seed_counterexample(
+    problem: &CertifyProblem,
+    region: &SubBox,
+    seeds: &[Vec<f64>],
+) -> Option<Counterexample> {
     let free: Vec<usize> = problem.axes.iter().map(|a| a.param).collect();
     let mut candidates: Vec<Vec<f64>> = seeds.to_vec();
     if free.len() <= 12 {
@@ -599,197 +651,282 @@ pub fn certify(
         .filter_map(|p| problem.counterexample_on_ray(p))
         .collect();
     found.sort_by(|a, b| a.scale.total_cmp(&b.scale));
-    if let Some(c) = found.into_iter().next() {
-        offer(Some(c), &mut best);
+    found.into_iter().next()
+}
+
+/// Why the search must stop before testing another batch (the sub-box limit,
+/// then the time limit), if it must.
+fn limit_reached(tested: u64, opts: &CertifyOptions, start: Instant) -> Option<String> {
+    if tested >= opts.max_boxes {
+        return Some(format!(
+            "the sub-box limit ({}) was reached",
+            opts.max_boxes
+        ));
+    }
+    if let Some(limit) = opts.time_limit {
+        if start.elapsed() >= limit {
+            return Some(format!(
+                "the time limit ({} s) was reached",
+                limit.as_secs_f64()
+            ));
+        }
+    }
+    None
+}
+
+/// A batch's vertex test: the Lyapunov certificate at each sub-box's centre
+/// (CPU), then the backend's vertex check of those that have one. Returns the
+/// centres and per sub-box `None` (no certificate) or the backend's verdict.
+#[allow(clippy::type_complexity)]
+fn check_batch(
+    problem: &CertifyProblem,
+    backend: &mut dyn VertexBackend,
+    batch: &[Queued],
+) -> Result<(Vec<Vec<f64>>, Vec<Option<Option<u64>>>), RobustError> {
+    let prepared: Vec<(Vec<f64>, Option<Vec<f64>>)> = batch
+        .par_iter()
+        .map(|q| {
+            let c = q.bx.centre();
+            let p = lyapunov_certificate(&problem.sys, &c);
+            (c, p)
+        })
+        .collect();
+    let mut jobs = Vec::new();
+    let mut job_of = Vec::with_capacity(batch.len());
+    for (q, (_, p)) in batch.iter().zip(&prepared) {
+        job_of.push(p.as_ref().map(|p| {
+            jobs.push(VertexJob {
+                bx: q.bx.clone(),
+                p: p.clone(),
+            });
+            jobs.len() - 1
+        }));
+    }
+    let verdicts = backend.check(&problem.sys, &jobs)?;
+    let verdicts = job_of.iter().map(|j| j.map(|j| verdicts[j])).collect();
+    let centres = prepared.into_iter().map(|(c, _)| c).collect();
+    Ok((centres, verdicts))
+}
+
+/// Count the proven sub-boxes of a batch (keeping some for the figure) and
+/// return the others, to be split, with their candidate counterexamples: the
+/// first failing vertex, or the centre when there is no certificate.
+fn sort_verdicts(
+    cert: &mut Certificate,
+    opts: &CertifyOptions,
+    batch: Vec<Queued>,
+    centres: Vec<Vec<f64>>,
+    verdicts: Vec<Option<Option<u64>>>,
+) -> (Vec<Queued>, Vec<Vec<f64>>) {
+    let mut to_split = Vec::new();
+    let mut cands = Vec::new();
+    for ((q, centre), verdict) in batch.into_iter().zip(centres).zip(verdicts) {
+        match verdict {
+            Some(None) => {
+                cert.boxes.proven += 1;
+                if cert.proven_boxes.len() < opts.keep_boxes {
+                    cert.proven_boxes.push(q.bx);
+                }
+            }
+            Some(Some(vertex)) => {
+                let free = q.bx.free_axes();
+                let mut v = q.bx.lo.clone();
+                q.bx.vertex(&free, vertex, &mut v);
+                cands.push(v);
+                to_split.push(q);
+            }
+            None => {
+                cands.push(centre);
+                to_split.push(q);
+            }
+        }
+    }
+    (to_split, cands)
+}
+
+/// The branch-and-bound state between batches.
+struct Search {
+    /// Open sub-boxes, smallest inner scale first.
+    heap: BinaryHeap<Queued>,
+    next_id: u64,
+    /// Sub-boxes that could be neither proven nor split, with their inner scale.
+    stuck: Vec<(f64, SubBox)>,
+    /// Failed sub-boxes within width of K while there is no counterexample.
+    retired: Vec<Queued>,
+    /// Sub-boxes are clipped to the box scaled by the target when taken: the
+    /// parts beyond it are never tested, so the proof covers ν < clipped_at.
+    clipped_at: f64,
+    /// The least confirmed counterexample so far.
+    best: Option<Counterexample>,
+}
+
+impl Search {
+    /// The queue holding the whole region.
+    fn new(problem: &CertifyProblem, region: SubBox, best: Option<Counterexample>) -> Self {
+        let mut search = Search {
+            heap: BinaryHeap::new(),
+            next_id: 0,
+            stuck: Vec::new(),
+            retired: Vec::new(),
+            clipped_at: f64::INFINITY,
+            best,
+        };
+        search.push(problem.inner_scale(&region), region);
+        search
     }
 
-    let mut heap = BinaryHeap::new();
-    let mut next_id = 0u64;
-    heap.push(Queued {
-        d: problem.inner_scale(&region),
-        id: next_id,
-        bx: region,
-    });
-    next_id += 1;
-    let mut stuck: Vec<(f64, SubBox)> = Vec::new();
-    // Failed sub-boxes within width of K while there is no counterexample.
-    let mut retired: Vec<Queued> = Vec::new();
-    // Sub-boxes are clipped to the box scaled by the target when taken: the
-    // parts beyond it are never tested, so the proof covers ν < clipped_at.
-    let mut clipped_at = f64::INFINITY;
-    let target = |best: &Option<Counterexample>| match best {
-        Some(c) if c.scale > 1.0 => (c.scale * (1.0 - opts.width)).max(1.0).min(c.scale),
-        Some(c) => c.scale * (1.0 - opts.width),
-        None => k_max,
-    };
-    loop {
-        let t = target(&best);
-        // Take the batch: the smallest inner scales below the target.
+    /// Queue a sub-box of inner scale `d`.
+    fn push(&mut self, d: f64, bx: SubBox) {
+        self.heap.push(Queued {
+            d,
+            id: self.next_id,
+            bx,
+        });
+        self.next_id += 1;
+    }
+
+    /// The target t (module doc): no point beyond it is needed for the answer.
+    fn target(&self, opts: &CertifyOptions) -> f64 {
+        match &self.best {
+            Some(c) if c.scale > 1.0 => (c.scale * (1.0 - opts.width)).max(1.0).min(c.scale),
+            Some(c) => c.scale * (1.0 - opts.width),
+            None => opts.max_scale,
+        }
+    }
+
+    /// Take the batch: the smallest inner scales below the target `t`, each
+    /// clipped to the box scaled by `t`.
+    fn take_batch(&mut self, problem: &CertifyProblem, t: f64, size: usize) -> Vec<Queued> {
         let mut batch = Vec::new();
-        while batch.len() < opts.batch {
-            match heap.peek() {
+        while batch.len() < size {
+            match self.heap.peek() {
                 Some(q) if q.d < t => {
-                    let mut q = heap.pop().expect("peeked");
+                    let mut q = self.heap.pop().expect("peeked");
                     clip(problem, &mut q.bx, t);
                     batch.push(q);
                 }
                 _ => break,
             }
         }
-        clipped_at = clipped_at.min(t);
-        if batch.is_empty() {
-            break;
-        }
-        if cert.tested >= opts.max_boxes {
-            cert.stopped = Some(format!(
-                "the sub-box limit ({}) was reached",
-                opts.max_boxes
-            ));
-            heap.extend(batch);
-            break;
-        }
-        if let Some(limit) = opts.time_limit {
-            if start.elapsed() >= limit {
-                cert.stopped = Some(format!(
-                    "the time limit ({} s) was reached",
-                    limit.as_secs_f64()
-                ));
-                heap.extend(batch);
-                break;
-            }
-        }
-        // Certificates at the centres (CPU); an unstable centre is a candidate.
-        let prepared: Vec<(Vec<f64>, Option<Vec<f64>>)> = batch
-            .par_iter()
-            .map(|q| {
-                let c = q.bx.centre();
-                let p = lyapunov_certificate(&problem.sys, &c);
-                (c, p)
-            })
-            .collect();
-        let mut jobs = Vec::new();
-        let mut job_of = Vec::with_capacity(batch.len());
-        for (q, (_, p)) in batch.iter().zip(&prepared) {
-            job_of.push(p.as_ref().map(|p| {
-                jobs.push(VertexJob {
-                    bx: q.bx.clone(),
-                    p: p.clone(),
-                });
-                jobs.len() - 1
-            }));
-        }
-        let verdicts = backend.check(&problem.sys, &jobs)?;
-        cert.tested += batch.len() as u64;
-        // Candidates: unproven boxes' centres (no certificate) and failing vertices.
-        let mut to_split = Vec::new();
-        let mut cands = Vec::new();
-        for (i, q) in batch.into_iter().enumerate() {
-            match job_of[i].map(|j| verdicts[j]) {
-                Some(None) => {
-                    cert.boxes.proven += 1;
-                    if cert.proven_boxes.len() < opts.keep_boxes {
-                        cert.proven_boxes.push(q.bx);
-                    }
-                }
-                Some(Some(vertex)) => {
-                    let free = q.bx.free_axes();
-                    let mut v = q.bx.lo.clone();
-                    q.bx.vertex(&free, vertex, &mut v);
-                    cands.push(v);
-                    to_split.push(q);
-                }
-                None => {
-                    cands.push(prepared[i].0.clone());
-                    to_split.push(q);
-                }
-            }
-        }
-        let bound = best.as_ref().map_or(f64::INFINITY, |c| c.scale);
+        self.clipped_at = self.clipped_at.min(t);
+        batch
+    }
+
+    /// The least counterexample found from the candidates below the best
+    /// scale so far.
+    fn counterexample_among(
+        &self,
+        problem: &CertifyProblem,
+        cands: &[Vec<f64>],
+    ) -> Option<Counterexample> {
+        let bound = self.best.as_ref().map_or(f64::INFINITY, |c| c.scale);
         let mut found: Vec<Counterexample> = cands
             .par_iter()
             .filter(|p| problem.scale_of(p) < bound)
             .filter_map(|p| problem.counterexample_on_ray(p))
             .collect();
         found.sort_by(|a, b| a.scale.total_cmp(&b.scale));
-        if let Some(c) = found.into_iter().next() {
-            offer(Some(c), &mut best);
-        }
-        if best.is_some() {
-            heap.extend(retired.drain(..));
-        }
+        found.into_iter().next()
+    }
+
+    /// Split the failed sub-boxes and queue the halves; without a
+    /// counterexample, those within width of K are retired instead, and those
+    /// that cannot be split are stuck.
+    fn split_failed(
+        &mut self,
+        problem: &CertifyProblem,
+        opts: &CertifyOptions,
+        to_split: Vec<Queued>,
+        counts: &mut BoxCounts,
+    ) {
         for q in to_split {
-            if best.is_none() && q.d >= k_max * (1.0 - opts.width) {
-                retired.push(q);
+            if self.best.is_none() && q.d >= opts.max_scale * (1.0 - opts.width) {
+                self.retired.push(q);
                 continue;
             }
             match split(problem, &q.bx) {
                 Some((l, r)) => {
-                    cert.boxes.split += 1;
+                    counts.split += 1;
                     for b in [l, r] {
-                        heap.push(Queued {
-                            d: problem.inner_scale(&b),
-                            id: next_id,
-                            bx: b,
-                        });
-                        next_id += 1;
+                        self.push(problem.inner_scale(&b), b);
                     }
                 }
-                None => stuck.push((q.d, q.bx)),
+                None => self.stuck.push((q.d, q.bx)),
             }
         }
-        let lower = heap
+    }
+
+    /// The interval so far, for the progress bar.
+    fn progress(&self, k_max: f64, cert: &Certificate) -> CertifyProgress {
+        let lower = self
+            .heap
             .peek()
             .map_or(f64::INFINITY, |q| q.d)
-            .min(stuck.iter().map(|s| s.0).fold(f64::INFINITY, f64::min))
-            .min(retired.iter().map(|q| q.d).fold(f64::INFINITY, f64::min));
-        progress(&CertifyProgress {
+            .min(self.stuck.iter().map(|s| s.0).fold(f64::INFINITY, f64::min))
+            .min(
+                self.retired
+                    .iter()
+                    .map(|q| q.d)
+                    .fold(f64::INFINITY, f64::min),
+            );
+        CertifyProgress {
             lower: lower
-                .min(clipped_at)
-                .min(best.as_ref().map_or(k_max, |c| c.scale)),
-            upper: best.as_ref().map(|c| c.scale),
+                .min(self.clipped_at)
+                .min(self.best.as_ref().map_or(k_max, |c| c.scale)),
+            upper: self.best.as_ref().map(|c| c.scale),
             tested: cert.tested,
             proven: cert.boxes.proven,
-            queued: heap.len(),
-        });
-    }
-    let upper = best.as_ref().map(|c| c.scale);
-    let u = upper.unwrap_or(k_max);
-    heap.extend(retired);
-    let open_min = heap
-        .iter()
-        .map(|q| q.d)
-        .chain(stuck.iter().map(|s| s.0))
-        .fold(f64::INFINITY, f64::min);
-    cert.lower = open_min.min(u).min(clipped_at);
-    for q in heap.iter() {
-        if q.d < u {
-            cert.boxes.open += 1;
-            if cert.open_boxes.len() < opts.keep_boxes {
-                cert.open_boxes.push(q.bx.clone());
-            }
-        } else {
-            cert.boxes.pruned += 1;
+            queued: self.heap.len(),
         }
     }
-    cert.boxes.open += stuck.len() as u64;
-    if !stuck.is_empty() && cert.stopped.is_none() {
-        cert.stopped = Some(format!(
-            "{} sub-boxes could not be proven or split further (width below 1e-13 of the box)",
-            stuck.len()
-        ));
+
+    /// The result: the margin interval, the open and pruned sub-boxes, the
+    /// verdict on the box itself and the counterexample.
+    fn finish(self, cert: &mut Certificate, opts: &CertifyOptions) {
+        let Search {
+            mut heap,
+            stuck,
+            retired,
+            clipped_at,
+            best,
+            ..
+        } = self;
+        let upper = best.as_ref().map(|c| c.scale);
+        let u = upper.unwrap_or(opts.max_scale);
+        heap.extend(retired);
+        let open_min = heap
+            .iter()
+            .map(|q| q.d)
+            .chain(stuck.iter().map(|s| s.0))
+            .fold(f64::INFINITY, f64::min);
+        cert.lower = open_min.min(u).min(clipped_at);
+        for q in heap.iter() {
+            if q.d < u {
+                cert.boxes.open += 1;
+                if cert.open_boxes.len() < opts.keep_boxes {
+                    cert.open_boxes.push(q.bx.clone());
+                }
+            } else {
+                cert.boxes.pruned += 1;
+            }
+        }
+        cert.boxes.open += stuck.len() as u64;
+        if !stuck.is_empty() && cert.stopped.is_none() {
+            cert.stopped = Some(format!(
+                "{} sub-boxes could not be proven or split further (width below 1e-13 of the box)",
+                stuck.len()
+            ));
+        }
+        cert.upper = upper;
+        cert.stable_for_all = if cert.lower >= 1.0 {
+            Some(true)
+        } else if upper.is_some_and(|u| u <= 1.0) {
+            Some(false)
+        } else {
+            None
+        };
+        cert.counterexample = best;
     }
-    cert.upper = upper;
-    cert.stable_for_all = if cert.lower >= 1.0 {
-        Some(true)
-    } else if upper.is_some_and(|u| u <= 1.0) {
-        Some(false)
-    } else {
-        None
-    };
-    cert.counterexample = best;
-    cert.elapsed_s = start.elapsed().as_secs_f64();
-    cert.boxes_per_s = cert.tested as f64 / cert.elapsed_s.max(1e-9);
-    Ok(cert)
 }
 
 /// One parameter's own margin in box-scale units (every other parameter at
@@ -850,6 +987,49 @@ pub fn certify_plan(
         e => e.into(),
     })?;
     let mut nominal = family.nominal();
+    let axes = box_axes(plan, grid, &mut nominal)?;
+    let reference = |p: &[f64]| family.state_matrix(p);
+    let sys = CertSystem::new(&psys, 0.0).map_err(RobustError::BadInput)?;
+    let problem = CertifyProblem {
+        sys,
+        nominal: nominal.clone(),
+        axes: axes.clone(),
+        reference: &reference,
+    };
+    validate(&problem, opts)?;
+    let expansion_error = expansion_error(&problem, opts.max_scale);
+    // Each parameter alone, which also seeds the counterexample search.
+    let mut axis_margins = Vec::new();
+    let mut seeds = Vec::new();
+    for a in &axes {
+        axis_margins.push(axis_margin(
+            family,
+            &nominal,
+            a,
+            opts.max_scale,
+            &mut seeds,
+        )?);
+    }
+    let certificate = certify(&problem, opts, backend, &seeds, progress)?;
+    Ok(PlanCertificate {
+        certificate,
+        axes,
+        names: family.names.clone(),
+        nominal,
+        axis_margins,
+        expansion_error,
+        max_scale: opts.max_scale,
+        tau_d_s: family.seconds_per_time_unit(),
+    })
+}
+
+/// The box's axes from the grid's: an axis with one step or lo = hi is held at
+/// its value in `nominal` instead; each range must contain its nominal.
+fn box_axes(
+    plan: &Plan,
+    grid: &[crate::sweep::plan::Axis],
+    nominal: &mut [f64],
+) -> Result<Vec<BoxAxis>, RobustError> {
     let mut axes = Vec::new();
     for a in grid {
         let (lo, hi) = (a.lo.min(a.hi), a.lo.max(a.hi));
@@ -872,18 +1052,16 @@ pub fn certify_plan(
             above: hi - x0,
         });
     }
-    let reference = |p: &[f64]| family.state_matrix(p);
-    // How far the expansion is from direct assembly over the region.
-    let sys = CertSystem::new(&psys, 0.0).map_err(RobustError::BadInput)?;
-    let probe = CertifyProblem {
-        sys: sys.clone(),
-        nominal: nominal.clone(),
-        axes: axes.clone(),
-        reference: &reference,
-    };
-    validate(&probe, opts)?;
-    let region = probe.scaled_box(opts.max_scale);
-    let free: Vec<usize> = axes.iter().map(|a| a.param).collect();
+    Ok(axes)
+}
+
+/// How far the exact form is from direct assembly over the region scaled by
+/// `max_scale` ([`PlanCertificate::expansion_error`]): at its vertices (the
+/// first 2^12) and 64 seeded random points.
+fn expansion_error(problem: &CertifyProblem, max_scale: f64) -> f64 {
+    let nominal = &problem.nominal;
+    let region = problem.scaled_box(max_scale);
+    let free: Vec<usize> = problem.axes.iter().map(|a| a.param).collect();
     let mut points = Vec::new();
     let mut v = nominal.clone();
     for idx in 0..(1u64 << free.len().min(12)) {
@@ -906,91 +1084,80 @@ pub fn certify_plan(
     let (worst, scale) = points
         .par_iter()
         .map(|p| {
-            let direct = reference(p);
-            let mine = sys.matrix(p);
+            let direct = (problem.reference)(p);
+            let mine = problem.sys.matrix(p);
             let diff = (&direct - &mine).amax();
             (diff, direct.amax())
         })
         .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-    let expansion_error = worst / scale.max(f64::MIN_POSITIVE);
-    let problem = CertifyProblem {
-        sys,
-        nominal: nominal.clone(),
-        axes: axes.clone(),
-        reference: &reference,
+    worst / scale.max(f64::MIN_POSITIVE)
+}
+
+/// One axis's own margin in box-scale units, searched below and above the
+/// nominal up to `max_scale`; each first unstable point found joins `seeds`.
+fn axis_margin(
+    family: &crate::family::Family,
+    nominal: &[f64],
+    a: &BoxAxis,
+    max_scale: f64,
+    seeds: &mut Vec<Vec<f64>>,
+) -> Result<AxisMargin, RobustError> {
+    let mut m = AxisMargin {
+        name: a.name.clone(),
+        below: None,
+        above: None,
+        alone: None,
     };
-    // Each parameter alone, which also seeds the counterexample search.
-    let mut axis_margins = Vec::new();
-    let mut seeds = Vec::new();
-    for a in &axes {
-        let mut m = AxisMargin {
-            name: a.name.clone(),
-            below: None,
-            above: None,
-            alone: None,
+    for (sign, extent) in [(-1.0, a.below), (1.0, a.above)] {
+        if extent == 0.0 {
+            continue;
+        }
+        let end = a.nominal + sign * max_scale * extent;
+        let u = if a.nominal != 0.0 { a.nominal } else { 1.0 };
+        let s_end = 1.0 + (end - a.nominal) / u;
+        let (dir, mopts) = if s_end > 1.0 {
+            (
+                Direction::Up,
+                MarginOptions {
+                    lo: 1.0,
+                    hi: s_end,
+                    tol: 1e-9 * (s_end - 1.0),
+                    steps: 400,
+                },
+            )
+        } else {
+            (
+                Direction::Down,
+                MarginOptions {
+                    lo: s_end,
+                    hi: 1.0,
+                    tol: 1e-9 * (1.0 - s_end),
+                    steps: 400,
+                },
+            )
         };
-        for (sign, extent) in [(-1.0, a.below), (1.0, a.above)] {
-            if extent == 0.0 {
-                continue;
-            }
-            let end = a.nominal + sign * opts.max_scale * extent;
-            let u = if a.nominal != 0.0 { a.nominal } else { 1.0 };
-            let s_end = 1.0 + (end - a.nominal) / u;
-            let (dir, mopts) = if s_end > 1.0 {
-                (
-                    Direction::Up,
-                    MarginOptions {
-                        lo: 1.0,
-                        hi: s_end,
-                        tol: 1e-9 * (s_end - 1.0),
-                        steps: 400,
-                    },
-                )
+        let margin = margin_along_at(family, nominal, a.param, dir, &mopts)?;
+        if let Some((_, unstable)) = margin.bracket {
+            let p = value_at(a.nominal, unstable);
+            let mut x = nominal.to_vec();
+            x[a.param] = p;
+            seeds.push(x);
+            let scale = axis_scale(
+                a,
+                value_at(a.nominal, margin.boundary_scale.unwrap_or(unstable)),
+            );
+            if sign < 0.0 {
+                m.below = Some(scale);
             } else {
-                (
-                    Direction::Down,
-                    MarginOptions {
-                        lo: s_end,
-                        hi: 1.0,
-                        tol: 1e-9 * (1.0 - s_end),
-                        steps: 400,
-                    },
-                )
-            };
-            let margin = margin_along_at(family, &nominal, a.param, dir, &mopts)?;
-            if let Some((_, unstable)) = margin.bracket {
-                let p = value_at(a.nominal, unstable);
-                let mut x = nominal.clone();
-                x[a.param] = p;
-                seeds.push(x);
-                let scale = axis_scale(
-                    a,
-                    value_at(a.nominal, margin.boundary_scale.unwrap_or(unstable)),
-                );
-                if sign < 0.0 {
-                    m.below = Some(scale);
-                } else {
-                    m.above = Some(scale);
-                }
+                m.above = Some(scale);
             }
         }
-        m.alone = match (m.below, m.above) {
-            (Some(x), Some(y)) => Some(x.min(y)),
-            (x, y) => x.or(y),
-        };
-        axis_margins.push(m);
     }
-    let certificate = certify(&problem, opts, backend, &seeds, progress)?;
-    Ok(PlanCertificate {
-        certificate,
-        axes,
-        names: family.names.clone(),
-        nominal,
-        axis_margins,
-        expansion_error,
-        max_scale: opts.max_scale,
-        tau_d_s: family.seconds_per_time_unit(),
-    })
+    m.alone = match (m.below, m.above) {
+        (Some(x), Some(y)) => Some(x.min(y)),
+        (x, y) => x.or(y),
+    };
+    Ok(m)
 }
 
 #[cfg(test)]

@@ -136,152 +136,18 @@ impl GpuVertices {
             return Ok(Vec::new());
         }
         let n = sys.n;
-        let nn = n * n;
-        let nv = sys.vars.len();
-        let unsupported = |message: String| GpuError::Unsupported {
+        let mut batch = pack_batch(sys, jobs).map_err(|message| GpuError::Unsupported {
             adapter: self.ctx.adapter_name(),
             message,
-        };
-        // Data (f64) and index (u32) arrays.
-        let mut data: Vec<f64> = sys.nominal.clone();
-        data.extend(sys.terms.iter().map(|t| t.coef));
-        let d_centre = data.len();
-        data.extend(sys.vars.iter().map(|v| v.1));
-        let d_consts = data.len();
-        data.extend([sys.model_tol, 1e-280, PIVOT_MAX]);
-        let d_jobs = data.len();
-        let mut index: Vec<u32> = sys
-            .vars
-            .iter()
-            .map(|v| u32::from(v.0 == crate::family::parametric::VarMap::Reciprocal))
-            .collect();
-        let i_terms = index.len();
-        for t in &sys.terms {
-            index.extend([t.entry, t.vars as u32, (t.vars >> 32) as u32]);
-        }
-        let i_per_entry = index.len();
-        index.extend(&sys.rounding_count);
-        let i_jobs = index.len();
-        let mut total = 0u64;
-        for job in jobs {
-            let free = job.bx.free_axes();
-            if free.len() > MAX_FREE_AXES {
-                return Err(unsupported(format!("{} free axes", free.len())));
-            }
-            data.extend(&job.bx.lo);
-            data.extend(&job.bx.hi);
-            data.extend(&job.p);
-            let mut entry = [0u32; JOB_INDEX];
-            entry[0] = u32::try_from(total)
-                .map_err(|_| unsupported("more than 2^32 vertices in one batch".into()))?;
-            entry[1] = free.len() as u32;
-            for (j, &k) in free.iter().enumerate() {
-                entry[2 + j] = k as u32;
-            }
-            index.extend(entry);
-            total += 1u64 << free.len();
-        }
-        if total > u64::from(u32::MAX) {
-            return Err(unsupported("more than 2^32 vertices in one batch".into()));
-        }
-        debug_assert_eq!(data.len(), d_jobs + jobs.len() * (2 * nv + nn));
+        })?;
         self.pipeline(n)?;
         let pipeline = &self.pipelines[&n];
         let (device, queue) = self.ctx.device_and_queue();
         let max_dim = u64::from(self.ctx.limits().max_compute_workgroups_per_dimension);
-        let mut params = VertexParams {
-            n_jobs: jobs.len() as u32,
-            n_vars: nv as u32,
-            n_terms: sys.terms.len() as u32,
-            total: total as u32,
-            d_centre: d_centre as u32,
-            d_consts: d_consts as u32,
-            d_jobs: d_jobs as u32,
-            i_terms: i_terms as u32,
-            i_per_entry: i_per_entry as u32,
-            i_jobs: i_jobs as u32,
-            ..VertexParams::default()
-        };
-        let (out, err) = self.ctx.scoped(|| -> Result<Vec<u32>, String> {
-            use wgpu::util::DeviceExt;
-            use wgpu::BufferUsages as U;
-            let make = |label: &str, bytes: &[u8], usage: wgpu::BufferUsages| {
-                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some(label),
-                    contents: bytes,
-                    usage,
-                })
-            };
-            let data_buf = make("certify data", bytemuck::cast_slice(&data), U::STORAGE);
-            let index_buf = make("certify index", bytemuck::cast_slice(&index), U::STORAGE);
-            let init = vec![u32::MAX; jobs.len()];
-            let result_buf = make(
-                "certify result",
-                bytemuck::cast_slice(&init),
-                U::STORAGE | U::COPY_SRC,
-            );
-            let size = (jobs.len() * 4) as u64;
-            let readback = device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("certify readback"),
-                size,
-                usage: U::MAP_READ | U::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let uniform = device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("certify params"),
-                size: std::mem::size_of::<VertexParams>() as u64,
-                usage: U::UNIFORM | U::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("certify vertices"),
-                layout: &self.layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: uniform.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: data_buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: index_buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: result_buf.as_entire_binding(),
-                    },
-                ],
-            });
-            let mut base = 0u64;
-            while base < total {
-                let count = MAX_DISPATCH.min(total - base);
-                let groups = count.div_ceil(u64::from(WG));
-                let gx = groups.min(max_dim);
-                let gy = groups.div_ceil(gx);
-                params.base = base as u32;
-                params.row_width = (gx * u64::from(WG)) as u32;
-                queue.write_buffer(&uniform, 0, bytemuck::bytes_of(&params));
-                let mut encoder = device.create_command_encoder(&Default::default());
-                {
-                    let mut pass = encoder.begin_compute_pass(&Default::default());
-                    pass.set_pipeline(pipeline);
-                    pass.set_bind_group(0, &bind, &[]);
-                    pass.dispatch_workgroups(gx as u32, gy as u32, 1);
-                }
-                queue.submit([encoder.finish()]);
-                base += count;
-            }
-            let mut encoder = device.create_command_encoder(&Default::default());
-            encoder.copy_buffer_to_buffer(&result_buf, 0, &readback, 0, size);
-            queue.submit([encoder.finish()]);
-            read_mapped(device, &readback, size, |view| {
-                bytemuck::try_cast_slice::<u8, u32>(view)
-                    .map(<[u32]>::to_vec)
-                    .map_err(|e| format!("readback has an unexpected size or alignment: {e:?}"))
-            })
+        let (out, err) = self.ctx.scoped(|| {
+            let buffers = BatchBuffers::upload(device, &self.layout, &batch, jobs.len());
+            dispatch(device, queue, pipeline, &buffers, &mut batch, max_dim);
+            buffers.read_back(device, queue)
         });
         if let Some(message) = err {
             return Err(self.ctx.device_error(message));
@@ -291,6 +157,220 @@ impl GpuVertices {
             .into_iter()
             .map(|v| (v != u32::MAX).then_some(u64::from(v)))
             .collect())
+    }
+}
+
+/// A batch packed for the kernel: the data (f64) and index (u32) arrays, the
+/// uniform block, and the vertex count.
+struct PackedBatch {
+    data: Vec<f64>,
+    index: Vec<u32>,
+    params: VertexParams,
+    total: u64,
+}
+
+/// Pack the expansion and the jobs into the kernel's arrays (module doc); the
+/// message says why the batch does not fit.
+fn pack_batch(sys: &CertSystem, jobs: &[VertexJob]) -> Result<PackedBatch, String> {
+    let nn = sys.n * sys.n;
+    let nv = sys.vars.len();
+    let mut data: Vec<f64> = sys.nominal.clone();
+    data.extend(sys.terms.iter().map(|t| t.coef));
+    let d_centre = data.len();
+    data.extend(sys.vars.iter().map(|v| v.1));
+    let d_consts = data.len();
+    data.extend([sys.model_tol, 1e-280, PIVOT_MAX]);
+    let d_jobs = data.len();
+    let mut index: Vec<u32> = sys
+        .vars
+        .iter()
+        .map(|v| u32::from(v.0 == crate::family::parametric::VarMap::Reciprocal))
+        .collect();
+    let i_terms = index.len();
+    for t in &sys.terms {
+        index.extend([t.entry, t.vars as u32, (t.vars >> 32) as u32]);
+    }
+    let i_per_entry = index.len();
+    index.extend(&sys.rounding_count);
+    let i_jobs = index.len();
+    let mut total = 0u64;
+    for job in jobs {
+        let free = job.bx.free_axes();
+        if free.len() > MAX_FREE_AXES {
+            return Err(format!("{} free axes", free.len()));
+        }
+        data.extend(&job.bx.lo);
+        data.extend(&job.bx.hi);
+        data.extend(&job.p);
+        let mut entry = [0u32; JOB_INDEX];
+        entry[0] = u32::try_from(total)
+            .map_err(|_| String::from("more than 2^32 vertices in one batch"))?;
+        entry[1] = free.len() as u32;
+        for (j, &k) in free.iter().enumerate() {
+            entry[2 + j] = k as u32;
+        }
+        index.extend(entry);
+        total += 1u64 << free.len();
+    }
+    if total > u64::from(u32::MAX) {
+        return Err("more than 2^32 vertices in one batch".into());
+    }
+    debug_assert_eq!(data.len(), d_jobs + jobs.len() * (2 * nv + nn));
+    let params = VertexParams {
+        n_jobs: jobs.len() as u32,
+        n_vars: nv as u32,
+        n_terms: sys.terms.len() as u32,
+        total: total as u32,
+        d_centre: d_centre as u32,
+        d_consts: d_consts as u32,
+        d_jobs: d_jobs as u32,
+        i_terms: i_terms as u32,
+        i_per_entry: i_per_entry as u32,
+        i_jobs: i_jobs as u32,
+        ..VertexParams::default()
+    };
+    Ok(PackedBatch {
+        data,
+        index,
+        params,
+        total,
+    })
+}
+
+/// A batch's device buffers and its bind group.
+struct BatchBuffers {
+    /// The arrays, held for the bind group's lifetime.
+    _data: wgpu::Buffer,
+    _index: wgpu::Buffer,
+    result: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    uniform: wgpu::Buffer,
+    bind: wgpu::BindGroup,
+    /// Bytes of the result (one u32 per job).
+    size: u64,
+}
+
+impl BatchBuffers {
+    /// Upload the arrays, the result initialised to `u32::MAX` per job, and bind them.
+    fn upload(
+        device: &wgpu::Device,
+        layout: &wgpu::BindGroupLayout,
+        batch: &PackedBatch,
+        n_jobs: usize,
+    ) -> BatchBuffers {
+        use wgpu::util::DeviceExt;
+        use wgpu::BufferUsages as U;
+        let make = |label: &str, bytes: &[u8], usage: wgpu::BufferUsages| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytes,
+                usage,
+            })
+        };
+        let data_buf = make(
+            "certify data",
+            bytemuck::cast_slice(&batch.data),
+            U::STORAGE,
+        );
+        let index_buf = make(
+            "certify index",
+            bytemuck::cast_slice(&batch.index),
+            U::STORAGE,
+        );
+        let init = vec![u32::MAX; n_jobs];
+        let result = make(
+            "certify result",
+            bytemuck::cast_slice(&init),
+            U::STORAGE | U::COPY_SRC,
+        );
+        let size = (n_jobs * 4) as u64;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("certify readback"),
+            size,
+            usage: U::MAP_READ | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("certify params"),
+            size: std::mem::size_of::<VertexParams>() as u64,
+            usage: U::UNIFORM | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("certify vertices"),
+            layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: uniform.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: data_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: index_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: result.as_entire_binding(),
+                },
+            ],
+        });
+        BatchBuffers {
+            _data: data_buf,
+            _index: index_buf,
+            result,
+            readback,
+            uniform,
+            bind,
+            size,
+        }
+    }
+
+    /// Copy the result to the readback buffer and read it.
+    fn read_back(&self, device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Vec<u32>, String> {
+        let mut encoder = device.create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(&self.result, 0, &self.readback, 0, self.size);
+        queue.submit([encoder.finish()]);
+        read_mapped(device, &self.readback, self.size, |view| {
+            bytemuck::try_cast_slice::<u8, u32>(view)
+                .map(<[u32]>::to_vec)
+                .map_err(|e| format!("readback has an unexpected size or alignment: {e:?}"))
+        })
+    }
+}
+
+/// Run the kernel over every (sub-box, vertex) of the batch, at most
+/// `MAX_DISPATCH` invocations a dispatch.
+fn dispatch(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    pipeline: &wgpu::ComputePipeline,
+    buffers: &BatchBuffers,
+    batch: &mut PackedBatch,
+    max_dim: u64,
+) {
+    let total = batch.total;
+    let mut base = 0u64;
+    while base < total {
+        let count = MAX_DISPATCH.min(total - base);
+        let groups = count.div_ceil(u64::from(WG));
+        let gx = groups.min(max_dim);
+        let gy = groups.div_ceil(gx);
+        batch.params.base = base as u32;
+        batch.params.row_width = (gx * u64::from(WG)) as u32;
+        queue.write_buffer(&buffers.uniform, 0, bytemuck::bytes_of(&batch.params));
+        let mut encoder = device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, &buffers.bind, &[]);
+            pass.dispatch_workgroups(gx as u32, gy as u32, 1);
+        }
+        queue.submit([encoder.finish()]);
+        base += count;
     }
 }
 

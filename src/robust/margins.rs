@@ -228,70 +228,18 @@ pub fn margin_along_at(
         evaluations.set(evaluations.get() + 1);
         abscissa_at(family, nominal, k, s)
     };
-    match eval(1.0) {
-        Some((a, _)) if a < 0.0 => {}
-        Some((a, _)) => {
-            return Err(RobustError::NominalUnstable {
-                system: family.label(),
-                abscissa: a,
-                time_unit: family.time_unit_name(),
-            })
-        }
-        None => {
-            // The analysis path's own error (an entry beyond 1e150, no Schur
-            // convergence): a numerical failure, as `analyze` reports it.
-            let a = family.state_matrix(nominal);
-            return Err(match crate::numeric::eig::eigenvalues(&a) {
-                Err(e) => RobustError::Analysis(e),
-                Ok(_) => RobustError::Analysis(crate::numeric::NumericError::NotConverged {
-                    iterations: crate::numeric::eig::schur_iteration_cap(a.nrows()),
-                }),
-            });
-        }
-    }
+    check_nominal_stable(family, nominal, &eval)?;
     if span == 0.0 {
         m.evaluations = evaluations.get();
         return Ok(m);
     }
-    let n = opts.steps;
-    let mut stable_s = 1.0;
-    let mut unstable_s = None;
-    for j in 1..=n {
-        let t = span * (j as f64 / n as f64).powi(2);
-        let s = if j == n { end } else { 1.0 + dir.sign() * t };
-        match eval(s) {
-            None => {
-                m.stopped = Some(format!(
-                    "the model cannot be evaluated at scale {s} (value {}): non-finite matrix or no eigenvalue convergence",
-                    value_at(x0, s)
-                ));
-                break;
-            }
-            Some((a, _)) if a >= 0.0 => {
-                unstable_s = Some(s);
-                break;
-            }
-            Some(_) => stable_s = s,
-        }
-    }
+    let (stable_s, unstable_s) = march(&eval, dir, span, end, opts.steps, x0, &mut m.stopped);
     m.searched_to = stable_s;
-    let Some(mut hi) = unstable_s else {
+    let Some(hi) = unstable_s else {
         m.evaluations = evaluations.get();
         return Ok(m);
     };
-    let mut lo = stable_s;
-    // Bisection on the sign of α: lo stays stable, hi unstable (or unjudgeable
-    // points, which are treated as the end of the stable set).
-    while (hi - lo).abs() > opts.tol {
-        let mid = 0.5 * (lo + hi);
-        if mid == lo || mid == hi {
-            break;
-        }
-        match eval(mid) {
-            Some((a, _)) if a < 0.0 => lo = mid,
-            _ => hi = mid,
-        }
-    }
+    let (lo, hi) = bisect(&eval, stable_s, hi, opts.tol);
     let crossing = eval(hi).map(|(_, z)| z);
     m.searched_to = hi;
     let s = 0.5 * (lo + hi);
@@ -308,6 +256,88 @@ pub fn margin_along_at(
     });
     m.evaluations = evaluations.get();
     Ok(m)
+}
+
+/// The abscissa along the parameter at a scale (counted), as in [`abscissa_at`].
+type Abscissa<'a> = dyn Fn(f64) -> Option<(f64, Complex<f64>)> + 'a;
+
+/// The nominal (s = 1) must be stable: an unstable one is
+/// [`RobustError::NominalUnstable`], an unjudgeable one the analysis path's error.
+fn check_nominal_stable(
+    family: &Family,
+    nominal: &[f64],
+    eval: &Abscissa,
+) -> Result<(), RobustError> {
+    match eval(1.0) {
+        Some((a, _)) if a < 0.0 => Ok(()),
+        Some((a, _)) => Err(RobustError::NominalUnstable {
+            system: family.label(),
+            abscissa: a,
+            time_unit: family.time_unit_name(),
+        }),
+        None => {
+            // The analysis path's own error (an entry beyond 1e150, no Schur
+            // convergence): a numerical failure, as `analyze` reports it.
+            let a = family.state_matrix(nominal);
+            Err(match crate::numeric::eig::eigenvalues(&a) {
+                Err(e) => RobustError::Analysis(e),
+                Ok(_) => RobustError::Analysis(crate::numeric::NumericError::NotConverged {
+                    iterations: crate::numeric::eig::schur_iteration_cap(a.nrows()),
+                }),
+            })
+        }
+    }
+}
+
+/// March from s = 1 towards `end` in `n` steps growing quadratically: the last
+/// stable scale and the first unstable one, if any; an unjudgeable point stops
+/// the march and says why in `stopped`.
+fn march(
+    eval: &Abscissa,
+    dir: Direction,
+    span: f64,
+    end: f64,
+    n: usize,
+    x0: f64,
+    stopped: &mut Option<String>,
+) -> (f64, Option<f64>) {
+    let mut stable_s = 1.0;
+    let mut unstable_s = None;
+    for j in 1..=n {
+        let t = span * (j as f64 / n as f64).powi(2);
+        let s = if j == n { end } else { 1.0 + dir.sign() * t };
+        match eval(s) {
+            None => {
+                *stopped = Some(format!(
+                    "the model cannot be evaluated at scale {s} (value {}): non-finite matrix or no eigenvalue convergence",
+                    value_at(x0, s)
+                ));
+                break;
+            }
+            Some((a, _)) if a >= 0.0 => {
+                unstable_s = Some(s);
+                break;
+            }
+            Some(_) => stable_s = s,
+        }
+    }
+    (stable_s, unstable_s)
+}
+
+/// Bisection on the sign of α down to `tol`: lo stays stable, hi unstable (or
+/// unjudgeable points, which are treated as the end of the stable set).
+fn bisect(eval: &Abscissa, mut lo: f64, mut hi: f64, tol: f64) -> (f64, f64) {
+    while (hi - lo).abs() > tol {
+        let mid = 0.5 * (lo + hi);
+        if mid == lo || mid == hi {
+            break;
+        }
+        match eval(mid) {
+            Some((a, _)) if a < 0.0 => lo = mid,
+            _ => hi = mid,
+        }
+    }
+    (lo, hi)
 }
 
 /// Margins of every applicable parameter of a suspension, both directions,

@@ -243,6 +243,87 @@ pub fn worst_case(
     backend: &mut Backend,
     opts: &WorstCaseOptions,
 ) -> Result<WorstCase, RobustError> {
+    let (plan, spec) = worst_case_plan(plan, metric, opts)?;
+    let family = &plan.family;
+    let sys = family.parametric()?;
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+    let nominal = family.nominal();
+    let mut axes = grid_axes(&plan);
+    let steps = coarse_steps(&axes, opts);
+    for (a, &s) in axes.iter_mut().zip(&steps) {
+        a.steps = s;
+    }
+    let total = coarse_total(&plan, &steps, opts)?;
+    let coarse = CoarseGrid::evaluate(
+        backend, &sys, &spec, &layout, &axes, &nominal, total, metric,
+    )?;
+    let order = ranked_nodes(&coarse.values, metric)?;
+    let best_idx = order[0];
+    let mut coarse_best_params = vec![0.0; nominal.len()];
+    crate::eval::metrics::grid_point(&axes, &nominal, best_idx as u64, &mut coarse_best_params);
+    let seeds = seed_nodes(&coarse.values, &order, &steps, opts.seeds);
+
+    let eval = Evaluator {
+        family,
+        sys: &sys,
+        spec: &spec,
+        layout: layout.clone(),
+        metric,
+    };
+    let free: Vec<usize> = (0..axes.len()).filter(|&k| steps[k] > 1).collect();
+    let map = BoxMap {
+        axes: &axes,
+        nominal: &nominal,
+        free: free.clone(),
+    };
+    let mut refinements = Vec::new();
+    let mut best: Option<Judged> = None;
+    for seed in &seeds {
+        refinements.push(refine_seed(&eval, &map, &steps, seed, opts, &mut best)?);
+    }
+    let Some((params, value, seat)) = best else {
+        return Err(RobustError::BadInput(format!(
+            "the CPU model could not evaluate the {} at any seed",
+            metric.name()
+        )));
+    };
+    let abscissa = dominant_eigenvalue(&family.state_matrix(&params)).map_or(f64::NAN, |z| z.re);
+    let names: Vec<String> = axes.iter().map(|a| family.names[a.param].clone()).collect();
+    let pick = |p: &[f64]| axes.iter().map(|a| p[a.param]).collect::<Vec<f64>>();
+    Ok(WorstCase {
+        metric,
+        names,
+        lo: axes.iter().map(|a| a.lo).collect(),
+        hi: axes.iter().map(|a| a.hi).collect(),
+        params: pick(&params),
+        value,
+        unstable: !(abscissa < 0.0),
+        spectral_abscissa: abscissa,
+        station: seat.and_then(|i| family.judged().ok().map(|j| j.names[i].clone())),
+        coarse_steps: steps,
+        coarse_points: total,
+        coarse_best: coarse.values[best_idx],
+        coarse_best_params: pick(&coarse_best_params),
+        coarse_unstable: coarse.unstable,
+        coarse_unconverged: coarse.unconverged,
+        refinements: refinements
+            .into_iter()
+            .map(|r| Refinement {
+                start: pick(&r.start),
+                end: pick(&r.end),
+                ..r
+            })
+            .collect(),
+    })
+}
+
+/// Check the request and prepare its plan: a grid sweep file, sizes that make
+/// a search, and the metric (ride metrics only for `iso_margin`) computable.
+fn worst_case_plan(
+    plan: &Plan,
+    metric: WorstMetric,
+    opts: &WorstCaseOptions,
+) -> Result<(Plan, MetricSpec), RobustError> {
     if !matches!(plan.points, Points::Grid(_)) {
         return Err(RobustError::BadInput(format!(
             "{}: worst-case needs a grid sweep file ([[axis]] entries define the box); this one draws [samples]",
@@ -267,17 +348,12 @@ pub fn worst_case(
             plan.source
         )));
     }
-    let family = &plan.family;
-    let sys = family.parametric()?;
-    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
-    let stride = layout.len();
-    let nominal = family.nominal();
-    let mut axes = grid_axes(&plan);
-    let steps = coarse_steps(&axes, opts);
-    for (a, &s) in axes.iter_mut().zip(&steps) {
-        a.steps = s;
-    }
-    let total = steps
+    Ok((plan, spec))
+}
+
+/// The coarse grid's node count, an error when it exceeds the cap.
+fn coarse_total(plan: &Plan, steps: &[u32], opts: &WorstCaseOptions) -> Result<u64, RobustError> {
+    steps
         .iter()
         .try_fold(1u64, |acc, &s| acc.checked_mul(u64::from(s)))
         .filter(|&t| t <= opts.max_points)
@@ -289,64 +365,102 @@ pub fn worst_case(
                 steps.iter().filter(|&&s| s > 1).count(),
                 opts.max_points
             ))
-        })?;
+        })
+}
 
-    // Coarse grid through the backend.
-    let mut values = vec![f64::NAN; total as usize];
-    let (mut unstable, mut unconverged) = (0u64, 0u64);
-    let chunk: u64 = 1 << 16;
-    let mut rec = Vec::new();
-    let mut first = 0u64;
-    while first < total {
-        let count = chunk.min(total - first);
-        rec.resize(count as usize * stride, 0.0);
-        let points = PointSet::Grid {
-            axes: &axes,
-            nominal: &nominal,
-            first,
-            count,
-        };
-        backend.evaluate(&sys, &spec, &points, &mut rec)?;
-        for (j, r) in rec.chunks(stride).enumerate() {
-            let converged = r[RecordLayout::CONVERGED] == 1.0;
-            if !converged {
-                unconverged += 1;
-                continue;
-            }
-            if r[RecordLayout::STABLE] != 1.0 {
-                unstable += 1;
-            }
-            values[(first as usize) + j] = match metric {
-                WorstMetric::SpectralAbscissa => r[RecordLayout::SPECTRAL_ABSCISSA],
-                WorstMetric::IsoMargin => iso_of(&layout, r).map_or(f64::NAN, |x| x.0),
+/// The metric at every coarse node (NaN where it does not exist) and the
+/// unstable and unjudgeable node counts.
+struct CoarseGrid {
+    values: Vec<f64>,
+    unstable: u64,
+    unconverged: u64,
+}
+
+impl CoarseGrid {
+    /// Evaluate the coarse grid through the backend, 2^16 nodes a call.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        backend: &mut Backend,
+        sys: &ParametricSystem,
+        spec: &MetricSpec,
+        layout: &RecordLayout,
+        axes: &[GridAxis],
+        nominal: &[f64],
+        total: u64,
+        metric: WorstMetric,
+    ) -> Result<CoarseGrid, RobustError> {
+        let stride = layout.len();
+        let mut values = vec![f64::NAN; total as usize];
+        let (mut unstable, mut unconverged) = (0u64, 0u64);
+        let chunk: u64 = 1 << 16;
+        let mut rec = Vec::new();
+        let mut first = 0u64;
+        while first < total {
+            let count = chunk.min(total - first);
+            rec.resize(count as usize * stride, 0.0);
+            let points = PointSet::Grid {
+                axes,
+                nominal,
+                first,
+                count,
             };
+            backend.evaluate(sys, spec, &points, &mut rec)?;
+            for (j, r) in rec.chunks(stride).enumerate() {
+                let converged = r[RecordLayout::CONVERGED] == 1.0;
+                if !converged {
+                    unconverged += 1;
+                    continue;
+                }
+                if r[RecordLayout::STABLE] != 1.0 {
+                    unstable += 1;
+                }
+                values[(first as usize) + j] = match metric {
+                    WorstMetric::SpectralAbscissa => r[RecordLayout::SPECTRAL_ABSCISSA],
+                    WorstMetric::IsoMargin => iso_of(layout, r).map_or(f64::NAN, |x| x.0),
+                };
+            }
+            first += count;
         }
-        first += count;
+        Ok(CoarseGrid {
+            values,
+            unstable,
+            unconverged,
+        })
     }
+}
+
+/// The judged coarse nodes, best first; an error when there is none.
+fn ranked_nodes(values: &[f64], metric: WorstMetric) -> Result<Vec<usize>, RobustError> {
     let mut order: Vec<usize> = (0..values.len()).filter(|&i| !values[i].is_nan()).collect();
     order.sort_by(|&a, &b| values[b].total_cmp(&values[a]));
-    let Some(&best_idx) = order.first() else {
+    if order.is_empty() {
         return Err(RobustError::BadInput(format!(
-            "no node of the coarse grid ({total} points) has a {}: every point is unstable or unjudgeable",
+            "no node of the coarse grid ({} points) has a {}: every point is unstable or unjudgeable",
+            values.len(),
             metric.name()
         )));
-    };
-    let mut coarse_best_params = vec![0.0; nominal.len()];
-    crate::eval::metrics::grid_point(&axes, &nominal, best_idx as u64, &mut coarse_best_params);
-    let multi = |i: usize| {
-        let mut rest = i as u64;
-        steps
-            .iter()
-            .map(|&s| {
-                let j = rest % u64::from(s);
-                rest /= u64::from(s);
-                j as i64
-            })
-            .collect::<Vec<i64>>()
-    };
-    // Seeds: the best strict local maxima of the coarse grid (no neighbour along
-    // any axis larger, at least one smaller, beyond rounding: plateaus do not
-    // count), then the best other nodes; no two seeds grid neighbours.
+    }
+    Ok(order)
+}
+
+/// Node `i`'s index along each axis (axis 0 varies fastest).
+fn multi_index(steps: &[u32], i: usize) -> Vec<i64> {
+    let mut rest = i as u64;
+    steps
+        .iter()
+        .map(|&s| {
+            let j = rest % u64::from(s);
+            rest /= u64::from(s);
+            j as i64
+        })
+        .collect::<Vec<i64>>()
+}
+
+/// Seeds: the best strict local maxima of the coarse grid (no neighbour along
+/// any axis larger, at least one smaller, beyond rounding: plateaus do not
+/// count), then the best other nodes; no two seeds grid neighbours. `order`
+/// holds the judged nodes, best first.
+fn seed_nodes(values: &[f64], order: &[usize], steps: &[u32], n_seeds: usize) -> Vec<Vec<i64>> {
     let strides: Vec<u64> = steps
         .iter()
         .scan(1u64, |acc, &s| {
@@ -356,7 +470,7 @@ pub fn worst_case(
         })
         .collect();
     let is_local_max = |i: usize| {
-        let m = multi(i);
+        let m = multi_index(steps, i);
         let v = values[i];
         let tol = 1e-9 * v.abs().max(1.0);
         let (mut larger, mut smaller) = (false, false);
@@ -376,10 +490,10 @@ pub fn worst_case(
     let (maxima, rest): (Vec<usize>, Vec<usize>) = order.iter().partition(|&&i| is_local_max(i));
     let mut seeds: Vec<Vec<i64>> = Vec::new();
     for &i in maxima.iter().chain(&rest) {
-        if seeds.len() >= opts.seeds {
+        if seeds.len() >= n_seeds {
             break;
         }
-        let m = multi(i);
+        let m = multi_index(steps, i);
         let near = seeds
             .iter()
             .any(|s| s.iter().zip(&m).all(|(a, b)| (a - b).abs() <= 1));
@@ -387,108 +501,70 @@ pub fn worst_case(
             seeds.push(m);
         }
     }
+    seeds
+}
 
-    let eval = Evaluator {
-        family,
-        sys: &sys,
-        spec: &spec,
-        layout: layout.clone(),
-        metric,
-    };
-    let free: Vec<usize> = (0..axes.len()).filter(|&k| steps[k] > 1).collect();
-    let map = BoxMap {
-        axes: &axes,
-        nominal: &nominal,
-        free: free.clone(),
-    };
-    let mut refinements = Vec::new();
-    let mut best: Option<(Vec<f64>, f64, Option<usize>)> = None;
-    let mut consider = |p: Vec<f64>, v: Option<(f64, Option<usize>)>| {
-        if let Some((v, seat)) = v {
-            if best.as_ref().is_none_or(|b| v > b.1) {
-                best = Some((p, v, seat));
-            }
+/// A judged point: parameters, metric value, seat (for iso).
+type Judged = (Vec<f64>, f64, Option<usize>);
+
+/// Keep `p` as the worst point when its value exists and beats `best`.
+fn consider(best: &mut Option<Judged>, p: Vec<f64>, v: Option<(f64, Option<usize>)>) {
+    if let Some((v, seat)) = v {
+        if best.as_ref().is_none_or(|b| v > b.1) {
+            *best = Some((p, v, seat));
         }
-    };
-    for seed in &seeds {
-        let u0: Vec<f64> = free
-            .iter()
-            .map(|&k| seed[k] as f64 / f64::from(steps[k] - 1))
-            .collect();
-        let start = map.point(&u0);
-        let start_value = eval.value(&start);
-        consider(start.clone(), start_value);
-        let (end, value, iterations) = if free.is_empty() {
-            (start.clone(), start_value, 0)
-        } else {
-            let mut simplex = vec![u0.clone()];
-            for (i, &k) in free.iter().enumerate() {
-                let h = 1.0 / f64::from(steps[k] - 1);
-                let mut u = u0.clone();
-                u[i] += if u[i] + h <= 1.0 { h } else { -h };
-                simplex.push(u);
-            }
-            let solver = NelderMead::new(simplex)
-                .with_sd_tolerance(1e-12)
-                .map_err(|e| RobustError::Optimiser(e.to_string()))?;
-            let res = Executor::new(
-                Problem {
-                    eval: &eval,
-                    map: &map,
-                },
-                solver,
-            )
+    }
+}
+
+/// One Nelder–Mead search from a coarse node (unit-box coordinates; the
+/// simplex one coarse cell along each free axis); its start and end are
+/// offered to `best`.
+fn refine_seed(
+    eval: &Evaluator,
+    map: &BoxMap,
+    steps: &[u32],
+    seed: &[i64],
+    opts: &WorstCaseOptions,
+    best: &mut Option<Judged>,
+) -> Result<Refinement, RobustError> {
+    let free = &map.free;
+    let u0: Vec<f64> = free
+        .iter()
+        .map(|&k| seed[k] as f64 / f64::from(steps[k] - 1))
+        .collect();
+    let start = map.point(&u0);
+    let start_value = eval.value(&start);
+    consider(best, start.clone(), start_value);
+    let (end, value, iterations) = if free.is_empty() {
+        (start.clone(), start_value, 0)
+    } else {
+        let mut simplex = vec![u0.clone()];
+        for (i, &k) in free.iter().enumerate() {
+            let h = 1.0 / f64::from(steps[k] - 1);
+            let mut u = u0.clone();
+            u[i] += if u[i] + h <= 1.0 { h } else { -h };
+            simplex.push(u);
+        }
+        let solver = NelderMead::new(simplex)
+            .with_sd_tolerance(1e-12)
+            .map_err(|e| RobustError::Optimiser(e.to_string()))?;
+        let res = Executor::new(Problem { eval, map }, solver)
             .configure(|s| s.max_iters(opts.max_iters))
             .run()
             .map_err(|e| RobustError::Optimiser(e.to_string()))?;
-            let state = res.state();
-            let u = state.get_best_param().cloned().unwrap_or(u0);
-            let end = map.point(&u);
-            let value = eval.value(&end);
-            (end, value, state.get_iter())
-        };
-        consider(end.clone(), value);
-        refinements.push(Refinement {
-            start,
-            start_value: start_value.map_or(f64::NAN, |x| x.0),
-            end,
-            value: value.map_or(f64::NAN, |x| x.0),
-            iterations,
-        });
-    }
-    let Some((params, value, seat)) = best else {
-        return Err(RobustError::BadInput(format!(
-            "the CPU model could not evaluate the {} at any seed",
-            metric.name()
-        )));
+        let state = res.state();
+        let u = state.get_best_param().cloned().unwrap_or(u0);
+        let end = map.point(&u);
+        let value = eval.value(&end);
+        (end, value, state.get_iter())
     };
-    let abscissa = dominant_eigenvalue(&family.state_matrix(&params)).map_or(f64::NAN, |z| z.re);
-    let names: Vec<String> = axes.iter().map(|a| family.names[a.param].clone()).collect();
-    let pick = |p: &[f64]| axes.iter().map(|a| p[a.param]).collect::<Vec<f64>>();
-    Ok(WorstCase {
-        metric,
-        names,
-        lo: axes.iter().map(|a| a.lo).collect(),
-        hi: axes.iter().map(|a| a.hi).collect(),
-        params: pick(&params),
-        value,
-        unstable: !(abscissa < 0.0),
-        spectral_abscissa: abscissa,
-        station: seat.and_then(|i| family.judged().ok().map(|j| j.names[i].clone())),
-        coarse_steps: steps,
-        coarse_points: total,
-        coarse_best: values[best_idx],
-        coarse_best_params: pick(&coarse_best_params),
-        coarse_unstable: unstable,
-        coarse_unconverged: unconverged,
-        refinements: refinements
-            .into_iter()
-            .map(|r| Refinement {
-                start: pick(&r.start),
-                end: pick(&r.end),
-                ..r
-            })
-            .collect(),
+    consider(best, end.clone(), value);
+    Ok(Refinement {
+        start,
+        start_value: start_value.map_or(f64::NAN, |x| x.0),
+        end,
+        value: value.map_or(f64::NAN, |x| x.0),
+        iterations,
     })
 }
 
