@@ -53,11 +53,11 @@ use crate::family::parametric::ParametricSystem;
 use crate::sweep::backends::{open_backends, BackendChoice, BackendRequest};
 use crate::sweep::outputs::assemble::{assemble, Assembled, Assembly, Source};
 use crate::sweep::plan::{Plan, PlanError, Points};
-use crate::sweep::run::{check_distribution, compute, default_chunk_points, ChunkError};
+use crate::sweep::run::{check_distribution, compute, default_chunk_points, Backend, ChunkError};
 use crate::sweep::shard::Shard;
 use crate::sweep::spec::{column_names, try_metric_spec};
 use crate::sweep::store::checkpoint::{
-    self, Checkpoint, CheckpointError, ChunkSet, Manifest, Session, SweepIdentity,
+    self, Checkpoint, CheckpointError, ChunkSet, Manifest, Progress, Session, SweepIdentity,
     REDUCTION_SAVE_INTERVAL_S, REDUCTION_SMALL_BYTES,
 };
 use crate::sweep::store::output::{create_dir, DirLock};
@@ -345,6 +345,59 @@ pub fn run_sweep(
     stop: &AtomicBool,
     observer: &mut dyn RunObserver,
 ) -> Result<SweepOutcome, Error> {
+    let checked = read_plan(req)?;
+    let mut run = open_run(req, &checked, observer)?;
+    // What is already stored, every byte checked: damaged chunk files (or a
+    // damaged reduction state) are deleted and recomputed.
+    let (fold, done) = stored_chunks(&run.ckpt, &checked, observer)?;
+    let (interrupted, progress) =
+        compute_chunks(req, &checked, &mut run, &fold, &done, stop, observer)?;
+    if req.shard.is_some() {
+        return Ok(shard_report(run, &progress));
+    }
+    assemble_whole(req, checked, run, fold, interrupted, &progress)
+}
+
+/// A sweep file read and checked: its text and name (the checkpoint's
+/// identity), the plan, its polynomial system and its metric specification.
+struct CheckedPlan {
+    text: String,
+    origin: String,
+    plan: Plan,
+    sys: ParametricSystem,
+    spec: MetricSpec,
+}
+
+/// An opened run: its output directory (locked), backends and checkpoint,
+/// and the chunks it computes.
+struct OpenRun {
+    out: PathBuf,
+    stem: String,
+    backends: Vec<Backend>,
+    adapter: String,
+    backend_name: &'static str,
+    precision: Precision,
+    shard: Shard,
+    n_chunks: u64,
+    range: Range<u64>,
+    /// The command that continues this run.
+    resume_command: String,
+    ckpt: Checkpoint,
+    /// One run per output directory, held until the run ends (dropped last).
+    _lock: DirLock,
+}
+
+/// The reductions-mode state (`None` when per-point rows are stored).
+type Fold = Option<Mutex<(Accumulator, ChunkSet)>>;
+
+/// An output that cannot be written.
+fn output_io(e: std::io::Error) -> Error {
+    Error::other(anyhow::anyhow!("cannot write outputs: {e}"))
+}
+
+/// Read and check the sweep file and the request: every bad input refused
+/// before anything is written.
+fn read_plan(req: &SweepRequest) -> Result<CheckedPlan, Error> {
     let origin = req.file.display().to_string();
     let text = std::fs::read_to_string(&req.file).map_err(|source| {
         Error::bad_input(PlanError::Io {
@@ -363,47 +416,39 @@ pub fn run_sweep(
     if req.backends.backend == BackendChoice::Cpu {
         refuse_cpu_verify(req.verify, "cpu")?;
     }
-    let stem = req
-        .file
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("sweep")
-        .to_string();
-    let out = req
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&stem));
-    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
-    let (param_names, metric_names) = column_names(&plan, &layout);
-    let header: Vec<String> = param_names.iter().chain(&metric_names).cloned().collect();
-    let io = |e: std::io::Error| Error::other(anyhow::anyhow!("cannot write outputs: {e}"));
-    // Fail before computing if the outputs cannot be written.
-    create_dir(&out).map_err(io)?;
-    if let (Some(f), false, None) = (&req.figures, req.no_maps, req.shard) {
-        create_dir(f).map_err(io)?;
-    }
-    // One run per output directory, held until this function returns.
-    let _lock = DirLock::acquire(&out)?;
+    Ok(CheckedPlan {
+        text,
+        origin,
+        plan,
+        sys,
+        spec,
+    })
+}
+
+/// Open the run: the output directories, the backends, and the checkpoint it
+/// continues or starts.
+fn open_run(
+    req: &SweepRequest,
+    checked: &CheckedPlan,
+    observer: &mut dyn RunObserver,
+) -> Result<OpenRun, Error> {
+    let CheckedPlan {
+        text,
+        origin,
+        plan,
+        sys,
+        spec,
+    } = checked;
+    let (out, stem, lock) = open_outputs(req)?;
     let existing = Checkpoint::open(&out)?;
-    let opened = open_backends(req.backends)?;
-    for n in &opened.notes {
-        observer.note(n);
-    }
-    let mut backends = opened.backends;
-    // `--backend auto` may have fallen back to the CPU.
-    refuse_cpu_verify(req.verify, backends[0].name())?;
-    let adapter = backends
-        .iter()
-        .map(|b| b.adapter())
-        .collect::<Vec<_>>()
-        .join(" + ");
+    let (backends, adapter) = open_run_backends(req, observer)?;
     let chunk_points = req
         .chunk_points
         .or(existing
             .as_ref()
             .filter(|_| req.resume)
             .map(|c| c.manifest.chunk_points))
-        .unwrap_or_else(|| default_chunk_points(&spec));
+        .unwrap_or_else(|| default_chunk_points(spec));
     let shard = req.shard.unwrap_or(Shard::WHOLE);
     let n_chunks = plan.count().div_ceil(chunk_points);
     let range = shard.chunks(n_chunks);
@@ -415,10 +460,13 @@ pub fn run_sweep(
         }
     });
     let (backend_name, precision) = (backends[0].name(), backends[0].precision());
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
+    let (param_names, metric_names) = column_names(plan, &layout);
+    let header: Vec<String> = param_names.iter().chain(&metric_names).cloned().collect();
     let manifest = Manifest {
         format: checkpoint::FORMAT,
         ridesweep_version: env!("CARGO_PKG_VERSION").to_string(),
-        sweep: SweepIdentity::new(&text, &origin, base, &plan),
+        sweep: SweepIdentity::new(text, origin, base, plan),
         points: plan.count(),
         chunk_points,
         columns: header,
@@ -429,7 +477,77 @@ pub fn run_sweep(
         precision,
         rows: plan.formats.rows,
     };
-    let resume_command = format!(
+    let resume_command = resume_command(req, &out, backend_name, precision);
+    let ckpt = open_checkpoint(&out, existing, req.resume, manifest, observer)?;
+    ckpt.remove_temps().map_err(output_io)?;
+    Ok(OpenRun {
+        out,
+        stem,
+        backends,
+        adapter,
+        backend_name,
+        precision,
+        shard,
+        n_chunks,
+        range,
+        resume_command,
+        ckpt,
+        _lock: lock,
+    })
+}
+
+/// The output directory (default `out/<stem>`) and the maps' directory,
+/// created now so that a run fails before computing if they cannot be, and
+/// the output directory locked.
+fn open_outputs(req: &SweepRequest) -> Result<(PathBuf, String, DirLock), Error> {
+    let stem = req
+        .file
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("sweep")
+        .to_string();
+    let out = req
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&stem));
+    create_dir(&out).map_err(output_io)?;
+    if let (Some(f), false, None) = (&req.figures, req.no_maps, req.shard) {
+        create_dir(f).map_err(output_io)?;
+    }
+    // One run per output directory.
+    let lock = DirLock::acquire(&out)?;
+    Ok((out, stem, lock))
+}
+
+/// Open the backends (their notes told) and name their adapters; a CPU
+/// backend refuses `--verify`.
+fn open_run_backends(
+    req: &SweepRequest,
+    observer: &mut dyn RunObserver,
+) -> Result<(Vec<Backend>, String), Error> {
+    let opened = open_backends(req.backends)?;
+    for n in &opened.notes {
+        observer.note(n);
+    }
+    let backends = opened.backends;
+    // `--backend auto` may have fallen back to the CPU.
+    refuse_cpu_verify(req.verify, backends[0].name())?;
+    let adapter = backends
+        .iter()
+        .map(|b| b.adapter())
+        .collect::<Vec<_>>()
+        .join(" + ");
+    Ok((backends, adapter))
+}
+
+/// The command that continues this run.
+fn resume_command(
+    req: &SweepRequest,
+    out: &Path,
+    backend_name: &str,
+    precision: Precision,
+) -> String {
+    format!(
         "`ridesweep sweep {} --out {}{} --backend {backend_name}{} --resume`",
         req.file.display(),
         out.display(),
@@ -440,16 +558,25 @@ pub fn run_sweep(
             "gpu" => format!(" --precision {precision}"),
             _ => String::new(),
         }
-    );
-    let ckpt = open_checkpoint(&out, existing, req.resume, manifest, observer)?;
-    ckpt.remove_temps().map_err(io)?;
-    // What is already stored, every byte checked: damaged chunk files (or a
-    // damaged reduction state) are deleted and recomputed.
+    )
+}
+
+/// What the checkpoint already holds: the reduction state (reductions mode)
+/// and the chunks stored, damaged chunk files deleted with a note.
+fn stored_chunks(
+    ckpt: &Checkpoint,
+    checked: &CheckedPlan,
+    observer: &mut dyn RunObserver,
+) -> Result<(Fold, Vec<u64>), Error> {
     let fold = if ckpt.manifest.rows {
         None
     } else {
         Some(Mutex::new(stored_reduction(
-            &ckpt, &plan, &sys, &spec, observer,
+            ckpt,
+            &checked.plan,
+            &checked.sys,
+            &checked.spec,
+            observer,
         )?))
     };
     let done: Vec<u64> = match &fold {
@@ -465,6 +592,12 @@ pub fn run_sweep(
         }
         Some(m) => m.lock().expect("not poisoned").1.iter().collect(),
     };
+    Ok((fold, done))
+}
+
+/// The chunks still to compute, and the progress with this invocation's
+/// session begun.
+fn begin_session(ckpt: &Checkpoint, done: &[u64], adapter: &str) -> (Vec<u64>, Progress) {
     let todo: Vec<u64> = ckpt
         .manifest
         .chunks()
@@ -474,26 +607,54 @@ pub fn run_sweep(
     progress.chunks = ckpt.manifest.chunks().count() as u64;
     progress.chunks_done = done.len() as u64;
     progress.sessions.push(Session {
-        adapter: adapter.clone(),
+        adapter: adapter.to_string(),
         ..Session::default()
     });
+    (todo, progress)
+}
 
-    let shard_points = ckpt.manifest.points_in(ckpt.manifest.chunks());
-    let todo_points: u64 = todo.iter().map(|&c| ckpt.manifest.chunk_span(c).1).sum();
-    observer.start(&RunStart {
+/// What the run is about to compute, for the observer.
+fn run_start(
+    req: &SweepRequest,
+    plan: &Plan,
+    run: &OpenRun,
+    done: &[u64],
+    todo: &[u64],
+    progress: &Progress,
+) -> RunStart {
+    let manifest = &run.ckpt.manifest;
+    let shard_points = manifest.points_in(manifest.chunks());
+    let todo_points: u64 = todo.iter().map(|&c| manifest.chunk_span(c).1).sum();
+    RunStart {
         title: plan.title.clone(),
         plan_points: plan.count(),
-        shard: req.shard.map(|s| (s, range.clone(), n_chunks)),
+        shard: req.shard.map(|s| (s, run.range.clone(), run.n_chunks)),
         family: plan.family.label(),
-        backend: backend_name,
-        adapter: adapter.clone(),
-        precision,
+        backend: run.backend_name,
+        adapter: run.adapter.clone(),
+        precision: run.precision,
         rows: plan.formats.rows,
         chunks_done: done.len() as u64,
         chunks: progress.chunks,
         points: shard_points,
         points_done: shard_points - todo_points,
-    });
+    }
+}
+
+/// Compute the chunks not yet stored, storing (or folding in) each as it
+/// completes and saving the progress; returns whether `stop` ended the run.
+fn compute_chunks(
+    req: &SweepRequest,
+    checked: &CheckedPlan,
+    run: &mut OpenRun,
+    fold: &Fold,
+    done: &[u64],
+    stop: &AtomicBool,
+    observer: &mut dyn RunObserver,
+) -> Result<(bool, Progress), Error> {
+    let (todo, mut progress) = begin_session(&run.ckpt, done, &run.adapter);
+    observer.start(&run_start(req, &checked.plan, run, done, &todo, &progress));
+    let ckpt = &run.ckpt;
     let started = Instant::now();
     // Reductions mode: the state is saved after every chunk while it is
     // small, at most every REDUCTION_SAVE_INTERVAL_S when large, and at the end.
@@ -510,7 +671,7 @@ pub fn run_sweep(
         Ok(())
     };
     let store = |c: u64, first: u64, rows: &[f64]| -> Result<(), ChunkError> {
-        match &fold {
+        match fold {
             None => Ok(ckpt.write_chunk(c, rows)?),
             Some(m) => {
                 let mut g = m.lock().expect("not poisoned");
@@ -521,10 +682,10 @@ pub fn run_sweep(
         }
     };
     let result = compute(
-        &plan,
-        &sys,
-        &spec,
-        &mut backends,
+        &checked.plan,
+        &checked.sys,
+        &checked.spec,
+        &mut run.backends,
         &ckpt.manifest,
         &todo,
         stop,
@@ -537,7 +698,7 @@ pub fn run_sweep(
                 s.points += count;
                 s.elapsed_s = started.elapsed().as_secs_f64();
             }
-            if let Some(m) = &fold {
+            if let Some(m) = fold {
                 if small_state || last_save.elapsed().as_secs_f64() >= REDUCTION_SAVE_INTERVAL_S {
                     save_state(m)?;
                     last_save = Instant::now();
@@ -552,49 +713,130 @@ pub fn run_sweep(
     if let Some(s) = progress.sessions.last_mut() {
         s.elapsed_s = started.elapsed().as_secs_f64();
     }
+    let stored = fold.as_ref().map(|_| on_disk.get());
+    let interrupted = end_session(run, stored, &mut progress, result, saved)?;
+    Ok((interrupted, progress))
+}
+
+/// Close this invocation's session in the progress file (`stored`: the
+/// chunks of the saved reduction state, in reductions mode); a failed
+/// computation says what is kept and how to continue.
+fn end_session(
+    run: &OpenRun,
+    stored: Option<u64>,
+    progress: &mut Progress,
+    result: Result<bool, ChunkError>,
+    saved: std::io::Result<()>,
+) -> Result<bool, Error> {
+    let ckpt = &run.ckpt;
     // An invocation that computed nothing (all chunks were done) is no session.
     if progress.sessions.last().is_some_and(|s| s.chunks == 0) {
         progress.sessions.pop();
     }
-    let stored = match &fold {
-        Some(_) => on_disk.get(),
+    let stored = match stored {
+        Some(on_disk) => on_disk,
         None => ckpt.completed().map(|c| c.len() as u64).unwrap_or(0),
     };
     progress.chunks_done = stored;
     let interrupted = match result {
         Ok(interrupted) => interrupted,
         Err(e) => {
-            let _ = ckpt.write_progress(&progress);
+            let _ = ckpt.write_progress(progress);
             return Err(Error::new(
                 e.kind(),
                 anyhow::anyhow!(
-                    "{e}\n{stored} of {} chunks of this run are stored in {} (the chunks in flight were lost); continue with {resume_command}",
+                    "{e}\n{stored} of {} chunks of this run are stored in {} (the chunks in flight were lost); continue with {}",
                     progress.chunks,
-                    ckpt.dir.display()
+                    ckpt.dir.display(),
+                    run.resume_command
                 ),
             ));
         }
     };
-    saved.map_err(io)?;
-    ckpt.write_progress(&progress).map_err(io)?;
+    saved.map_err(output_io)?;
+    ckpt.write_progress(progress).map_err(output_io)?;
+    Ok(interrupted)
+}
 
-    if req.shard.is_some() {
-        let m = &ckpt.manifest;
-        return Ok(SweepOutcome::Shard(ShardReport {
-            shard,
-            chunks: m.chunks(),
-            points: m.points_in(m.chunks()),
-            chunks_done: progress.chunks_done,
-            chunks_total: progress.chunks,
-            checkpoint: ckpt.dir.clone(),
-            elapsed_s: progress.elapsed_s(),
-            resume_command,
-        }));
-    }
+/// A shard run's outcome: its chunks are in the checkpoint.
+fn shard_report(run: OpenRun, progress: &Progress) -> SweepOutcome {
+    let m = &run.ckpt.manifest;
+    SweepOutcome::Shard(ShardReport {
+        shard: run.shard,
+        chunks: m.chunks(),
+        points: m.points_in(m.chunks()),
+        chunks_done: progress.chunks_done,
+        chunks_total: progress.chunks,
+        checkpoint: run.ckpt.dir.clone(),
+        elapsed_s: progress.elapsed_s(),
+        resume_command: run.resume_command,
+    })
+}
 
-    // A whole run: assemble the completed prefix of chunk files (all chunks
-    // unless interrupted), or the folded state.
-    let (source, complete, what) = match fold {
+/// A whole run: assemble the completed prefix of chunk files (all chunks
+/// unless interrupted), or the folded state, and remove the checkpoint of a
+/// finished run.
+fn assemble_whole(
+    req: &SweepRequest,
+    checked: CheckedPlan,
+    run: OpenRun,
+    fold: Fold,
+    interrupted: bool,
+    progress: &Progress,
+) -> Result<SweepOutcome, Error> {
+    let CheckedPlan {
+        plan, sys, spec, ..
+    } = checked;
+    let ckpt = &run.ckpt;
+    let resume_command = &run.resume_command;
+    let (source, complete, what) = assembly_source(ckpt, fold, run.n_chunks)?;
+    let interrupted = interrupted || !complete;
+    let assembly = Assembly {
+        plan: &plan,
+        sys: &sys,
+        spec: &spec,
+        out: &run.out,
+        figures: req.figures.as_deref(),
+        stem: &run.stem,
+        no_maps: req.no_maps,
+        verify: req.verify,
+        backend: run.backend_name,
+        adapter: &progress.adapters().join("; "),
+        precision: run.precision,
+        elapsed_s: progress.elapsed_s(),
+        interrupted,
+    };
+    let assembled = assemble(&assembly, source, || {
+        if !interrupted {
+            ckpt.clone().remove().map_err(output_io)?;
+        }
+        Ok(())
+    })
+    .map_err(|e| match e.kind() {
+        // A full disk or an unwritable file: the checkpoint is intact.
+        ErrorKind::Io if ckpt.dir.exists() => Error::io(anyhow::anyhow!(
+            "{e}\nevery completed chunk is kept in {}: make room and continue with {resume_command}",
+            ckpt.dir.display()
+        )),
+        _ => e,
+    })?;
+    Ok(SweepOutcome::Whole {
+        plan: Box::new(plan),
+        assembled: Box::new(assembled),
+        interrupted: interrupted.then_some(what),
+        out: run.out.clone(),
+        resume_command: run.resume_command.clone(),
+    })
+}
+
+/// What a whole run assembles: the completed prefix of chunk files or the
+/// folded state, whether that is every chunk, and what it holds in words.
+fn assembly_source(
+    ckpt: &Checkpoint,
+    fold: Fold,
+    n_chunks: u64,
+) -> Result<(Source<'_>, bool, String), Error> {
+    Ok(match fold {
         None => {
             let mut prefix = 0;
             while prefix < n_chunks && ckpt.has_chunk(prefix)? {
@@ -602,7 +844,7 @@ pub fn run_sweep(
             }
             (
                 Source::Chunks {
-                    ckpts: std::slice::from_ref(&ckpt),
+                    ckpts: std::slice::from_ref(ckpt),
                     chunks: 0..prefix,
                 },
                 prefix == n_chunks,
@@ -620,42 +862,5 @@ pub fn run_sweep(
                 format!("the reductions of {n} of {n_chunks} chunks (summary.json)"),
             )
         }
-    };
-    let interrupted = interrupted || !complete;
-    let assembly = Assembly {
-        plan: &plan,
-        sys: &sys,
-        spec: &spec,
-        out: &out,
-        figures: req.figures.as_deref(),
-        stem: &stem,
-        no_maps: req.no_maps,
-        verify: req.verify,
-        backend: backend_name,
-        adapter: &progress.adapters().join("; "),
-        precision,
-        elapsed_s: progress.elapsed_s(),
-        interrupted,
-    };
-    let assembled = assemble(&assembly, source, || {
-        if !interrupted {
-            ckpt.clone().remove().map_err(io)?;
-        }
-        Ok(())
-    })
-    .map_err(|e| match e.kind() {
-        // A full disk or an unwritable file: the checkpoint is intact.
-        ErrorKind::Io if ckpt.dir.exists() => Error::io(anyhow::anyhow!(
-            "{e}\nevery completed chunk is kept in {}: make room and continue with {resume_command}",
-            ckpt.dir.display()
-        )),
-        _ => e,
-    })?;
-    Ok(SweepOutcome::Whole {
-        plan: Box::new(plan),
-        assembled: Box::new(assembled),
-        interrupted: interrupted.then_some(what),
-        out,
-        resume_command,
     })
 }
