@@ -393,225 +393,20 @@ impl Vehicle {
             message: e.to_string().trim_end().to_string(),
         })?;
         let mut v = Validator { text, origin };
-        use Rule::*;
-        let g = &raw.geometry;
-        let f = &raw.flight;
-        let p = &raw.passive;
+        let (g, f, p) = (&raw.geometry, &raw.flight, &raw.passive);
         // The dimensional inputs first: they fix the nondimensional values.
-        let chord_ft = v.num("geometry.chord_ft", &g.chord_ft, Positive)?;
-        let width_ft = v.num("geometry.width_ft", &g.width_ft, Positive)?;
-        let winglet_span_ft = v.num("geometry.winglet_span_ft", &g.winglet_span_ft, Positive)?;
-        let speed_fps = v.num("flight.speed_fps", &f.speed_fps, Positive)?;
-        let air_density = v.num("flight.air_density", &f.air_density, Positive)?;
-        let weight_lb = v.num("flight.weight_lb", &f.weight_lb, Positive)?;
-        let pitch_inertia_slugft2 = v.num(
-            "flight.pitch_inertia_slugft2",
-            &f.pitch_inertia_slugft2,
-            Positive,
-        )?;
-        let dv = Derived::from_dimensional(
-            chord_ft,
-            width_ft,
-            winglet_span_ft,
-            speed_fps,
-            air_density,
-            weight_lb,
-            pitch_inertia_slugft2,
-        );
-        // Where each derived value comes from, for messages, and the line its
-        // first input is on (where a value is derived, not stated).
-        const MU: (&str, &str) = (
-            "m/(rho*S*c) = W/(g*rho*c^2*width)",
-            "`flight.weight_lb`, `flight.air_density`, `geometry.chord_ft`, `geometry.width_ft`",
-        );
-        const TAU_A: (&str, &str) = ("c/U", "`geometry.chord_ft`, `flight.speed_fps`");
-        const TAU_D: (&str, &str) = (
-            "(c/U)*(2m/(rho*S*c))^(1/2)",
-            "`geometry.chord_ft`, `flight.speed_fps`, `flight.weight_lb`, `flight.air_density`, `geometry.width_ft`",
-        );
-        const CL0: (&str, &str) = (
-            "W/(rho*U^2*S/2)",
-            "`flight.weight_lb`, `flight.air_density`, `flight.speed_fps`, `geometry.chord_ft`, `geometry.width_ft`",
-        );
-        const HM: (&str, &str) = (
-            "A_w*rho*U^2*c/4 with A_w = W_w*c",
-            "`geometry.winglet_span_ft`, `geometry.chord_ft`, `flight.air_density`, `flight.speed_fps`",
-        );
-        const YCP: (&str, &str) = (
-            "(2/3)*W_w/c",
-            "`geometry.winglet_span_ft`, `geometry.chord_ft`",
-        );
-        const KY: (&str, &str) = (
-            "(I_y*g/W)^(1/2)/c",
-            "`flight.pitch_inertia_slugft2`, `flight.weight_lb`, `geometry.chord_ft`",
-        );
-        let at = |num: &Num| num.span().start;
-        let dim_line = at(&f.speed_fps);
-        let geometry = Geometry {
-            chord_ft,
-            width_ft,
-            winglet_span_ft,
-            winglet_gap_ft: v.opt("geometry.winglet_gap_ft", &g.winglet_gap_ft, Positive)?,
-            trailing_edge_height_ft: v.opt(
-                "geometry.trailing_edge_height_ft",
-                &g.trailing_edge_height_ft,
-                Positive,
-            )?,
-            x_cg: v.num("geometry.x_cg", &g.x_cg, UnitInterval)?,
-            radius_of_gyration: v.stated_or_derived(
-                "geometry.radius_of_gyration",
-                &g.radius_of_gyration,
-                dv.radius_of_gyration,
-                KY,
-                at(&f.pitch_inertia_slugft2),
-            )?,
-        };
-        let relative_density = v.stated_or_derived(
-            "flight.relative_density",
-            &f.relative_density,
-            dv.relative_density,
-            MU,
-            dim_line,
-        )?;
-        let tau_aero_s = v.stated_or_derived(
-            "flight.tau_aero_s",
-            &f.tau_aero_s,
-            dv.tau_aero_s,
-            TAU_A,
-            dim_line,
-        )?;
-        // τ_D against the dimensional inputs, and, where μ or τ_A is stated,
-        // against the τ_A·(2μ)^½ of the values the model uses (the model takes
-        // τ_D and (2μ)^½ separately, so they must agree with each other too).
-        let tau_dynamic_s = v.stated_or_derived(
-            "flight.tau_dynamic_s",
-            &f.tau_dynamic_s,
-            dv.tau_dynamic_s,
-            TAU_D,
-            dim_line,
-        )?;
-        let tau_used = tau_aero_s * (2.0 * relative_density).sqrt();
-        let tau_dynamic_s = match &f.tau_dynamic_s {
-            Some(stated) if f.relative_density.is_some() || f.tau_aero_s.is_some() => {
-                v.consistent(
-                    "flight.tau_dynamic_s",
-                    stated,
-                    tau_used,
-                    "tau_A*(2*mu)^(1/2)",
-                    "`flight.tau_aero_s`, `flight.relative_density` (as stated or derived)",
-                )?;
-                tau_dynamic_s
-            }
-            Some(_) => tau_dynamic_s,
-            // Derived: from the values the model uses, so τ_D/τ_A = (2μ)^½ exactly.
-            None => tau_used,
-        };
-        let flight = Flight {
-            speed_fps,
-            air_density,
-            alpha0_rad: v.opt("flight.alpha0_rad", &f.alpha0_rad, Finite)?,
-            weight_lb,
-            pitch_inertia_slugft2,
-            lift_coefficient: v.stated_or_derived(
-                "flight.lift_coefficient",
-                &f.lift_coefficient,
-                dv.lift_coefficient,
-                CL0,
-                dim_line,
-            )?,
-            relative_density,
-            tau_dynamic_s,
-            tau_aero_s,
-        };
-        let hinge_moment_scale_ftlb = v.stated_or_derived(
-            "passive.hinge_moment_scale_ftlb",
-            &p.hinge_moment_scale_ftlb,
-            dv.hinge_moment_scale_ftlb,
-            HM,
-            at(&g.winglet_span_ft),
-        )?;
-        let centre_of_pressure = v.stated_or_derived(
-            "passive.centre_of_pressure",
-            &p.centre_of_pressure,
-            dv.centre_of_pressure,
-            YCP,
-            at(&g.winglet_span_ft),
-        )?;
-        let d = &raw.derivatives;
-        let derivatives = Derivatives {
-            CL_h: v.num("derivatives.CL_h", &d.CL_h, Finite)?,
-            CL_theta: v.num("derivatives.CL_theta", &d.CL_theta, Finite)?,
-            CM_h: v.num("derivatives.CM_h", &d.CM_h, Finite)?,
-            CM_theta: v.num("derivatives.CM_theta", &d.CM_theta, Finite)?,
-            CL_Dh: v.num("derivatives.CL_Dh", &d.CL_Dh, Finite)?,
-            CL_Dtheta: v.num("derivatives.CL_Dtheta", &d.CL_Dtheta, Finite)?,
-            CM_Dh: v.num("derivatives.CM_Dh", &d.CM_Dh, Finite)?,
-            CM_Dtheta: v.num("derivatives.CM_Dtheta", &d.CM_Dtheta, Finite)?,
-        };
-        let c = &raw.control_derivatives;
-        let control = ControlDerivatives {
-            CL_dw1: v.num("control_derivatives.CL_dw1", &c.CL_dw1, Finite)?,
-            CL_dw2: v.num("control_derivatives.CL_dw2", &c.CL_dw2, Finite)?,
-            CM_dw1: v.num("control_derivatives.CM_dw1", &c.CM_dw1, Finite)?,
-            CM_dw2: v.num("control_derivatives.CM_dw2", &c.CM_dw2, Finite)?,
-        };
-        let gw = &raw.guideway;
-        let tc = gw.filter_time_constants.get_ref();
-        for (i, &t) in tc.iter().enumerate() {
-            v.check(
-                &format!("guideway.filter_time_constants[{i}]"),
-                t,
-                gw.filter_time_constants.span().start,
-                Positive,
-            )?;
-        }
-        let guideway = Guideway {
-            roughness_ft: v.num("guideway.roughness_ft", &gw.roughness_ft, Positive)?,
-            filter_time_constants: *tc,
-            rms_scale: v.num("guideway.rms_scale", &gw.rms_scale, Positive)?,
-        };
-        let passive = Passive {
-            hinge_moment_scale_ftlb,
-            centre_of_pressure,
-            k1_ftlb_per_rad: v.num("passive.K1_ftlb_per_rad", &p.K1_ftlb_per_rad, NonNegative)?,
-            k2_ftlb_per_rad: v.num("passive.K2_ftlb_per_rad", &p.K2_ftlb_per_rad, NonNegative)?,
-            b1_ftlbs_per_rad: v.num("passive.B1_ftlbs_per_rad", &p.B1_ftlbs_per_rad, Positive)?,
-            b2_ftlbs_per_rad: v.num("passive.B2_ftlbs_per_rad", &p.B2_ftlbs_per_rad, Positive)?,
-        };
-        let w = &raw.active.weights;
-        let weights = Weights {
-            heave_accel: v.num("active.weights.heave_accel", &w.heave_accel, NonNegative)?,
-            pitch_accel: v.num("active.weights.pitch_accel", &w.pitch_accel, NonNegative)?,
-            gap_le: v.num("active.weights.gap_le", &w.gap_le, NonNegative)?,
-            gap_te: v.num("active.weights.gap_te", &w.gap_te, NonNegative)?,
-            dw1: v.num("active.weights.dw1", &w.dw1, Positive)?,
-            dw2: v.num("active.weights.dw2", &w.dw2, Positive)?,
-        };
-        let gains = match &raw.active.gains {
-            None => None,
-            Some(s) => {
-                for (r, row) in s.get_ref().iter().enumerate() {
-                    for (c, &g) in row.iter().enumerate() {
-                        v.check(
-                            &format!("active.gains[{r}][{c}]"),
-                            g,
-                            s.span().start,
-                            Finite,
-                        )?;
-                    }
-                }
-                Some(*s.get_ref())
-            }
-        };
-        let mut stations = Vec::new();
-        for (name, x) in &raw.stations {
-            let x = v.num(&format!("stations.{name}"), x, Finite)?;
-            stations.push(Station {
-                name: name.clone(),
-                x,
-            });
-        }
-        stations.sort_by(|a, b| a.x.total_cmp(&b.x));
+        let dim = v.dimensional(g, f)?;
+        let dv = dim.derived();
+        let geometry = v.geometry(g, f, &dim, &dv)?;
+        let flight = v.flight(f, &dim, &dv)?;
+        let (hinge_moment_scale_ftlb, centre_of_pressure) = v.winglet_hinge(g, p, &dv)?;
+        let derivatives = v.derivatives(&raw.derivatives)?;
+        let control = v.control(&raw.control_derivatives)?;
+        let guideway = v.guideway(&raw.guideway)?;
+        let passive = v.passive(p, hinge_moment_scale_ftlb, centre_of_pressure)?;
+        let weights = v.weights(&raw.active.weights)?;
+        let gains = v.gains(&raw.active.gains)?;
+        let stations = v.stations(&raw.stations)?;
         Ok(Vehicle {
             name: raw.name.unwrap_or_else(|| origin.to_string()),
             geometry,
@@ -762,6 +557,341 @@ impl Validator<'_> {
                 rule: rule.to_string(),
             }),
         }
+    }
+}
+
+// Where each derived value comes from, for messages: (formula, input keys).
+const MU: (&str, &str) = (
+    "m/(rho*S*c) = W/(g*rho*c^2*width)",
+    "`flight.weight_lb`, `flight.air_density`, `geometry.chord_ft`, `geometry.width_ft`",
+);
+const TAU_A: (&str, &str) = ("c/U", "`geometry.chord_ft`, `flight.speed_fps`");
+const TAU_D: (&str, &str) = (
+    "(c/U)*(2m/(rho*S*c))^(1/2)",
+    "`geometry.chord_ft`, `flight.speed_fps`, `flight.weight_lb`, `flight.air_density`, `geometry.width_ft`",
+);
+const CL0: (&str, &str) = (
+    "W/(rho*U^2*S/2)",
+    "`flight.weight_lb`, `flight.air_density`, `flight.speed_fps`, `geometry.chord_ft`, `geometry.width_ft`",
+);
+const HM: (&str, &str) = (
+    "A_w*rho*U^2*c/4 with A_w = W_w*c",
+    "`geometry.winglet_span_ft`, `geometry.chord_ft`, `flight.air_density`, `flight.speed_fps`",
+);
+const YCP: (&str, &str) = (
+    "(2/3)*W_w/c",
+    "`geometry.winglet_span_ft`, `geometry.chord_ft`",
+);
+const KY: (&str, &str) = (
+    "(I_y*g/W)^(1/2)/c",
+    "`flight.pitch_inertia_slugft2`, `flight.weight_lb`, `geometry.chord_ft`",
+);
+
+/// The byte offset of a value in the file (for a derived value's message:
+/// where its inputs are).
+fn at(num: &Num) -> usize {
+    num.span().start
+}
+
+/// The dimensional inputs, validated.
+struct Dimensional {
+    chord_ft: f64,
+    width_ft: f64,
+    winglet_span_ft: f64,
+    speed_fps: f64,
+    air_density: f64,
+    weight_lb: f64,
+    pitch_inertia_slugft2: f64,
+}
+
+impl Dimensional {
+    /// The nondimensional values these inputs fix.
+    fn derived(&self) -> Derived {
+        Derived::from_dimensional(
+            self.chord_ft,
+            self.width_ft,
+            self.winglet_span_ft,
+            self.speed_fps,
+            self.air_density,
+            self.weight_lb,
+            self.pitch_inertia_slugft2,
+        )
+    }
+}
+
+/// The stages of a vehicle file's validation, in the order its errors are
+/// reported.
+impl Validator<'_> {
+    /// The dimensional inputs: chord, width, winglet span, speed, density,
+    /// weight and pitch inertia, each positive.
+    fn dimensional(&mut self, g: &RawGeometry, f: &RawFlight) -> Result<Dimensional, VehicleError> {
+        use Rule::*;
+        let v = self;
+        let chord_ft = v.num("geometry.chord_ft", &g.chord_ft, Positive)?;
+        let width_ft = v.num("geometry.width_ft", &g.width_ft, Positive)?;
+        let winglet_span_ft = v.num("geometry.winglet_span_ft", &g.winglet_span_ft, Positive)?;
+        let speed_fps = v.num("flight.speed_fps", &f.speed_fps, Positive)?;
+        let air_density = v.num("flight.air_density", &f.air_density, Positive)?;
+        let weight_lb = v.num("flight.weight_lb", &f.weight_lb, Positive)?;
+        let pitch_inertia_slugft2 = v.num(
+            "flight.pitch_inertia_slugft2",
+            &f.pitch_inertia_slugft2,
+            Positive,
+        )?;
+        Ok(Dimensional {
+            chord_ft,
+            width_ft,
+            winglet_span_ft,
+            speed_fps,
+            air_density,
+            weight_lb,
+            pitch_inertia_slugft2,
+        })
+    }
+
+    /// The geometry: the descriptive keys, the centre of gravity, and the
+    /// radius of gyration as stated or derived.
+    fn geometry(
+        &mut self,
+        g: &RawGeometry,
+        f: &RawFlight,
+        dim: &Dimensional,
+        dv: &Derived,
+    ) -> Result<Geometry, VehicleError> {
+        use Rule::*;
+        let v = self;
+        Ok(Geometry {
+            chord_ft: dim.chord_ft,
+            width_ft: dim.width_ft,
+            winglet_span_ft: dim.winglet_span_ft,
+            winglet_gap_ft: v.opt("geometry.winglet_gap_ft", &g.winglet_gap_ft, Positive)?,
+            trailing_edge_height_ft: v.opt(
+                "geometry.trailing_edge_height_ft",
+                &g.trailing_edge_height_ft,
+                Positive,
+            )?,
+            x_cg: v.num("geometry.x_cg", &g.x_cg, UnitInterval)?,
+            radius_of_gyration: v.stated_or_derived(
+                "geometry.radius_of_gyration",
+                &g.radius_of_gyration,
+                dv.radius_of_gyration,
+                KY,
+                at(&f.pitch_inertia_slugft2),
+            )?,
+        })
+    }
+
+    /// The trim flight condition: μ, τ_A and τ_D as stated or derived (τ_D
+    /// consistent with the τ_A and μ the model uses), α₀, C_L0.
+    fn flight(
+        &mut self,
+        f: &RawFlight,
+        dim: &Dimensional,
+        dv: &Derived,
+    ) -> Result<Flight, VehicleError> {
+        let v = self;
+        let dim_line = at(&f.speed_fps);
+        let relative_density = v.stated_or_derived(
+            "flight.relative_density",
+            &f.relative_density,
+            dv.relative_density,
+            MU,
+            dim_line,
+        )?;
+        let tau_aero_s = v.stated_or_derived(
+            "flight.tau_aero_s",
+            &f.tau_aero_s,
+            dv.tau_aero_s,
+            TAU_A,
+            dim_line,
+        )?;
+        // τ_D against the dimensional inputs, and, where μ or τ_A is stated,
+        // against the τ_A·(2μ)^½ of the values the model uses (the model takes
+        // τ_D and (2μ)^½ separately, so they must agree with each other too).
+        let tau_dynamic_s = v.stated_or_derived(
+            "flight.tau_dynamic_s",
+            &f.tau_dynamic_s,
+            dv.tau_dynamic_s,
+            TAU_D,
+            dim_line,
+        )?;
+        let tau_used = tau_aero_s * (2.0 * relative_density).sqrt();
+        let tau_dynamic_s = match &f.tau_dynamic_s {
+            Some(stated) if f.relative_density.is_some() || f.tau_aero_s.is_some() => {
+                v.consistent(
+                    "flight.tau_dynamic_s",
+                    stated,
+                    tau_used,
+                    "tau_A*(2*mu)^(1/2)",
+                    "`flight.tau_aero_s`, `flight.relative_density` (as stated or derived)",
+                )?;
+                tau_dynamic_s
+            }
+            Some(_) => tau_dynamic_s,
+            // Derived: from the values the model uses, so τ_D/τ_A = (2μ)^½ exactly.
+            None => tau_used,
+        };
+        Ok(Flight {
+            speed_fps: dim.speed_fps,
+            air_density: dim.air_density,
+            alpha0_rad: v.opt("flight.alpha0_rad", &f.alpha0_rad, Rule::Finite)?,
+            weight_lb: dim.weight_lb,
+            pitch_inertia_slugft2: dim.pitch_inertia_slugft2,
+            lift_coefficient: v.stated_or_derived(
+                "flight.lift_coefficient",
+                &f.lift_coefficient,
+                dv.lift_coefficient,
+                CL0,
+                dim_line,
+            )?,
+            relative_density,
+            tau_dynamic_s,
+            tau_aero_s,
+        })
+    }
+
+    /// The winglets' hinge moment scale h_m and centre of pressure ȳ_cp, as
+    /// stated or derived.
+    fn winglet_hinge(
+        &mut self,
+        g: &RawGeometry,
+        p: &RawPassive,
+        dv: &Derived,
+    ) -> Result<(f64, f64), VehicleError> {
+        let hinge_moment_scale_ftlb = self.stated_or_derived(
+            "passive.hinge_moment_scale_ftlb",
+            &p.hinge_moment_scale_ftlb,
+            dv.hinge_moment_scale_ftlb,
+            HM,
+            at(&g.winglet_span_ft),
+        )?;
+        let centre_of_pressure = self.stated_or_derived(
+            "passive.centre_of_pressure",
+            &p.centre_of_pressure,
+            dv.centre_of_pressure,
+            YCP,
+            at(&g.winglet_span_ft),
+        )?;
+        Ok((hinge_moment_scale_ftlb, centre_of_pressure))
+    }
+
+    /// The stability derivatives, each finite.
+    fn derivatives(&mut self, d: &RawDerivatives) -> Result<Derivatives, VehicleError> {
+        use Rule::*;
+        let v = self;
+        Ok(Derivatives {
+            CL_h: v.num("derivatives.CL_h", &d.CL_h, Finite)?,
+            CL_theta: v.num("derivatives.CL_theta", &d.CL_theta, Finite)?,
+            CM_h: v.num("derivatives.CM_h", &d.CM_h, Finite)?,
+            CM_theta: v.num("derivatives.CM_theta", &d.CM_theta, Finite)?,
+            CL_Dh: v.num("derivatives.CL_Dh", &d.CL_Dh, Finite)?,
+            CL_Dtheta: v.num("derivatives.CL_Dtheta", &d.CL_Dtheta, Finite)?,
+            CM_Dh: v.num("derivatives.CM_Dh", &d.CM_Dh, Finite)?,
+            CM_Dtheta: v.num("derivatives.CM_Dtheta", &d.CM_Dtheta, Finite)?,
+        })
+    }
+
+    /// The control derivatives, each finite.
+    fn control(&mut self, c: &RawControl) -> Result<ControlDerivatives, VehicleError> {
+        use Rule::*;
+        let v = self;
+        Ok(ControlDerivatives {
+            CL_dw1: v.num("control_derivatives.CL_dw1", &c.CL_dw1, Finite)?,
+            CL_dw2: v.num("control_derivatives.CL_dw2", &c.CL_dw2, Finite)?,
+            CM_dw1: v.num("control_derivatives.CM_dw1", &c.CM_dw1, Finite)?,
+            CM_dw2: v.num("control_derivatives.CM_dw2", &c.CM_dw2, Finite)?,
+        })
+    }
+
+    /// The guideway: positive filter time constants, roughness and rms scale.
+    fn guideway(&mut self, gw: &RawGuideway) -> Result<Guideway, VehicleError> {
+        use Rule::*;
+        let v = self;
+        let tc = gw.filter_time_constants.get_ref();
+        for (i, &t) in tc.iter().enumerate() {
+            v.check(
+                &format!("guideway.filter_time_constants[{i}]"),
+                t,
+                gw.filter_time_constants.span().start,
+                Positive,
+            )?;
+        }
+        Ok(Guideway {
+            roughness_ft: v.num("guideway.roughness_ft", &gw.roughness_ft, Positive)?,
+            filter_time_constants: *tc,
+            rms_scale: v.num("guideway.rms_scale", &gw.rms_scale, Positive)?,
+        })
+    }
+
+    /// The passive suspension: springs ≥ 0, dampers > 0, beside the hinge
+    /// moment scale and centre of pressure already found.
+    fn passive(
+        &mut self,
+        p: &RawPassive,
+        hinge_moment_scale_ftlb: f64,
+        centre_of_pressure: f64,
+    ) -> Result<Passive, VehicleError> {
+        use Rule::*;
+        let v = self;
+        Ok(Passive {
+            hinge_moment_scale_ftlb,
+            centre_of_pressure,
+            k1_ftlb_per_rad: v.num("passive.K1_ftlb_per_rad", &p.K1_ftlb_per_rad, NonNegative)?,
+            k2_ftlb_per_rad: v.num("passive.K2_ftlb_per_rad", &p.K2_ftlb_per_rad, NonNegative)?,
+            b1_ftlbs_per_rad: v.num("passive.B1_ftlbs_per_rad", &p.B1_ftlbs_per_rad, Positive)?,
+            b2_ftlbs_per_rad: v.num("passive.B2_ftlbs_per_rad", &p.B2_ftlbs_per_rad, Positive)?,
+        })
+    }
+
+    /// The LQR weights: outputs ≥ 0, controls > 0.
+    fn weights(&mut self, w: &RawWeights) -> Result<Weights, VehicleError> {
+        use Rule::*;
+        let v = self;
+        Ok(Weights {
+            heave_accel: v.num("active.weights.heave_accel", &w.heave_accel, NonNegative)?,
+            pitch_accel: v.num("active.weights.pitch_accel", &w.pitch_accel, NonNegative)?,
+            gap_le: v.num("active.weights.gap_le", &w.gap_le, NonNegative)?,
+            gap_te: v.num("active.weights.gap_te", &w.gap_te, NonNegative)?,
+            dw1: v.num("active.weights.dw1", &w.dw1, Positive)?,
+            dw2: v.num("active.weights.dw2", &w.dw2, Positive)?,
+        })
+    }
+
+    /// The explicit active gains, if given, each finite.
+    fn gains(
+        &mut self,
+        gains: &Option<Spanned<[[f64; 6]; 2]>>,
+    ) -> Result<Option<[[f64; 6]; 2]>, VehicleError> {
+        match gains {
+            None => Ok(None),
+            Some(s) => {
+                for (r, row) in s.get_ref().iter().enumerate() {
+                    for (c, &g) in row.iter().enumerate() {
+                        self.check(
+                            &format!("active.gains[{r}][{c}]"),
+                            g,
+                            s.span().start,
+                            Rule::Finite,
+                        )?;
+                    }
+                }
+                Ok(Some(*s.get_ref()))
+            }
+        }
+    }
+
+    /// The seat stations, each at a finite position, sorted from the nose back.
+    fn stations(&mut self, raw: &BTreeMap<String, Num>) -> Result<Vec<Station>, VehicleError> {
+        let mut stations = Vec::new();
+        for (name, x) in raw {
+            let x = self.num(&format!("stations.{name}"), x, Rule::Finite)?;
+            stations.push(Station {
+                name: name.clone(),
+                x,
+            });
+        }
+        stations.sort_by(|a, b| a.x.total_cmp(&b.x));
+        Ok(stations)
     }
 }
 
