@@ -456,38 +456,84 @@ impl Builder<'_> {
         Ok(())
     }
 
+    /// Validate the raw file into a model: time unit, parameters,
+    /// definitions, system matrices, control law, output units.
     fn build(&self, raw: RawModel) -> Result<Model, ModelError> {
-        let (time_unit, seconds_per_unit) = match raw.time_unit.as_ref() {
-            None => ("s".to_string(), 1.0),
-            Some(t) => {
-                let at = Some(t.span().start);
-                match t.get_ref() {
-                    RawTimeUnit::Named(name) => {
-                        let s = match name.as_str() {
-                            "s" => 1.0,
-                            "ms" => 1e-3,
-                            "min" => 60.0,
-                            "h" => 3600.0,
-                            other => return Err(self.err(
-                                at,
-                                format!("`time_unit` = \"{other}\": write \"s\", \"ms\", \"min\" or \"h\", or a unit of the model's own as {{ name = \"{other}\", seconds = ... }}"),
-                            )),
-                        };
-                        (name.clone(), s)
-                    }
-                    RawTimeUnit::Custom { name, seconds } => {
-                        if !is_name(name) {
-                            return Err(self.err(at, format!("`time_unit.name` = \"{name}\": write a name (letters, digits and _)")));
-                        }
-                        if !(seconds.is_finite() && *seconds > 0.0) {
-                            return Err(self.err(at, format!("`time_unit.seconds` = {seconds}: the unit's length in seconds must be finite and positive")));
-                        }
-                        (name.clone(), *seconds)
-                    }
-                }
-            }
+        let (time_unit, seconds_per_unit) = self.time_unit(&raw)?;
+        let (params, nominal) = self.parameters(&raw)?;
+        let (names, defs) = self.definitions(&raw, &params, &nominal)?;
+        let reader = MatrixReader {
+            builder: self,
+            names: &names,
+            n_params: params.len(),
+            defs: &defs,
         };
-        // In the order the file writes them (the table itself is sorted).
+        let s = &raw.system;
+        let (a, b, e, c, d) = self.system(s, &reader, &nominal)?;
+        let law = self.control_law(&raw, &reader, &nominal)?;
+        let output_units = self.output_units(&raw)?;
+        Ok(Model {
+            name: raw.name.clone().unwrap_or_else(|| self.origin.to_string()),
+            source: self.origin.to_string(),
+            time_unit,
+            seconds_per_unit,
+            param_names: params,
+            nominal,
+            states: s.states.clone(),
+            inputs: s.inputs.clone(),
+            noises: s.noises.clone(),
+            outputs: s.outputs.clone(),
+            output_units,
+            a,
+            b,
+            e,
+            c,
+            d,
+            law,
+        })
+    }
+
+    /// The time unit and its length in seconds: a named one, or the model's own.
+    fn time_unit(&self, raw: &RawModel) -> Result<(String, f64), ModelError> {
+        let Some(t) = raw.time_unit.as_ref() else {
+            return Ok(("s".to_string(), 1.0));
+        };
+        let at = Some(t.span().start);
+        match t.get_ref() {
+            RawTimeUnit::Named(name) => {
+                let s = match name.as_str() {
+                    "s" => 1.0,
+                    "ms" => 1e-3,
+                    "min" => 60.0,
+                    "h" => 3600.0,
+                    other => return Err(self.err(
+                        at,
+                        format!("`time_unit` = \"{other}\": write \"s\", \"ms\", \"min\" or \"h\", or a unit of the model's own as {{ name = \"{other}\", seconds = ... }}"),
+                    )),
+                };
+                Ok((name.clone(), s))
+            }
+            RawTimeUnit::Custom { name, seconds } => {
+                if !is_name(name) {
+                    return Err(self.err(
+                        at,
+                        format!(
+                            "`time_unit.name` = \"{name}\": write a name (letters, digits and _)"
+                        ),
+                    ));
+                }
+                if !(seconds.is_finite() && *seconds > 0.0) {
+                    return Err(self.err(at, format!("`time_unit.seconds` = {seconds}: the unit's length in seconds must be finite and positive")));
+                }
+                Ok((name.clone(), *seconds))
+            }
+        }
+    }
+
+    /// The parameters' names and nominal values, in the order the file
+    /// writes them (the table itself is sorted), each a usable name, once,
+    /// with a finite value.
+    fn parameters(&self, raw: &RawModel) -> Result<(Vec<String>, Vec<f64>), ModelError> {
         let mut written: Vec<(usize, String, f64)> = raw
             .parameters
             .as_ref()
@@ -516,8 +562,18 @@ impl Builder<'_> {
                 ));
             }
         }
-        let (names, defs) = self.definitions(&raw, &params, &nominal)?;
-        let s = &raw.system;
+        Ok((params, nominal))
+    }
+
+    /// The `[system]`: its names, and the matrices A, B, E, C, D, each finite
+    /// at the nominal, with F (checked, not kept) all zeros.
+    #[allow(clippy::type_complexity)]
+    fn system(
+        &self,
+        s: &RawSystem,
+        reader: &MatrixReader,
+        nominal: &[f64],
+    ) -> Result<(ExprMatrix, ExprMatrix, ExprMatrix, ExprMatrix, ExprMatrix), ModelError> {
         self.names("states", &s.states, true)?;
         self.names("inputs", &s.inputs, false)?;
         self.names("noises", &s.noises, false)?;
@@ -528,35 +584,12 @@ impl Builder<'_> {
             s.noises.len(),
             s.outputs.len(),
         );
-        let mat = |key: &str, raw: &RawMatrix, r: usize, c: usize, rw: &str, cw: &str| {
-            let mut m = self.matrix(key, raw, r, c, rw, cw, &names)?;
-            for e in &mut m.entries {
-                *e = e.inline(params.len(), &defs);
-            }
-            Ok::<_, ModelError>(m)
-        };
-        let optional = |key: &str,
-                        raw: &Option<RawMatrix>,
-                        r: usize,
-                        c: usize,
-                        rw: &str,
-                        cw: &str,
-                        needed: bool| {
-            match raw {
-                Some(x) => mat(key, x, r, c, rw, cw),
-                None if needed && r * c > 0 => Err(self.err(
-                    None,
-                    format!("`{key}` is missing: it is required when `system.{cw}s` names any"),
-                )),
-                None => Ok(ExprMatrix::zeros(r, c)),
-            }
-        };
-        let a = mat("system.A", &s.A, n, n, "state", "state")?;
-        let b = optional("system.B", &s.B, n, m, "state", "input", true)?;
-        let e = optional("system.E", &s.E, n, q, "state", "noise", true)?;
-        let c = mat("system.C", &s.C, o, n, "output", "state")?;
-        let d = optional("system.D", &s.D, o, m, "output", "input", false)?;
-        let f = optional("system.F", &s.F, o, q, "output", "noise", false)?;
+        let a = reader.required("system.A", &s.A, n, n, "state", "state")?;
+        let b = reader.optional("system.B", &s.B, n, m, "state", "input", true)?;
+        let e = reader.optional("system.E", &s.E, n, q, "state", "noise", true)?;
+        let c = reader.required("system.C", &s.C, o, n, "output", "state")?;
+        let d = reader.optional("system.D", &s.D, o, m, "output", "input", false)?;
+        let f = reader.optional("system.F", &s.F, o, q, "output", "noise", false)?;
         for (key, raw, mx) in [
             ("system.A", Some(&s.A), &a),
             ("system.B", s.B.as_ref(), &b),
@@ -565,9 +598,9 @@ impl Builder<'_> {
             ("system.D", s.D.as_ref(), &d),
             ("system.F", s.F.as_ref(), &f),
         ] {
-            self.finite_at(key, raw, mx, &nominal)?;
+            self.finite_at(key, raw, mx, nominal)?;
         }
-        let fv = f.eval(&nominal);
+        let fv = f.eval(nominal);
         for i in 0..o {
             if let Some(j) = (0..q).find(|&j| fv[(i, j)] != 0.0) {
                 return Err(self.err(
@@ -582,13 +615,23 @@ impl Builder<'_> {
                 ));
             }
         }
-        let law = match (&raw.feedback, &raw.lqr) {
-            (Some(fb), Some(_)) => {
-                return Err(self.err(
-                    Some(fb.span().start),
-                    "both [feedback] and [lqr]: keep one".into(),
-                ))
-            }
+        Ok((a, b, e, c, d))
+    }
+
+    /// The control law: `[feedback]` gains, an `[lqr]` design, or none.
+    fn control_law(
+        &self,
+        raw: &RawModel,
+        reader: &MatrixReader,
+        nominal: &[f64],
+    ) -> Result<ControlLaw, ModelError> {
+        let s = &raw.system;
+        let (n, m) = (s.states.len(), s.inputs.len());
+        match (&raw.feedback, &raw.lqr) {
+            (Some(fb), Some(_)) => Err(self.err(
+                Some(fb.span().start),
+                "both [feedback] and [lqr]: keep one".into(),
+            )),
             (Some(fb), None) => {
                 if m == 0 {
                     return Err(self.err(
@@ -596,9 +639,9 @@ impl Builder<'_> {
                         "[feedback] needs `system.inputs`".into(),
                     ));
                 }
-                let k = mat("feedback.K", &fb.get_ref().K, m, n, "input", "state")?;
-                self.finite_at("feedback.K", Some(&fb.get_ref().K), &k, &nominal)?;
-                ControlLaw::Feedback(k)
+                let k = reader.required("feedback.K", &fb.get_ref().K, m, n, "input", "state")?;
+                self.finite_at("feedback.K", Some(&fb.get_ref().K), &k, nominal)?;
+                Ok(ControlLaw::Feedback(k))
             }
             (None, Some(l)) => {
                 if m == 0 {
@@ -606,59 +649,76 @@ impl Builder<'_> {
                         self.err(Some(l.span().start), "[lqr] needs `system.inputs`".into())
                     );
                 }
-                let l = l.get_ref();
-                let q_m = optional("lqr.Q", &l.Q, n, n, "state", "state", false)?;
-                let r_m = mat("lqr.R", &l.R, m, m, "input", "input")?;
-                let n_m = optional("lqr.N", &l.N, n, m, "state", "input", false)?;
-                let qy = optional("lqr.Qy", &l.Qy, o, o, "output", "output", false)?;
-                if l.Q.is_none() && l.Qy.is_none() {
-                    return Err(self.err(
-                        None,
-                        "[lqr] needs state weights `Q` or output weights `Qy`".into(),
-                    ));
-                }
-                let feedback_states = match &l.feedback_states {
-                    None => None,
-                    Some(fs) => {
-                        let mut keep = Vec::new();
-                        for name in fs.get_ref() {
-                            let Some(j) = s.states.iter().position(|x| x == name) else {
-                                return Err(self.err(
-                                    Some(fs.span().start),
-                                    format!("`lqr.feedback_states`: `{name}` is not a state (the states are {})", s.states.join(", ")),
-                                ));
-                            };
-                            keep.push(j);
-                        }
-                        Some(keep)
-                    }
-                };
-                for (key, raw, mx) in [
-                    ("lqr.Q", l.Q.as_ref(), &q_m),
-                    ("lqr.R", Some(&l.R), &r_m),
-                    ("lqr.N", l.N.as_ref(), &n_m),
-                    ("lqr.Qy", l.Qy.as_ref(), &qy),
-                ] {
-                    self.finite_at(key, raw, mx, &nominal)?;
-                }
-                for (key, raw, mx) in [
-                    ("lqr.Q", l.Q.as_ref(), &q_m),
-                    ("lqr.R", Some(&l.R), &r_m),
-                    ("lqr.Qy", l.Qy.as_ref(), &qy),
-                ] {
-                    self.symmetric_at(key, raw, mx, &nominal)?;
-                }
-                ControlLaw::Lqr {
-                    q: q_m,
-                    r: r_m,
-                    n: n_m,
-                    qy,
-                    feedback_states,
-                }
+                self.lqr(l.get_ref(), s, reader, nominal)
             }
-            (None, None) => ControlLaw::Open,
+            (None, None) => Ok(ControlLaw::Open),
+        }
+    }
+
+    /// An `[lqr]` design: its weights (Q or Qy required), each finite and Q,
+    /// R, Qy symmetric at the nominal, and the states it may feed back.
+    fn lqr(
+        &self,
+        l: &RawLqr,
+        s: &RawSystem,
+        reader: &MatrixReader,
+        nominal: &[f64],
+    ) -> Result<ControlLaw, ModelError> {
+        let (n, m, o) = (s.states.len(), s.inputs.len(), s.outputs.len());
+        let q_m = reader.optional("lqr.Q", &l.Q, n, n, "state", "state", false)?;
+        let r_m = reader.required("lqr.R", &l.R, m, m, "input", "input")?;
+        let n_m = reader.optional("lqr.N", &l.N, n, m, "state", "input", false)?;
+        let qy = reader.optional("lqr.Qy", &l.Qy, o, o, "output", "output", false)?;
+        if l.Q.is_none() && l.Qy.is_none() {
+            return Err(self.err(
+                None,
+                "[lqr] needs state weights `Q` or output weights `Qy`".into(),
+            ));
+        }
+        let feedback_states = match &l.feedback_states {
+            None => None,
+            Some(fs) => {
+                let mut keep = Vec::new();
+                for name in fs.get_ref() {
+                    let Some(j) = s.states.iter().position(|x| x == name) else {
+                        return Err(self.err(
+                            Some(fs.span().start),
+                            format!("`lqr.feedback_states`: `{name}` is not a state (the states are {})", s.states.join(", ")),
+                        ));
+                    };
+                    keep.push(j);
+                }
+                Some(keep)
+            }
         };
-        let mut output_units = vec![String::new(); o];
+        for (key, raw, mx) in [
+            ("lqr.Q", l.Q.as_ref(), &q_m),
+            ("lqr.R", Some(&l.R), &r_m),
+            ("lqr.N", l.N.as_ref(), &n_m),
+            ("lqr.Qy", l.Qy.as_ref(), &qy),
+        ] {
+            self.finite_at(key, raw, mx, nominal)?;
+        }
+        for (key, raw, mx) in [
+            ("lqr.Q", l.Q.as_ref(), &q_m),
+            ("lqr.R", Some(&l.R), &r_m),
+            ("lqr.Qy", l.Qy.as_ref(), &qy),
+        ] {
+            self.symmetric_at(key, raw, mx, nominal)?;
+        }
+        Ok(ControlLaw::Lqr {
+            q: q_m,
+            r: r_m,
+            n: n_m,
+            qy,
+            feedback_states,
+        })
+    }
+
+    /// Each output's unit from `[outputs.NAME]` (empty where none is given).
+    fn output_units(&self, raw: &RawModel) -> Result<Vec<String>, ModelError> {
+        let s = &raw.system;
+        let mut output_units = vec![String::new(); s.outputs.len()];
         for (name, meta) in &raw.outputs {
             let Some(i) = s.outputs.iter().position(|x| x == name) else {
                 return Err(self.err(
@@ -671,25 +731,58 @@ impl Builder<'_> {
             };
             output_units[i] = meta.get_ref().unit.clone().unwrap_or_default();
         }
-        Ok(Model {
-            name: raw.name.clone().unwrap_or_else(|| self.origin.to_string()),
-            source: self.origin.to_string(),
-            time_unit,
-            seconds_per_unit,
-            param_names: params,
-            nominal,
-            states: s.states.clone(),
-            inputs: s.inputs.clone(),
-            noises: s.noises.clone(),
-            outputs: s.outputs.clone(),
-            output_units,
-            a,
-            b,
-            e,
-            c,
-            d,
-            law,
-        })
+        Ok(output_units)
+    }
+}
+
+/// Reads a model's matrices: each parsed against the parameters and
+/// definitions (`names`), with the definitions inlined.
+struct MatrixReader<'a> {
+    builder: &'a Builder<'a>,
+    names: &'a [String],
+    n_params: usize,
+    defs: &'a [Expr],
+}
+
+impl MatrixReader<'_> {
+    /// A matrix the file must give.
+    fn required(
+        &self,
+        key: &str,
+        raw: &RawMatrix,
+        r: usize,
+        c: usize,
+        rw: &str,
+        cw: &str,
+    ) -> Result<ExprMatrix, ModelError> {
+        let mut m = self.builder.matrix(key, raw, r, c, rw, cw, self.names)?;
+        for e in &mut m.entries {
+            *e = e.inline(self.n_params, self.defs);
+        }
+        Ok(m)
+    }
+
+    /// A matrix the file may leave out (zeros), unless `needed` and the
+    /// `cw`s it multiplies are named.
+    #[allow(clippy::too_many_arguments)]
+    fn optional(
+        &self,
+        key: &str,
+        raw: &Option<RawMatrix>,
+        r: usize,
+        c: usize,
+        rw: &str,
+        cw: &str,
+        needed: bool,
+    ) -> Result<ExprMatrix, ModelError> {
+        match raw {
+            Some(x) => self.required(key, x, r, c, rw, cw),
+            None if needed && r * c > 0 => Err(self.builder.err(
+                None,
+                format!("`{key}` is missing: it is required when `system.{cw}s` names any"),
+            )),
+            None => Ok(ExprMatrix::zeros(r, c)),
+        }
     }
 }
 
