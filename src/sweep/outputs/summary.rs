@@ -494,36 +494,10 @@ pub fn verify(
     }
     let scales = spectral_scales(sys, spec, &params, points.len())?;
     // Which output each `rms_<i>` column is, for its condition estimate.
-    let rms_output: Vec<Option<usize>> = layout
-        .columns
-        .iter()
-        .map(|c| c.strip_prefix("rms_").and_then(|i| i.parse().ok()))
-        .collect();
-    let wants_conditions = spec.ride.is_some();
+    let rms_output = column_outputs(&layout, "rms_");
     // Which output each `peak_freq_hz_<i>` column is, for its width.
-    let peak_output: Vec<Option<usize>> = layout
-        .columns
-        .iter()
-        .map(|c| c.strip_prefix("peak_freq_hz_").and_then(|i| i.parse().ok()))
-        .collect();
-    let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
-        .iter()
-        .enumerate()
-        .filter_map(|(k, m)| column_tolerance(m).map(|t| (k, t)))
-        .collect();
-    let mut columns: Vec<ColumnCheck> = rows
-        .iter()
-        .map(|&(k, t)| ColumnCheck {
-            column: metric_names[k].clone(),
-            scale: t.scale,
-            factor: t.factor,
-            worst_abs: 0.0,
-            worst_rel: 0.0,
-            worst_ratio: 0.0,
-            worst_index: None,
-            failures: 0,
-        })
-        .collect();
+    let peak_output = column_outputs(&layout, "peak_freq_hz_");
+    let (rows, mut columns) = compared_columns(metric_names);
     let (mut differ, mut near) = (0, 0);
     let mut widest_band = 0.0f64;
     let mut failures: Vec<Disagreement> = Vec::new();
@@ -539,30 +513,9 @@ pub fn verify(
         let alpha = c[RecordLayout::SPECTRAL_ABSCISSA];
         let band = BOUNDARY_FACTOR * eps * rho;
         widest_band = widest_band.max(band);
-        let mut classified_differently = false;
-        for (k, name) in [
-            (RecordLayout::STABLE, "stable"),
-            (RecordLayout::CONVERGED, "converged"),
-        ] {
-            if rec[k] == c[k] || (rec[k].is_nan() && c[k].is_nan()) {
-                continue;
-            }
-            classified_differently = true;
-            // Stability may flip inside the boundary band; convergence never
-            // silently differs (an unconverged iteration is a failure to report).
-            let allowed = k == RecordLayout::STABLE && alpha.abs() <= band;
-            if allowed {
-                near += 1;
-            } else {
-                failures.push(Disagreement {
-                    index: *idx,
-                    column: name.to_string(),
-                    backend: rec[k],
-                    reference: c[k],
-                    tolerance: band,
-                });
-            }
-        }
+        let (classified_differently, within) =
+            compare_classifications(*idx, rec, c, alpha, band, &mut failures);
+        near += within;
         if classified_differently {
             differ += 1;
             // The metrics of differently classified points are not comparable
@@ -570,85 +523,28 @@ pub fn verify(
             continue;
         }
         let c = &nearest_eigenvalues(&layout, rec, c);
-        let kappa = if wants_conditions && c[RecordLayout::STABLE] == 1.0 {
-            response_conditions(sys, &points[j].1)
-        } else {
-            Vec::new()
+        let point = PointScale {
+            sys,
+            spec,
+            params: &points[j].1,
+            eps,
+            rho,
+            min_mod,
+            gap,
+            alpha,
+            kappa: if spec.ride.is_some() && c[RecordLayout::STABLE] == 1.0 {
+                response_conditions(sys, &points[j].1)
+            } else {
+                Vec::new()
+            },
         };
         for (check, &(k, t)) in columns.iter_mut().zip(&rows) {
             let (b, r) = (rec[k], c[k]);
             if b.is_nan() && r.is_nan() {
                 continue;
             }
-            let tol = match t.scale {
-                ToleranceScale::SpectralRadius => {
-                    let close = (rho / gap).min(1.0 / eps.sqrt());
-                    t.factor * eps * rho
-                        + 8.0 * eps * rho * if close.is_finite() { close } else { 0.0 }
-                }
-                ToleranceScale::Damping => t.factor * eps * rho / min_mod.max(rho * f64::EPSILON),
-                ToleranceScale::Response => {
-                    let k_o = rms_output[k]
-                        .and_then(|o| kappa.get(o).copied())
-                        .filter(|x| x.is_finite())
-                        .unwrap_or(0.0);
-                    t.factor * eps * r.abs() * (rho / alpha.abs()).max(k_o).max(1.0)
-                }
-                ToleranceScale::Quadrature => {
-                    t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0)
-                        + QUADRATURE_REL * r.abs()
-                }
-                ToleranceScale::PeakAbscissa => {
-                    let width = match (peak_output[k], &spec.ride) {
-                        (Some(o), Some(ride)) => {
-                            peak_width_hz(sys, ride.omega_scale, &points[j].1, o, r)
-                        }
-                        _ => None,
-                    };
-                    t.factor * eps.sqrt() * r.abs().max(width.unwrap_or(0.0))
-                        + PEAK_KERNEL_REL * r.abs()
-                }
-            };
-            let abs = if b.is_nan() != r.is_nan() {
-                // min_damping: a pair the other side counts as real
-                // (metrics::REAL_AXIS_SQRT_EPS, ζ > 1 − 32ε) is absent on
-                // one side and ≈ 1 on the other; the band is twice that.
-                let value = if b.is_nan() { r } else { b };
-                if t.scale == ToleranceScale::Damping && value >= 1.0 - 64.0 * eps {
-                    0.0
-                } else {
-                    f64::INFINITY
-                }
-            } else {
-                (b - r).abs()
-            };
-            if abs > check.worst_abs {
-                check.worst_abs = abs;
-            }
-            if r != 0.0 && r.is_finite() {
-                check.worst_rel = check.worst_rel.max(abs / r.abs());
-            }
-            let ratio = if abs == 0.0 {
-                0.0
-            } else if tol > 0.0 {
-                abs / tol
-            } else {
-                f64::INFINITY
-            };
-            if check.worst_index.is_none() || ratio > check.worst_ratio {
-                check.worst_ratio = ratio;
-                check.worst_index = Some(*idx);
-            }
-            if !(abs <= tol) {
-                check.failures += 1;
-                failures.push(Disagreement {
-                    index: *idx,
-                    column: check.column.clone(),
-                    backend: b,
-                    reference: r,
-                    tolerance: tol,
-                });
-            }
+            let tol = point.tolerance(t, rms_output[k], peak_output[k], r);
+            failures.extend(check.record(*idx, b, r, tol, eps));
         }
     }
     let n_fail = failures.len();
@@ -667,6 +563,190 @@ pub fn verify(
         first_failures: failures,
         tolerances: VERIFY_TOLERANCES,
     })
+}
+
+/// For each record column, the output `<prefix><i>` names (`None` for the
+/// other columns).
+fn column_outputs(layout: &RecordLayout, prefix: &str) -> Vec<Option<usize>> {
+    layout
+        .columns
+        .iter()
+        .map(|c| c.strip_prefix(prefix).and_then(|i| i.parse().ok()))
+        .collect()
+}
+
+/// The metric columns compared (their index and tolerance row), and an empty
+/// check of each.
+#[allow(clippy::type_complexity)]
+fn compared_columns(
+    metric_names: &[String],
+) -> (Vec<(usize, &'static ColumnTolerance)>, Vec<ColumnCheck>) {
+    let rows: Vec<(usize, &'static ColumnTolerance)> = metric_names
+        .iter()
+        .enumerate()
+        .filter_map(|(k, m)| column_tolerance(m).map(|t| (k, t)))
+        .collect();
+    let columns: Vec<ColumnCheck> = rows
+        .iter()
+        .map(|&(k, t)| ColumnCheck {
+            column: metric_names[k].clone(),
+            scale: t.scale,
+            factor: t.factor,
+            worst_abs: 0.0,
+            worst_rel: 0.0,
+            worst_ratio: 0.0,
+            worst_index: None,
+            failures: 0,
+        })
+        .collect();
+    (rows, columns)
+}
+
+/// Compare one point's classifications (`stable`, `converged`): returns
+/// whether they differ and how many differences lie within the boundary
+/// band; the others are pushed to `failures`.
+fn compare_classifications(
+    index: u64,
+    rec: &[f64],
+    c: &[f64],
+    alpha: f64,
+    band: f64,
+    failures: &mut Vec<Disagreement>,
+) -> (bool, usize) {
+    let mut near = 0;
+    let mut classified_differently = false;
+    for (k, name) in [
+        (RecordLayout::STABLE, "stable"),
+        (RecordLayout::CONVERGED, "converged"),
+    ] {
+        if rec[k] == c[k] || (rec[k].is_nan() && c[k].is_nan()) {
+            continue;
+        }
+        classified_differently = true;
+        // Stability may flip inside the boundary band; convergence never
+        // silently differs (an unconverged iteration is a failure to report).
+        let allowed = k == RecordLayout::STABLE && alpha.abs() <= band;
+        if allowed {
+            near += 1;
+        } else {
+            failures.push(Disagreement {
+                index,
+                column: name.to_string(),
+                backend: rec[k],
+                reference: c[k],
+                tolerance: band,
+            });
+        }
+    }
+    (classified_differently, near)
+}
+
+/// One verification point's reference scales, which its metrics'
+/// tolerances are relative to.
+struct PointScale<'a> {
+    sys: &'a ParametricSystem,
+    spec: &'a MetricSpec,
+    params: &'a [f64],
+    /// The backend's machine epsilon.
+    eps: f64,
+    /// Spectral radius, smallest eigenvalue modulus, smallest eigenvalue gap.
+    rho: f64,
+    min_mod: f64,
+    gap: f64,
+    /// The reference's spectral abscissa.
+    alpha: f64,
+    /// Condition estimates of the outputs' responses (empty unless a stable
+    /// point with ride metrics).
+    kappa: Vec<f64>,
+}
+
+impl PointScale<'_> {
+    /// The tolerance of a column with tolerance row `t` at reference value
+    /// `r` (`rms_output`, `peak_output`: the output the column is of).
+    fn tolerance(
+        &self,
+        t: &ColumnTolerance,
+        rms_output: Option<usize>,
+        peak_output: Option<usize>,
+        r: f64,
+    ) -> f64 {
+        let (eps, rho, alpha) = (self.eps, self.rho, self.alpha);
+        match t.scale {
+            ToleranceScale::SpectralRadius => {
+                let close = (rho / self.gap).min(1.0 / eps.sqrt());
+                t.factor * eps * rho + 8.0 * eps * rho * if close.is_finite() { close } else { 0.0 }
+            }
+            ToleranceScale::Damping => t.factor * eps * rho / self.min_mod.max(rho * f64::EPSILON),
+            ToleranceScale::Response => {
+                let k_o = rms_output
+                    .and_then(|o| self.kappa.get(o).copied())
+                    .filter(|x| x.is_finite())
+                    .unwrap_or(0.0);
+                t.factor * eps * r.abs() * (rho / alpha.abs()).max(k_o).max(1.0)
+            }
+            ToleranceScale::Quadrature => {
+                t.factor * eps * r.abs() * (rho / alpha.abs()).max(1.0) + QUADRATURE_REL * r.abs()
+            }
+            ToleranceScale::PeakAbscissa => {
+                let width = match (peak_output, &self.spec.ride) {
+                    (Some(o), Some(ride)) => {
+                        peak_width_hz(self.sys, ride.omega_scale, self.params, o, r)
+                    }
+                    _ => None,
+                };
+                t.factor * eps.sqrt() * r.abs().max(width.unwrap_or(0.0))
+                    + PEAK_KERNEL_REL * r.abs()
+            }
+        }
+    }
+}
+
+impl ColumnCheck {
+    /// Fold in one point's backend value `b` against the reference `r`; the
+    /// disagreement, where beyond `tol`.
+    fn record(&mut self, index: u64, b: f64, r: f64, tol: f64, eps: f64) -> Option<Disagreement> {
+        let abs = if b.is_nan() != r.is_nan() {
+            // min_damping: a pair the other side counts as real
+            // (metrics::REAL_AXIS_SQRT_EPS, ζ > 1 − 32ε) is absent on
+            // one side and ≈ 1 on the other; the band is twice that.
+            let value = if b.is_nan() { r } else { b };
+            if self.scale == ToleranceScale::Damping && value >= 1.0 - 64.0 * eps {
+                0.0
+            } else {
+                f64::INFINITY
+            }
+        } else {
+            (b - r).abs()
+        };
+        if abs > self.worst_abs {
+            self.worst_abs = abs;
+        }
+        if r != 0.0 && r.is_finite() {
+            self.worst_rel = self.worst_rel.max(abs / r.abs());
+        }
+        let ratio = if abs == 0.0 {
+            0.0
+        } else if tol > 0.0 {
+            abs / tol
+        } else {
+            f64::INFINITY
+        };
+        if self.worst_index.is_none() || ratio > self.worst_ratio {
+            self.worst_ratio = ratio;
+            self.worst_index = Some(index);
+        }
+        if !(abs <= tol) {
+            self.failures += 1;
+            return Some(Disagreement {
+                index,
+                column: self.column.clone(),
+                backend: b,
+                reference: r,
+                tolerance: tol,
+            });
+        }
+        None
+    }
 }
 
 /// The summary object.
