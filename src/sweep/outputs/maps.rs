@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::figures::{self, FigureError, Series};
-use crate::sweep::plan::{Plan, Points};
+use crate::sweep::plan::{Axis, Plan, Points};
 use crate::sweep::store::reduce::{Reduction, RunStats, STABLE_FRACTION_MAP};
 
 /// How a metric is drawn: its label, whether the colour scale is log10 (for
@@ -96,135 +96,167 @@ pub fn draw(
     dir: &Path,
     prefix: &str,
 ) -> Result<Vec<PathBuf>, FigureError> {
+    match &plan.points {
+        Points::Grid(axes) if axes.len() >= 2 => draw_heat_maps(plan, axes, stats, dir, prefix),
+        Points::Grid(axes) => draw_line_plots(plan, &axes[0], stats, dir, prefix),
+        Points::Samples(_) => draw_sample_plots(plan, stats, dir, prefix),
+    }
+}
+
+/// A grid of two or more axes: a heat map of each metric over the first two
+/// axes, each drawn increasing.
+fn draw_heat_maps(
+    plan: &Plan,
+    axes: &[Axis],
+    stats: &RunStats,
+    dir: &Path,
+    prefix: &str,
+) -> Result<Vec<PathBuf>, FigureError> {
     let mut out = Vec::new();
     let nominal = plan.family.nominal();
-    match &plan.points {
-        Points::Grid(axes) if axes.len() >= 2 => {
-            let (ax, ay) = (&axes[0], &axes[1]);
-            // A scale range on a negative nominal (e.g. C_L_h) runs downwards: draw
-            // every axis increasing, reordering the cells to match.
-            let (flip_x, flip_y) = (ax.hi < ax.lo, ay.hi < ay.lo);
-            let increasing = |mut v: Vec<f64>, flip: bool| {
-                if flip {
-                    v.reverse();
-                }
-                v
-            };
-            let (x, y) = (
-                increasing(axis_values(ax), flip_x),
-                increasing(axis_values(ay), flip_y),
-            );
-            let (nx, ny) = (x.len(), y.len());
-            let reorder = |values: &[f64]| -> Vec<f64> {
-                let mut out = Vec::with_capacity(values.len());
-                for j in 0..ny {
-                    let jj = if flip_y { ny - 1 - j } else { j };
-                    for i in 0..nx {
-                        let ii = if flip_x { nx - 1 - i } else { i };
-                        out.push(values[jj * nx + ii]);
-                    }
-                }
-                out
-            };
-            for (metric, values) in &stats.maps {
-                if values.iter().all(|v| v.is_nan()) {
-                    continue;
-                }
-                let (what, log, level) = label(plan, metric);
-                // Each cell holds the points of the other axes' steps: say how
-                // they were reduced, in the title and (through the colour
-                // label) in the CSV's value column.
-                let (title, colour) = match reduction_note(axes, metric) {
-                    Some(note) => (format!("{what}, {note}"), format!("{what} ({note})")),
-                    None => (what.to_string(), what.to_string()),
-                };
-                let path = dir.join(format!("{prefix}{metric}.png"));
-                let values = reorder(values);
-                let (values, level) = if log {
-                    (
-                        values
-                            .iter()
-                            .map(|v| if *v > 0.0 { v.log10() } else { f64::NAN })
-                            .collect(),
-                        level.map(f64::log10),
-                    )
-                } else {
-                    (values, level)
-                };
-                figures::maps::heat_map(
-                    &path,
-                    &title,
-                    &ax.name,
-                    &ay.name,
-                    &x,
-                    &y,
-                    &values,
-                    &colour,
-                    level,
-                    Some((nominal[ax.param], nominal[ay.param])),
-                    ax.log,
-                    ay.log,
-                )?;
-                out.push(path);
-            }
+    let (ax, ay) = (&axes[0], &axes[1]);
+    // A scale range on a negative nominal (e.g. C_L_h) runs downwards: draw
+    // every axis increasing, reordering the cells to match.
+    let (flip_x, flip_y) = (ax.hi < ax.lo, ay.hi < ay.lo);
+    let increasing = |mut v: Vec<f64>, flip: bool| {
+        if flip {
+            v.reverse();
         }
-        Points::Grid(axes) => {
-            let ax = &axes[0];
-            let x = axis_values(ax);
-            for (metric, values) in &stats.maps {
-                if values.iter().all(|v| v.is_nan()) {
-                    continue;
-                }
-                let (what, _, _) = label(plan, metric);
-                let what = what.trim_start_matches("log10 ");
-                let path = dir.join(format!("{prefix}{metric}.png"));
-                let series = vec![Series {
-                    label: what.to_string(),
-                    points: x
-                        .iter()
-                        .copied()
-                        .zip(values.iter().copied())
-                        .filter(|p| !p.1.is_nan())
-                        .collect(),
-                }];
-                figures::history::time_history(
-                    &path,
-                    &format!("{}: {what}", plan.title),
-                    &ax.name,
-                    &series,
-                )?;
-                out.push(path);
-            }
+        v
+    };
+    let (x, y) = (
+        increasing(axis_values(ax), flip_x),
+        increasing(axis_values(ay), flip_y),
+    );
+    for (metric, values) in &stats.maps {
+        if values.iter().all(|v| v.is_nan()) {
+            continue;
         }
-        Points::Samples(_) => {
-            if !stats.poles.is_empty() {
-                let path = dir.join(format!("{prefix}pole_cloud.png"));
-                figures::poles::pole_cloud(
-                    &path,
-                    "Monte Carlo: closed-loop eigenvalues (1/τ_D)",
-                    &stats.poles,
-                    20_000,
-                )?;
-                out.push(path);
-            }
-            for (metric, values) in &stats.histograms {
-                if values.is_empty() {
-                    continue;
-                }
-                let (what, _, level) = label(plan, metric);
-                let what = what.trim_start_matches("log10 ");
-                let path = dir.join(format!("{prefix}hist_{metric}.png"));
-                figures::histogram::histogram(
-                    &path,
-                    &format!("Monte Carlo: {what}"),
-                    what,
-                    values,
-                    80,
-                    level,
-                )?;
-                out.push(path);
-            }
+        let (what, log, level) = label(plan, metric);
+        // Each cell holds the points of the other axes' steps: say how
+        // they were reduced, in the title and (through the colour
+        // label) in the CSV's value column.
+        let (title, colour) = match reduction_note(axes, metric) {
+            Some(note) => (format!("{what}, {note}"), format!("{what} ({note})")),
+            None => (what.to_string(), what.to_string()),
+        };
+        let path = dir.join(format!("{prefix}{metric}.png"));
+        let values = reorder_cells(values, x.len(), y.len(), flip_x, flip_y);
+        let (values, level) = if log {
+            (
+                values
+                    .iter()
+                    .map(|v| if *v > 0.0 { v.log10() } else { f64::NAN })
+                    .collect(),
+                level.map(f64::log10),
+            )
+        } else {
+            (values, level)
+        };
+        figures::maps::heat_map(
+            &path,
+            &title,
+            &ax.name,
+            &ay.name,
+            &x,
+            &y,
+            &values,
+            &colour,
+            level,
+            Some((nominal[ax.param], nominal[ay.param])),
+            ax.log,
+            ay.log,
+        )?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+/// The `nx` × `ny` cells (x fastest) reordered for axes drawn increasing:
+/// reversed along each flipped axis.
+fn reorder_cells(values: &[f64], nx: usize, ny: usize, flip_x: bool, flip_y: bool) -> Vec<f64> {
+    let mut out = Vec::with_capacity(values.len());
+    for j in 0..ny {
+        let jj = if flip_y { ny - 1 - j } else { j };
+        for i in 0..nx {
+            let ii = if flip_x { nx - 1 - i } else { i };
+            out.push(values[jj * nx + ii]);
         }
+    }
+    out
+}
+
+/// A one-axis grid: a line plot of each metric along the axis.
+fn draw_line_plots(
+    plan: &Plan,
+    ax: &Axis,
+    stats: &RunStats,
+    dir: &Path,
+    prefix: &str,
+) -> Result<Vec<PathBuf>, FigureError> {
+    let mut out = Vec::new();
+    let x = axis_values(ax);
+    for (metric, values) in &stats.maps {
+        if values.iter().all(|v| v.is_nan()) {
+            continue;
+        }
+        let (what, _, _) = label(plan, metric);
+        let what = what.trim_start_matches("log10 ");
+        let path = dir.join(format!("{prefix}{metric}.png"));
+        let series = vec![Series {
+            label: what.to_string(),
+            points: x
+                .iter()
+                .copied()
+                .zip(values.iter().copied())
+                .filter(|p| !p.1.is_nan())
+                .collect(),
+        }];
+        figures::history::time_history(
+            &path,
+            &format!("{}: {what}", plan.title),
+            &ax.name,
+            &series,
+        )?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+/// Monte Carlo: the pole cloud and a histogram of each metric.
+fn draw_sample_plots(
+    plan: &Plan,
+    stats: &RunStats,
+    dir: &Path,
+    prefix: &str,
+) -> Result<Vec<PathBuf>, FigureError> {
+    let mut out = Vec::new();
+    if !stats.poles.is_empty() {
+        let path = dir.join(format!("{prefix}pole_cloud.png"));
+        figures::poles::pole_cloud(
+            &path,
+            "Monte Carlo: closed-loop eigenvalues (1/τ_D)",
+            &stats.poles,
+            20_000,
+        )?;
+        out.push(path);
+    }
+    for (metric, values) in &stats.histograms {
+        if values.is_empty() {
+            continue;
+        }
+        let (what, _, level) = label(plan, metric);
+        let what = what.trim_start_matches("log10 ");
+        let path = dir.join(format!("{prefix}hist_{metric}.png"));
+        figures::histogram::histogram(
+            &path,
+            &format!("Monte Carlo: {what}"),
+            what,
+            values,
+            80,
+            level,
+        )?;
+        out.push(path);
     }
     Ok(out)
 }
