@@ -29,11 +29,14 @@
 //!   errors by 1/σ); peak frequency: equal, or the CPU PSD at the GPU's
 //!   frequency within that tolerance of the CPU peak.
 //!
-//! Without a GPU adapter the test prints "SKIPPED: no Vulkan adapter" on stderr
-//! and returns, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
+//! Each comparison runs as `NAME::gpu_f32` and `NAME::gpu_f64`
+//! (`common::gpu_tests!`); the iteration cap and the input checks, which need
+//! no twin, on the CPU too (`common::backend_tests!`). Without a GPU adapter
+//! the GPU tests print "SKIPPED: no Vulkan adapter" on stderr and return,
+//! unless `RIDESWEEP_REQUIRE_GPU=1`, when they fail.
 mod common;
 
-use common::Worst;
+use common::{TestBackend, Worst};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,19 +45,6 @@ use ridesweep::eval::gpu::{GpuContext, GpuError, Precision};
 use ridesweep::eval::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
 use ridesweep::eval::synthetic::{synthetic_axes, synthetic_ride, synthetic_system};
 use ridesweep::family::parametric::{ParametricSystem, VarMap};
-use std::sync::Mutex;
-
-fn context() -> Option<&'static Mutex<GpuContext>> {
-    common::context("gpu_vs_cpu")
-}
-
-fn precisions(ctx: &GpuContext) -> Vec<Precision> {
-    let mut p = vec![Precision::F32];
-    if ctx.supports_f64() {
-        p.push(Precision::F64);
-    }
-    p
-}
 
 struct Case<'a> {
     label: String,
@@ -279,24 +269,25 @@ fn compare(case: &Case, precision: Precision, gpu: &[f64], cpu: &[f64]) -> Vec<S
         .collect()
 }
 
-fn run_case(ctx: &mut GpuContext, case: &Case, points: &PointSet) -> Vec<String> {
+/// `case` on the GPU in `precision` against the CPU; the failure messages.
+fn run_case(
+    ctx: &mut GpuContext,
+    precision: Precision,
+    case: &Case,
+    points: &PointSet,
+) -> Vec<String> {
     let layout = RecordLayout::new(case.sys.n_states, case.sys.n_outputs, case.spec);
     let count = case.params.len();
     let mut cpu = vec![0.0; count * layout.len()];
     evaluate_cpu(case.sys, case.spec, points, &mut cpu).expect("cpu evaluation");
-    let mut failures = Vec::new();
-    for precision in precisions(ctx) {
-        let mut gpu = vec![f64::NAN; count * layout.len()];
-        if let Err(e) = ctx.evaluate(case.sys, case.spec, points, precision, &mut gpu) {
-            failures.push(format!(
-                "{} [{precision}]: GPU evaluation failed: {e}",
-                case.label
-            ));
-            continue;
-        }
-        failures.extend(compare(case, precision, &gpu, &cpu));
+    let mut gpu = vec![f64::NAN; count * layout.len()];
+    if let Err(e) = ctx.evaluate(case.sys, case.spec, points, precision, &mut gpu) {
+        return vec![format!(
+            "{} [{precision}]: GPU evaluation failed: {e}",
+            case.label
+        )];
     }
-    failures
+    compare(case, precision, &gpu, &cpu)
 }
 
 fn spec_for(sys: &ParametricSystem) -> MetricSpec {
@@ -307,10 +298,9 @@ fn spec_for(sys: &ParametricSystem) -> MetricSpec {
     }
 }
 
-#[test]
-fn grid_chunks_match_the_cpu() {
-    let Some(ctx) = context() else { return };
-    let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+fn grid_chunks_match_the_cpu(backend: TestBackend) {
+    // Held for the whole test: the chunk size is the context's.
+    let mut ctx = backend.gpu();
     let mut failures = Vec::new();
     for (n, m, n_params, seed, steps) in [
         (4usize, 2usize, 2usize, 11u64, vec![23u32, 19]),
@@ -345,16 +335,14 @@ fn grid_chunks_match_the_cpu() {
             spec: &spec,
             params,
         };
-        failures.extend(run_case(&mut ctx, &case, &points));
+        failures.extend(run_case(&mut ctx, backend.gpu_precision(), &case, &points));
     }
     ctx.set_chunk_points(1 << 16);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-#[test]
-fn random_samples_match_the_cpu() {
-    let Some(ctx) = context() else { return };
-    let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+fn random_samples_match_the_cpu(backend: TestBackend) {
+    let mut ctx = backend.gpu();
     let mut failures = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     for (n, m, n_params, seed, count) in [
@@ -387,15 +375,14 @@ fn random_samples_match_the_cpu() {
             spec: &spec,
             params,
         };
-        failures.extend(run_case(&mut ctx, &case, &points));
+        failures.extend(run_case(&mut ctx, backend.gpu_precision(), &case, &points));
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-#[test]
-fn eigen_only_records_and_two_dimensional_dispatch() {
-    let Some(ctx) = context() else { return };
-    let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+fn eigen_only_records_and_two_dimensional_dispatch(backend: TestBackend) {
+    // Held for the whole test: the workgroup and chunk sizes are the context's.
+    let mut ctx = backend.gpu();
     // Workgroups of one invocation: more points than the per-dimension
     // workgroup limit (65 535 on lavapipe) need a 2-D dispatch.
     let sys = synthetic_system(6, 2, 2, 31);
@@ -424,7 +411,7 @@ fn eigen_only_records_and_two_dimensional_dispatch() {
     ctx.set_workgroup_size(1);
     ctx.set_chunk_points(1 << 20);
     let mut gpu = vec![f64::NAN; cpu.len()];
-    let result = ctx.evaluate(&sys, &spec, &points, Precision::F32, &mut gpu);
+    let result = ctx.evaluate(&sys, &spec, &points, backend.gpu_precision(), &mut gpu);
     ctx.set_workgroup_size(64);
     ctx.set_chunk_points(1 << 16);
     result.unwrap();
@@ -452,10 +439,13 @@ fn eigen_only_records_and_two_dimensional_dispatch() {
     );
 }
 
-#[test]
-fn tiny_iteration_cap_and_bad_input() {
-    let Some(ctx) = context() else { return };
-    let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
+common::gpu_tests!(
+    grid_chunks_match_the_cpu,
+    random_samples_match_the_cpu,
+    eigen_only_records_and_two_dimensional_dispatch
+);
+
+fn tiny_iteration_cap_and_bad_input(backend: TestBackend) {
     let sys = synthetic_system(6, 2, 2, 41);
     let spec = MetricSpec {
         eigenvalues: true,
@@ -465,10 +455,9 @@ fn tiny_iteration_cap_and_bad_input() {
     let layout = RecordLayout::new(6, 2, &spec);
     let params = [1.0, 2.0, 0.9, 3.0];
     let points = PointSet::Samples { params: &params };
-    let mut gpu = vec![0.0; 2 * layout.len()];
-    ctx.evaluate(&sys, &spec, &points, Precision::F32, &mut gpu)
-        .unwrap();
-    for rec in gpu.chunks(layout.len()) {
+    let mut out = vec![0.0; 2 * layout.len()];
+    backend.evaluate(&sys, &spec, &points, &mut out).unwrap();
+    for rec in out.chunks(layout.len()) {
         assert_eq!(rec[RecordLayout::CONVERGED], 0.0);
         assert_eq!(rec[RecordLayout::STABLE], 0.0);
         assert!(rec[RecordLayout::SPECTRAL_ABSCISSA].is_nan());
@@ -477,7 +466,7 @@ fn tiny_iteration_cap_and_bad_input() {
     // Wrong output size and bad axes are errors, not panics.
     let mut short = vec![0.0; 3];
     assert!(matches!(
-        ctx.evaluate(&sys, &spec, &points, Precision::F32, &mut short),
+        backend.evaluate(&sys, &spec, &points, &mut short),
         Err(GpuError::Input(_))
     ));
     let axes = [GridAxis {
@@ -494,7 +483,6 @@ fn tiny_iteration_cap_and_bad_input() {
         count: 1,
     };
     let mut out = vec![0.0; layout.len()];
-    assert!(ctx
-        .evaluate(&sys, &spec, &bad, Precision::F32, &mut out)
-        .is_err());
+    assert!(backend.evaluate(&sys, &spec, &bad, &mut out).is_err());
 }
+common::backend_tests!(tiny_iteration_cap_and_bad_input);

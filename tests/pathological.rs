@@ -38,25 +38,22 @@
 //! * CPU and GPU ride metrics agree (relative 64·ε·(1 + ν/|α|)) where both are
 //!   stable on a case marked well conditioned.
 //!
-//! Without a GPU adapter the GPU half prints "SKIPPED: no Vulkan adapter" and
-//! only the CPU half runs, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
+//! Each test runs as `NAME::cpu`, `NAME::gpu_f32` and `NAME::gpu_f64`
+//! (`common::backend_tests!`). Without a GPU adapter the GPU tests print
+//! "SKIPPED: no Vulkan adapter" and pass, unless `RIDESWEEP_REQUIRE_GPU=1`,
+//! when they fail.
 mod common;
 
-use ridesweep::eval::cpu::evaluate_cpu;
-use ridesweep::eval::gpu::{GpuContext, GpuError, Precision};
+use common::TestBackend;
+use ridesweep::eval::gpu::{GpuError, Precision};
 use ridesweep::eval::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
 use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
 use std::sync::mpsc;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Longest any single evaluation may take (lavapipe compiles the kernels of a
 /// new size on first use, a few seconds).
 const TIMEOUT: Duration = Duration::from_secs(60);
-
-fn context() -> Option<&'static Mutex<GpuContext>> {
-    common::context("pathological")
-}
 
 /// Run `f` on its own thread; fail if it panics or does not return in time.
 fn with_timeout<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
@@ -126,11 +123,11 @@ impl Conv {
         f32: Flag,
         f64: Flag,
     };
-    fn of(self, backend: Backend) -> Expect {
+    fn of(self, backend: TestBackend) -> Expect {
         match backend {
-            Backend::Cpu => self.cpu,
-            Backend::Gpu(Precision::F32) => self.f32,
-            Backend::Gpu(Precision::F64) => self.f64,
+            TestBackend::Cpu => self.cpu,
+            TestBackend::Gpu(Precision::F32) => self.f32,
+            TestBackend::Gpu(Precision::F64) => self.f64,
         }
     }
 }
@@ -711,36 +708,7 @@ fn cases() -> Vec<Case> {
     out
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Backend {
-    Cpu,
-    Gpu(Precision),
-}
-
-impl Backend {
-    fn eps(self) -> f64 {
-        match self {
-            Backend::Cpu => f64::EPSILON,
-            Backend::Gpu(p) => p.epsilon(),
-        }
-    }
-    /// Smallest normal number of the precision: the absolute error floor of
-    /// every operation (f32 holds 1e-170 as 0).
-    fn tiny(self) -> f64 {
-        match self {
-            Backend::Gpu(Precision::F32) => f64::from(f32::MIN_POSITIVE),
-            _ => f64::MIN_POSITIVE,
-        }
-    }
-    fn name(self) -> String {
-        match self {
-            Backend::Cpu => "cpu".into(),
-            Backend::Gpu(p) => format!("gpu-{p}"),
-        }
-    }
-}
-
-fn evaluate(case: &Case, backend: Backend) -> Vec<f64> {
+fn evaluate(case: &Case, backend: TestBackend) -> Vec<f64> {
     let layout = RecordLayout::new(case.sys.n_states, case.sys.n_outputs, &case.spec);
     let len = case.params.len() * layout.len();
     let (sys, spec, params) = (case.sys.clone(), case.spec.clone(), case.params.clone());
@@ -749,25 +717,18 @@ fn evaluate(case: &Case, backend: Backend) -> Vec<f64> {
     with_timeout(&what, move || {
         let mut out = vec![0.0; len];
         let points = PointSet::Samples { params: &params };
-        match backend {
-            Backend::Cpu => evaluate_cpu(&sys, &spec, &points, &mut out)
-                .unwrap_or_else(|e| panic!("{what2}: {e}")),
-            Backend::Gpu(p) => {
-                let ctx = context().expect("GPU backend without a context");
-                let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-                ctx.evaluate(&sys, &spec, &points, p, &mut out)
-                    .unwrap_or_else(|e| panic!("{what2}: {e}"));
-            }
-        }
+        backend
+            .evaluate(&sys, &spec, &points, &mut out)
+            .unwrap_or_else(|e| panic!("{what2}: {e}"));
         out
     })
 }
 
 /// Checks one record against the truth; returns failure messages.
-fn check(case: &Case, backend: Backend, i: usize, rec: &[f64], t: &Truth) -> Vec<String> {
+fn check(case: &Case, backend: TestBackend, i: usize, rec: &[f64], t: &Truth) -> Vec<String> {
     let layout = RecordLayout::new(case.sys.n_states, case.sys.n_outputs, &case.spec);
     let n = case.sys.n_states;
-    let eps = backend.eps();
+    let eps = backend.epsilon();
     let mut bad = Vec::new();
     let mut fail =
         |m: String| bad.push(format!("{} [{}] point {i}: {m}", case.name, backend.name()));
@@ -894,88 +855,71 @@ fn check(case: &Case, backend: Backend, i: usize, rec: &[f64], t: &Truth) -> Vec
     bad
 }
 
-fn backends() -> Vec<Backend> {
-    let mut b = vec![Backend::Cpu];
-    if let Some(ctx) = context() {
-        b.push(Backend::Gpu(Precision::F32));
-        let f64_ok = ctx.lock().unwrap_or_else(|e| e.into_inner()).supports_f64();
-        if f64_ok {
-            b.push(Backend::Gpu(Precision::F64));
-        }
-    }
-    b
-}
-
-#[test]
-fn pathological_models_on_every_backend() {
+/// Every case on `backend`: each record against the truth, and on a GPU
+/// backend the ride metrics against the CPU's where the case is well
+/// conditioned.
+fn pathological_models_on_every_backend(backend: TestBackend) {
     let start = Instant::now();
-    let backends = backends();
     let mut failures = Vec::new();
     let mut summary = String::new();
     for case in cases() {
         let layout = RecordLayout::new(case.sys.n_states, case.sys.n_outputs, &case.spec);
         let stride = layout.len();
-        let mut results = Vec::new();
-        for &b in &backends {
-            let out = evaluate(&case, b);
-            for (i, rec) in out.chunks(stride).enumerate() {
-                failures.extend(check(&case, b, i, rec, &case.truth[i]));
-            }
-            results.push((b, out));
+        let out = evaluate(&case, backend);
+        for (i, rec) in out.chunks(stride).enumerate() {
+            failures.extend(check(&case, backend, i, rec, &case.truth[i]));
         }
-        summary.push_str(&format!("{}:", case.name));
-        for (b, out) in &results {
-            let flags: Vec<String> = out
-                .chunks(stride)
-                .map(|r| {
-                    format!(
-                        "c{}s{} α={:.3e}",
-                        r[RecordLayout::CONVERGED],
-                        r[RecordLayout::STABLE],
-                        r[RecordLayout::SPECTRAL_ABSCISSA]
-                    )
-                })
-                .collect();
-            summary.push_str(&format!(" {}[{}]", b.name(), flags.join("; ")));
-        }
-        summary.push('\n');
-        // Ride metrics CPU vs GPU on well-conditioned stable points.
-        if case.compare_ride {
-            let cpu = &results[0].1;
-            for (b, out) in &results[1..] {
-                for (i, (g, c)) in out.chunks(stride).zip(cpu.chunks(stride)).enumerate() {
-                    if g[RecordLayout::STABLE] != 1.0 || c[RecordLayout::STABLE] != 1.0 {
+        let flags: Vec<String> = out
+            .chunks(stride)
+            .map(|r| {
+                format!(
+                    "c{}s{} α={:.3e}",
+                    r[RecordLayout::CONVERGED],
+                    r[RecordLayout::STABLE],
+                    r[RecordLayout::SPECTRAL_ABSCISSA]
+                )
+            })
+            .collect();
+        summary.push_str(&format!(
+            "{}: {}[{}]\n",
+            case.name,
+            backend.name(),
+            flags.join("; ")
+        ));
+        // Ride metrics GPU vs CPU on well-conditioned stable points.
+        if case.compare_ride && backend != TestBackend::Cpu {
+            let cpu = evaluate(&case, TestBackend::Cpu);
+            for (i, (g, c)) in out.chunks(stride).zip(cpu.chunks(stride)).enumerate() {
+                if g[RecordLayout::STABLE] != 1.0 || c[RecordLayout::STABLE] != 1.0 {
+                    continue;
+                }
+                let t = &case.truth[i];
+                let alpha = c[RecordLayout::SPECTRAL_ABSCISSA].abs();
+                let rel = 64.0 * backend.epsilon() * (1.0 + t.norm / alpha);
+                let off = layout.rms.unwrap();
+                for k in off..off + 2 {
+                    let (gv, cv) = (g[k], c[k]);
+                    // A PSD beyond f32's range makes ∞ the honest f32
+                    // answer for every sum over it (rms included).
+                    let peak = c[layout.peak_psd.unwrap()];
+                    let overflow = backend.is_f32() && peak > f64::from(f32::MAX);
+                    if overflow && gv == f64::INFINITY {
                         continue;
                     }
-                    let t = &case.truth[i];
-                    let alpha = c[RecordLayout::SPECTRAL_ABSCISSA].abs();
-                    let rel = 64.0 * b.eps() * (1.0 + t.norm / alpha);
-                    let off = layout.rms.unwrap();
-                    for k in off..off + 2 {
-                        let (gv, cv) = (g[k], c[k]);
-                        // A PSD beyond f32's range makes ∞ the honest f32
-                        // answer for every sum over it (rms included).
-                        let peak = c[layout.peak_psd.unwrap()];
-                        let overflow =
-                            *b == Backend::Gpu(Precision::F32) && peak > f64::from(f32::MAX);
-                        if overflow && gv == f64::INFINITY {
-                            continue;
-                        }
-                        if (gv - cv).abs() > rel * cv.abs() {
-                            failures.push(format!(
-                                "{} [{}] point {i}: {} gpu {gv} cpu {cv} (rel tol {rel:.2e})",
-                                case.name,
-                                b.name(),
-                                layout.columns[k]
-                            ));
-                        }
+                    if (gv - cv).abs() > rel * cv.abs() {
+                        failures.push(format!(
+                            "{} [{}] point {i}: {} gpu {gv} cpu {cv} (rel tol {rel:.2e})",
+                            case.name,
+                            backend.name(),
+                            layout.columns[k]
+                        ));
                     }
                 }
             }
         }
     }
     eprintln!("{summary}");
-    eprintln!("pathological: {:?}", start.elapsed());
+    eprintln!("pathological {}: {:?}", backend.name(), start.elapsed());
     assert!(
         failures.is_empty(),
         "{} failures:\n{}",
@@ -983,45 +927,35 @@ fn pathological_models_on_every_backend() {
         failures.join("\n")
     );
 }
+common::backend_tests!(pathological_models_on_every_backend);
 
-/// Malformed inputs are documented errors on both backends, not panics.
-#[test]
-fn malformed_inputs_are_errors() {
+/// Malformed inputs are documented errors on every backend, not panics.
+fn malformed_inputs_are_errors(backend: TestBackend) {
     let mut sys = system(2, &[-1.0, 0.0, 0.0, -1.0], VarMap::Identity, vec![]);
     sys.nominal[1] = f64::NAN;
     let spec = spec(2, 0);
     let layout = RecordLayout::new(2, 1, &spec);
     let mut out = vec![0.0; layout.len()];
     let points = PointSet::Samples { params: &[0.0] };
-    assert!(evaluate_cpu(&sys, &spec, &points, &mut out).is_err());
     let bad_points = PointSet::Samples {
         params: &[f64::INFINITY],
     };
     let ok_sys = system(2, &[-1.0, 0.0, 0.0, -1.0], VarMap::Identity, vec![]);
-    assert!(evaluate_cpu(&ok_sys, &spec, &bad_points, &mut out).is_err());
     let zero_cap = MetricSpec {
         max_qr_iterations: 0,
         ..spec.clone()
     };
-    assert!(evaluate_cpu(&ok_sys, &zero_cap, &points, &mut out).is_err());
-    if let Some(ctx) = context() {
-        let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-        for p in [Precision::F32, Precision::F64] {
-            if p == Precision::F64 && !ctx.supports_f64() {
-                continue;
-            }
-            assert!(matches!(
-                ctx.evaluate(&sys, &spec, &points, p, &mut out),
-                Err(GpuError::Input(_))
-            ));
-            assert!(matches!(
-                ctx.evaluate(&ok_sys, &spec, &bad_points, p, &mut out),
-                Err(GpuError::Input(_))
-            ));
-            assert!(matches!(
-                ctx.evaluate(&ok_sys, &zero_cap, &points, p, &mut out),
-                Err(GpuError::Input(_))
-            ));
-        }
+    for (what, sys, spec, points) in [
+        ("NaN in the system", &sys, &spec, &points),
+        ("infinite parameter", &ok_sys, &spec, &bad_points),
+        ("iteration cap 0", &ok_sys, &zero_cap, &points),
+    ] {
+        let result = backend.evaluate(sys, spec, points, &mut out);
+        assert!(
+            matches!(result, Err(GpuError::Input(_))),
+            "{} {what}: {result:?}",
+            backend.name()
+        );
     }
 }
+common::backend_tests!(malformed_inputs_are_errors);

@@ -22,16 +22,21 @@
 //!   stability boundary (a mode of ζ ≈ 1e-5) against the analysis path's
 //!   Lyapunov solve (`analysis::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64),
 //!   ≤ 1e-3 (f32) where κ = ρ(A)/|max Re λ| ≤ 1e3 (the responses' condition).
+//!
+//! Each test runs as `NAME::cpu`, `NAME::gpu_f32` and `NAME::gpu_f64`
+//! (`common::backend_tests!`); the analysis path's references are computed
+//! once per grid and shared.
 // `!(err <= tol)` on purpose: a NaN error must fail, not pass.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod common;
 
+use common::TestBackend;
+
 use nalgebra::{DMatrix, DVector};
 use ridesweep::analysis::iso2631::Weighting;
 use ridesweep::analysis::spectra::FrequencyResponse;
-use ridesweep::eval::cpu::{evaluate_cpu, frequency_response};
-use ridesweep::eval::gpu::{GpuContext, Precision};
+use ridesweep::eval::cpu::frequency_response;
 use ridesweep::eval::metrics::{MetricSpec, PointSet, RecordLayout, RideSpec};
 use ridesweep::eval::ride::WeightedRmsSpec;
 use ridesweep::family::parametric::ParametricSystem;
@@ -39,15 +44,13 @@ use ridesweep::numeric::quadrature::{integrate, integrate_to_infinity};
 use ridesweep::numeric::search::golden_max;
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::spec::{grid_axes, try_metric_spec};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
 
 const TAU: f64 = std::f64::consts::TAU;
 
 /// Damping ratios of the hard points.
 const ZETAS: [f64; 7] = [1e-5, 1e-4, 1e-3, 1e-2, 0.1, 0.5, 1.0];
-
-fn context() -> Option<&'static std::sync::Mutex<GpuContext>> {
-    common::context("ride_exact")
-}
 
 /// A system with no swept parameters: S = [A; C], noise d.
 fn fixed_system(a: &DMatrix<f64>, c: &DMatrix<f64>, d: &[f64]) -> ParametricSystem {
@@ -87,11 +90,11 @@ fn transformed(a: &DMatrix<f64>, c: &DMatrix<f64>, d: &[f64]) -> ParametricSyste
     fixed_system(&a2, &c2, dv.as_slice())
 }
 
-/// One record of a parameter-free system on the CPU or a GPU precision.
-fn evaluate(
+/// One record of a parameter-free system on `backend`.
+fn run(
     sys: &ParametricSystem,
     spec: &MetricSpec,
-    backend: Option<(&mut GpuContext, Precision)>,
+    backend: TestBackend,
 ) -> (RecordLayout, Vec<f64>) {
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
     let pts = PointSet::Grid {
@@ -101,43 +104,10 @@ fn evaluate(
         count: 1,
     };
     let mut out = vec![f64::NAN; layout.len()];
-    match backend {
-        None => evaluate_cpu(sys, spec, &pts, &mut out).expect("cpu"),
-        Some((ctx, p)) => ctx.evaluate(sys, spec, &pts, p, &mut out).expect("gpu"),
-    }
+    backend
+        .evaluate(sys, spec, &pts, &mut out)
+        .unwrap_or_else(|e| panic!("{}: {e}", backend.name()));
     (layout, out)
-}
-
-/// The backends to check: the CPU, then each GPU precision (f64 first).
-fn backends() -> Vec<Option<Precision>> {
-    let mut b = vec![None];
-    if let Some(ctx) = context() {
-        let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-        if ctx.supports_f64() {
-            b.push(Some(Precision::F64));
-        }
-        b.push(Some(Precision::F32));
-    }
-    b
-}
-
-fn run(
-    sys: &ParametricSystem,
-    spec: &MetricSpec,
-    backend: Option<Precision>,
-) -> (RecordLayout, Vec<f64>) {
-    match backend {
-        None => evaluate(sys, spec, None),
-        Some(p) => {
-            let ctx = context().expect("context");
-            let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-            evaluate(sys, spec, Some((&mut ctx, p)))
-        }
-    }
-}
-
-fn name(b: Option<Precision>) -> String {
-    b.map_or("cpu".into(), |p| format!("gpu {p}"))
 }
 
 /// The oscillator x'' + 2ζω x' + ω² x = η, output x, in a transformed basis.
@@ -155,51 +125,50 @@ fn spec_with(ride: RideSpec) -> MetricSpec {
     }
 }
 
-#[test]
-fn oscillator_rms_and_peak_are_the_closed_forms() {
+fn oscillator_rms_and_peak_are_the_closed_forms(backend: TestBackend) {
     let omega = 2.0; // dimensionless; f = ω/2π with omega_scale 2π
     let mut failures = Vec::new();
-    for backend in backends() {
-        let (rms_tol, peak_tol) = match backend {
-            Some(Precision::F32) => (1e-3, 1e-3),
-            _ => (1e-9, 1e-6),
-        };
-        for &zeta in &ZETAS {
-            if backend == Some(Precision::F32) && zeta < 1e-3 {
-                continue; // f32 rounding of A alone moves such a mode by more (see metrics docs)
-            }
-            let sys = oscillator(zeta, omega);
-            let ride = RideSpec::new((0.01, 10.0), TAU, vec![2.0], 1, &[], None).unwrap();
-            let (layout, rec) = run(&sys, &spec_with(ride), backend);
-            let rms = rec[layout.rms.unwrap()];
-            let exact = (1.0 / (4.0 * zeta * omega.powi(3))).sqrt();
-            let err = (rms - exact).abs() / exact;
-            if !(err <= rms_tol) {
+    let (rms_tol, peak_tol) = if backend.is_f32() {
+        (1e-3, 1e-3)
+    } else {
+        (1e-9, 1e-6)
+    };
+    for &zeta in &ZETAS {
+        if backend.is_f32() && zeta < 1e-3 {
+            continue; // f32 rounding of A alone moves such a mode by more (see metrics docs)
+        }
+        let sys = oscillator(zeta, omega);
+        let ride = RideSpec::new((0.01, 10.0), TAU, vec![2.0], 1, &[], None).unwrap();
+        let (layout, rec) = run(&sys, &spec_with(ride), backend);
+        let rms = rec[layout.rms.unwrap()];
+        let exact = (1.0 / (4.0 * zeta * omega.powi(3))).sqrt();
+        let err = (rms - exact).abs() / exact;
+        if !(err <= rms_tol) {
+            failures.push(format!(
+                "{} ζ {zeta:e}: rms {rms} vs exact {exact} (rel {err:e})",
+                backend.name()
+            ));
+        }
+        if zeta < 0.5 {
+            let peak = rec[layout.peak_psd.unwrap()];
+            let f_peak = rec[layout.peak_freq_hz.unwrap()];
+            let exact_peak = 2.0 / (4.0 * zeta * zeta * omega.powi(4) * (1.0 - zeta * zeta));
+            let exact_f = omega * (1.0 - 2.0 * zeta * zeta).sqrt() / TAU;
+            let ep = (peak - exact_peak).abs() / exact_peak;
+            // Near the top of a peak of half-width ζf the value is
+            // insensitive to the abscissa: judge f by the PSD it gives.
+            let ef = (f_peak - exact_f).abs() / (zeta * exact_f).max(1e-300);
+            if !(ep <= peak_tol) || !(ef <= 1e-2) {
                 failures.push(format!(
-                    "{} ζ {zeta:e}: rms {rms} vs exact {exact} (rel {err:e})",
-                    name(backend)
-                ));
-            }
-            if zeta < 0.5 {
-                let peak = rec[layout.peak_psd.unwrap()];
-                let f_peak = rec[layout.peak_freq_hz.unwrap()];
-                let exact_peak = 2.0 / (4.0 * zeta * zeta * omega.powi(4) * (1.0 - zeta * zeta));
-                let exact_f = omega * (1.0 - 2.0 * zeta * zeta).sqrt() / TAU;
-                let ep = (peak - exact_peak).abs() / exact_peak;
-                // Near the top of a peak of half-width ζf the value is
-                // insensitive to the abscissa: judge f by the PSD it gives.
-                let ef = (f_peak - exact_f).abs() / (zeta * exact_f).max(1e-300);
-                if !(ep <= peak_tol) || !(ef <= 1e-2) {
-                    failures.push(format!(
                         "{} ζ {zeta:e}: peak {peak:e} at {f_peak} Hz vs {exact_peak:e} at {exact_f} Hz (rel {ep:e}, {ef:e} half-widths)",
-                        name(backend)
+                        backend.name()
                     ));
-                }
             }
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+common::backend_tests!(oscillator_rms_and_peak_are_the_closed_forms);
 
 /// Four states: an oscillator of damping ζ at f0 Hz driven through a
 /// first-order filter, plus a well-damped second mode; output: the
@@ -256,103 +225,98 @@ fn third_octaves(first: i32, last: i32) -> Vec<(f64, f64)> {
         .collect()
 }
 
-#[test]
-fn bands_and_weighted_rms_match_an_adaptive_reference() {
+fn bands_and_weighted_rms_match_an_adaptive_reference(backend: TestBackend) {
     let bands = third_octaves(-3, 15); // 0.5 … 31.6 Hz
     let edge = bands[5].1; // resonance exactly on a band edge
     let mut failures = Vec::new();
     let mut worst = (0.0f64, String::new());
-    for backend in backends() {
-        let tol = match backend {
-            Some(Precision::F32) => 1e-3,
-            _ => 1e-6,
-        };
-        for &zeta in &ZETAS {
-            if backend == Some(Precision::F32) && zeta < 1e-3 {
-                continue;
+    let tol = if backend.is_f32() { 1e-3 } else { 1e-6 };
+    for &zeta in &ZETAS {
+        if backend.is_f32() && zeta < 1e-3 {
+            continue;
+        }
+        for &f0 in &[2.1, edge] {
+            let sys = four_state(zeta, f0);
+            let psd = |f: f64| {
+                let y = frequency_response(&sys, &[], TAU * f).expect("response");
+                2.0 * y[0].norm_sqr()
+            };
+            let res = [f0, 3.7];
+            let mut check = |what: String, got: f64, want: f64| {
+                let err = (got - want).abs() / want.abs().max(1e-300);
+                if err > worst.0 {
+                    worst = (err, what.clone());
+                }
+                if !(err <= tol) {
+                    failures.push(format!(
+                        "{what}: {got:e} vs reference {want:e} (rel {err:e})"
+                    ));
+                }
+            };
+            // Each band alone as the only judged band (limit 1): iso_margin
+            // is then √(band mean square).
+            for (b, &(lo, hi)) in bands.iter().enumerate() {
+                let ride =
+                    RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None).unwrap();
+                let (layout, rec) = run(&sys, &spec_with(ride), backend);
+                let got = rec[layout.iso_margin.unwrap()].powi(2);
+                let want = reference_band(&psd, lo, hi, &res);
+                check(
+                    format!(
+                        "{} ζ {zeta:e} f0 {f0:.4} band {b} [{lo:.3}, {hi:.3}]",
+                        backend.name()
+                    ),
+                    got,
+                    want,
+                );
             }
-            for &f0 in &[2.1, edge] {
-                let sys = four_state(zeta, f0);
-                let psd = |f: f64| {
-                    let y = frequency_response(&sys, &[], TAU * f).expect("response");
-                    2.0 * y[0].norm_sqr()
-                };
-                let res = [f0, 3.7];
-                let mut check = |what: String, got: f64, want: f64| {
-                    let err = (got - want).abs() / want.abs().max(1e-300);
-                    if err > worst.0 {
-                        worst = (err, what.clone());
-                    }
-                    if !(err <= tol) {
-                        failures.push(format!(
-                            "{what}: {got:e} vs reference {want:e} (rel {err:e})"
-                        ));
-                    }
-                };
-                // Each band alone as the only judged band (limit 1): iso_margin
-                // is then √(band mean square).
-                for (b, &(lo, hi)) in bands.iter().enumerate() {
+            // W_k over 0.5–80 Hz (unit factor 1: output already in m/s²).
+            let wk = WeightedRmsSpec::new(Weighting::Wk, 0.5, 80.0, 1.0);
+            let wsq = |f: f64| wk.magnitude_squared(f) * psd(f);
+            let want = reference_band(&wsq, 0.5, 80.0, &res).sqrt();
+            let ride = RideSpec::new((0.1, 80.0), TAU, vec![2.0], 1, &[], Some(wk)).unwrap();
+            let (layout, rec) = run(&sys, &spec_with(ride), backend);
+            check(
+                format!("{} ζ {zeta:e} f0 {f0:.4} wk_rms", backend.name()),
+                rec[layout.wk_rms.unwrap()],
+                want,
+            );
+            // Bands tiling 0.5–31.6 Hz, plus the tails, give the total
+            // (the reference's own consistency: on the CPU).
+            if backend == TestBackend::Cpu {
+                let mut sum = 0.0;
+                for &(lo, hi) in &bands {
                     let ride =
                         RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None).unwrap();
                     let (layout, rec) = run(&sys, &spec_with(ride), backend);
-                    let got = rec[layout.iso_margin.unwrap()].powi(2);
-                    let want = reference_band(&psd, lo, hi, &res);
-                    check(
-                        format!(
-                            "{} ζ {zeta:e} f0 {f0:.4} band {b} [{lo:.3}, {hi:.3}]",
-                            name(backend)
-                        ),
-                        got,
-                        want,
-                    );
+                    sum += rec[layout.iso_margin.unwrap()].powi(2);
                 }
-                // W_k over 0.5–80 Hz (unit factor 1: output already in m/s²).
-                let wk = WeightedRmsSpec::new(Weighting::Wk, 0.5, 80.0, 1.0);
-                let wsq = |f: f64| wk.magnitude_squared(f) * psd(f);
-                let want = reference_band(&wsq, 0.5, 80.0, &res).sqrt();
-                let ride = RideSpec::new((0.1, 80.0), TAU, vec![2.0], 1, &[], Some(wk)).unwrap();
-                let (layout, rec) = run(&sys, &spec_with(ride), backend);
-                check(
-                    format!("{} ζ {zeta:e} f0 {f0:.4} wk_rms", name(backend)),
-                    rec[layout.wk_rms.unwrap()],
-                    want,
+                let head = reference_band(&psd, 1e-12, bands[0].0, &res);
+                let tail = integrate_to_infinity(psd, bands[bands.len() - 1].1, 1e-12)
+                    .expect("tail quadrature");
+                let (layout, rec) = run(
+                    &sys,
+                    &spec_with(RideSpec::new((0.5, 1.0), TAU, vec![2.0], 1, &[], None).unwrap()),
+                    backend,
                 );
-                // Bands tiling 0.5–31.6 Hz, plus the tails, give the total.
-                if backend.is_none() {
-                    let mut sum = 0.0;
-                    for &(lo, hi) in &bands {
-                        let ride =
-                            RideSpec::new((lo, hi), TAU, vec![2.0], 1, &[(lo, hi, 1.0)], None)
-                                .unwrap();
-                        let (layout, rec) = run(&sys, &spec_with(ride), backend);
-                        sum += rec[layout.iso_margin.unwrap()].powi(2);
-                    }
-                    let head = reference_band(&psd, 1e-12, bands[0].0, &res);
-                    let tail = integrate_to_infinity(psd, bands[bands.len() - 1].1, 1e-12)
-                        .expect("tail quadrature");
-                    let (layout, rec) = run(
-                        &sys,
-                        &spec_with(
-                            RideSpec::new((0.5, 1.0), TAU, vec![2.0], 1, &[], None).unwrap(),
-                        ),
-                        None,
-                    );
-                    let total = rec[layout.rms.unwrap()].powi(2);
-                    check(
-                        format!("cpu ζ {zeta:e} f0 {f0:.4}: Σ bands + tails vs Lyapunov total"),
-                        head + sum + tail,
-                        total,
-                    );
-                }
+                let total = rec[layout.rms.unwrap()].powi(2);
+                check(
+                    format!("cpu ζ {zeta:e} f0 {f0:.4}: Σ bands + tails vs Lyapunov total"),
+                    head + sum + tail,
+                    total,
+                );
             }
         }
     }
     eprintln!(
-        "worst relative error vs the reference: {:e} at {}",
-        worst.0, worst.1
+        "{}: worst relative error vs the reference: {:e} at {}",
+        backend.name(),
+        worst.0,
+        worst.1
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+common::backend_tests!(bands_and_weighted_rms_match_an_adaptive_reference);
 
 /// An independent peak search for the peak columns: the largest PSD over
 /// `range` of psd_scale·|c (j·ws·f I − A)⁻¹ d|², from the analysis path's
@@ -401,10 +365,98 @@ fn dense_peak(
     peak
 }
 
-/// The real vehicle on grids from a sweep file's text: rms against the
-/// analysis path's Lyapunov solve of the same system, and the peak columns
-/// against `dense_peak`.
-fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> Vec<String> {
+/// What the analysis path says about each point of a grid: the rms of each
+/// output (None where it finds the point unstable), the largest PSD of each
+/// accel output by `dense_peak`, and κ = ρ(A)/|α(A)|, the condition of the
+/// responses (f32 is held to 1e-3 only where κ ≤ 1e3).
+struct AnalysisReference {
+    rms: Vec<Option<Vec<f64>>>,
+    peak: Vec<Vec<f64>>,
+    kappa: Vec<f64>,
+}
+
+/// The [`AnalysisReference`] of the grid of `toml`, computed once per grid
+/// (`label`) and shared by the backends' tests.
+fn analysis_reference(toml: &str, label: &str) -> Arc<AnalysisReference> {
+    static CACHE: OnceLock<Mutex<HashMap<String, Arc<AnalysisReference>>>> = OnceLock::new();
+    let mut cache = CACHE
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let entry = cache.entry(label.to_string()).or_insert_with(|| {
+        let plan = Plan::from_toml(toml, label, None).expect("plan");
+        let sys = plan.family.parametric().expect("parametric");
+        let spec = try_metric_spec(&plan).expect("spec");
+        let axes = grid_axes(&plan);
+        let nominal = plan.family.nominal();
+        let pts = PointSet::Grid {
+            axes: &axes,
+            nominal: &nominal,
+            first: 0,
+            count: plan.count(),
+        };
+        let scales = plan.family.output_scales();
+        let n = sys.n_states;
+        let mut reference = AnalysisReference {
+            rms: Vec::new(),
+            peak: Vec::new(),
+            kappa: Vec::new(),
+        };
+        let mut p = vec![0.0; nominal.len()];
+        for i in 0..plan.count() {
+            pts.point(i, &mut p);
+            let system = plan.family.tracv().unwrap().system(&p);
+            let eig = system.a.complex_eigenvalues();
+            let rho = eig.iter().map(|e| e.norm()).fold(0.0, f64::max);
+            let alpha = eig.iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
+            reference.kappa.push(rho / alpha.abs());
+            let Ok((cov, _)) = system.covariance() else {
+                reference.rms.push(None);
+                reference.peak.push(Vec::new());
+                continue;
+            };
+            let (s, noise) = plan.family.assemble(&p);
+            let rms: Vec<f64> = (0..sys.n_outputs)
+                .map(|r| {
+                    let row = DVector::from_column_slice(&s[(n + r) * n..(n + r + 1) * n]);
+                    scales[r] * (row.transpose() * &cov * &row)[(0, 0)].sqrt()
+                })
+                .collect();
+            reference.rms.push(Some(rms));
+            let ride = spec.ride.as_ref().expect("ride");
+            let a = DMatrix::from_row_slice(n, n, &s[..n * n]);
+            reference.peak.push(
+                (0..ride.n_accel)
+                    .map(|r| {
+                        let row = &s[(n + r) * n..(n + r + 1) * n];
+                        dense_peak(
+                            &a,
+                            row,
+                            &noise,
+                            ride.omega_scale,
+                            ride.psd_scale[r],
+                            ride.peak_range_hz,
+                        )
+                    })
+                    .collect(),
+            );
+        }
+        Arc::new(reference)
+    });
+    Arc::clone(entry)
+}
+
+/// The real vehicle on grids from a sweep file's text, on `backend`: rms
+/// against the analysis path's Lyapunov solve of the same system, and the
+/// peak columns against `dense_peak`; `light_mode`: the grid must reach a
+/// mode of ζ < 1e-4 (judged on the CPU reference).
+fn vehicle_grid_against_analysis(
+    toml: &str,
+    label: &str,
+    light_mode: bool,
+    backend: TestBackend,
+) -> Vec<String> {
+    let reference = analysis_reference(toml, label);
     let plan = Plan::from_toml(toml, label, None).expect("plan");
     let sys = plan.family.parametric().expect("parametric");
     let spec = try_metric_spec(&plan).expect("spec");
@@ -418,133 +470,76 @@ fn vehicle_grid_against_analysis(toml: &str, label: &str, light_mode: bool) -> V
         count,
     };
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
-    let scales = plan.family.output_scales();
-    let n = sys.n_states;
     let mut failures = Vec::new();
-    let mut reference: Vec<Option<Vec<f64>>> = Vec::new();
-    // The largest PSD of each accel output, by dense_peak (stable points).
-    let mut peak_reference: Vec<Vec<f64>> = Vec::new();
-    // κ = ρ(A)/|α(A)|: the condition of the responses (f32 is held to 1e-3
-    // only where κ ≤ 1e3).
-    let mut kappa: Vec<f64> = Vec::new();
-    let mut p = vec![0.0; nominal.len()];
     let mut min_zeta = f64::INFINITY;
-    for i in 0..count {
-        pts.point(i, &mut p);
-        let system = plan.family.tracv().unwrap().system(&p);
-        let eig = system.a.complex_eigenvalues();
-        let rho = eig.iter().map(|e| e.norm()).fold(0.0, f64::max);
-        let alpha = eig.iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
-        kappa.push(rho / alpha.abs());
-        let Ok((cov, _)) = system.covariance() else {
-            reference.push(None);
-            peak_reference.push(Vec::new());
+    let mut out = vec![f64::NAN; count as usize * layout.len()];
+    backend
+        .evaluate(&sys, &spec, &pts, &mut out)
+        .unwrap_or_else(|e| panic!("{}: {e}", backend.name()));
+    let mut worst = (0.0f64, 0u64);
+    let mut stable = 0;
+    let mut worst_peak = 0.0f64;
+    for (i, rec) in out.chunks(layout.len()).enumerate() {
+        let zeta = rec[RecordLayout::MIN_DAMPING];
+        let Some(want) = &reference.rms[i] else {
+            if rec[RecordLayout::STABLE] == 1.0 && rec[RecordLayout::SPECTRAL_ABSCISSA] < -1e-9 {
+                failures.push(format!(
+                    "{label} {} point {i}: stable here, unstable for the analysis path",
+                    backend.name()
+                ));
+            }
             continue;
         };
-        let (s, noise) = plan.family.assemble(&p);
-        let rms: Vec<f64> = (0..sys.n_outputs)
-            .map(|r| {
-                let row = DVector::from_column_slice(&s[(n + r) * n..(n + r + 1) * n]);
-                scales[r] * (row.transpose() * &cov * &row)[(0, 0)].sqrt()
-            })
-            .collect();
-        reference.push(Some(rms));
-        let ride = spec.ride.as_ref().expect("ride");
-        let a = DMatrix::from_row_slice(n, n, &s[..n * n]);
-        peak_reference.push(
-            (0..ride.n_accel)
-                .map(|r| {
-                    let row = &s[(n + r) * n..(n + r + 1) * n];
-                    dense_peak(
-                        &a,
-                        row,
-                        &noise,
-                        ride.omega_scale,
-                        ride.psd_scale[r],
-                        ride.peak_range_hz,
-                    )
-                })
-                .collect(),
-        );
-    }
-    for backend in backends() {
-        let mut out = vec![f64::NAN; count as usize * layout.len()];
-        match backend {
-            None => evaluate_cpu(&sys, &spec, &pts, &mut out).expect("cpu"),
-            Some(prec) => {
-                let ctx = context().expect("context");
-                let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-                ctx.evaluate(&sys, &spec, &pts, prec, &mut out)
-                    .expect("gpu");
-            }
+        if rec[RecordLayout::STABLE] != 1.0 {
+            continue; // classification at the boundary is the eigen tests' business
         }
-        let mut worst = (0.0f64, 0u64);
-        let mut stable = 0;
-        let mut worst_peak = 0.0f64;
-        for (i, rec) in out.chunks(layout.len()).enumerate() {
-            let zeta = rec[RecordLayout::MIN_DAMPING];
-            let Some(want) = &reference[i] else {
-                if rec[RecordLayout::STABLE] == 1.0 && rec[RecordLayout::SPECTRAL_ABSCISSA] < -1e-9
-                {
-                    failures.push(format!(
-                        "{label} {} point {i}: stable here, unstable for the analysis path",
-                        name(backend)
-                    ));
-                }
+        stable += 1;
+        if backend == TestBackend::Cpu {
+            min_zeta = min_zeta.min(zeta);
+        }
+        let tol = if backend.is_f32() {
+            if !(reference.kappa[i] <= 1e3) {
                 continue;
-            };
-            if rec[RecordLayout::STABLE] != 1.0 {
-                continue; // classification at the boundary is the eigen tests' business
             }
-            stable += 1;
-            if backend.is_none() {
-                min_zeta = min_zeta.min(zeta);
-            }
-            let tol = match backend {
-                Some(Precision::F32) => {
-                    if !(kappa[i] <= 1e3) {
-                        continue;
-                    }
-                    1e-3
-                }
-                _ => 1e-9,
-            };
-            for (r, w) in peak_reference[i].iter().enumerate() {
-                let got = rec[layout.peak_psd.unwrap() + r];
-                let err = (got - w).abs() / w;
-                worst_peak = worst_peak.max(err);
-                if !(err <= f64::max(tol, 1e-6)) {
-                    failures.push(format!(
-                        "{label} {} point {i} (ζ {zeta:e}) {}: peak {got} at {} Hz vs dense search {w} (rel {err:e})",
-                        name(backend),
-                        layout.columns[layout.peak_psd.unwrap() + r],
-                        rec[layout.peak_freq_hz.unwrap() + r]
-                    ));
-                }
-            }
-            for (r, w) in want.iter().enumerate() {
-                let got = rec[layout.rms.unwrap() + r];
-                let err = (got - w).abs() / w;
-                if err > worst.0 {
-                    worst = (err, i as u64);
-                }
-                if !(err <= tol) {
-                    failures.push(format!(
-                        "{label} {} point {i} (ζ {zeta:e}) {}: rms {got} vs analysis {w} (rel {err:e})",
-                        name(backend),
-                        layout.columns[layout.rms.unwrap() + r]
-                    ));
-                }
+            1e-3
+        } else {
+            1e-9
+        };
+        for (r, w) in reference.peak[i].iter().enumerate() {
+            let got = rec[layout.peak_psd.unwrap() + r];
+            let err = (got - w).abs() / w;
+            worst_peak = worst_peak.max(err);
+            if !(err <= f64::max(tol, 1e-6)) {
+                failures.push(format!(
+                    "{label} {} point {i} (ζ {zeta:e}) {}: peak {got} at {} Hz vs dense search {w} (rel {err:e})",
+                    backend.name(),
+                    layout.columns[layout.peak_psd.unwrap() + r],
+                    rec[layout.peak_freq_hz.unwrap() + r]
+                ));
             }
         }
-        eprintln!(
-            "{label} {}: {stable} stable points, worst rms error {:e} at point {}, worst peak error {worst_peak:e}",
-            name(backend),
-            worst.0,
-            worst.1
-        );
+        for (r, w) in want.iter().enumerate() {
+            let got = rec[layout.rms.unwrap() + r];
+            let err = (got - w).abs() / w;
+            if err > worst.0 {
+                worst = (err, i as u64);
+            }
+            if !(err <= tol) {
+                failures.push(format!(
+                    "{label} {} point {i} (ζ {zeta:e}) {}: rms {got} vs analysis {w} (rel {err:e})",
+                    backend.name(),
+                    layout.columns[layout.rms.unwrap() + r]
+                ));
+            }
+        }
     }
-    if light_mode && !(min_zeta < 1e-4) {
+    eprintln!(
+        "{label} {}: {stable} stable points, worst rms error {:e} at point {}, worst peak error {worst_peak:e}",
+        backend.name(),
+        worst.0,
+        worst.1
+    );
+    if light_mode && backend == TestBackend::Cpu && !(min_zeta < 1e-4) {
         failures.push(format!(
             "{label}: least damping {min_zeta:e}: the grid does not reach a light mode"
         ));
@@ -573,8 +568,7 @@ stations = ["cg", "rear"]
     )
 }
 
-#[test]
-fn real_vehicle_rms_equals_the_lyapunov_of_analyze() {
+fn real_vehicle_rms_equals_the_lyapunov_of_analyze(backend: TestBackend) {
     let mut failures = Vec::new();
     // Toward the oscillatory boundary of C_L_Dh (crossing at 0.43428 × nominal).
     failures.extend(vehicle_grid_against_analysis(
@@ -590,12 +584,14 @@ stations = ["cg", "rear"]
 "#,
         "active CL_Dh",
         true,
+        backend,
     ));
     // The report's critical paths, across the boundary.
     failures.extend(vehicle_grid_against_analysis(
         &critical_paths(0.0, 2.0, 9),
         "active paths",
         false,
+        backend,
     ));
     // Near the design: at (0.804, 0.804) the c.g. PSD's largest value is a
     // broad maximum that a two-node peak tier missed (its peak came out
@@ -604,6 +600,7 @@ stations = ["cg", "rear"]
         &critical_paths(0.5, 1.5, 24),
         "active paths near the design",
         false,
+        backend,
     ));
     failures.extend(vehicle_grid_against_analysis(
         r#"
@@ -624,6 +621,8 @@ stations = ["cg", "rear"]
 "#,
         "passive K1 x B1",
         false,
+        backend,
     ));
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+common::backend_tests!(real_vehicle_rms_equals_the_lyapunov_of_analyze);

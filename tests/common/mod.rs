@@ -2,9 +2,33 @@
 //! for a machine without an adapter (a visible SKIPPED line, or a failure when
 //! `RIDESWEEP_REQUIRE_GPU=1`, as CI sets); `cli` runs the binary and compares
 //! output directories.
+//!
+//! `backend` is the one backend test suite: a property written once,
+//!
+//! ```ignore
+//! /// What the property is.
+//! fn name(backend: TestBackend) {
+//!     backend.evaluate(&sys, &spec, &points, &mut out).unwrap();
+//!     assert!(err <= 16.0 * backend.epsilon() * scale);
+//! }
+//! common::backend_tests!(name);
+//! ```
+//!
+//! runs as the tests `name::cpu`, `name::gpu_f32` and `name::gpu_f64`
+//! (`cargo test name` runs all three, `cargo test gpu_f64` one backend of
+//! every property). `common::gpu_tests!` stamps out only the GPU two, for the
+//! CPU twin checks (a GPU backend against the CPU reference, which could not
+//! fail on the CPU). `TestBackend` opens the backend (a GPU test without an
+//! adapter is SKIPPED, or fails under `RIDESWEEP_REQUIRE_GPU=1`; f64 on an
+//! adapter without SHADER_F64 is SKIPPED), evaluates on it, and knows its
+//! tolerance scale (`epsilon`, `tiny`) and command-line flags (`cli_args`).
 use std::sync::{Mutex, OnceLock};
 
+pub mod backend;
 pub mod cli;
+
+#[allow(unused_imports)] // not every binary stamps out backend tests
+pub(crate) use backend::{backend_tests, gpu_tests, TestBackend};
 
 use ridesweep::eval::gpu::{AdapterSelection, GpuContext, GpuError};
 
