@@ -511,6 +511,46 @@ fn write_ride_metrics<const S: usize>(
     let na = layout.n_accel;
     let have_lyap = lyap.is_some();
     let lyap = lyap.unwrap_or([f64::NAN; MAX_OUTPUTS]);
+    write_rms(ride, layout, m, &lyap, rec);
+    if na == 0 {
+        return;
+    }
+    let ws = ride.omega_scale;
+    let mut sums = RideSums::new(ride, na);
+    let modal = (sys.quasi_triangular && have_lyap)
+        .then(|| ModalForm::new(&sys.h, &sys.b, &sys.c, m))
+        .flatten()
+        .filter(|f| f.totals_agree(&lyap[..na], LYAPUNOV_AGREEMENT));
+    if let Some(form) = &modal {
+        sums.add_modal(ride, form, na);
+    }
+    let psd = |f: f64, out: &mut [f64; MAX_OUTPUTS]| {
+        sys.response(ws * f, out);
+        for (i, v) in out.iter_mut().enumerate().take(m) {
+            *v *= ride.psd_scale[i];
+        }
+    };
+    let exact = sums.add_quadrature(ride, eigs, na, &psd);
+    if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
+        // Its nodes follow the PSD's own poles (the weighting's do not enter it).
+        let own_poles = ride_poles(eigs, ws, &[]);
+        let peaks = peak_search(ride, &own_poles, modal.as_ref(), na, |f, out| psd(f, out));
+        for (i, (f, v)) in peaks.iter().enumerate().take(na) {
+            rec[op + i] = *v;
+            rec[of + i] = *f;
+        }
+    }
+    sums.write_iso_and_wk(ride, layout, na, exact, rec);
+}
+
+/// The rms columns: √(scale_i · max(0, c_i X c_iᵀ)), NaN (no covariance) kept.
+fn write_rms(
+    ride: &RideSpec,
+    layout: &RecordLayout,
+    m: usize,
+    lyap: &[f64; MAX_OUTPUTS],
+    rec: &mut [f64],
+) {
     if let Some(off) = layout.rms {
         for i in 0..m {
             // NaN (no covariance) stays NaN.
@@ -521,107 +561,128 @@ fn write_ride_metrics<const S: usize>(
             };
         }
     }
-    if na == 0 {
-        return;
+}
+
+/// One point's band and W_k mean squares of the `na` judged outputs, and
+/// which of them are still left to the quadrature.
+struct RideSums {
+    /// Band b, output i at b·na + i.
+    band: Vec<f64>,
+    wk: [f64; MAX_OUTPUTS],
+    band_by_quadrature: Vec<bool>,
+    weighted_by_quadrature: bool,
+}
+
+impl RideSums {
+    /// Zero sums, every band (and W_k, when asked for) left to the quadrature.
+    fn new(ride: &RideSpec, na: usize) -> Self {
+        let nb = ride.n_bands();
+        RideSums {
+            band: vec![0.0f64; nb * na],
+            wk: [0.0f64; MAX_OUTPUTS],
+            band_by_quadrature: vec![true; nb],
+            weighted_by_quadrature: ride.weighted.is_some(),
+        }
     }
-    let ws = ride.omega_scale;
-    let nb = ride.n_bands();
-    let mut band = vec![0.0f64; nb * na];
-    let mut wk = [0.0f64; MAX_OUTPUTS];
-    let mut band_by_quadrature = vec![true; nb];
-    let mut weighted_by_quadrature = ride.weighted.is_some();
-    let modal = (sys.quasi_triangular && have_lyap)
-        .then(|| ModalForm::new(&sys.h, &sys.b, &sys.c, m))
-        .flatten()
-        .filter(|f| f.totals_agree(&lyap[..na], LYAPUNOV_AGREEMENT));
-    if let Some(form) = &modal {
+
+    /// The bands and the W_k range that the partial fractions of `form` give.
+    fn add_modal(&mut self, ride: &RideSpec, form: &ModalForm, na: usize) {
+        let ws = ride.omega_scale;
         let mut inc = [Complex::new(0.0, 0.0); MAX_STATES];
         for (b, &(lo, hi, _)) in ride.bands.iter().enumerate() {
             form.log_increments(ws * lo, ws * hi, &mut inc);
             let mut v = [0.0f64; MAX_OUTPUTS];
             if (0..na).all(|i| form.band(i, &inc).map(|x| v[i] = x).is_some()) {
                 for i in 0..na {
-                    band[b * na + i] = ride.psd_scale[i] / ws * v[i];
+                    self.band[b * na + i] = ride.psd_scale[i] / ws * v[i];
                 }
-                band_by_quadrature[b] = false;
+                self.band_by_quadrature[b] = false;
             }
         }
         if let Some(w) = &ride.weighted {
             let mut v = [0.0f64; MAX_OUTPUTS];
             if form.weighted(w, ws, ws * w.lo_hz, ws * w.hi_hz, &mut v[..na]) {
                 for i in 0..na {
-                    wk[i] = ride.psd_scale[i] / ws * v[i];
+                    self.wk[i] = ride.psd_scale[i] / ws * v[i];
                 }
-                weighted_by_quadrature = false;
+                self.weighted_by_quadrature = false;
             }
         }
     }
-    let extra: &[(f64, f64)] = ride.weighted.as_ref().map_or(&[], |w| &w.poles_hz);
-    let poles = ride_poles(eigs, ws, extra);
-    let psd = |f: f64, out: &mut [f64; MAX_OUTPUTS]| {
-        sys.response(ws * f, out);
-        for (i, v) in out.iter_mut().enumerate().take(m) {
-            *v *= ride.psd_scale[i];
-        }
-    };
-    let mut g = [0.0f64; MAX_OUTPUTS];
-    // The quadrature, on the segments the partial fractions did not give.
-    let segments: Vec<Segment> = ride
-        .segments
-        .iter()
-        .map(|seg| Segment {
-            band: seg.band.filter(|&b| band_by_quadrature[b]),
-            weighted: seg.weighted && weighted_by_quadrature,
-            peak: false,
-            ..*seg
+
+    /// The quadrature of `psd` on the segments the partial fractions did not
+    /// give; false when a subdivision limit stopped it ([`for_each_node`]).
+    fn add_quadrature(
+        &mut self,
+        ride: &RideSpec,
+        eigs: &[(f64, f64)],
+        na: usize,
+        psd: &impl Fn(f64, &mut [f64; MAX_OUTPUTS]),
+    ) -> bool {
+        let extra: &[(f64, f64)] = ride.weighted.as_ref().map_or(&[], |w| &w.poles_hz);
+        let poles = ride_poles(eigs, ride.omega_scale, extra);
+        let mut g = [0.0f64; MAX_OUTPUTS];
+        let segments: Vec<Segment> = ride
+            .segments
+            .iter()
+            .map(|seg| Segment {
+                band: seg.band.filter(|&b| self.band_by_quadrature[b]),
+                weighted: seg.weighted && self.weighted_by_quadrature,
+                peak: false,
+                ..*seg
+            })
+            .filter(|seg| seg.band.is_some() || seg.weighted)
+            .collect();
+        let (band, wk) = (&mut self.band, &mut self.wk);
+        for_each_node(&ride.rule, &segments, &poles, |si, f, w| {
+            let seg = &segments[si];
+            psd(f, &mut g);
+            if let Some(b) = seg.band {
+                for i in 0..na {
+                    band[b * na + i] += w * g[i];
+                }
+            }
+            if seg.weighted {
+                let ww = ride
+                    .weighted
+                    .as_ref()
+                    .map_or(0.0, |s| s.magnitude_squared(f));
+                for i in 0..na {
+                    wk[i] += w * ww * g[i];
+                }
+            }
         })
-        .filter(|seg| seg.band.is_some() || seg.weighted)
-        .collect();
-    let exact = for_each_node(&ride.rule, &segments, &poles, |si, f, w| {
-        let seg = &segments[si];
-        psd(f, &mut g);
-        if let Some(b) = seg.band {
+    }
+
+    /// The ISO 2631 margin and W_k rms columns (NaN unless `exact`).
+    fn write_iso_and_wk(
+        &self,
+        ride: &RideSpec,
+        layout: &RecordLayout,
+        na: usize,
+        exact: bool,
+        rec: &mut [f64],
+    ) {
+        let nb = ride.n_bands();
+        if let Some(off) = layout.iso_margin {
             for i in 0..na {
-                band[b * na + i] += w * g[i];
+                rec[off + i] = if exact {
+                    (0..nb)
+                        .map(|b| self.band[b * na + i].sqrt() / ride.bands[b].2)
+                        .fold(f64::NEG_INFINITY, f64::max)
+                } else {
+                    f64::NAN
+                };
             }
         }
-        if seg.weighted {
-            let ww = ride
-                .weighted
-                .as_ref()
-                .map_or(0.0, |s| s.magnitude_squared(f));
+        if let (Some(off), Some(w)) = (layout.wk_rms, &ride.weighted) {
             for i in 0..na {
-                wk[i] += w * ww * g[i];
+                rec[off + i] = if exact {
+                    w.unit_factor * self.wk[i].sqrt()
+                } else {
+                    f64::NAN
+                };
             }
-        }
-    });
-    if let (Some(op), Some(of)) = (layout.peak_psd, layout.peak_freq_hz) {
-        // Its nodes follow the PSD's own poles (the weighting's do not enter it).
-        let own_poles = ride_poles(eigs, ws, &[]);
-        let peaks = peak_search(ride, &own_poles, modal.as_ref(), na, |f, out| psd(f, out));
-        for (i, (f, v)) in peaks.iter().enumerate().take(na) {
-            rec[op + i] = *v;
-            rec[of + i] = *f;
-        }
-    }
-    if let Some(off) = layout.iso_margin {
-        for i in 0..na {
-            rec[off + i] = if exact {
-                (0..nb)
-                    .map(|b| band[b * na + i].sqrt() / ride.bands[b].2)
-                    .fold(f64::NEG_INFINITY, f64::max)
-            } else {
-                f64::NAN
-            };
-        }
-    }
-    if let (Some(off), Some(w)) = (layout.wk_rms, &ride.weighted) {
-        for i in 0..na {
-            rec[off + i] = if exact {
-                w.unit_factor * wk[i].sqrt()
-            } else {
-                f64::NAN
-            };
         }
     }
 }

@@ -195,6 +195,82 @@ fn solve2(mut m: [[C64; 2]; 2], mut r: [C64; 2], pivot: &impl Fn(C64) -> C64) ->
     (y1, y2)
 }
 
+/// The eigenvalues of T's diagonal block at `p` (2 × 2 when `two`), each with
+/// whether it stands for a complex pair, and how many there are.
+fn block_eigenvalues<const S: usize>(
+    t: &[[f64; S]; S],
+    p: usize,
+    two: bool,
+) -> ([(C64, bool); 2], usize) {
+    let mut lambdas = [(C64::default(), false); 2];
+    let count = if two {
+        let q = p + 1;
+        let (a, bb, cc, d) = (t[p][p], t[p][q], t[q][p], t[q][q]);
+        let half = 0.5 * (a - d);
+        let disc = half * half + bb * cc;
+        let mean = 0.5 * (a + d);
+        if disc < 0.0 {
+            lambdas[0] = (C64::new(mean, (-disc).sqrt()), true);
+            1
+        } else {
+            let r = disc.sqrt();
+            lambdas[0] = (C64::new(mean + r, 0.0), false);
+            lambdas[1] = (C64::new(mean - r, 0.0), false);
+            2
+        }
+    } else {
+        lambdas[0] = (C64::new(t[p][p], 0.0), false);
+        1
+    };
+    (lambdas, count)
+}
+
+/// The right (column) and left (row) eigenvectors v, w of T for the
+/// eigenvalue λ of its diagonal block at `p`: the block's own null vectors,
+/// extended by back substitution above and forward substitution beside it.
+fn eigenvectors<const S: usize>(
+    t: &[[f64; S]; S],
+    p: usize,
+    two: bool,
+    lambda: C64,
+    smin: f64,
+) -> ([C64; S], [C64; S]) {
+    let mut v = [C64::default(); S];
+    let mut w = [C64::default(); S];
+    if two {
+        let q = p + 1;
+        let (a, bb, cc, d) = (t[p][p], t[p][q], t[q][p], t[q][q]);
+        // (B − λI)u = 0 and w(B − λI) = 0 from either row/column.
+        let u1 = [C64::new(bb, 0.0), lambda - a];
+        let u2 = [lambda - d, C64::new(cc, 0.0)];
+        let u = if norm2(&u1) >= norm2(&u2) { u1 } else { u2 };
+        let w1 = [C64::new(cc, 0.0), lambda - a];
+        let w2 = [lambda - d, C64::new(bb, 0.0)];
+        let wb = if norm2(&w1) >= norm2(&w2) { w1 } else { w2 };
+        (v[p], v[q], w[p], w[q]) = (u[0], u[1], wb[0], wb[1]);
+        for i in 0..p {
+            v[i] = u[0] * t[i][p] + u[1] * t[i][q];
+        }
+        for j in q + 1..S {
+            w[j] = wb[0] * t[p][j] + wb[1] * t[q][j];
+        }
+        solve_upper(t, lambda, p, &mut v, smin);
+        solve_lower(t, lambda, q + 1, &mut w, smin);
+    } else {
+        v[p] = C64::new(1.0, 0.0);
+        w[p] = C64::new(1.0, 0.0);
+        for i in 0..p {
+            v[i] = C64::new(t[i][p], 0.0);
+        }
+        for j in p + 1..S {
+            w[j] = C64::new(t[p][j], 0.0);
+        }
+        solve_upper(t, lambda, p, &mut v, smin);
+        solve_lower(t, lambda, p + 1, &mut w, smin);
+    }
+    (v, w)
+}
+
 impl ModalForm {
     /// The partial fractions of y_i(s) = c_i (sI − T)⁻¹ b, i < m, for a
     /// quasi-triangular T. `None` if an eigenvector pair is degenerate
@@ -218,93 +294,64 @@ impl ModalForm {
         let mut p = 0;
         while p < S {
             let two = p + 1 < S && t[p + 1][p] != 0.0;
-            let mut lambdas = [(C64::default(), false); 2];
-            let count = if two {
-                let q = p + 1;
-                let (a, bb, cc, d) = (t[p][p], t[p][q], t[q][p], t[q][q]);
-                let half = 0.5 * (a - d);
-                let disc = half * half + bb * cc;
-                let mean = 0.5 * (a + d);
-                if disc < 0.0 {
-                    lambdas[0] = (C64::new(mean, (-disc).sqrt()), true);
-                    1
-                } else {
-                    let r = disc.sqrt();
-                    lambdas[0] = (C64::new(mean + r, 0.0), false);
-                    lambdas[1] = (C64::new(mean - r, 0.0), false);
-                    2
-                }
-            } else {
-                lambdas[0] = (C64::new(t[p][p], 0.0), false);
-                1
-            };
+            let (lambdas, count) = block_eigenvalues(t, p, two);
             for &(lambda, pair) in &lambdas[..count] {
-                let mut v = [C64::default(); S];
-                let mut w = [C64::default(); S];
-                if two {
-                    let q = p + 1;
-                    let (a, bb, cc, d) = (t[p][p], t[p][q], t[q][p], t[q][q]);
-                    // (B − λI)u = 0 and w(B − λI) = 0 from either row/column.
-                    let u1 = [C64::new(bb, 0.0), lambda - a];
-                    let u2 = [lambda - d, C64::new(cc, 0.0)];
-                    let u = if norm2(&u1) >= norm2(&u2) { u1 } else { u2 };
-                    let w1 = [C64::new(cc, 0.0), lambda - a];
-                    let w2 = [lambda - d, C64::new(bb, 0.0)];
-                    let wb = if norm2(&w1) >= norm2(&w2) { w1 } else { w2 };
-                    (v[p], v[q], w[p], w[q]) = (u[0], u[1], wb[0], wb[1]);
-                    for i in 0..p {
-                        v[i] = u[0] * t[i][p] + u[1] * t[i][q];
-                    }
-                    for j in q + 1..S {
-                        w[j] = wb[0] * t[p][j] + wb[1] * t[q][j];
-                    }
-                    solve_upper(t, lambda, p, &mut v, smin);
-                    solve_lower(t, lambda, q + 1, &mut w, smin);
-                } else {
-                    v[p] = C64::new(1.0, 0.0);
-                    w[p] = C64::new(1.0, 0.0);
-                    for i in 0..p {
-                        v[i] = C64::new(t[i][p], 0.0);
-                    }
-                    for j in p + 1..S {
-                        w[j] = C64::new(t[p][j], 0.0);
-                    }
-                    solve_upper(t, lambda, p, &mut v, smin);
-                    solve_lower(t, lambda, p + 1, &mut w, smin);
-                }
-                let wv: C64 = (0..S).map(|j| w[j] * v[j]).sum();
-                let wb: C64 = (0..S).map(|j| w[j] * b[j]).sum();
-                let wv_norm = wv.norm_sqr().sqrt();
-                let kappa = (norm2(&v) * norm2(&w)).sqrt() / wv_norm;
-                if !(kappa.is_finite() && wv_norm > 0.0) {
-                    return None;
-                }
-                if !(lambda.re < 0.0) {
-                    return None;
-                }
-                let k = form.n_poles;
-                form.poles[k] = Pole { lambda, pair };
-                form.kappa = form.kappa.max(kappa);
-                for (i, ci) in c.iter().enumerate().take(m) {
-                    let cv: C64 = (0..S).map(|j| v[j] * ci[j]).sum();
-                    form.residues[i][k] = cv * wb / wv;
-                }
-                form.n_poles += 1;
+                let (v, w) = eigenvectors(t, p, two, lambda, smin);
+                form.add_pole(b, c, lambda, pair, &v, &w)?;
             }
             p += if two { 2 } else { 1 };
         }
+        form.with_rho()
+    }
+
+    /// Add the pole λ with right and left eigenvectors v, w: its residues
+    /// c_i v · w b / w v and its condition number; `None` when w v is degenerate,
+    /// κ not finite, or λ not in the open left half-plane.
+    fn add_pole<const S: usize>(
+        &mut self,
+        b: &[f64; S],
+        c: &[[f64; S]; MAX_OUTPUTS],
+        lambda: C64,
+        pair: bool,
+        v: &[C64; S],
+        w: &[C64; S],
+    ) -> Option<()> {
+        let wv: C64 = (0..S).map(|j| w[j] * v[j]).sum();
+        let wb: C64 = (0..S).map(|j| w[j] * b[j]).sum();
+        let wv_norm = wv.norm_sqr().sqrt();
+        let kappa = (norm2(v) * norm2(w)).sqrt() / wv_norm;
+        if !(kappa.is_finite() && wv_norm > 0.0) {
+            return None;
+        }
+        if !(lambda.re < 0.0) {
+            return None;
+        }
+        let k = self.n_poles;
+        self.poles[k] = Pole { lambda, pair };
+        self.kappa = self.kappa.max(kappa);
+        for (i, ci) in c.iter().enumerate().take(self.m) {
+            let cv: C64 = (0..S).map(|j| v[j] * ci[j]).sum();
+            self.residues[i][k] = cv * wb / wv;
+        }
+        self.n_poles += 1;
+        Some(())
+    }
+
+    /// Fill ρ_ik = r_ik · y_i(−λ_k); `None` when a residue or ρ is not finite.
+    fn with_rho(mut self) -> Option<ModalForm> {
+        let m = self.m;
         for i in 0..m {
-            for k in 0..form.n_poles {
-                let yi = form.response(i, -form.poles[k].lambda);
-                form.rho[i][k] = form.residues[i][k] * yi;
+            for k in 0..self.n_poles {
+                let yi = self.response(i, -self.poles[k].lambda);
+                self.rho[i][k] = self.residues[i][k] * yi;
             }
         }
         let finite = |z: &C64| z.re.is_finite() && z.im.is_finite();
-        let ok = form.rho[..m]
+        let ok = self.rho[..m]
             .iter()
-            .chain(&form.residues[..m])
-            .all(|row| row[..form.n_poles].iter().all(finite));
-        ok.then_some(form)
+            .chain(&self.residues[..m])
+            .all(|row| row[..self.n_poles].iter().all(finite));
+        ok.then_some(self)
     }
 
     /// The poles (one per real eigenvalue and per complex pair).

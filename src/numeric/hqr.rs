@@ -100,8 +100,7 @@ pub fn hessenberg_eigenvalues(
     if n == 0 {
         return Some(Vec::new());
     }
-    let ulp = f64::EPSILON; // dlamch('P') = 2^-52
-    let smlnum = f64::MIN_POSITIVE * (n as f64 / ulp);
+    let smlnum = f64::MIN_POSITIVE * (n as f64 / f64::EPSILON);
     let per_eigenvalue = 30 * n.max(10);
     let mut total = 0usize;
 
@@ -111,36 +110,7 @@ pub fn hessenberg_eigenvalues(
         let mut l = 0usize;
         let mut since_deflation = 0usize;
         loop {
-            // Look for a single small subdiagonal element (Ahues–Kressner).
-            let mut k = i;
-            while k > l {
-                let sub = h[at(k, k - 1)].abs();
-                if sub <= smlnum {
-                    break;
-                }
-                let mut tst = h[at(k - 1, k - 1)].abs() + h[at(k, k)].abs();
-                if tst == 0.0 {
-                    if k >= 2 {
-                        tst += h[at(k - 1, k - 2)].abs();
-                    }
-                    if k + 1 < n {
-                        tst += h[at(k + 1, k)].abs();
-                    }
-                }
-                if sub <= ulp * tst {
-                    let sup = h[at(k - 1, k)].abs();
-                    let (ab, ba) = (sub.max(sup), sub.min(sup));
-                    let diff = (h[at(k - 1, k - 1)] - h[at(k, k)]).abs();
-                    let hkk = h[at(k, k)].abs();
-                    let (aa, bb) = (hkk.max(diff), hkk.min(diff));
-                    let s = aa + ab;
-                    if ba * (ab / s) <= smlnum.max(ulp * (bb * (aa / s))) {
-                        break;
-                    }
-                }
-                k -= 1;
-            }
-            l = k;
+            l = small_subdiagonal(h, n, l, i, smlnum);
             if l > 0 {
                 h[at(l, l - 1)] = 0.0;
             }
@@ -182,11 +152,65 @@ pub fn hessenberg_eigenvalues(
         .then_some(eig)
 }
 
+/// The lowest row k in l..=i whose subdiagonal h(k, k−1) is negligible
+/// (Ahues–Kressner), searching up from i; l when there is none.
+fn small_subdiagonal(h: &[f64], n: usize, l: usize, i: usize, smlnum: f64) -> usize {
+    let at = |r: usize, c: usize| r * n + c;
+    let ulp = f64::EPSILON; // dlamch('P') = 2^-52
+    let mut k = i;
+    while k > l {
+        let sub = h[at(k, k - 1)].abs();
+        if sub <= smlnum {
+            break;
+        }
+        let mut tst = h[at(k - 1, k - 1)].abs() + h[at(k, k)].abs();
+        if tst == 0.0 {
+            if k >= 2 {
+                tst += h[at(k - 1, k - 2)].abs();
+            }
+            if k + 1 < n {
+                tst += h[at(k + 1, k)].abs();
+            }
+        }
+        if sub <= ulp * tst {
+            let sup = h[at(k - 1, k)].abs();
+            let (ab, ba) = (sub.max(sup), sub.min(sup));
+            let diff = (h[at(k - 1, k - 1)] - h[at(k, k)]).abs();
+            let hkk = h[at(k, k)].abs();
+            let (aa, bb) = (hkk.max(diff), hkk.min(diff));
+            let s = aa + ab;
+            if ba * (ab / s) <= smlnum.max(ulp * (bb * (aa / s))) {
+                break;
+            }
+        }
+        k -= 1;
+    }
+    k
+}
+
+/// The double shift as (rt1r, rt1i, rt2r, rt2i).
+type Shifts = (f64, f64, f64, f64);
+
 /// One double-shift QR sweep on the unreduced block l..=i (i ≥ l + 2), the
 /// `kdefl`-th iteration since the last deflation (`dlahqr` labels 50–130).
 fn francis_step(h: &mut [f64], n: usize, l: usize, i: usize, kdefl: usize, exceptional: bool) {
+    let shifts = double_shift(h, n, l, i, kdefl, exceptional);
+    let (m, v) = bulge_start(h, n, l, i, shifts);
+    chase_bulge(h, n, l, i, m, v);
+}
+
+/// The two shifts (rt1, rt2) as eigenvalues of the trailing 2 × 2 block, or of
+/// an ad-hoc block every `EXCEPTIONAL_EVERY` iterations when `exceptional`; a
+/// real pair collapses to the one nearer h22.
+fn double_shift(
+    h: &[f64],
+    n: usize,
+    l: usize,
+    i: usize,
+    kdefl: usize,
+    exceptional: bool,
+) -> Shifts {
     let at = |r: usize, c: usize| r * n + c;
-    let ulp = f64::EPSILON;
     const DAT1: f64 = 0.75;
     const DAT2: f64 = -0.4375;
     let (mut h11, mut h12, mut h21, mut h22) =
@@ -208,32 +232,36 @@ fn francis_step(h: &mut [f64], n: usize, l: usize, i: usize, kdefl: usize, excep
                 h[at(i, i)],
             )
         };
-    // The two shifts (rt1, rt2) as eigenvalues of [h11 h12; h21 h22]; a real
-    // pair collapses to the one nearer h22.
     let s = h11.abs() + h12.abs() + h21.abs() + h22.abs();
-    let (rt1r, rt1i, rt2r, rt2i) = if s == 0.0 {
-        (0.0, 0.0, 0.0, 0.0)
+    if s == 0.0 {
+        return (0.0, 0.0, 0.0, 0.0);
+    }
+    h11 /= s;
+    h21 /= s;
+    h12 /= s;
+    h22 /= s;
+    let tr = (h11 + h22) / 2.0;
+    let det = (h11 - tr) * (h22 - tr) - h12 * h21;
+    let rtdisc = det.abs().sqrt();
+    if det >= 0.0 {
+        (tr * s, rtdisc * s, tr * s, -rtdisc * s)
     } else {
-        h11 /= s;
-        h21 /= s;
-        h12 /= s;
-        h22 /= s;
-        let tr = (h11 + h22) / 2.0;
-        let det = (h11 - tr) * (h22 - tr) - h12 * h21;
-        let rtdisc = det.abs().sqrt();
-        if det >= 0.0 {
-            (tr * s, rtdisc * s, tr * s, -rtdisc * s)
+        let (a, b) = (tr + rtdisc, tr - rtdisc);
+        let r = if (a - h22).abs() <= (b - h22).abs() {
+            a * s
         } else {
-            let (a, b) = (tr + rtdisc, tr - rtdisc);
-            let r = if (a - h22).abs() <= (b - h22).abs() {
-                a * s
-            } else {
-                b * s
-            };
-            (r, 0.0, r, 0.0)
-        }
-    };
-    // Look for two consecutive small subdiagonal elements: start the bulge at m.
+            b * s
+        };
+        (r, 0.0, r, 0.0)
+    }
+}
+
+/// Look for two consecutive small subdiagonal elements: the row m where the
+/// bulge starts and the first column of the shifted product there (scaled).
+fn bulge_start(h: &[f64], n: usize, l: usize, i: usize, shifts: Shifts) -> (usize, [f64; 3]) {
+    let at = |r: usize, c: usize| r * n + c;
+    let ulp = f64::EPSILON;
+    let (rt1r, rt1i, rt2r, rt2i) = shifts;
     let mut m = i - 2;
     let mut v = [0.0f64; 3];
     loop {
@@ -259,8 +287,13 @@ fn francis_step(h: &mut [f64], n: usize, l: usize, i: usize, kdefl: usize, excep
         }
         m -= 1;
     }
-    // Chase the bulge down to row i. Eigenvalues only: the reflectors act on
-    // the active block l..=i (LAPACK's WANTT = false: I1 = L, I2 = I).
+    (m, v)
+}
+
+/// Chase the bulge from row m down to row i. Eigenvalues only: the reflectors
+/// act on the active block l..=i (LAPACK's WANTT = false: I1 = L, I2 = I).
+fn chase_bulge(h: &mut [f64], n: usize, l: usize, i: usize, m: usize, mut v: [f64; 3]) {
+    let at = |r: usize, c: usize| r * n + c;
     for k in m..i {
         let nr = 3.min(i - k + 1);
         if k > m {

@@ -79,6 +79,63 @@ impl Care<'_> {
     }
 }
 
+impl<'a> Care<'a> {
+    /// The data and its reduced form; an error when R is not positive definite.
+    fn new(
+        a: &'a DMatrix<f64>,
+        b: &'a DMatrix<f64>,
+        q: &'a DMatrix<f64>,
+        r: &'a DMatrix<f64>,
+        n_cross: &'a DMatrix<f64>,
+    ) -> Result<Self, NumericError> {
+        let r_inv = r
+            .clone()
+            .cholesky()
+            .ok_or_else(|| {
+                NumericError::NoStabilisingSolution(
+                    "R is not positive definite: give every control a positive weight".into(),
+                )
+            })?
+            .inverse();
+        Ok(Care {
+            a_t: a - b * &r_inv * n_cross.transpose(),
+            q_t: q - n_cross * &r_inv * n_cross.transpose(),
+            s: b * &r_inv * b.transpose(),
+            r_inv,
+            a,
+            b,
+            q,
+            r,
+            n_cross,
+        })
+    }
+
+    /// Newton–Kleinman polish of P, (Ã − S P_k)ᵀ P + P (Ã − S P_k) = −(Q̃ + P_k S P_k),
+    /// while the residual falls (at most 10 steps): the polished P and its
+    /// relative residual.
+    fn newton_kleinman(&self, mut p: DMatrix<f64>) -> (DMatrix<f64>, f64) {
+        let mut residual = self.relative_residual(&p);
+        for _ in 0..10 {
+            let ak = &self.a_t - &self.s * &p;
+            let w = &self.q_t + &p * &self.s * &p;
+            let Ok((next, _)) = solve_lyapunov(&ak.transpose(), &w) else {
+                break;
+            };
+            let next = (&next + next.transpose()) * 0.5;
+            let next_residual = self.relative_residual(&next);
+            if !(next_residual < residual) {
+                break;
+            }
+            let done = next_residual > 0.5 * residual;
+            (p, residual) = (next, next_residual);
+            if done {
+                break;
+            }
+        }
+        (p, residual)
+    }
+}
+
 /// Solve the CARE; `q` (n×n), `r` (m×m) symmetric, `n_cross` (n×m).
 pub fn solve_care(
     a: &DMatrix<f64>,
@@ -88,26 +145,7 @@ pub fn solve_care(
     n_cross: &DMatrix<f64>,
 ) -> Result<RiccatiSolution, NumericError> {
     let n = a.nrows();
-    let r_inv = r
-        .clone()
-        .cholesky()
-        .ok_or_else(|| {
-            NumericError::NoStabilisingSolution(
-                "R is not positive definite: give every control a positive weight".into(),
-            )
-        })?
-        .inverse();
-    let care = Care {
-        a_t: a - b * &r_inv * n_cross.transpose(),
-        q_t: q - n_cross * &r_inv * n_cross.transpose(),
-        s: b * &r_inv * b.transpose(),
-        r_inv,
-        a,
-        b,
-        q,
-        r,
-        n_cross,
-    };
+    let care = Care::new(a, b, q, r, n_cross)?;
     let h = care.hamiltonian();
     // A Hamiltonian beyond ±1e150 (a badly scaled model) is refused as the
     // eigenvalue path refuses it, before any iteration.
@@ -116,18 +154,7 @@ pub fn solve_care(
 
     // Eigenvalues on the axis, to within the rounding of a simple eigenvalue
     // (a few ε‖H‖), mean no stabilising solution: say why before iterating.
-    // (nalgebra's Schur can stall on a Hamiltonian's ± pairs: then the
-    // Francis QR of `hqr`; if both fail, the check is skipped, never the
-    // solve.)
-    let h_eigs = eigenvalues(&h)
-        .ok()
-        .or_else(|| {
-            crate::numeric::hqr::eigenvalues(
-                &h,
-                crate::numeric::hqr::HqrOptions::capped(60 * 2 * n.max(1)),
-            )
-        })
-        .unwrap_or_default();
+    let h_eigs = hamiltonian_eigenvalues(&h, n);
     let h_norm = h.norm();
     let on_axis = near_axis(&h_eigs, 1e3 * (2 * n) as f64 * f64::EPSILON * h_norm);
     if !on_axis.is_empty() {
@@ -147,28 +174,8 @@ pub fn solve_care(
     };
 
     let (z, iterations) = sign_function(h).map_err(&fail)?;
-    let mut p = stable_subspace_solution(&z, n)?;
-
-    // Newton–Kleinman polish, (Ã − S P_k)ᵀ P + P (Ã − S P_k) = −(Q̃ + P_k S P_k),
-    // while the residual falls (at most 10 steps).
-    let mut residual = care.relative_residual(&p);
-    for _ in 0..10 {
-        let ak = &care.a_t - &care.s * &p;
-        let w = &care.q_t + &p * &care.s * &p;
-        let Ok((next, _)) = solve_lyapunov(&ak.transpose(), &w) else {
-            break;
-        };
-        let next = (&next + next.transpose()) * 0.5;
-        let next_residual = care.relative_residual(&next);
-        if !(next_residual < residual) {
-            break;
-        }
-        let done = next_residual > 0.5 * residual;
-        (p, residual) = (next, next_residual);
-        if done {
-            break;
-        }
-    }
+    let p = stable_subspace_solution(&z, n)?;
+    let (p, residual) = care.newton_kleinman(p);
 
     let gain = -(&care.r_inv * (n_cross.transpose() + b.transpose() * &p));
     let closed_loop = eigenvalues(&(a + b * &gain))?;
@@ -190,6 +197,21 @@ pub fn solve_care(
         closed_loop,
         sign_iterations: iterations,
     })
+}
+
+/// H's eigenvalues for the axis check. nalgebra's Schur can stall on a
+/// Hamiltonian's ± pairs: then the Francis QR of `hqr`; if both fail, none
+/// (the check is skipped, never the solve).
+fn hamiltonian_eigenvalues(h: &DMatrix<f64>, n: usize) -> Vec<Complex<f64>> {
+    eigenvalues(h)
+        .ok()
+        .or_else(|| {
+            crate::numeric::hqr::eigenvalues(
+                h,
+                crate::numeric::hqr::HqrOptions::capped(60 * 2 * n.max(1)),
+            )
+        })
+        .unwrap_or_default()
 }
 
 /// sign(H) by Newton's iteration with determinant scaling, stopped when the
