@@ -44,7 +44,7 @@ use ridesweep::eval::cpu::{evaluate_cpu, frequency_response};
 use ridesweep::eval::gpu::{GpuContext, GpuError, Precision};
 use ridesweep::eval::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
 use ridesweep::eval::synthetic::{synthetic_axes, synthetic_ride, synthetic_system};
-use ridesweep::family::parametric::{ParametricSystem, VarMap};
+use ridesweep::family::parametric::ParametricSystem;
 
 struct Case<'a> {
     label: String,
@@ -64,20 +64,7 @@ fn error_scale(sys: &ParametricSystem, p: &[f64]) -> f64 {
     let mut s = vec![0.0; (n + sys.n_outputs) * n];
     sys.evaluate(p, &mut s);
     let norm = s[..n * n].iter().map(|v| v * v).sum::<f64>().sqrt();
-    let mut m = vec![1.0];
-    for (&pk, &(map, centre)) in p.iter().zip(&sys.vars) {
-        let z = match map {
-            VarMap::Identity => pk,
-            VarMap::Reciprocal => 1.0 / pk,
-        };
-        m.push(z.abs() + centre.abs());
-    }
-    let mut bound: Vec<f64> = sys.nominal[..n * n].iter().map(|v| v.abs()).collect();
-    for t in &sys.terms {
-        if (t.entry as usize) < n * n {
-            bound[t.entry as usize] += t.variables().fold(t.coef.abs(), |x, k| x * m[k + 1]);
-        }
-    }
+    let bound = common::formed_bound(sys, p);
     let formed = bound.iter().map(|v| v * v).sum::<f64>().sqrt();
     norm.max(formed)
 }

@@ -10,9 +10,12 @@
 //! inputs first), plus the hard points: arguments next to 1 and 0, ratios
 //! near 1, lightly damped poles (Re z = 1e-7 |z|) and narrow bands
 //! (ω2 − ω1 = 1e-9 ω1). Reference values are computed in f64 from the
-//! arguments as rounded to the kernel's precision.
+//! arguments as rounded to the kernel's precision. Each test runs as
+//! `NAME::gpu_f32` and `NAME::gpu_f64` (`common::gpu_tests!`: the twins are
+//! the CPU's, so there is no CPU variant).
 mod common;
 
+use common::TestBackend;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ridesweep::eval::gpu::math_probe::{run_math, MathFn};
@@ -30,31 +33,11 @@ fn rounded(x: f64, precision: Precision) -> f64 {
     }
 }
 
-fn eps(precision: Precision) -> f64 {
-    match precision {
-        Precision::F64 => f64::EPSILON,
-        Precision::F32 => f64::from(f32::EPSILON),
-    }
-}
-
 /// Largest decimal exponent of the arguments drawn in `precision`.
 fn max_exp(precision: Precision) -> f64 {
     match precision {
         Precision::F64 => 300.0,
         Precision::F32 => 37.0,
-    }
-}
-
-/// Runs `body` for f32 and, where the adapter has it, f64 (the skip-or-fail
-/// rule of `common::context` where there is no adapter).
-fn for_each_precision(body: impl Fn(&GpuContext, Precision)) {
-    let Some(ctx) = common::context("kernel_math") else {
-        return;
-    };
-    let ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-    body(&ctx, Precision::F32);
-    if ctx.supports_f64() {
-        body(&ctx, Precision::F64);
     }
 }
 
@@ -83,7 +66,7 @@ fn worst_error(
         let err = if g == w {
             0.0
         } else {
-            (g - w).norm() / (w.norm() * eps(precision) * condition(a))
+            (g - w).norm() / (w.norm() * precision.epsilon() * condition(a))
         };
         assert!(
             g.re.is_finite() && g.im.is_finite(),
@@ -96,108 +79,108 @@ fn worst_error(
     worst
 }
 
-#[test]
-fn ln_and_log1p_match_libm() {
-    for_each_precision(|ctx, precision| {
-        let mut rng = ChaCha8Rng::seed_from_u64(0x1061);
-        let e = max_exp(precision);
-        let mut ln_args: Vec<[f64; 4]> = (0..4000)
-            .map(|_| [10f64.powf(rng.random_range(-e..e)), 0.0, 0.0, 0.0])
-            .collect();
-        ln_args.extend(
-            [
-                0.5,
-                2.0,
-                // real_ln's mantissa range [√½, √2]: its ends.
-                std::f64::consts::FRAC_1_SQRT_2,
-                std::f64::consts::SQRT_2,
-                1.0 + 1e-6,
-                1.0 - 1e-6,
-                3.0,
-                1e-30,
-                1e30,
-            ]
-            .map(|x| [x, 0.0, 0.0, 0.0]),
-        );
-        let (ln_err, ln_case) = worst_error(
-            ctx,
-            precision,
-            MathFn::Ln,
-            &ln_args,
-            |a| C64::new(a[0].ln(), 0.0),
-            |_| 1.0,
-        );
-        // Arguments next to 0 (where log1p ≈ x), both signs, and up to 1e3.
-        let mut l1p_args: Vec<[f64; 4]> = (0..4000)
-            .map(|_| {
-                let x = 10f64.powf(rng.random_range(-e..3.0));
-                let x = if rng.random_bool(0.5) {
-                    x
-                } else {
-                    -x.min(0.999)
-                };
-                [x, 0.0, 0.0, 0.0]
-            })
-            .collect();
-        l1p_args.extend([0.3, -0.3, 0.4142, -0.2929, 1e-3, -1e-3].map(|x| [x, 0.0, 0.0, 0.0]));
-        let (l1p_err, l1p_case) = worst_error(
-            ctx,
-            precision,
-            MathFn::Log1p,
-            &l1p_args,
-            |a| C64::new(a[0].ln_1p(), 0.0),
-            |_| 1.0,
-        );
-        eprintln!("{precision:?}: ln {ln_err:.1} ε ({ln_case}); log1p {l1p_err:.1} ε ({l1p_case})");
-        // A few ulps (measured ≤ 1.6 ε): the series is summed far below ε
-        // (see the shader comments).
-        assert!(
-            ln_err <= 4.0,
-            "{precision:?} ln off by {ln_err} ε at {ln_case}"
-        );
-        assert!(
-            l1p_err <= 4.0,
-            "{precision:?} log1p off by {l1p_err} ε at {l1p_case}"
-        );
-    });
+fn ln_and_log1p_match_libm(backend: TestBackend) {
+    let ctx = backend.gpu();
+    let ctx = &*ctx;
+    let precision = backend.gpu_precision();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x1061);
+    let e = max_exp(precision);
+    let mut ln_args: Vec<[f64; 4]> = (0..4000)
+        .map(|_| [10f64.powf(rng.random_range(-e..e)), 0.0, 0.0, 0.0])
+        .collect();
+    ln_args.extend(
+        [
+            0.5,
+            2.0,
+            // real_ln's mantissa range [√½, √2]: its ends.
+            std::f64::consts::FRAC_1_SQRT_2,
+            std::f64::consts::SQRT_2,
+            1.0 + 1e-6,
+            1.0 - 1e-6,
+            3.0,
+            1e-30,
+            1e30,
+        ]
+        .map(|x| [x, 0.0, 0.0, 0.0]),
+    );
+    let (ln_err, ln_case) = worst_error(
+        ctx,
+        precision,
+        MathFn::Ln,
+        &ln_args,
+        |a| C64::new(a[0].ln(), 0.0),
+        |_| 1.0,
+    );
+    // Arguments next to 0 (where log1p ≈ x), both signs, and up to 1e3.
+    let mut l1p_args: Vec<[f64; 4]> = (0..4000)
+        .map(|_| {
+            let x = 10f64.powf(rng.random_range(-e..3.0));
+            let x = if rng.random_bool(0.5) {
+                x
+            } else {
+                -x.min(0.999)
+            };
+            [x, 0.0, 0.0, 0.0]
+        })
+        .collect();
+    l1p_args.extend([0.3, -0.3, 0.4142, -0.2929, 1e-3, -1e-3].map(|x| [x, 0.0, 0.0, 0.0]));
+    let (l1p_err, l1p_case) = worst_error(
+        ctx,
+        precision,
+        MathFn::Log1p,
+        &l1p_args,
+        |a| C64::new(a[0].ln_1p(), 0.0),
+        |_| 1.0,
+    );
+    eprintln!("{precision:?}: ln {ln_err:.1} ε ({ln_case}); log1p {l1p_err:.1} ε ({l1p_case})");
+    // A few ulps (measured ≤ 1.6 ε): the series is summed far below ε
+    // (see the shader comments).
+    assert!(
+        ln_err <= 4.0,
+        "{precision:?} ln off by {ln_err} ε at {ln_case}"
+    );
+    assert!(
+        l1p_err <= 4.0,
+        "{precision:?} log1p off by {l1p_err} ε at {l1p_case}"
+    );
 }
 
-#[test]
-fn atan2_matches_libm() {
-    for_each_precision(|ctx, precision| {
-        let mut rng = ChaCha8Rng::seed_from_u64(0xA7A2);
-        // y/x must stay inside the range: the kernels pass scaled arguments.
-        let e = max_exp(precision) / 2.5;
-        let mut args: Vec<[f64; 4]> = (0..4000)
-            .map(|_| {
-                let y = 10f64.powf(rng.random_range(-e..e));
-                let x = 10f64.powf(rng.random_range(-e..e));
-                let x = if rng.random_bool(0.5) { x } else { -x };
-                [y, x, 0.0, 0.0]
-            })
-            .collect();
-        // y = |x| (the branch boundaries), x = 0, x near ±y.
-        args.extend([
-            [1.0, 1.0, 0.0, 0.0],
-            [1.0, -1.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0, 0.0],
-            [1.0, 1.0 + 1e-6, 0.0, 0.0],
-            [1.0, -1.0 + 1e-6, 0.0, 0.0],
-            [1e-3, 1.0, 0.0, 0.0],
-            [1.0, -1e-3, 0.0, 0.0],
-        ]);
-        let (err, case) = worst_error(
-            ctx,
-            precision,
-            MathFn::Atan2Upper,
-            &args,
-            |a| C64::new(a[0].atan2(a[1]), 0.0),
-            |_| 1.0,
-        );
-        eprintln!("{precision:?}: atan2 {err:.1} ε ({case})");
-        // Measured ≤ 2.3 ε.
-        assert!(err <= 4.0, "{precision:?} atan2 off by {err} ε at {case}");
-    });
+fn atan2_matches_libm(backend: TestBackend) {
+    let ctx = backend.gpu();
+    let ctx = &*ctx;
+    let precision = backend.gpu_precision();
+    let mut rng = ChaCha8Rng::seed_from_u64(0xA7A2);
+    // y/x must stay inside the range: the kernels pass scaled arguments.
+    let e = max_exp(precision) / 2.5;
+    let mut args: Vec<[f64; 4]> = (0..4000)
+        .map(|_| {
+            let y = 10f64.powf(rng.random_range(-e..e));
+            let x = 10f64.powf(rng.random_range(-e..e));
+            let x = if rng.random_bool(0.5) { x } else { -x };
+            [y, x, 0.0, 0.0]
+        })
+        .collect();
+    // y = |x| (the branch boundaries), x = 0, x near ±y.
+    args.extend([
+        [1.0, 1.0, 0.0, 0.0],
+        [1.0, -1.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0, 0.0],
+        [1.0, 1.0 + 1e-6, 0.0, 0.0],
+        [1.0, -1.0 + 1e-6, 0.0, 0.0],
+        [1e-3, 1.0, 0.0, 0.0],
+        [1.0, -1e-3, 0.0, 0.0],
+    ]);
+    let (err, case) = worst_error(
+        ctx,
+        precision,
+        MathFn::Atan2Upper,
+        &args,
+        |a| C64::new(a[0].atan2(a[1]), 0.0),
+        |_| 1.0,
+    );
+    eprintln!("{precision:?}: atan2 {err:.1} ε ({case})");
+    // Measured ≤ 2.3 ε.
+    assert!(err <= 4.0, "{precision:?} atan2 off by {err} ε at {case}");
 }
 
 /// ΔE against the CPU's `modal::log_increment` (libm's ln_1p and atan2 on
@@ -206,45 +189,50 @@ fn atan2_matches_libm() {
 /// resonance, gave 49 in f32), well inside the 450 ε that the closed form's
 /// guard (GUARD_EPS) budgets for a whole band sum. Against the f64 twin the
 /// f32 kernel shows its own rounding; the f64 kernel rounds as its twin.
-#[test]
-fn log_increment_matches_the_cpu_twin() {
-    for_each_precision(|ctx, precision| {
-        let mut rng = ChaCha8Rng::seed_from_u64(0xDE17A);
-        let mut args: Vec<[f64; 4]> = (0..4000)
-            .map(|_| {
-                // z = −λ: |z| over six decades, damping ratio 1e-7 … 1,
-                // either sign of Im z; a band [ω1, ω2] around |z| or off it,
-                // relative width 1e-9 … 10, sometimes from 0.
-                let r = 10f64.powf(rng.random_range(-3.0..3.0));
-                let zeta = 10f64.powf(rng.random_range(-7.0..0.0));
-                let y =
-                    r * (1.0 - zeta * zeta).sqrt() * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                let w1 = if rng.random_bool(0.1) {
-                    0.0
-                } else {
-                    r * 10f64.powf(rng.random_range(-2.0..2.0))
-                };
-                let width = 10f64.powf(rng.random_range(-9.0..1.0));
-                let w2 = (w1 * (1.0 + width)).max(r * width);
-                [r * zeta, y, w1, w2]
-            })
-            .collect();
-        // A resonance inside a narrow band, and at the band's edge.
-        args.extend([
-            [1e-7, 1.0, 1.0 - 1e-6, 1.0 + 1e-6],
-            [1e-7, 1.0, 1.0, 1.0 + 1e-9],
-            [1e-7, -1.0, 0.5, 2.0],
-            [1.0, 0.0, 0.0, 1e-3],
-        ]);
-        let (err, case) = worst_error(
-            ctx,
-            precision,
-            MathFn::LogIncrement,
-            &args,
-            |a| log_increment(C64::new(a[0], a[1]), a[2], a[3]),
-            |a| log_increment_condition(C64::new(a[0], a[1]), a[2], a[3]),
-        );
-        eprintln!("{precision:?}: log_increment {err:.1} ε ({case})");
-        assert!(err <= 4.0, "{precision:?} ΔE off by {err} ε at {case}");
-    });
+fn log_increment_matches_the_cpu_twin(backend: TestBackend) {
+    let ctx = backend.gpu();
+    let ctx = &*ctx;
+    let precision = backend.gpu_precision();
+    let mut rng = ChaCha8Rng::seed_from_u64(0xDE17A);
+    let mut args: Vec<[f64; 4]> = (0..4000)
+        .map(|_| {
+            // z = −λ: |z| over six decades, damping ratio 1e-7 … 1,
+            // either sign of Im z; a band [ω1, ω2] around |z| or off it,
+            // relative width 1e-9 … 10, sometimes from 0.
+            let r = 10f64.powf(rng.random_range(-3.0..3.0));
+            let zeta = 10f64.powf(rng.random_range(-7.0..0.0));
+            let y = r * (1.0 - zeta * zeta).sqrt() * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let w1 = if rng.random_bool(0.1) {
+                0.0
+            } else {
+                r * 10f64.powf(rng.random_range(-2.0..2.0))
+            };
+            let width = 10f64.powf(rng.random_range(-9.0..1.0));
+            let w2 = (w1 * (1.0 + width)).max(r * width);
+            [r * zeta, y, w1, w2]
+        })
+        .collect();
+    // A resonance inside a narrow band, and at the band's edge.
+    args.extend([
+        [1e-7, 1.0, 1.0 - 1e-6, 1.0 + 1e-6],
+        [1e-7, 1.0, 1.0, 1.0 + 1e-9],
+        [1e-7, -1.0, 0.5, 2.0],
+        [1.0, 0.0, 0.0, 1e-3],
+    ]);
+    let (err, case) = worst_error(
+        ctx,
+        precision,
+        MathFn::LogIncrement,
+        &args,
+        |a| log_increment(C64::new(a[0], a[1]), a[2], a[3]),
+        |a| log_increment_condition(C64::new(a[0], a[1]), a[2], a[3]),
+    );
+    eprintln!("{precision:?}: log_increment {err:.1} ε ({case})");
+    assert!(err <= 4.0, "{precision:?} ΔE off by {err} ε at {case}");
 }
+
+common::gpu_tests!(
+    ln_and_log1p_match_libm,
+    atan2_matches_libm,
+    log_increment_matches_the_cpu_twin
+);

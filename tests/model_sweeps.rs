@@ -3,7 +3,9 @@
 //! eigenvalues (`tests/data/model_reference.json`) on every backend; the GPU
 //! against the CPU over whole grids (`--verify`); margins and certify against
 //! a closed-form boundary; and the refusals a user meets, each naming what to
-//! fix.
+//! fix. The per-backend tests run as `NAME::cpu`, `NAME::gpu_f32`,
+//! `NAME::gpu_f64` (`common::backend_tests!`; the `--verify` ones, GPU against
+//! CPU, on the GPU two only).
 mod common;
 
 use std::path::PathBuf;
@@ -12,6 +14,7 @@ use serde_json::Value;
 
 use common::cli::{exits, ok, run_in};
 use common::points_csv as rows;
+use common::TestBackend;
 use ridesweep::sweep::plan::Plan;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
@@ -31,10 +34,6 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn gpu_present() -> bool {
-    common::context("model_sweeps").is_some()
-}
-
 /// A 3 × 3 grid of ±50 % over two parameters: point 4 is the nominal.
 fn centred_grid(model: &str, a: &str, b: &str) -> String {
     format!(
@@ -42,17 +41,17 @@ fn centred_grid(model: &str, a: &str, b: &str) -> String {
     )
 }
 
-#[test]
-fn the_nominal_grid_point_matches_python_control_on_every_backend() {
-    let mut backends = vec![vec!["--backend", "cpu"]];
-    if gpu_present() {
-        backends.push(vec!["--backend", "gpu", "--precision", "f64"]);
-        backends.push(vec!["--backend", "gpu", "--precision", "f32"]);
-    }
+fn the_nominal_grid_point_matches_python_control_on_every_backend(backend: TestBackend) {
+    let b = backend.cli_args();
     for case in reference()["models"].as_array().unwrap() {
         let file = case["file"].as_str().unwrap();
-        let dir = scratch(&file.replace('/', "_"));
+        let dir = scratch(&format!("{}-{}", file.replace('/', "_"), backend.name()));
         let half = file.contains("half-car");
+        // The 11-state half car's f32 kernels would add a minute of shader
+        // compilation on lavapipe; f32 is checked on the quarter cars.
+        if half && backend.is_f32() {
+            continue;
+        }
         let axes = if file.contains("lqr") {
             ("K[1,3]", "ms")
         } else if half {
@@ -77,91 +76,71 @@ fn the_nominal_grid_point_matches_python_control_on_every_backend() {
             .iter()
             .map(|z| z[0].as_f64().unwrap().hypot(z[1].as_f64().unwrap()))
             .fold(0.0, f64::max);
-        for b in &backends {
-            // The 11-state half car's f32 kernels would add a minute of
-            // shader compilation on lavapipe; f32 is checked on the quarter cars.
-            if half && b.contains(&"f32") {
-                continue;
-            }
-            let out = dir.join(b.join("-"));
-            let mut args = vec!["sweep", "grid.toml", "--out", out.to_str().unwrap()];
-            args.extend(b.iter().copied());
-            ok(&run_in(&dir, &args));
-            let r = &rows(&out)[4];
-            let f32 = b.contains(&"f32");
-            let (rms_tol, eig_tol) = if f32 { (1e-3, 1e-4) } else { (1e-9, 1e-10) };
-            for (name, want) in case["rms"].as_object().unwrap() {
-                let want = want.as_f64().unwrap();
-                let got = r[&format!("rms_{name}")];
-                assert!(
-                    ((got - want) / want).abs() < rms_tol,
-                    "{file} {b:?}: rms_{name} {got} vs python-control {want}"
-                );
-            }
-            let got = r["spectral_abscissa"];
+        let out = dir.join(backend.name());
+        let mut args = vec!["sweep", "grid.toml", "--out", out.to_str().unwrap()];
+        args.extend(b.iter().copied());
+        ok(&run_in(&dir, &args));
+        let r = &rows(&out)[4];
+        let (rms_tol, eig_tol) = if backend.is_f32() {
+            (1e-3, 1e-4)
+        } else {
+            (1e-9, 1e-10)
+        };
+        for (name, want) in case["rms"].as_object().unwrap() {
+            let want = want.as_f64().unwrap();
+            let got = r[&format!("rms_{name}")];
             assert!(
-                (got - eig_max).abs() <= eig_tol * eig_scale,
-                "{file} {b:?}: spectral abscissa {got} vs {eig_max}"
-            );
-            assert_eq!(r["stable"], 1.0);
-            assert_eq!(r["converged"], 1.0);
-            // The body acceleration (m/s²) is judged; the travels are not.
-            assert!(
-                r.contains_key("iso_margin_body_accel") && r.contains_key("wk_rms_ms2_body_accel")
-            );
-            assert!(
-                !r.contains_key("iso_margin_travel") && !r.contains_key("iso_margin_pitch_accel")
+                ((got - want) / want).abs() < rms_tol,
+                "{file} {b:?}: rms_{name} {got} vs python-control {want}"
             );
         }
+        let got = r["spectral_abscissa"];
+        assert!(
+            (got - eig_max).abs() <= eig_tol * eig_scale,
+            "{file} {b:?}: spectral abscissa {got} vs {eig_max}"
+        );
+        assert_eq!(r["stable"], 1.0);
+        assert_eq!(r["converged"], 1.0);
+        // The body acceleration (m/s²) is judged; the travels are not.
+        assert!(r.contains_key("iso_margin_body_accel") && r.contains_key("wk_rms_ms2_body_accel"));
+        assert!(!r.contains_key("iso_margin_travel") && !r.contains_key("iso_margin_pitch_accel"));
     }
 }
+common::backend_tests!(the_nominal_grid_point_matches_python_control_on_every_backend);
 
-/// `sweep grid.toml` in `dir` on the GPU in `precision` with `--verify N`
+/// `sweep grid.toml` in `dir` on the GPU `backend` with `--verify N`
 /// (which exits 3 on a disagreement beyond the documented tolerances), and
 /// its summary.json.
 fn verified_gpu_sweep(
     dir: &std::path::Path,
     out: &std::path::Path,
-    precision: &str,
+    backend: TestBackend,
     verify: &str,
     extra: &[&str],
 ) -> Value {
-    let mut args = vec![
-        "sweep",
-        "grid.toml",
-        "--out",
-        out.to_str().unwrap(),
-        "--backend",
-        "gpu",
-        "--precision",
-        precision,
-        "--verify",
-        verify,
-    ];
+    assert!(backend != TestBackend::Cpu, "--verify checks a GPU sweep");
+    let mut args = vec!["sweep", "grid.toml", "--out", out.to_str().unwrap()];
+    args.extend(backend.cli_args());
+    args.extend(["--verify", verify]);
     args.extend_from_slice(extra);
     ok(&run_in(dir, &args));
     serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
 }
 
-#[test]
-fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
-    if !gpu_present() {
-        return;
-    }
-    let dir = scratch("verify");
+fn gpu_and_cpu_agree_over_the_shipped_model_sweep(backend: TestBackend) {
+    let dir = scratch(&format!("verify-{}", backend.name()));
     let text = common::shipped_model_sweep("quarter-car-spring-damper")
         .replace("steps = 96", "steps = 24");
     std::fs::write(dir.join("grid.toml"), text).unwrap();
-    for precision in ["f64", "f32"] {
-        let out = dir.join(precision);
-        // --verify recomputes that many points on the CPU and exits 3 on a
-        // disagreement beyond the documented tolerances: all 576 here.
-        let summary = verified_gpu_sweep(&dir, &out, precision, "576", &[]);
-        assert_eq!(summary["model"], "quarter-car");
-        assert_eq!(summary["unconverged"], 0);
-        assert_eq!(summary["eigenvalue_unit"], "1/s");
-    }
+    let out = dir.join("out");
+    // --verify recomputes that many points on the CPU and exits 3 on a
+    // disagreement beyond the documented tolerances: all 576 here.
+    let summary = verified_gpu_sweep(&dir, &out, backend, "576", &[]);
+    assert_eq!(summary["model"], "quarter-car");
+    assert_eq!(summary["unconverged"], 0);
+    assert_eq!(summary["eigenvalue_unit"], "1/s");
 }
+common::gpu_tests!(gpu_and_cpu_agree_over_the_shipped_model_sweep);
 
 /// The half car's Padé-delay and road-filter states make its Lyapunov
 /// operator non-normal and its travel outputs cancel: the GPU, the CPU sweep
@@ -171,11 +150,7 @@ fn gpu_and_cpu_agree_over_the_shipped_model_sweep() {
 /// estimate from the reference's own Lyapunov solution
 /// (`summary::response_conditions`): the shipped grid verifies, with its
 /// worst rms column still within a few percent of its tolerance.
-#[test]
-fn the_half_car_verifies_with_the_lyapunov_condition_estimate() {
-    if !gpu_present() {
-        return;
-    }
+fn the_half_car_verifies_with_the_lyapunov_condition_estimate(backend: TestBackend) {
     let dir = scratch("half-car-verify");
     std::fs::write(
         dir.join("grid.toml"),
@@ -183,7 +158,7 @@ fn the_half_car_verifies_with_the_lyapunov_condition_estimate() {
     )
     .unwrap();
     let out = dir.join("f64");
-    let summary = verified_gpu_sweep(&dir, &out, "f64", "300", &["--no-maps"]);
+    let summary = verified_gpu_sweep(&dir, &out, backend, "300", &["--no-maps"]);
     let columns = summary["verify"]["columns"].as_array().unwrap();
     let worst = |name: &str| {
         columns
@@ -198,6 +173,8 @@ fn the_half_car_verifies_with_the_lyapunov_condition_estimate() {
     let travel = worst("rms_travel_f").max(worst("rms_travel_r"));
     assert!(travel < 1.0 && travel > 1e-4, "worst travel ratio {travel}");
 }
+// f64 only: the half car's f32 kernels would add a minute of compilation.
+common::backend_tests!(on [gpu_f64]: the_half_car_verifies_with_the_lyapunov_condition_estimate);
 
 /// x'' + (c − g) x' + k x = 0: unstable exactly when g > c.
 const OSCILLATOR: &str = r#"
@@ -471,29 +448,26 @@ C = [["sigma*sqrt(L/(pi*V))", "sigma*sqrt(L/(pi*V))*sqrt(3)*L/V"]]
 unit = "m/s^2"
 "#;
 
-#[test]
-fn a_dryden_gust_filter_verifies_in_both_precisions() {
-    let dir = scratch("dryden");
+/// A scratch directory with the Dryden model and a 12 × 12 grid over L × V.
+fn dryden_grid(name: &str) -> PathBuf {
+    let dir = scratch(name);
     std::fs::write(dir.join("dryden.toml"), DRYDEN).unwrap();
     std::fs::write(
         dir.join("grid.toml"),
         "model = \"dryden.toml\"\n[[axis]]\nparam = \"L\"\nscale = [0.5, 2.0]\nsteps = 12\n[[axis]]\nparam = \"V\"\nscale = [0.5, 2.0]\nsteps = 12\n[metrics]\nride = true\n",
     )
     .unwrap();
-    // The CPU reference's peak against the closed form, on the CPU backend.
-    let out = dir.join("cpu");
-    ok(&run_in(
-        &dir,
-        &[
-            "sweep",
-            "grid.toml",
-            "--out",
-            out.to_str().unwrap(),
-            "--backend",
-            "cpu",
-            "--no-maps",
-        ],
-    ));
+    dir
+}
+
+/// The peak frequency against the closed form.
+fn a_dryden_gust_filter_peaks_at_the_closed_form(backend: TestBackend) {
+    let dir = dryden_grid(&format!("dryden-{}", backend.name()));
+    let out = dir.join("out");
+    let mut args = vec!["sweep", "grid.toml", "--out", out.to_str().unwrap()];
+    args.extend(backend.cli_args());
+    args.push("--no-maps");
+    ok(&run_in(&dir, &args));
     let csv = std::fs::read_to_string(out.join("points.csv")).unwrap();
     let mut lines = csv.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -510,16 +484,24 @@ fn a_dryden_gust_filter_verifies_in_both_precisions() {
     }
     assert!(
         worst < 1e-5,
-        "CPU peak frequency off the closed form by {worst:e} relative"
+        "{} peak frequency off the closed form by {worst:e} relative",
+        backend.name()
     );
-    println!("CPU peak frequency within {worst:.1e} of the closed form");
-    if !gpu_present() {
-        return;
-    }
-    for precision in ["f64", "f32"] {
-        let summary =
-            verified_gpu_sweep(&dir, &dir.join(precision), precision, "144", &["--no-maps"]);
-        assert_eq!(summary["verify"]["points"], 144);
-        assert_eq!(summary["verify"]["passed"], true);
-    }
+    println!(
+        "{} peak frequency within {worst:.1e} of the closed form",
+        backend.name()
+    );
 }
+// Not on f32: the f32 kernel places this flat maximum 9e-4 from the closed
+// form (about √ε of f32, as the flat top allows), beyond the golden section's
+// 1e-5; its sweep is held to the CPU's by `--verify` below instead.
+common::backend_tests!(on [cpu, gpu_f64]: a_dryden_gust_filter_peaks_at_the_closed_form);
+
+/// All 144 points verify against the CPU (`--verify`).
+fn a_dryden_gust_filter_verifies_in_both_precisions(backend: TestBackend) {
+    let dir = dryden_grid(&format!("dryden-verify-{}", backend.name()));
+    let summary = verified_gpu_sweep(&dir, &dir.join("out"), backend, "144", &["--no-maps"]);
+    assert_eq!(summary["verify"]["points"], 144);
+    assert_eq!(summary["verify"]["passed"], true);
+}
+common::gpu_tests!(a_dryden_gust_filter_verifies_in_both_precisions);

@@ -34,25 +34,20 @@
 //!   |Im λ| is within its tolerance (real/complex ambiguity).
 //!
 //! Failures name the grid, the precision, the worst point's index and its
-//! parameters. Without a GPU adapter the GPU half prints "SKIPPED: no Vulkan
-//! adapter" and only the CPU convergence check runs, unless
-//! `RIDESWEEP_REQUIRE_GPU=1`, when it fails.
+//! parameters. Each test runs as `NAME::cpu` (the CPU convergence check),
+//! `NAME::gpu_f32` and `NAME::gpu_f64` (`common::backend_tests!`). Without a
+//! GPU adapter the GPU tests print "SKIPPED: no Vulkan adapter" and pass,
+//! unless `RIDESWEEP_REQUIRE_GPU=1`, when they fail.
 mod common;
 
-use common::Worst;
+use common::{TestBackend, Worst};
 
 use nalgebra::DMatrix;
-use ridesweep::eval::cpu::evaluate_cpu;
-use ridesweep::eval::gpu::{GpuContext, Precision};
+use ridesweep::eval::gpu::Precision;
 use ridesweep::eval::metrics::{grid_point, GridAxis, MetricSpec, PointSet, RecordLayout};
-use ridesweep::family::parametric::{ParametricSystem, VarMap};
+use ridesweep::family::parametric::ParametricSystem;
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::spec::{grid_axes, metric_spec};
-use std::sync::Mutex;
-
-fn context() -> Option<&'static Mutex<GpuContext>> {
-    common::context("real_vehicle_backends")
-}
 
 /// A sweep file with a grid over two parameters, eigen-only metrics.
 fn grid_toml(suspension: &str, axes: [(&str, [f64; 2], u32, bool); 2]) -> String {
@@ -185,20 +180,7 @@ fn error_scale(sys: &ParametricSystem, p: &[f64]) -> f64 {
     let n = sys.n_states;
     let mut s = vec![0.0; (n + sys.n_outputs) * n];
     sys.evaluate(p, &mut s);
-    let mut m = vec![1.0];
-    for (&pk, &(map, centre)) in p.iter().zip(&sys.vars) {
-        let z = match map {
-            VarMap::Identity => pk,
-            VarMap::Reciprocal => 1.0 / pk,
-        };
-        m.push(z.abs() + centre.abs());
-    }
-    let mut bound: Vec<f64> = sys.nominal[..n * n].iter().map(|v| v.abs()).collect();
-    for t in &sys.terms {
-        if (t.entry as usize) < n * n {
-            bound[t.entry as usize] += t.variables().fold(t.coef.abs(), |x, k| x * m[k + 1]);
-        }
-    }
+    let bound = common::formed_bound(sys, p);
     let mut a = DMatrix::from_fn(n, n, |i, j| s[i * n + j]);
     let d = nalgebra::linalg::balancing::balance_parlett_reinsch(&mut a);
     let formed: f64 = (0..n * n)
@@ -386,9 +368,9 @@ fn band(params: Vec<Vec<f64>>, cpu: &[f64], stride: usize) -> (Vec<Vec<f64>>, Ve
     (p, r)
 }
 
-#[test]
-fn gpu_matches_cpu_on_the_real_vehicle() {
-    let ctx = context();
+/// Every grid on `backend`: on the CPU every point converges; on a GPU
+/// precision every point converges and the records match the CPU's.
+fn the_real_vehicle_converges_and_the_gpu_matches_the_cpu(backend: TestBackend) {
     let mut failures = Vec::new();
     for grid in grids() {
         let sys = grid.plan.family.parametric().expect("parametric system");
@@ -402,7 +384,8 @@ fn gpu_matches_cpu_on_the_real_vehicle() {
         }
         let flat: Vec<f64> = params.iter().flatten().copied().collect();
         let mut cpu = vec![0.0; params.len() * stride];
-        evaluate_cpu(&sys, &spec, &PointSet::Samples { params: &flat }, &mut cpu)
+        TestBackend::Cpu
+            .evaluate(&sys, &spec, &PointSet::Samples { params: &flat }, &mut cpu)
             .expect("cpu evaluation");
         if grid.label.contains("boundary band") {
             (params, cpu) = band(params, &cpu, stride);
@@ -413,42 +396,32 @@ fn gpu_matches_cpu_on_the_real_vehicle() {
                 params.len()
             );
         }
-        let flat: Vec<f64> = params.iter().flatten().copied().collect();
-        for (i, c) in cpu.chunks(stride).enumerate() {
-            if c[RecordLayout::CONVERGED] != 1.0 {
-                failures.push(format!(
-                    "{} [cpu]: point {i} ({:?}) not converged",
-                    grid.label, params[i]
-                ));
+        let Some(precision) = backend.precision() else {
+            for (i, c) in cpu.chunks(stride).enumerate() {
+                if c[RecordLayout::CONVERGED] != 1.0 {
+                    failures.push(format!(
+                        "{} [cpu]: point {i} ({:?}) not converged",
+                        grid.label, params[i]
+                    ));
+                }
             }
-        }
-        let Some(ctx) = ctx else { continue };
-        let mut ctx = ctx.lock().unwrap_or_else(|e| e.into_inner());
-        let mut precisions = vec![Precision::F32];
-        if ctx.supports_f64() {
-            precisions.push(Precision::F64);
-        }
-        for precision in precisions {
-            let mut gpu = vec![0.0; params.len() * stride];
-            ctx.evaluate(
-                &sys,
-                &spec,
-                &PointSet::Samples { params: &flat },
-                precision,
-                &mut gpu,
-            )
+            continue;
+        };
+        let flat: Vec<f64> = params.iter().flatten().copied().collect();
+        let mut gpu = vec![0.0; params.len() * stride];
+        backend
+            .evaluate(&sys, &spec, &PointSet::Samples { params: &flat }, &mut gpu)
             .expect("gpu evaluation");
-            failures.extend(compare(
-                grid.label,
-                &grid.plan.family.names,
-                &sys,
-                &layout,
-                &params,
-                precision,
-                &gpu,
-                &cpu,
-            ));
-        }
+        failures.extend(compare(
+            grid.label,
+            &grid.plan.family.names,
+            &sys,
+            &layout,
+            &params,
+            precision,
+            &gpu,
+            &cpu,
+        ));
     }
     assert!(
         failures.is_empty(),
@@ -457,12 +430,13 @@ fn gpu_matches_cpu_on_the_real_vehicle() {
         failures.join("\n")
     );
 }
+common::backend_tests!(the_real_vehicle_converges_and_the_gpu_matches_the_cpu);
 
 /// A grid evaluated as a grid (`PointSet::Grid`, as `ridesweep sweep` runs it)
-/// gives the same CPU records as its points passed explicitly, so the
-/// comparisons above, made on explicit points, cover what a sweep runs.
-#[test]
-fn grid_and_explicit_points_agree() {
+/// gives the same records as its points passed explicitly, so the
+/// comparisons above, made on explicit points, cover what a sweep runs (on
+/// every backend: the GPU derives a grid's points on the device).
+fn grid_and_explicit_points_agree(backend: TestBackend) {
     let grid = &grids()[0];
     let sys = grid.plan.family.parametric().unwrap();
     let spec = metric_spec(&grid.plan);
@@ -480,12 +454,18 @@ fn grid_and_explicit_points_agree() {
     let as_samples = PointSet::Samples { params: &flat };
     let len = count as usize * layout.len();
     let (mut a, mut b) = (vec![0.0; len], vec![0.0; len]);
-    evaluate_cpu(&sys, &spec, &as_grid, &mut a).unwrap();
-    evaluate_cpu(&sys, &spec, &as_samples, &mut b).unwrap();
+    backend.evaluate(&sys, &spec, &as_grid, &mut a).unwrap();
+    backend.evaluate(&sys, &spec, &as_samples, &mut b).unwrap();
     let same = |x: &[f64], y: &[f64]| {
         x.iter()
             .zip(y)
             .position(|(p, q)| !(p == q || (p.is_nan() && q.is_nan())))
     };
-    assert_eq!(same(&a, &b), None, "cpu: grid and explicit points differ");
+    assert_eq!(
+        same(&a, &b),
+        None,
+        "{}: grid and explicit points differ",
+        backend.name()
+    );
 }
+common::backend_tests!(grid_and_explicit_points_agree);

@@ -96,6 +96,32 @@ impl Worst {
     }
 }
 
+/// |F|: the entrywise sums of the absolute contributions that form A(p) from
+/// the terms of `sys` (|S̄| + Σ |coef|·m_a·m_b with m_k = |z_k| + |z̄_k|,
+/// m_0 = 1), row-major n × n. A kernel forming A in f32 from terms that cancel
+/// errs by ε times these, not ε times A: the backend comparisons scale their
+/// tolerances by them.
+#[allow(dead_code)] // only the backend comparisons use it
+pub fn formed_bound(sys: &ridesweep::family::parametric::ParametricSystem, p: &[f64]) -> Vec<f64> {
+    use ridesweep::family::parametric::VarMap;
+    let n = sys.n_states;
+    let mut m = vec![1.0];
+    for (&pk, &(map, centre)) in p.iter().zip(&sys.vars) {
+        let z = match map {
+            VarMap::Identity => pk,
+            VarMap::Reciprocal => 1.0 / pk,
+        };
+        m.push(z.abs() + centre.abs());
+    }
+    let mut bound: Vec<f64> = sys.nominal[..n * n].iter().map(|v| v.abs()).collect();
+    for t in &sys.terms {
+        if (t.entry as usize) < n * n {
+            bound[t.entry as usize] += t.variables().fold(t.coef.abs(), |x, k| x * m[k + 1]);
+        }
+    }
+    bound
+}
+
 /// The rows of a points.csv as name → value maps.
 #[allow(dead_code)] // not every test binary reads a points.csv
 pub fn points_csv(dir: &std::path::Path) -> Vec<std::collections::BTreeMap<String, f64>> {
