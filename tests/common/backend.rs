@@ -9,10 +9,11 @@
 //!   on the CPU that comparison could not fail); `backend_tests!(on [KIND, …]:
 //!   name)` picks the backends by name.
 //! * A GPU test without an adapter prints a visible "SKIPPED: no Vulkan
-//!   adapter" line and passes, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails
-//!   (the rule of [`super::context`]); `gpu_f64` on an adapter without
-//!   `SHADER_F64` prints "SKIPPED: … no SHADER_F64" and passes (as the loops
-//!   over the adapter's precisions skipped it before).
+//!   adapter" line (once per binary) and "SKIPPED: BINARY::NAME::KIND" (per
+//!   test) and passes, unless `RIDESWEEP_REQUIRE_GPU=1`, when it fails (the
+//!   rule of [`super::context`]); `gpu_f64` on an adapter without `SHADER_F64`
+//!   prints "SKIPPED: … no SHADER_F64" and passes (as the loops over the
+//!   adapter's precisions skipped it before).
 //! * [`TestBackend`] opens the backend, evaluates on it ([`TestBackend::evaluate`],
 //!   CPU errors as `GpuError::Input`, the variant both backends share), knows
 //!   its tolerance scale ([`TestBackend::epsilon`], [`TestBackend::tiny`]) and
@@ -150,12 +151,16 @@ impl TestBackend {
     }
 }
 
-/// Run the body of a generated test on the backend its name gives, if it
-/// opens (see [`TestBackend::open`]).
-pub fn run_on(kind: &str, body: fn(TestBackend)) {
+/// Run the body of the generated test `test::kind` on the backend its name
+/// gives if it opens (see [`TestBackend::open`]), else say SKIPPED.
+pub fn run_on(test: &str, kind: &str, body: fn(TestBackend)) {
     let backend = TestBackend::named(kind);
     if backend.open() {
         body(backend);
+    } else {
+        // Straight to the process's stderr, as `super::context` does.
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "SKIPPED: {test}::{kind}");
     }
 }
 
@@ -176,7 +181,11 @@ macro_rules! backend_tests {
             $(
                 #[test]
                 fn $kind() {
-                    $crate::common::backend::run_on(stringify!($kind), super::$name);
+                    $crate::common::backend::run_on(
+                        module_path!(),
+                        stringify!($kind),
+                        super::$name,
+                    );
                 }
             )+
         }
