@@ -212,26 +212,24 @@ fn weighting_sq(f: REAL) -> REAL {
 }
 
 // Offer output i's local maximum v at node f, bracket [lo, hi], to its two
-// peak slots 2i (the largest) and 2i + 1 (the runner-up).
-fn offer_peak(i: u32, v: REAL, f: REAL, lo: REAL, hi: REAL,
-              val: ptr<function, array<REAL, NA2>>, at: ptr<function, array<REAL, NA2>>,
-              blo: ptr<function, array<REAL, NA2>>, bhi: ptr<function, array<REAL, NA2>>) {
+// peak slots 2i (the largest) and 2i + 1 (the runner-up) of pk_*.
+fn offer_peak(i: u32, v: REAL, f: REAL, lo: REAL, hi: REAL) {
     let c0 = 2u * i;
     let c1 = c0 + 1u;
-    if (v > (*val)[c0]) {
-        (*val)[c1] = (*val)[c0];
-        (*at)[c1] = (*at)[c0];
-        (*blo)[c1] = (*blo)[c0];
-        (*bhi)[c1] = (*bhi)[c0];
-        (*val)[c0] = v;
-        (*at)[c0] = f;
-        (*blo)[c0] = lo;
-        (*bhi)[c0] = hi;
-    } else if (v > (*val)[c1]) {
-        (*val)[c1] = v;
-        (*at)[c1] = f;
-        (*blo)[c1] = lo;
-        (*bhi)[c1] = hi;
+    if (v > pk_val[c0]) {
+        pk_val[c1] = pk_val[c0];
+        pk_f[c1] = pk_f[c0];
+        pk_lo[c1] = pk_lo[c0];
+        pk_hi[c1] = pk_hi[c0];
+        pk_val[c0] = v;
+        pk_f[c0] = f;
+        pk_lo[c0] = lo;
+        pk_hi[c0] = hi;
+    } else if (v > pk_val[c1]) {
+        pk_val[c1] = v;
+        pk_f[c1] = f;
+        pk_lo[c1] = lo;
+        pk_hi[c1] = hi;
     }
 }
 
@@ -473,58 +471,77 @@ fn lyapunov_outputs(ws: u32) -> Lyap {
     return res;
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let local = local_index(gid);
-    if (local >= P.count) {
-        return;
-    }
-    let rec = local * P.stride;
-    if (records[rec + 2u] == REAL(0.0)) {
-        return;
-    }
+// The balanced system's max-entry scales: A/α, d/β, C_r/γ_r (see
+// balance_and_store).
+struct Scales {
+    sa: REAL,
+    sb: REAL,
+    sc: array<REAL, M>,
+}
+
+// The real Schur form's state: T was iterated on H/tmax; ok = converged.
+struct Schur {
+    tmax: REAL,
+    ok: bool,
+}
+
+// What the closed form delivered: whether the partial fractions are used
+// at all (`modal`), and whether W_k came from them.
+struct ClosedForm {
+    modal: bool,
+    wk_exact: bool,
+}
+
+// A refined peak candidate: frequency, PSD value, whether it was found.
+struct Peak {
+    f: REAL,
+    g: REAL,
+    found: bool,
+}
+
+// Form S(p) at the point and split it into A (h), d (b) and C (c); false
+// if a row of C is not finite.
+fn load_point(local: u32, h: ptr<function, array<array<REAL, N>, N>>, b: ptr<function, array<REAL, N>>,
+              c: ptr<function, array<array<REAL, N>, M>>) -> bool {
     var delta: array<REAL, MAX_DELTAS>;
     point_deltas(local, &delta);
     var s: array<REAL, MAX_ENTRIES>;
     form_system(&delta, &s, (N + M + 1u) * N);
-
-    var h: array<array<REAL, N>, N>;
-    var c: array<array<REAL, N>, M>;
-    var b: array<REAL, N>;
     //#unroll
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            h[i][j] = s[i * N + j];
+            (*h)[i][j] = s[i * N + j];
         }
-        b[i] = s[(N + M) * N + i];
+        (*b)[i] = s[(N + M) * N + i];
     }
     var c_finite = true;
     //#unroll
     for (var r = 0u; r < M; r++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            c[r][j] = s[N * N + r * N + j];
-            c_finite = c_finite && is_finite_real(c[r][j]);
+            (*c)[r][j] = s[N * N + r * N + j];
+            c_finite = c_finite && is_finite_real((*c)[r][j]);
         }
     }
-    if (!c_finite) {
-        records[rec + P.rms_off] = -REAL(1.0);
-        return;
-    }
-    let dsc = balance(&h);
+    return c_finite;
+}
+
+// Balance A, d, C and store the balanced system in the point's workspace
+// for the Lyapunov equation (see lyapunov_outputs), normalised: A/α, d/β,
+// C_r/γ_r (max-entry scales), so that no product of a badly scaled system
+// leaves the range; X = (β²/α) X', and C_r X C_rᵀ = (γ_r² β²/α) C_r' X' C_r'ᵀ.
+fn balance_and_store(local: u32, h: ptr<function, array<array<REAL, N>, N>>, b: ptr<function, array<REAL, N>>,
+                     c: ptr<function, array<array<REAL, N>, M>>) -> Scales {
+    let dsc = balance(h);
     //#unroll
     for (var j = 0u; j < N; j++) {
-        b[j] = b[j] / dsc[j];
+        (*b)[j] = (*b)[j] / dsc[j];
         //#unroll
         for (var r = 0u; r < M; r++) {
-            c[r][j] = c[r][j] * dsc[j];
+            (*c)[r][j] = (*c)[r][j] * dsc[j];
         }
     }
-    // The balanced system, for the Lyapunov equation (see lyapunov_outputs),
-    // normalised: A/α, d/β, C_r/γ_r (max-entry scales), so that no product
-    // of a badly scaled system leaves the range; X = (β²/α) X', and
-    // C_r X C_rᵀ = (γ_r² β²/α) C_r' X' C_r'ᵀ.
     let ws = workspace(local);
     let a0 = ws + 2u * N + P.n_lyap * P.n_lyap + P.n_lyap;
     var sa = REAL(0.0);
@@ -534,12 +551,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            sa = max(sa, abs(h[i][j]));
+            sa = max(sa, abs((*h)[i][j]));
         }
-        sb = max(sb, abs(b[i]));
+        sb = max(sb, abs((*b)[i]));
         //#unroll
         for (var r = 0u; r < M; r++) {
-            sc[r] = max(sc[r], abs(c[r][i]));
+            sc[r] = max(sc[r], abs((*c)[r][i]));
         }
     }
     sa = select(sa, REAL(1.0), sa == REAL(0.0));
@@ -552,30 +569,27 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            records[a0 + i * N + j] = h[i][j] / sa;
+            records[a0 + i * N + j] = (*h)[i][j] / sa;
         }
-        records[a0 + N * N + i] = b[i] / sb;
+        records[a0 + N * N + i] = (*b)[i] / sb;
         //#unroll
         for (var r = 0u; r < M; r++) {
-            records[a0 + N * N + N + r * N + i] = c[r][i] / sc[r];
+            records[a0 + N * N + N + r * N + i] = (*c)[r][i] / sc[r];
         }
     }
-    hessenberg(&h, &b, &c, true);
-    hh = h;
-    hb = b;
-    hc = c;
+    return Scales(sa, sb, sc);
+}
 
-    // ---- the real Schur form T = Zᵀ H Z, Zᵀ b, C Z (francis_qr.wgsl),
-    // iterated on H/max|h|; mt = T ----
-    var tq = h;
-    var zb = b;
-    var zc = c;
+// The real Schur form T = Zᵀ H Z, Zᵀ b, C Z (francis_qr.wgsl) in place of
+// tq, zb, zc, iterated on H/max|h|; mt = T.
+fn real_schur(tq: ptr<function, array<array<REAL, N>, N>>, zb: ptr<function, array<REAL, N>>,
+              zc: ptr<function, array<array<REAL, N>, M>>) -> Schur {
     var tmax = REAL(0.0);
     //#unroll
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            tmax = max(tmax, abs(tq[i][j]));
+            tmax = max(tmax, abs((*tq)[i][j]));
         }
     }
     var schur = tmax > REAL(0.0) && is_finite_real(tmax);
@@ -584,125 +598,127 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            tq[i][j] = tq[i][j] * inv_t;
+            (*tq)[i][j] = (*tq)[i][j] * inv_t;
         }
     }
-    schur = francis_qr(&tq, &zb, &zc, true, schur);
+    schur = francis_qr(tq, zb, zc, true, schur);
     //#unroll
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            mt[i][j] = tq[i][j] * tmax;
+            mt[i][j] = (*tq)[i][j] * tmax;
         }
     }
+    return Schur(tmax, schur);
+}
 
-    // ---- totals: the Lyapunov equation, by Bartels–Stewart on T; where
-    // the iteration did not converge or that solve fails, in Kronecker form
-    // on the balanced A ----
+// Totals: the Lyapunov equation, by Bartels–Stewart on T; where the
+// iteration did not converge or that solve fails, in Kronecker form on the
+// balanced A (and *schur becomes false).
+fn ride_totals(local: u32, schur: ptr<function, bool>, tq: ptr<function, array<array<REAL, N>, N>>,
+               zb: ptr<function, array<REAL, N>>, zc: ptr<function, array<array<REAL, N>, M>>,
+               tmax: REAL, scales: Scales) -> Lyap {
     var ly: Lyap;
     ly.ok = false;
-    if (schur) {
-        ly = schur_lyapunov(&tq, &zb, &zc, tmax);
+    if (*schur) {
+        ly = schur_lyapunov(tq, zb, zc, tmax);
     }
     if (!ly.ok) {
-        schur = false;
+        *schur = false;
         ly = lyapunov_outputs(workspace(local));
         //#unroll
         for (var r = 0u; r < M; r++) {
-            ly.unit[r] = sc[r] * sb / sqrt(sa);
+            ly.unit[r] = scales.sc[r] * scales.sb / sqrt(scales.sa);
         }
     }
-    if (!ly.ok) {
-        records[rec + P.rms_off] = -REAL(1.0);
-        return;
-    }
-    //#unroll
-    for (var r = 0u; r < M; r++) {
-        records[rec + P.rms_off + r] =
-            sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0))) * ly.unit[r];
-    }
-    if ((P.flags & 2u) == 0u) {
-        return;
-    }
-    let omega_scale = data[P.d_consts];
+    return ly;
+}
 
-    // ---- closed form (modal_form.wgsl): the partial fractions of the
-    // accel outputs on T, taken (`modal`) where they reproduce the Lyapunov
-    // totals; then each judged band and W_k where its guard holds (for every
-    // accel output), the others by the quadrature below. ----
-    var band: array<REAL, MAX_BAND_ACC>;
-    var band_exact: array<bool, MAX_BAND_ACC>;
-    var wk: array<REAL, NA>;
+// Closed form (modal_form.wgsl): the partial fractions of the accel outputs
+// on T, taken (`modal`) where they reproduce the Lyapunov totals; then each
+// judged band and W_k where its guard holds (for every accel output), the
+// others left to the quadrature.
+fn closed_form(zb: ptr<function, array<REAL, N>>, zc: ptr<function, array<array<REAL, N>, M>>,
+               ly: Lyap, schur: bool, omega_scale: REAL,
+               band: ptr<function, array<REAL, MAX_BAND_ACC>>,
+               band_exact: ptr<function, array<bool, MAX_BAND_ACC>>,
+               wk: ptr<function, array<REAL, NA>>) -> ClosedForm {
     var wk_exact = false;
     var modal = schur;
-    {
-        modal = modal && modal_form(&zb, &zc);
-        for (var i = 0u; i < min(P.n_accel, NA); i++) {
-            let lyap = ly.q[i] * ly.unit[i] * ly.unit[i];
-            let tot = modal_total(i);
-            modal = modal && is_finite_real(tot) && abs(tot - lyap) <= modal_agreement() * abs(lyap);
-        }
-        var vals: array<REAL, NA>;
-        if (modal && (P.flags & 4u) != 0u) {
-            for (var jb = 0u; jb < P.n_judged; jb++) {
-                let w1 = omega_scale * data[P.d_band_edges + 2u * jb];
-                let w2 = omega_scale * data[P.d_band_edges + 2u * jb + 1u];
-                if (modal_band(w1, w2, &vals)) {
-                    band_exact[jb] = true;
-                    for (var i = 0u; i < NA; i++) {
-                        band[jb * NA + i] = data[P.d_psd_scale + i] / omega_scale * vals[i];
-                    }
-                }
-            }
-        }
-        if (modal && (P.flags & 48u) == 48u) {
-            if (modal_weighted(omega_scale * data[P.d_consts + 4u], omega_scale * data[P.d_consts + 5u], &vals)) {
-                wk_exact = true;
+    modal = modal && modal_form(zb, zc);
+    for (var i = 0u; i < min(P.n_accel, NA); i++) {
+        let lyap = ly.q[i] * ly.unit[i] * ly.unit[i];
+        let tot = modal_total(i);
+        modal = modal && is_finite_real(tot) && abs(tot - lyap) <= modal_agreement() * abs(lyap);
+    }
+    var vals: array<REAL, NA>;
+    if (modal && (P.flags & 4u) != 0u) {
+        for (var jb = 0u; jb < P.n_judged; jb++) {
+            let w1 = omega_scale * data[P.d_band_edges + 2u * jb];
+            let w2 = omega_scale * data[P.d_band_edges + 2u * jb + 1u];
+            if (modal_band(w1, w2, &vals)) {
+                (*band_exact)[jb] = true;
                 for (var i = 0u; i < NA; i++) {
-                    wk[i] = data[P.d_psd_scale + i] / omega_scale * vals[i];
+                    (*band)[jb * NA + i] = data[P.d_psd_scale + i] / omega_scale * vals[i];
                 }
             }
         }
     }
+    if (modal && (P.flags & 48u) == 48u) {
+        if (modal_weighted(omega_scale * data[P.d_consts + 4u], omega_scale * data[P.d_consts + 5u], &vals)) {
+            wk_exact = true;
+            for (var i = 0u; i < NA; i++) {
+                (*wk)[i] = data[P.d_psd_scale + i] / omega_scale * vals[i];
+            }
+        }
+    }
+    return ClosedForm(modal, wk_exact);
+}
 
-    // ---- poles in the f-plane: eigenvalues, then the weighting's ----
-    var pre: array<REAL, MAX_POLES>;
-    var pim: array<REAL, MAX_POLES>;
+// Poles in the f-plane: eigenvalues (left in the workspace by the eigen
+// kernel), then the weighting's.
+var<private> pole_re: array<REAL, MAX_POLES>;
+var<private> pole_im: array<REAL, MAX_POLES>;
+var<private> n_poles: u32;
+var<private> n_poles_vehicle: u32;   // the peak search's: the PSD's own poles
+
+// Fill pole_re, pole_im, n_poles and n_poles_vehicle.
+fn pole_images(local: u32, omega_scale: REAL) {
     var np = 0u;
     for (var k = 0u; k < N; k++) {
         let er = records[workspace(local) + 2u * k];
         let ei = records[workspace(local) + 2u * k + 1u];
         if (ei >= REAL(0.0)) {
-            pre[np] = abs(ei) / omega_scale;
-            pim[np] = abs(er) / omega_scale;
+            pole_re[np] = abs(ei) / omega_scale;
+            pole_im[np] = abs(er) / omega_scale;
             np = np + 1u;
         }
     }
-    let np_vehicle = np;   // the peak search's: the PSD's own poles
+    n_poles_vehicle = np;
     for (var k = 0u; k < P.n_extra_poles; k++) {
         if (np < MAX_POLES) {
-            pre[np] = data[P.d_extra_poles + 2u * k];
-            pim[np] = data[P.d_extra_poles + 2u * k + 1u];
+            pole_re[np] = data[P.d_extra_poles + 2u * k];
+            pole_im[np] = data[P.d_extra_poles + 2u * k + 1u];
             np = np + 1u;
         }
     }
+    n_poles = np;
+}
 
-    // ---- pole-placed quadrature over the segments. Where `modal`: only the
-    // segments whose band (or W_k) is not exact, then the peak search on one
-    // more segment, the peak range, with the peak-search tier (uploaded
-    // after the quadrature's tiers); else every segment, the peak from
-    // their nodes. ----
-    // The two largest local maxima of the peak nodes per output (slot 0 the
-    // largest): value, node, bracket [previous node, next node]; and the
-    // last node seen (value, f, the node before it, whether it rose).
-    var pk_val: array<REAL, NA2>;
-    var pk_f: array<REAL, NA2>;
-    var pk_lo: array<REAL, NA2>;
-    var pk_hi: array<REAL, NA2>;
-    var last_g: array<REAL, NA>;
-    var last_rising: array<bool, NA>;
-    let peak_lo = data[P.d_consts + 1u];
-    let peak_hi = data[P.d_consts + 2u];
+// The two largest local maxima of the peak nodes per output (slot 0 the
+// largest): value, node, bracket [previous node, next node]; and the last
+// node seen (value, f, the node before it, whether it rose).
+var<private> pk_val: array<REAL, NA2>;
+var<private> pk_f: array<REAL, NA2>;
+var<private> pk_lo: array<REAL, NA2>;
+var<private> pk_hi: array<REAL, NA2>;
+var<private> last_g: array<REAL, NA>;
+var<private> last_rising: array<bool, NA>;
+var<private> prev_peak: REAL;
+var<private> prev_prev_peak: REAL;
+
+// Reset the peak nodes' state to "nothing seen" at the range start.
+fn init_peak_nodes(peak_lo: REAL) {
     for (var i = 0u; i < NA2; i++) {
         pk_val[i] = -REAL(1.0);
         pk_f[i] = peak_lo;
@@ -714,8 +730,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         last_g[i] = -REAL(1.0);
         last_rising[i] = false;
     }
-    var prev_peak = peak_lo;
-    var prev_prev_peak = peak_lo;
+    prev_peak = peak_lo;
+    prev_prev_peak = peak_lo;
+}
+
+// Pole-placed quadrature over the segments. Where `modal`: only the
+// segments whose band (or W_k) is not exact, then the peak search on one
+// more segment, the peak range, with the peak-search tier (uploaded after
+// the quadrature's tiers); else every segment, the peak from their nodes.
+// Returns whether every band/W_k interval stayed within the limits.
+fn quadrature(modal: bool, wk_exact: bool, peak_lo: REAL, peak_hi: REAL,
+              band: ptr<function, array<REAL, MAX_BAND_ACC>>,
+              band_exact: ptr<function, array<bool, MAX_BAND_ACC>>,
+              wk: ptr<function, array<REAL, NA>>) -> bool {
     var exact = true;
     var intervals = 0u;
     var st_u: array<REAL, MAX_STACK>;
@@ -738,7 +765,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             st_u[0] = data[P.d_seg + 2u * si];
             st_v[0] = data[P.d_seg + 2u * si + 1u];
             if (modal) {
-                if (band_of != 0xFFFFu && band_exact[band_of]) {
+                if (band_of != 0xFFFFu && (*band_exact)[band_of]) {
                     band_of = 0xFFFFu;
                 }
                 in_w = in_w && !wk_exact;
@@ -767,10 +794,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             // the pole image on the centre's side of 0.
             var alpha_sq = HUGE;
             var split_at = cen;
-            for (var k = 0u; k < select(np, np_vehicle, peak_pass); k++) {
-                let y = pim[k] * inv_h;
+            for (var k = 0u; k < select(n_poles, n_poles_vehicle, peak_pass); k++) {
+                let y = pole_im[k] * inv_h;
                 let y2 = y * y;
-                let pr = select(pre[k], -pre[k], cen < REAL(0.0));
+                let pr = select(pole_re[k], -pole_re[k], cen < REAL(0.0));
                 let x = (pr - cen) * inv_h;
                 let d2 = ((x - REAL(1.0)) * (x - REAL(1.0)) + y2) * ((x + REAL(1.0)) * (x + REAL(1.0)) + y2);
                 let a2 = REAL(0.5) * (x * x + y2 + REAL(1.0) + sqrt(d2));
@@ -820,14 +847,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     //#unroll
                     for (var i = 0u; i < NA; i++) {
                         let slot = band_of * NA + i;
-                        band[slot] = band[slot] + wt * g[min(i, M - 1u)];
+                        (*band)[slot] = (*band)[slot] + wt * g[min(i, M - 1u)];
                     }
                 }
                 if (in_w) {
                     let ww = wt * weighting_sq(f);
                     //#unroll
                     for (var i = 0u; i < NA; i++) {
-                        wk[i] = wk[i] + ww * g[min(i, M - 1u)];
+                        (*wk)[i] = (*wk)[i] + ww * g[min(i, M - 1u)];
                     }
                 }
                 if (in_p) {
@@ -835,8 +862,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     for (var i = 0u; i < NA; i++) {
                         let gi = g[min(i, M - 1u)];
                         if (last_rising[i] && gi <= last_g[i]) {
-                            offer_peak(i, last_g[i], prev_peak, prev_prev_peak, f,
-                                &pk_val, &pk_f, &pk_lo, &pk_hi);
+                            offer_peak(i, last_g[i], prev_peak, prev_prev_peak, f);
                         }
                         last_rising[i] = gi > last_g[i];
                         last_g[i] = gi;
@@ -847,14 +873,127 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
+    return exact;
+}
 
-    // ---- peaks: golden-section refinement inside the bracket of each of the
-    // two largest local maxima (the second only if at least half the first),
-    // then the range ends a bracket reaches ----
+// Newton on the partial fractions' G′ (ω̃ = omega_scale·f) inside peak
+// slot c's bracket, the value by elimination; the node and the range ends
+// the bracket reaches are candidates too. found = false: no modal maximum.
+fn refine_peak_newton(i: u32, c: u32, omega_scale: REAL, peak_lo: REAL, peak_hi: REAL,
+                      at_lo: bool, at_hi: bool) -> Peak {
+    let nw = modal_refine_max(i, omega_scale * pk_lo[c], omega_scale * pk_hi[c],
+                              omega_scale * pk_f[c]);
+    if (nw.y == REAL(0.0)) {
+        return Peak(REAL(0.0), REAL(0.0), false);
+    }
+    var fbest = nw.x / omega_scale;
+    var ga = psd_at(fbest);
+    var gbest = ga[min(i, M - 1u)];
+    if (pk_val[c] > gbest) {
+        fbest = pk_f[c];
+        gbest = pk_val[c];
+    }
+    if (at_lo) {
+        ga = psd_at(peak_lo);
+        if (ga[min(i, M - 1u)] > gbest) {
+            fbest = peak_lo;
+            gbest = ga[min(i, M - 1u)];
+        }
+    }
+    if (at_hi) {
+        ga = psd_at(peak_hi);
+        if (ga[min(i, M - 1u)] > gbest) {
+            fbest = peak_hi;
+            gbest = ga[min(i, M - 1u)];
+        }
+    }
+    return Peak(fbest, gbest, true);
+}
+
+// Golden-section search for output i's maximum inside peak slot c's
+// bracket, then the range ends the bracket reaches.
+fn refine_peak_golden(i: u32, c: u32, peak_lo: REAL, peak_hi: REAL, at_lo: bool, at_hi: bool) -> Peak {
+    var a = pk_lo[c];
+    var bb = pk_hi[c];
+    var x1 = bb - GOLDEN * (bb - a);
+    var x2 = a + GOLDEN * (bb - a);
+    var g1 = REAL(0.0);
+    var g2 = REAL(0.0);
+    var g_lo = REAL(0.0);
+    var g_hi = REAL(0.0);
+    // One evaluation per step (one call site keeps the kernel small):
+    // steps 0 and 1 evaluate x1 and x2, then each golden step moves one
+    // end; the last two steps evaluate the range ends if reached.
+    for (var it = 0u; it < P.peak_iters + 4u; it++) {
+        var x = x1;
+        var slot = 0u;   // 0: g1, 1: g2, 2: g_lo, 3: g_hi
+        if (it == 1u) {
+            x = x2;
+            slot = 1u;
+        } else if (it >= 2u && it < P.peak_iters + 2u) {
+            if (g1 >= g2) {
+                bb = x2;
+                x2 = x1;
+                g2 = g1;
+                x1 = bb - GOLDEN * (bb - a);
+                x = x1;
+            } else {
+                a = x1;
+                x1 = x2;
+                g1 = g2;
+                x2 = a + GOLDEN * (bb - a);
+                x = x2;
+                slot = 1u;
+            }
+        } else if (it == P.peak_iters + 2u) {
+            if (!at_lo) {
+                continue;
+            }
+            x = peak_lo;
+            slot = 2u;
+        } else if (it == P.peak_iters + 3u) {
+            if (!at_hi) {
+                continue;
+            }
+            x = peak_hi;
+            slot = 3u;
+        }
+        var ga = psd_at(x);
+        let gx = ga[min(i, M - 1u)];
+        if (slot == 0u) {
+            g1 = gx;
+        } else if (slot == 1u) {
+            g2 = gx;
+        } else if (slot == 2u) {
+            g_lo = gx;
+        } else {
+            g_hi = gx;
+        }
+    }
+    var fbest = x2;
+    var gbest = g2;
+    if (g1 >= g2) {
+        fbest = x1;
+        gbest = g1;
+    }
+    if (at_lo && g_lo > gbest) {
+        fbest = peak_lo;
+        gbest = g_lo;
+    }
+    if (at_hi && g_hi > gbest) {
+        fbest = peak_hi;
+        gbest = g_hi;
+    }
+    return Peak(fbest, gbest, true);
+}
+
+// Peaks: refinement inside the bracket of each of the two largest local
+// maxima (the second only if at least half the first), then the range ends
+// a bracket reaches; writes the peak PSD and frequency columns.
+fn write_peaks(rec: u32, modal: bool, omega_scale: REAL, peak_lo: REAL, peak_hi: REAL) {
     for (var i = 0u; i < min(P.n_accel, NA); i++) {
         if (last_rising[i]) {
-            offer_peak(i, last_g[i], prev_peak, prev_prev_peak, peak_hi,
-                &pk_val, &pk_f, &pk_lo, &pk_hi);
+            offer_peak(i, last_g[i], prev_peak, prev_prev_peak, peak_hi);
         }
         var best_f = pk_f[2u * i];
         var best_g = pk_val[2u * i];
@@ -865,125 +1004,32 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             let at_lo = pk_lo[c] == peak_lo;
             let at_hi = pk_hi[c] == peak_hi;
+            var pk = Peak(REAL(0.0), REAL(0.0), false);
             if (modal) {
-                // Newton on the partial fractions' G' (ω̃ = omega_scale·f),
-                // the value by elimination; the node and the range ends a
-                // bracket reaches are candidates too.
-                let nw = modal_refine_max(i, omega_scale * pk_lo[c], omega_scale * pk_hi[c],
-                                          omega_scale * pk_f[c]);
-                if (nw.y != REAL(0.0)) {
-                    var fbest = nw.x / omega_scale;
-                    var ga = psd_at(fbest);
-                    var gbest = ga[min(i, M - 1u)];
-                    if (pk_val[c] > gbest) {
-                        fbest = pk_f[c];
-                        gbest = pk_val[c];
-                    }
-                    if (at_lo) {
-                        ga = psd_at(peak_lo);
-                        if (ga[min(i, M - 1u)] > gbest) {
-                            fbest = peak_lo;
-                            gbest = ga[min(i, M - 1u)];
-                        }
-                    }
-                    if (at_hi) {
-                        ga = psd_at(peak_hi);
-                        if (ga[min(i, M - 1u)] > gbest) {
-                            fbest = peak_hi;
-                            gbest = ga[min(i, M - 1u)];
-                        }
-                    }
-                    if (gbest > best_g) {
-                        best_f = fbest;
-                        best_g = gbest;
-                    }
-                    continue;
-                }
+                pk = refine_peak_newton(i, c, omega_scale, peak_lo, peak_hi, at_lo, at_hi);
             }
-            var a = pk_lo[c];
-            var bb = pk_hi[c];
-            var x1 = bb - GOLDEN * (bb - a);
-            var x2 = a + GOLDEN * (bb - a);
-            var g1 = REAL(0.0);
-            var g2 = REAL(0.0);
-            var g_lo = REAL(0.0);
-            var g_hi = REAL(0.0);
-            // One evaluation per step (one call site keeps the kernel small):
-            // steps 0 and 1 evaluate x1 and x2, then each golden step moves one
-            // end; the last two steps evaluate the range ends if reached.
-            for (var it = 0u; it < P.peak_iters + 4u; it++) {
-                var x = x1;
-                var slot = 0u;   // 0: g1, 1: g2, 2: g_lo, 3: g_hi
-                if (it == 1u) {
-                    x = x2;
-                    slot = 1u;
-                } else if (it >= 2u && it < P.peak_iters + 2u) {
-                    if (g1 >= g2) {
-                        bb = x2;
-                        x2 = x1;
-                        g2 = g1;
-                        x1 = bb - GOLDEN * (bb - a);
-                        x = x1;
-                    } else {
-                        a = x1;
-                        x1 = x2;
-                        g1 = g2;
-                        x2 = a + GOLDEN * (bb - a);
-                        x = x2;
-                        slot = 1u;
-                    }
-                } else if (it == P.peak_iters + 2u) {
-                    if (!at_lo) {
-                        continue;
-                    }
-                    x = peak_lo;
-                    slot = 2u;
-                } else if (it == P.peak_iters + 3u) {
-                    if (!at_hi) {
-                        continue;
-                    }
-                    x = peak_hi;
-                    slot = 3u;
-                }
-                var ga = psd_at(x);
-                let gx = ga[min(i, M - 1u)];
-                if (slot == 0u) {
-                    g1 = gx;
-                } else if (slot == 1u) {
-                    g2 = gx;
-                } else if (slot == 2u) {
-                    g_lo = gx;
-                } else {
-                    g_hi = gx;
-                }
+            if (!pk.found) {
+                pk = refine_peak_golden(i, c, peak_lo, peak_hi, at_lo, at_hi);
             }
-            var fbest = x2;
-            var gbest = g2;
-            if (g1 >= g2) {
-                fbest = x1;
-                gbest = g1;
-            }
-            if (at_lo && g_lo > gbest) {
-                fbest = peak_lo;
-                gbest = g_lo;
-            }
-            if (at_hi && g_hi > gbest) {
-                fbest = peak_hi;
-                gbest = g_hi;
-            }
-            if (gbest > best_g) {
-                best_f = fbest;
-                best_g = gbest;
+            if (pk.g > best_g) {
+                best_f = pk.f;
+                best_g = pk.g;
             }
         }
         records[rec + P.peak_off + i] = best_g;
         records[rec + P.peak_freq_off + i] = best_f;
     }
+}
+
+// The iso margin (largest band rms over its limit) and weighted-rms
+// columns; −1 where the quadrature reached its limits.
+fn write_band_metrics(rec: u32, exact: bool, band: ptr<function, array<REAL, MAX_BAND_ACC>>,
+                      wk: ptr<function, array<REAL, NA>>) {
     if ((P.flags & 4u) != 0u) {
         for (var i = 0u; i < NA; i++) {
             var margin = REAL(0.0);
             for (var jb = 0u; jb < P.n_judged; jb++) {
-                let v = sqrt(band[jb * NA + i]) / data[P.d_limit + jb];
+                let v = sqrt((*band)[jb * NA + i]) / data[P.d_limit + jb];
                 margin = max(margin, v);
             }
             records[rec + P.iso_off + i] = select(-REAL(1.0), margin, exact);
@@ -992,7 +1038,61 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if ((P.flags & 16u) != 0u) {
         let unit = data[P.d_consts + 3u];
         for (var i = 0u; i < NA; i++) {
-            records[rec + P.wk_off + i] = select(-REAL(1.0), unit * sqrt(wk[i]), exact);
+            records[rec + P.wk_off + i] = select(-REAL(1.0), unit * sqrt((*wk)[i]), exact);
         }
     }
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let local = local_index(gid);
+    if (local >= P.count) {
+        return;
+    }
+    let rec = local * P.stride;
+    if (records[rec + 2u] == REAL(0.0)) {
+        return;
+    }
+    var h: array<array<REAL, N>, N>;
+    var c: array<array<REAL, N>, M>;
+    var b: array<REAL, N>;
+    if (!load_point(local, &h, &b, &c)) {
+        records[rec + P.rms_off] = -REAL(1.0);
+        return;
+    }
+    let scales = balance_and_store(local, &h, &b, &c);
+    hessenberg(&h, &b, &c, true);
+    hh = h;
+    hb = b;
+    hc = c;
+    var tq = h;
+    var zb = b;
+    var zc = c;
+    let sf = real_schur(&tq, &zb, &zc);
+    var schur = sf.ok;
+    let ly = ride_totals(local, &schur, &tq, &zb, &zc, sf.tmax, scales);
+    if (!ly.ok) {
+        records[rec + P.rms_off] = -REAL(1.0);
+        return;
+    }
+    //#unroll
+    for (var r = 0u; r < M; r++) {
+        records[rec + P.rms_off + r] =
+            sqrt(data[P.d_ms_scale + r] * max(ly.q[r], REAL(0.0))) * ly.unit[r];
+    }
+    if ((P.flags & 2u) == 0u) {
+        return;
+    }
+    let omega_scale = data[P.d_consts];
+    var band: array<REAL, MAX_BAND_ACC>;
+    var band_exact: array<bool, MAX_BAND_ACC>;
+    var wk: array<REAL, NA>;
+    let cf = closed_form(&zb, &zc, ly, schur, omega_scale, &band, &band_exact, &wk);
+    pole_images(local, omega_scale);
+    let peak_lo = data[P.d_consts + 1u];
+    let peak_hi = data[P.d_consts + 2u];
+    init_peak_nodes(peak_lo);
+    let exact = quadrature(cf.modal, cf.wk_exact, peak_lo, peak_hi, &band, &band_exact, &wk);
+    write_peaks(rec, cf.modal, omega_scale, peak_lo, peak_hi);
+    write_band_metrics(rec, exact, &band, &wk);
 }
