@@ -74,13 +74,8 @@ fn delta_of(k: u32, x: REAL) -> vec2<REAL> {
     return vec2<REAL>(d, ez + REAL(2.0) * unit_roundoff() * (abs(d) + ez));
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let g = P.base + gid.y * P.row_width + gid.x;
-    if (g >= P.total) {
-        return;
-    }
-    // The job: the last one whose first vertex is ≤ g.
+// The job of global vertex index g: the last one whose first vertex is ≤ g.
+fn find_job(g: u32) -> u32 {
     var lo = 0u;
     var hi = P.n_jobs;
     while (hi - lo > 1u) {
@@ -91,43 +86,41 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             hi = mid;
         }
     }
-    let job = lo;
-    let ij = P.i_jobs + job * JOB_INDEX;
-    let v = g - index[ij];
-    // Only the first failing vertex matters.
-    if (atomicLoad(&result[job]) < v) {
-        return;
-    }
-    let nv = P.n_vars;
-    let dj = P.d_jobs + job * (2u * nv + NN);
+    return lo;
+}
 
-    var delta: array<REAL, MAX_DELTAS>;
-    var err: array<REAL, MAX_DELTAS>;
-    delta[0] = REAL(1.0);
-    err[0] = REAL(0.0);
+// δ and its rounding bound per variable at vertex v of the job: lo
+// everywhere, hi on the free axes whose bit of v is set (delta[0] = 1).
+fn vertex_deltas(ij: u32, dj: u32, v: u32, delta: ptr<function, array<REAL, MAX_DELTAS>>,
+                 err: ptr<function, array<REAL, MAX_DELTAS>>) {
+    let nv = P.n_vars;
+    (*delta)[0] = REAL(1.0);
+    (*err)[0] = REAL(0.0);
     for (var k = 0u; k < nv; k++) {
         let de = delta_of(k, data[dj + k]);
-        delta[k + 1u] = de.x;
-        err[k + 1u] = de.y;
+        (*delta)[k + 1u] = de.x;
+        (*err)[k + 1u] = de.y;
     }
     let n_free = min(index[ij + 1u], MAX_FREE);
     for (var f = 0u; f < n_free; f++) {
         if (((v >> f) & 1u) == 1u) {
             let k = index[ij + 2u + f];
             let de = delta_of(k, data[dj + nv + k]);
-            delta[k + 1u] = de.x;
-            err[k + 1u] = de.y;
+            (*delta)[k + 1u] = de.x;
+            (*err)[k + 1u] = de.y;
         }
     }
+}
 
-    // A at the vertex, Σ|coef| g_a g_b and Σ|coef δ_a δ_b| per entry.
-    var a: array<REAL, NN>;
-    var r: array<REAL, NN>;
+// A at the vertex into a, and the entrywise bound R on its rounding into r
+// (from Σ|coef| g_a g_b and Σ|coef δ_a δ_b| per entry).
+fn vertex_matrix(delta: ptr<function, array<REAL, MAX_DELTAS>>, err: ptr<function, array<REAL, MAX_DELTAS>>,
+                 a: ptr<function, array<REAL, NN>>, r: ptr<function, array<REAL, NN>>) {
     var ex: array<REAL, NN>;
     for (var e = 0u; e < NN; e++) {
         let x = data[e];
-        a[e] = x;
-        r[e] = abs(x);
+        (*a)[e] = x;
+        (*r)[e] = abs(x);
         ex[e] = abs(x);
     }
     for (var t = 0u; t < P.n_terms; t++) {
@@ -141,26 +134,34 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let base = 1u + 32u * (2u - w);
             while (m != 0u) {
                 let k = firstLeadingBit(m);
-                x = x * delta[base + k];
-                g = g * (abs(delta[base + k]) + err[base + k]);
+                x = x * (*delta)[base + k];
+                g = g * (abs((*delta)[base + k]) + (*err)[base + k]);
                 m = m & ~(1u << k);
             }
         }
-        a[e] += x;
-        r[e] += g;
+        (*a)[e] += x;
+        (*r)[e] += g;
         ex[e] += abs(x);
     }
     let model_tol = data[P.d_consts];
-    let tiny = data[P.d_consts + 1u];
-    let pivot_max = data[P.d_consts + 2u];
     for (var e = 0u; e < NN; e++) {
-        let propagated = max(r[e] - ex[e], REAL(0.0));
-        let sum_rounding = gamma(index[P.i_per_entry + e]) * r[e];
-        r[e] = REAL(1.01) * (propagated + sum_rounding) + model_tol;
+        let propagated = max((*r)[e] - ex[e], REAL(0.0));
+        let sum_rounding = gamma(index[P.i_per_entry + e]) * (*r)[e];
+        (*r)[e] = REAL(1.01) * (propagated + sum_rounding) + model_tol;
     }
+}
 
-    // X = P A (P symmetric: AᵀP = Xᵀ), H = −(X + Xᵀ).
-    let dp = dj + 2u * nv;
+// tr H and the squared Frobenius norms of P, Ã and R.
+struct FormNorms {
+    tr: REAL,
+    pf2: REAL,
+    af2: REAL,
+    rf2: REAL,
+}
+
+// X = P A (P symmetric: AᵀP = Xᵀ), H = −(X + Xᵀ) into h, with P at data[dp].
+fn lyapunov_form(dp: u32, a: ptr<function, array<REAL, NN>>, r: ptr<function, array<REAL, NN>>,
+                 h: ptr<function, array<REAL, NN>>) -> FormNorms {
     var x: array<REAL, NN>;
     //#unroll
     for (var i = 0u; i < N; i++) {
@@ -169,12 +170,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             var s = REAL(0.0);
             //#unroll
             for (var k = 0u; k < N; k++) {
-                s += data[dp + i * N + k] * a[k * N + j];
+                s += data[dp + i * N + k] * (*a)[k * N + j];
             }
             x[i * N + j] = s;
         }
     }
-    var h: array<REAL, NN>;
     var tr = REAL(0.0);
     var pf = REAL(0.0);
     var af = REAL(0.0);
@@ -183,46 +183,78 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var i = 0u; i < N; i++) {
         //#unroll
         for (var j = 0u; j < N; j++) {
-            h[i * N + j] = -(x[i * N + j] + x[j * N + i]);
+            (*h)[i * N + j] = -(x[i * N + j] + x[j * N + i]);
             let pij = data[dp + i * N + j];
             pf += pij * pij;
-            af += a[i * N + j] * a[i * N + j];
-            rf += r[i * N + j] * r[i * N + j];
+            af += (*a)[i * N + j] * (*a)[i * N + j];
+            rf += (*r)[i * N + j] * (*r)[i * N + j];
         }
-        tr += h[i * N + i];
+        tr += (*h)[i * N + i];
     }
-    var ok = tr > REAL(0.0);
+    return FormNorms(tr, pf, af, rf);
+}
+
+// Whether the Cholesky factorisation of H − s I succeeds (in place, lower
+// triangle, as `cholesky_succeeds`), s = 2 (E_form + E_A + 4 γ_{N+2} tr H) + tiny.
+fn shifted_cholesky_succeeds(h: ptr<function, array<REAL, NN>>, nm: FormNorms) -> bool {
+    let tiny = data[P.d_consts + 1u];
+    let pivot_max = data[P.d_consts + 2u];
+    var ok = nm.tr > REAL(0.0);
     if (ok) {
-        pf = sqrt(pf);
-        let e_form = REAL(2.0) * gamma(N + 1u) * sqrt(af) * pf;
-        let e_a = REAL(2.0) * pf * sqrt(rf);
-        let shift = REAL(2.0) * (e_form + e_a + REAL(4.0) * gamma(N + 2u) * tr) + tiny;
+        let pf = sqrt(nm.pf2);
+        let e_form = REAL(2.0) * gamma(N + 1u) * sqrt(nm.af2) * pf;
+        let e_a = REAL(2.0) * pf * sqrt(nm.rf2);
+        let shift = REAL(2.0) * (e_form + e_a + REAL(4.0) * gamma(N + 2u) * nm.tr) + tiny;
         //#unroll
         for (var i = 0u; i < N; i++) {
-            h[i * N + i] -= shift;
+            (*h)[i * N + i] -= shift;
         }
-        // Cholesky in place (lower triangle), as `cholesky_succeeds`.
         for (var j = 0u; j < N; j++) {
-            var d = h[j * N + j];
+            var d = (*h)[j * N + j];
             for (var k = 0u; k < j; k++) {
-                d -= h[j * N + k] * h[j * N + k];
+                d -= (*h)[j * N + k] * (*h)[j * N + k];
             }
             if (!(d > REAL(0.0) && d <= pivot_max)) {
                 ok = false;
                 break;
             }
             let sd = sqrt(d);
-            h[j * N + j] = sd;
+            (*h)[j * N + j] = sd;
             for (var i = j + 1u; i < N; i++) {
-                var s = h[i * N + j];
+                var s = (*h)[i * N + j];
                 for (var k = 0u; k < j; k++) {
-                    s -= h[i * N + k] * h[j * N + k];
+                    s -= (*h)[i * N + k] * (*h)[j * N + k];
                 }
-                h[i * N + j] = s / sd;
+                (*h)[i * N + j] = s / sd;
             }
         }
     }
-    if (!ok) {
+    return ok;
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = P.base + gid.y * P.row_width + gid.x;
+    if (g >= P.total) {
+        return;
+    }
+    let job = find_job(g);
+    let ij = P.i_jobs + job * JOB_INDEX;
+    let v = g - index[ij];
+    // Only the first failing vertex matters.
+    if (atomicLoad(&result[job]) < v) {
+        return;
+    }
+    let dj = P.d_jobs + job * (2u * P.n_vars + NN);
+    var delta: array<REAL, MAX_DELTAS>;
+    var err: array<REAL, MAX_DELTAS>;
+    vertex_deltas(ij, dj, v, &delta, &err);
+    var a: array<REAL, NN>;
+    var r: array<REAL, NN>;
+    vertex_matrix(&delta, &err, &a, &r);
+    var h: array<REAL, NN>;
+    let nm = lyapunov_form(dj + 2u * P.n_vars, &a, &r, &h);
+    if (!shifted_cholesky_succeeds(&h, nm)) {
         atomicMin(&result[job], v);
     }
 }
