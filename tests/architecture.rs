@@ -249,6 +249,7 @@ fn repo_paths(text: &str) -> Vec<String> {
 fn module_docs_name_only_modules_and_files_that_exist() {
     let mut files = rust_files("src");
     files.extend(rust_files("tests"));
+    let layers = stated_layer_order();
     let mut found = Vec::new();
     for f in &files {
         for (i, line) in read(f).lines().enumerate() {
@@ -267,6 +268,20 @@ fn module_docs_name_only_modules_and_files_that_exist() {
                     found.push(format!("{}:{}: crate::{path}: {e}", rel(f), i + 1));
                 }
                 rest = after;
+            }
+            // `layer::module::item` in backticks, without `crate::`.
+            for (k, _) in t.match_indices('`') {
+                let after = &t[k + 1..];
+                let path: String = after
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == ':')
+                    .collect();
+                let first = path.split("::").next().unwrap_or("");
+                if path.contains("::") && layers.iter().any(|l| l == first) {
+                    if let Err(e) = crate_path_exists(path.trim_end_matches(':')) {
+                        found.push(format!("{}:{}: `{path}`: {e}", rel(f), i + 1));
+                    }
+                }
             }
             for (k, _) in t.match_indices("(mod@") {
                 let name: String = t[k + 5..]

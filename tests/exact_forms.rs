@@ -1,5 +1,5 @@
 //! The exact multi-affine forms behind `certify` and the sweep kernels
-//! (`sweep::family::exact`), tried with model files built to break them:
+//! (`family::exact`), tried with model files built to break them:
 //! products of many parameters (a pair expansion drops them), rational entries
 //! with a pole inside or just outside the box and a narrow bump (random points
 //! miss them), squares, p and 1/p together, a non-polynomial output row; and a

@@ -102,7 +102,7 @@ enum Expect {
 use Expect::{Converge, Either, Flag};
 
 /// [`Expect`] per backend: the CPU reference (f64, nalgebra Schur then the
-/// exceptional-shift QR of `analysis::hqr`), the GPU kernel in f32 and in f64.
+/// exceptional-shift QR of `numeric::hqr`), the GPU kernel in f32 and in f64.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Conv {
     cpu: Expect,
@@ -590,7 +590,7 @@ fn cases() -> Vec<Case> {
 
     // ---- QR stalls and iteration caps ----
     // Plain Francis QR stalls on these (the standard shifts reproduce the
-    // matrix); every backend must converge: the kernel and `analysis::hqr`
+    // matrix); every backend must converge: the kernel and `numeric::hqr`
     // (the CPU's second algorithm, behind nalgebra's Schur) have exceptional
     // shifts.
     let a = [0.0, 1.0, 1.0, 0.0];

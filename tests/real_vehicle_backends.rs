@@ -16,7 +16,7 @@
 //! * the heave and pitch stiffness derivatives C_L_h × C_M_θ scaled 0.4–1.6
 //!   (crosses the boundary);
 //! * the shipped 512² grid's points where nalgebra's Schur stalls (explicit
-//!   parameter vectors, found with `--backend cpu` before `analysis::hqr`).
+//!   parameter vectors, found with `--backend cpu` before `numeric::hqr`).
 //!
 //! Eigen-only metrics (ride metrics are compared in `gpu_vs_cpu.rs`): every
 //! point must be `converged = 1` on every backend. With ε the GPU precision's
@@ -66,8 +66,8 @@ fn grid_toml(suspension: &str, axes: [(&str, [f64; 2], u32, bool); 2]) -> String
 /// Parameters (path.h_r, path.th_r) of the 23 points of
 /// `sweeps/active-critical-gains.toml` (512², scale 0–2, cap 30·n) where
 /// nalgebra's Schur stalls within the cap (they lie on one curve of the plane)
-/// and only `analysis::hqr` converges on the CPU. Found by running nalgebra's
-/// scaled, balanced Schur as `sweep::cpu` does on every point of that grid.
+/// and only `numeric::hqr` converges on the CPU. Found by running nalgebra's
+/// scaled, balanced Schur as `eval::cpu` does on every point of that grid.
 const NALGEBRA_STALLS: &[[f64; 2]] = &[
     [1.0841487279843445, 1.264187866927593],
     [1.091976516634051, 1.2876712328767124],

@@ -20,7 +20,7 @@
 //!   total, ≤ 1e-6 relative;
 //! * the real vehicle: rms of active and passive grids away from and up to the
 //!   stability boundary (a mode of ζ ≈ 1e-5) against the analysis path's
-//!   Lyapunov solve (`analysis::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64),
+//!   Lyapunov solve (`numeric::lyapunov`, what `analyze` prints), ≤ 1e-9 (f64),
 //!   ≤ 1e-3 (f32) where κ = ρ(A)/|max Re λ| ≤ 1e3 (the responses' condition).
 //!
 //! Each test runs as `NAME::cpu`, `NAME::gpu_f32` and `NAME::gpu_f64`

@@ -19,7 +19,7 @@
 //!   A_b  = D⁻¹ A D                                  (Parlett–Reinsch balancing)
 //!   A_b  = Q T Qᵀ,  λ = eig of the 1×1 / 2×2 blocks of T   (nalgebra Schur, capped)
 //!          only if that fails: λ by Francis QR with exceptional shifts
-//!          (analysis::hqr, same cap) before the point is flagged
+//!          (numeric::hqr, same cap) before the point is flagged
 //!   X    = lyap(T, Qᵀ D⁻¹ d)                        (Bartels–Stewart on T; Kronecker
 //!                                                    form on A_b where T is not
 //!                                                    quasi-triangular)
@@ -185,7 +185,7 @@ macro_rules! fixed_size_point {
             /// iterations or the matrix is not finite (or beyond ±1e150).
             /// With them, the Schur form of [`scaled_balanced`]'s matrix where
             /// nalgebra's Schur gave the eigenvalues (`None` where
-            /// `analysis::hqr` did) and that balanced matrix, for the ride
+            /// `numeric::hqr` did) and that balanced matrix, for the ride
             /// metrics to reuse.
             fn eigenvalues(
                 a: &SMatrix<f64, N, N>,

@@ -22,7 +22,7 @@
 //! ```
 //!
 //! stored sparsely as a list of [`Term`]s, every monomial the exact expansion
-//! has (`sweep::family::exact`: decided and expanded from the expression tree,
+//! has (`family::exact`: decided and expanded from the expression tree,
 //! never fitted). The noise input column `d` (n) follows
 //! S's entries: a term with entry (n + m)·n + i adds to d_i, so d may depend on
 //! the swept parameters too.

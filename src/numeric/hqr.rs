@@ -7,7 +7,7 @@
 //! shifts, so it stalls wherever the standard double shift (the eigenvalues of
 //! the trailing 2×2) makes no progress — the cyclic permutation matrices are the
 //! textbook case, and a few TRACV closed loops near the stability boundary
-//! stall the same way. The CPU sweep backend (`sweep::cpu`) tries nalgebra
+//! stall the same way. The CPU sweep backend (`eval::cpu`) tries nalgebra
 //! first and this second, independent algorithm only when nalgebra does not
 //! converge, before it flags a point `converged = 0`. It follows `dlahqr`, not
 //! the GPU kernel: the Ahues–Kressner deflation test, real shifts collapsed to

@@ -2,7 +2,7 @@
 //! stability boundary along every parameter direction ([`margins`]), how fast
 //! each eigenvalue and the ride move with each parameter ([`sensitivity`]), the
 //! worst point of a sweep file's box ([`worst_case`]), and the exact binomial
-//! intervals a Monte Carlo estimate needs (`analysis::probability`).
+//! intervals a Monte Carlo estimate needs (`numeric::probability`).
 //!
 //! A sweep evaluates a metric on a grid and leaves the reader to interpolate;
 //! the questions the report closes with ("how much more gain before the vehicle

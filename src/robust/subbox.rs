@@ -7,7 +7,7 @@
 //!
 //! The closed loop the sweeper evaluates is the exact expansion
 //! A(δ) = Ā + Σ_V c_V Π_{k ∈ V} δ_k (`sweep::parametric`, every monomial) in
-//! the variables z_k = p_k or 1/p_k. `sweep::family::exact` admits it only
+//! the variables z_k = p_k or 1/p_k. `family::exact` admits it only
 //! when the family's expression tree, expanded in exact arithmetic, has every
 //! exponent of p_k in {0, 1} (or {0, −1}): no monomial has a square, so A is
 //! **multi-affine**: affine in each δ_k with the others fixed. A box in p is a
@@ -136,7 +136,7 @@ pub struct CertSystem {
     pub vars: Vec<(VarMap, f64)>,
     /// An absolute bound per entry added to R for anything the expansion
     /// does not represent exactly (0 for the exact expansions of
-    /// `sweep::family`, which carry their coefficients' rounding in γ).
+    /// `family`, which carry their coefficients' rounding in γ).
     pub model_tol: f64,
 }
 

@@ -135,7 +135,7 @@ impl System {
     }
 
     /// The stationary state covariance under the guideway noise, and its
-    /// Lyapunov residual (`analysis::lyapunov::covariance`).
+    /// Lyapunov residual (`numeric::lyapunov::covariance`).
     pub fn covariance(&self) -> Result<(DMatrix<f64>, f64), NumericError> {
         lyapunov::covariance(
             &self.a,
