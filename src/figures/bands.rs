@@ -14,7 +14,8 @@ use crate::analysis::octave::{band_index, nominal_centre_hz};
 use crate::figures::spectrum::positive_points;
 use crate::figures::{
     cell, column_name, csv_path, extent, label_font, padded_range, render_png, series_colour,
-    tick_font, tick_label, title_font, write_csv, FigureError, Series, FIGURE_SIZE, GRID_GREY,
+    tick_font, tick_label, title_font, write_csv, DrawResult, FigureError, Series, FIGURE_SIZE,
+    GRID_GREY,
 };
 
 /// Colours of boundary curves: dark and neutral so they read as limits.
@@ -58,22 +59,7 @@ pub fn band_plot(
         .copied()
         .filter(|f| f.is_finite() && *f > 0.0)
         .collect();
-
-    let header = vec![
-        "kind".to_string(),
-        "series".to_string(),
-        "f_hz".to_string(),
-        column_name(y_label),
-    ];
-    let mut rows = Vec::new();
-    for (kind, list, pts) in [("band", series, &drawn), ("boundary", boundaries, &drawn_b)] {
-        for (s, p) in list.iter().zip(pts.iter()) {
-            for &(x, y) in p {
-                rows.push(vec![kind.to_string(), s.label.clone(), cell(x), cell(y)]);
-            }
-        }
-    }
-    write_csv(&csv_path(path), &header, &rows)?;
+    write_band_csv(path, y_label, series, &drawn, boundaries, &drawn_b)?;
 
     let all = || drawn.iter().chain(&drawn_b).flatten();
     let (x0, x1) = match extent(centres.iter().copied()) {
@@ -81,18 +67,7 @@ pub fn band_plot(
         None => padded_range(extent(all().map(|p| p.0)), true),
     };
     let (y0, y1) = padded_range(extent(all().map(|p| p.1)), true);
-
-    // Bold ticks (labelled with the nominal centre) at every third band,
-    // i.e. octaves 1, 2, 4, 8, 16, 31.5, 63 Hz; faint lines at every band.
-    let labelled: Vec<f64> = if centres.len() <= 6 {
-        centres.clone()
-    } else {
-        centres
-            .iter()
-            .copied()
-            .filter(|&f| band_index(f).is_some_and(|n| n.rem_euclid(3) == 0))
-            .collect()
-    };
+    let labelled = labelled_centres(&centres);
     let x_ticks = |v: &f64| match band_index(*v) {
         Some(n) if (nominal_centre_hz(n) / v - 1.0).abs() < 0.03 => {
             tick_label(nominal_centre_hz(n))
@@ -123,36 +98,94 @@ pub fn band_plot(
             .y_max_light_lines(0)
             .bold_line_style(GRID_GREY)
             .draw()?;
-        let mut any_label = false;
-        for (i, (b, pts)) in boundaries.iter().zip(&drawn_b).enumerate() {
-            let colour = BOUNDARY_COLOURS[i % BOUNDARY_COLOURS.len()];
-            let style = colour.stroke_width(1);
-            let ann = chart.draw_series(DashedLineSeries::new(pts.iter().copied(), 8, 5, style))?;
-            if !b.label.is_empty() {
-                any_label = true;
-                ann.label(b.label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 8, y)], colour.stroke_width(1))
-                });
-            }
-        }
-        for (i, (s, pts)) in series.iter().zip(&drawn).enumerate() {
-            let colour = series_colour(i);
-            chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?;
-            let ann = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
-            if !s.label.is_empty() {
-                any_label = true;
-                ann.label(s.label.as_str()).legend(move |(x, y)| {
-                    EmptyElement::at((x, y))
-                        + PathElement::new(vec![(0, 0), (20, 0)], colour.stroke_width(2))
-                        + Circle::new((10, 0), 4, colour.filled())
-                });
-            }
-        }
-        if any_label {
-            crate::figures::draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle)?;
-        }
-        Ok(())
+        draw_band_curves(&mut chart, series, &drawn, boundaries, &drawn_b)
     })
+}
+
+/// The CSV beside the band plot: `kind,series,f_hz,<y column>`, one row per
+/// drawn point, the bands' rows first.
+fn write_band_csv(
+    path: &Path,
+    y_label: &str,
+    series: &[Series],
+    drawn: &[Vec<(f64, f64)>],
+    boundaries: &[Series],
+    drawn_b: &[Vec<(f64, f64)>],
+) -> Result<(), FigureError> {
+    let header = vec![
+        "kind".to_string(),
+        "series".to_string(),
+        "f_hz".to_string(),
+        column_name(y_label),
+    ];
+    let mut rows = Vec::new();
+    for (kind, list, pts) in [("band", series, drawn), ("boundary", boundaries, drawn_b)] {
+        for (s, p) in list.iter().zip(pts.iter()) {
+            for &(x, y) in p {
+                rows.push(vec![kind.to_string(), s.label.clone(), cell(x), cell(y)]);
+            }
+        }
+    }
+    write_csv(&csv_path(path), &header, &rows)
+}
+
+/// The centres given bold, labelled ticks: every third band, i.e. octaves
+/// 1, 2, 4, 8, 16, 31.5, 63 Hz (all of them for six bands or fewer); faint
+/// lines mark every band.
+fn labelled_centres(centres: &[f64]) -> Vec<f64> {
+    if centres.len() <= 6 {
+        centres.to_vec()
+    } else {
+        centres
+            .iter()
+            .copied()
+            .filter(|&f| band_index(f).is_some_and(|n| n.rem_euclid(3) == 0))
+            .collect()
+    }
+}
+
+/// Draw the boundaries (dashed, in the boundary colours) and then the band
+/// series (lines and markers), with a legend of the labelled ones.
+fn draw_band_curves<'a, 'b: 'a, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
+    series: &[Series],
+    drawn: &[Vec<(f64, f64)>],
+    boundaries: &[Series],
+    drawn_b: &[Vec<(f64, f64)>],
+) -> DrawResult
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let mut any_label = false;
+    for (i, (b, pts)) in boundaries.iter().zip(drawn_b).enumerate() {
+        let colour = BOUNDARY_COLOURS[i % BOUNDARY_COLOURS.len()];
+        let style = colour.stroke_width(1);
+        let ann = chart.draw_series(DashedLineSeries::new(pts.iter().copied(), 8, 5, style))?;
+        if !b.label.is_empty() {
+            any_label = true;
+            ann.label(b.label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 8, y)], colour.stroke_width(1))
+            });
+        }
+    }
+    for (i, (s, pts)) in series.iter().zip(drawn).enumerate() {
+        let colour = series_colour(i);
+        chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?;
+        let ann = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+        if !s.label.is_empty() {
+            any_label = true;
+            ann.label(s.label.as_str()).legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (20, 0)], colour.stroke_width(2))
+                    + Circle::new((10, 0), 4, colour.filled())
+            });
+        }
+    }
+    if any_label {
+        crate::figures::draw_legend(chart, SeriesLabelPosition::UpperMiddle)?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -235,98 +235,139 @@ pub fn write_figures(
         .collect();
     for s in &rep.studies {
         let (psd_fig, band_fig, hist_fig) = figure_numbers(s.suspension);
-        let name = s.suspension.name();
-        let fr = s.system.frequency_response(tau);
-        let accel: Vec<_> = s
-            .outputs
-            .iter()
-            .filter(|o| matches!(&o.quantity, Quantity::Accel(st) if seats.contains(st)))
-            .collect();
         if s.rms.is_ok() {
-            let series: Vec<Series> = accel
-                .iter()
-                .map(|o| Series {
-                    label: format!(
-                        "{} ({:.2}c)",
-                        o.name.trim_start_matches("accel_g_"),
-                        station_x(o)
-                    ),
-                    points: freqs.iter().map(|&f| (f, o.psd(&fr, f))).collect(),
-                })
-                .collect();
-            let path = dir.join(format!("fig{psd_fig:02}_{name}_psd.png"));
-            figures::spectrum::psd_plot(
-                &path,
-                &format!("Fig. {psd_fig}: {name} suspension, vertical acceleration PSD"),
-                "frequency (Hz)",
-                "PSD (g²/Hz, one-sided)",
-                &series,
-            )?;
-            written.push(path);
-
-            let mut band_series = Vec::new();
-            let mut centres = Vec::new();
-            for seat in s.iso.iter().filter(|i| seats.contains(&i.station)) {
-                centres = seat.bands.iter().map(|b| b.centre_hz).collect();
-                band_series.push(Series {
-                    label: format!("{} rms", seat.station.name),
-                    points: seat
-                        .bands
-                        .iter()
-                        .zip(&seat.band_rms_ms2)
-                        .map(|(b, r)| (b.centre_hz, *r))
-                        .collect(),
-                });
-            }
-            let boundaries: Vec<Series> = [
-                Boundary1978::ReducedComfort,
-                Boundary1978::FatigueDecreasedProficiency,
-                Boundary1978::ExposureLimit,
-            ]
-            .iter()
-            .map(|&b| Series {
-                label: format!("ISO 2631 {} {}", b, opt.exposure),
-                points: centres
-                    .iter()
-                    .filter_map(|&f| boundary_ms2(b, opt.exposure, f).map(|a| (f, a)))
-                    .collect(),
-            })
-            .collect();
-            let path = dir.join(format!("fig{band_fig:02}_{name}_iso2631.png"));
-            figures::bands::band_plot(
-                &path,
-                &format!("Fig. {band_fig}: {name} suspension, one-third-octave rms vs ISO 2631"),
-                "rms acceleration (m/s²)",
-                &centres,
-                &band_series,
-                &boundaries,
-            )?;
-            written.push(path);
+            written.push(psd_figure(s, tau, &seats, &freqs, psd_fig, dir)?);
+            written.push(iso_figure(s, opt, &seats, band_fig, dir)?);
         }
         if let Some(fig) = hist_fig {
-            let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
-            let dur = history_duration_s(s);
-            let h = s.system.free_response(&x0, tau, dur, 600)?;
-            let series = vec![
-                Series {
-                    label: "h_r (chords)".into(),
-                    points: h.t_s.iter().copied().zip(h.state(H_R)).collect(),
-                },
-                Series {
-                    label: "theta_r (rad)".into(),
-                    points: h.t_s.iter().copied().zip(h.state(TH_R)).collect(),
-                },
-            ];
-            let path = dir.join(format!("fig{fig:02}_{name}_transient.png"));
-            figures::history::time_history(
-                &path,
-                &format!("Fig. {fig}: {name} suspension, response to theta_r0 = 0.1, h_r0' = -1.0"),
-                "time (s)",
-                &series,
-            )?;
-            written.push(path);
+            written.push(transient_figure(s, tau, fig, dir)?);
         }
     }
+    written.push(pole_figure(rep, dir)?);
+    Ok(written)
+}
+
+/// Figure `fig`: the vertical acceleration PSD at the seats.
+fn psd_figure(
+    s: &Study,
+    tau: f64,
+    seats: &[Station],
+    freqs: &[f64],
+    fig: u32,
+    dir: &Path,
+) -> Result<PathBuf, figures::FigureError> {
+    let name = s.suspension.name();
+    let fr = s.system.frequency_response(tau);
+    let accel: Vec<_> = s
+        .outputs
+        .iter()
+        .filter(|o| matches!(&o.quantity, Quantity::Accel(st) if seats.contains(st)))
+        .collect();
+    let series: Vec<Series> = accel
+        .iter()
+        .map(|o| Series {
+            label: format!(
+                "{} ({:.2}c)",
+                o.name.trim_start_matches("accel_g_"),
+                station_x(o)
+            ),
+            points: freqs.iter().map(|&f| (f, o.psd(&fr, f))).collect(),
+        })
+        .collect();
+    let path = dir.join(format!("fig{fig:02}_{name}_psd.png"));
+    figures::spectrum::psd_plot(
+        &path,
+        &format!("Fig. {fig}: {name} suspension, vertical acceleration PSD"),
+        "frequency (Hz)",
+        "PSD (g²/Hz, one-sided)",
+        &series,
+    )?;
+    Ok(path)
+}
+
+/// Figure `fig`: the seats' one-third-octave rms against the ISO 2631
+/// boundaries.
+fn iso_figure(
+    s: &Study,
+    opt: &StudyOptions,
+    seats: &[Station],
+    fig: u32,
+    dir: &Path,
+) -> Result<PathBuf, figures::FigureError> {
+    let name = s.suspension.name();
+    let mut band_series = Vec::new();
+    let mut centres = Vec::new();
+    for seat in s.iso.iter().filter(|i| seats.contains(&i.station)) {
+        centres = seat.bands.iter().map(|b| b.centre_hz).collect();
+        band_series.push(Series {
+            label: format!("{} rms", seat.station.name),
+            points: seat
+                .bands
+                .iter()
+                .zip(&seat.band_rms_ms2)
+                .map(|(b, r)| (b.centre_hz, *r))
+                .collect(),
+        });
+    }
+    let boundaries: Vec<Series> = [
+        Boundary1978::ReducedComfort,
+        Boundary1978::FatigueDecreasedProficiency,
+        Boundary1978::ExposureLimit,
+    ]
+    .iter()
+    .map(|&b| Series {
+        label: format!("ISO 2631 {} {}", b, opt.exposure),
+        points: centres
+            .iter()
+            .filter_map(|&f| boundary_ms2(b, opt.exposure, f).map(|a| (f, a)))
+            .collect(),
+    })
+    .collect();
+    let path = dir.join(format!("fig{fig:02}_{name}_iso2631.png"));
+    figures::bands::band_plot(
+        &path,
+        &format!("Fig. {fig}: {name} suspension, one-third-octave rms vs ISO 2631"),
+        "rms acceleration (m/s²)",
+        &centres,
+        &band_series,
+        &boundaries,
+    )?;
+    Ok(path)
+}
+
+/// Figure `fig`: the free response to the report's initial state.
+fn transient_figure(
+    s: &Study,
+    tau: f64,
+    fig: u32,
+    dir: &Path,
+) -> Result<PathBuf, figures::FigureError> {
+    let name = s.suspension.name();
+    let x0 = report_initial_state(s.system.n(), 0.1, -1.0);
+    let dur = history_duration_s(s);
+    let h = s.system.free_response(&x0, tau, dur, 600)?;
+    let series = vec![
+        Series {
+            label: "h_r (chords)".into(),
+            points: h.t_s.iter().copied().zip(h.state(H_R)).collect(),
+        },
+        Series {
+            label: "theta_r (rad)".into(),
+            points: h.t_s.iter().copied().zip(h.state(TH_R)).collect(),
+        },
+    ];
+    let path = dir.join(format!("fig{fig:02}_{name}_transient.png"));
+    figures::history::time_history(
+        &path,
+        &format!("Fig. {fig}: {name} suspension, response to theta_r0 = 0.1, h_r0' = -1.0"),
+        "time (s)",
+        &series,
+    )?;
+    Ok(path)
+}
+
+/// The eigenvalues of every suspension on one pole map.
+fn pole_figure(rep: &Reproduction, dir: &Path) -> Result<PathBuf, figures::FigureError> {
     let sets: Vec<Series> = rep
         .studies
         .iter()
@@ -341,8 +382,7 @@ pub fn write_figures(
         "Eigenvalues of the four suspensions (1/tau_D)",
         &sets,
     )?;
-    written.push(path);
-    Ok(written)
+    Ok(path)
 }
 
 fn station_x(o: &crate::vehicle::statespace::Output) -> f64 {
