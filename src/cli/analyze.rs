@@ -260,6 +260,19 @@ fn print_tables(
         v.name,
         s.system.n()
     );
+    print_gains(s);
+    print_modes(v, s);
+    print_rms(v, s, opt);
+    if args.bands {
+        print_bands(s);
+    }
+    if let Some(extra) = extra {
+        print_extras(args, extra);
+    }
+}
+
+/// The feedback gains, where the suspension has them.
+fn print_gains(s: &Study) {
     if let Some(g) = s.system.gains {
         println!("\nfeedback gains u = G x (nondimensional):");
         println!(
@@ -280,6 +293,11 @@ fn print_tables(
             );
         }
     }
+}
+
+/// The modes table: eigenvalue, period, frequency, damping, time constant
+/// and heave/pitch ratio of each.
+fn print_modes(v: &Vehicle, s: &Study) {
     println!(
         "\nmodes (eigenvalues in 1/tau_D, tau_D = {} s):",
         v.flight.tau_dynamic_s
@@ -306,6 +324,11 @@ fn print_tables(
             opt_num(m.ratio_deg)
         );
     }
+}
+
+/// The rms responses and the ISO 2631 verdict of each seat, or why there
+/// are none.
+fn print_rms(v: &Vehicle, s: &Study, opt: &StudyOptions) {
     match &s.rms {
         Err(why) => println!("\nno rms: {why}"),
         Ok(values) => {
@@ -346,45 +369,49 @@ fn print_tables(
             }
         }
     }
-    if args.bands {
-        for seat in &s.iso {
-            println!("\none-third-octave bands at {} (m/s²):", seat.station.name);
-            println!("  {:>8} {:>12} {:>10}", "band Hz", "rms m/s²", "ratio");
-            for (i, b) in seat.bands.iter().enumerate() {
-                let ratio = seat.comparison.ratios[i]
-                    .map(|r| format!("{r:.4}"))
-                    .unwrap_or_else(|| "-".into());
-                println!(
-                    "  {:>8} {:>12} {:>10}",
-                    b.nominal_hz,
-                    num(seat.band_rms_ms2[i]),
-                    ratio
-                );
-            }
+}
+
+/// `--bands`: each seat's one-third-octave band rms and boundary ratio.
+fn print_bands(s: &Study) {
+    for seat in &s.iso {
+        println!("\none-third-octave bands at {} (m/s²):", seat.station.name);
+        println!("  {:>8} {:>12} {:>10}", "band Hz", "rms m/s²", "ratio");
+        for (i, b) in seat.bands.iter().enumerate() {
+            let ratio = seat.comparison.ratios[i]
+                .map(|r| format!("{r:.4}"))
+                .unwrap_or_else(|| "-".into());
+            println!(
+                "  {:>8} {:>12} {:>10}",
+                b.nominal_hz,
+                num(seat.band_rms_ms2[i]),
+                ratio
+            );
         }
     }
-    if let Some(extra) = extra {
-        if args.spectrum {
-            println!("\nacceleration PSD (g²/Hz, one-sided):");
-            let names: String = extra.psd.iter().map(|(n, _)| format!("{n:>16}")).collect();
-            println!("  {:>10}{names}", "f Hz");
-            for (i, f) in extra.f_hz.iter().enumerate() {
-                let row: String = extra
-                    .psd
-                    .iter()
-                    .map(|(_, p)| format!("{:>16}", num(p[i])))
-                    .collect();
-                println!("  {f:>10.4}{row}");
-            }
+}
+
+/// `--spectrum` and `--history`: the acceleration PSD and the free response.
+fn print_extras(args: &AnalyzeArgs, extra: &Extras) {
+    if args.spectrum {
+        println!("\nacceleration PSD (g²/Hz, one-sided):");
+        let names: String = extra.psd.iter().map(|(n, _)| format!("{n:>16}")).collect();
+        println!("  {:>10}{names}", "f Hz");
+        for (i, f) in extra.f_hz.iter().enumerate() {
+            let row: String = extra
+                .psd
+                .iter()
+                .map(|(_, p)| format!("{:>16}", num(p[i])))
+                .collect();
+            println!("  {f:>10.4}{row}");
         }
-        if args.history {
-            let h = &extra.history;
-            println!("\nfree response (theta_r0 = 0.1 rad, h_r0' = -1.0):");
-            println!("  {:>8} {:>14} {:>14}", "t s", "h_r chords", "theta_r rad");
-            let (hr, th) = (h.state(H_R), h.state(TH_R));
-            for i in (0..h.t_s.len()).step_by(5) {
-                println!("  {:>8.2} {:>14} {:>14}", h.t_s[i], num(hr[i]), num(th[i]));
-            }
+    }
+    if args.history {
+        let h = &extra.history;
+        println!("\nfree response (theta_r0 = 0.1 rad, h_r0' = -1.0):");
+        println!("  {:>8} {:>14} {:>14}", "t s", "h_r chords", "theta_r rad");
+        let (hr, th) = (h.state(H_R), h.state(TH_R));
+        for i in (0..h.t_s.len()).step_by(5) {
+            println!("  {:>8.2} {:>14} {:>14}", h.t_s[i], num(hr[i]), num(th[i]));
         }
     }
 }

@@ -6,6 +6,7 @@ use serde_json::json;
 use ridesweep::design::{lqr, passive};
 use ridesweep::numeric::eig::spectral_abscissa;
 use ridesweep::study::report::springs_text;
+use ridesweep::vehicle::file::Vehicle;
 use ridesweep::vehicle::statespace::{Springs, RIGID_STATES};
 
 use super::{load_vehicle, print_json, CliResult};
@@ -50,96 +51,105 @@ pub fn run(args: DesignArgs) -> CliResult {
     }
     let v = load_vehicle(args.common.vehicle.as_deref())?;
     match args.what {
-        What::Lqr => {
-            let l = lqr::design(&v, &v.weights)?;
-            let g = l.gains;
-            if args.common.json {
-                print_json(&json!({
-                    "gains": [(0..6).map(|c| g[(0, c)]).collect::<Vec<_>>(), (0..6).map(|c| g[(1, c)]).collect::<Vec<_>>()],
-                    "states": RIGID_STATES,
-                    "riccati_relative_residual": l.riccati.relative_residual,
-                    "closed_loop_eigenvalues": l.riccati.closed_loop.iter().map(|z| json!({"re": z.re, "im": z.im})).collect::<Vec<_>>(),
-                }));
-            } else {
-                println!(
-                    "LQR gains u = G x (nondimensional), weights {:?}",
-                    v.weights.as_array()
-                );
-                println!(
-                    "  {:>6}{}",
-                    "",
-                    RIGID_STATES
-                        .iter()
-                        .map(|n| format!("{n:>11}"))
-                        .collect::<String>()
-                );
-                for (r, name) in ["dw1", "dw2"].iter().enumerate() {
-                    println!(
-                        "  {name:>6}{}",
-                        (0..6)
-                            .map(|c| format!("{:>11.4}", g[(r, c)]))
-                            .collect::<String>()
-                    );
-                }
-                println!(
-                    "Riccati relative residual {:.2e} ({} sign-function iterations); closed loop max Re λ = {:.4} 1/tau_D",
-                    l.riccati.relative_residual,
-                    l.riccati.sign_iterations,
-                    spectral_abscissa(&l.riccati.closed_loop)
-                );
-            }
-        }
-        What::Passive => {
-            let file = Springs::of(&v);
-            let j_file = passive::passive_cost(&v, &file)?;
-            if !(args.box_factor.is_finite() && args.box_factor > 1.0)
-                || !(args.max_time_constant > 0.0)
-            {
-                return Err(super::CliError::bad_input(anyhow::anyhow!(
-                    "--box-factor must be > 1 and --max-time-constant > 0 (got {} and {})",
-                    args.box_factor,
-                    args.max_time_constant
-                )));
-            }
-            let bounds = passive::SearchBounds {
-                box_factor: args.box_factor,
-                max_time_constant_s: args.max_time_constant,
-            };
-            let opt = passive::optimise(&v, &passive::default_starts(&v), bounds, args.max_iters)?;
-            if args.common.json {
-                print_json(
-                    &json!({"best": opt.best, "cost": opt.cost, "file": file, "file_cost": j_file, "runs": opt.runs}),
-                );
-            } else {
-                println!("passive cost J = (rms accel c.g./0.01 g)² + (rms gap LE/0.33 in)² + (rms gap TE/0.33 in)²");
-                match j_file {
-                    Some(j) => println!("  vehicle file: {}  J = {j:.4}", springs_text(&file)),
-                    None => println!("  vehicle file: {}  unstable", springs_text(&file)),
-                }
-                for r in &opt.runs {
-                    println!(
-                        "  start {}\n     -> {}  J = {:.4} ({} iterations{}{})",
-                        springs_text(&r.start),
-                        springs_text(&r.best),
-                        r.cost,
-                        r.iterations,
-                        if r.converged { "" } else { ", NOT converged" },
-                        if r.on_box.is_empty() {
-                            String::new()
-                        } else {
-                            format!(", on the box: {}", r.on_box.join(" "))
-                        }
-                    );
-                }
-                println!("best: {}  J = {:.4}", springs_text(&opt.best), opt.cost);
-                println!(
-                    "(search box: x{} either side of the file's values, modes faster than {} s; optimum on the box for: {})",
-                    opt.bounds.box_factor,
-                    opt.bounds.max_time_constant_s,
-                    if opt.on_box.is_empty() { "none".to_string() } else { opt.on_box.join(", ") }
-                );
-            }
-        }
+        What::Lqr => design_lqr(&v, args.common.json),
+        What::Passive => design_passive(&v, &args),
     }
+}
+
+/// `design lqr`: the regulator from the vehicle file's weights, its gains
+/// and closed loop.
+fn design_lqr(v: &Vehicle, json: bool) -> CliResult {
+    let l = lqr::design(v, &v.weights)?;
+    let g = l.gains;
+    if json {
+        print_json(&json!({
+            "gains": [(0..6).map(|c| g[(0, c)]).collect::<Vec<_>>(), (0..6).map(|c| g[(1, c)]).collect::<Vec<_>>()],
+            "states": RIGID_STATES,
+            "riccati_relative_residual": l.riccati.relative_residual,
+            "closed_loop_eigenvalues": l.riccati.closed_loop.iter().map(|z| json!({"re": z.re, "im": z.im})).collect::<Vec<_>>(),
+        }));
+    } else {
+        println!(
+            "LQR gains u = G x (nondimensional), weights {:?}",
+            v.weights.as_array()
+        );
+        println!(
+            "  {:>6}{}",
+            "",
+            RIGID_STATES
+                .iter()
+                .map(|n| format!("{n:>11}"))
+                .collect::<String>()
+        );
+        for (r, name) in ["dw1", "dw2"].iter().enumerate() {
+            println!(
+                "  {name:>6}{}",
+                (0..6)
+                    .map(|c| format!("{:>11.4}", g[(r, c)]))
+                    .collect::<String>()
+            );
+        }
+        println!(
+            "Riccati relative residual {:.2e} ({} sign-function iterations); closed loop max Re λ = {:.4} 1/tau_D",
+            l.riccati.relative_residual,
+            l.riccati.sign_iterations,
+            spectral_abscissa(&l.riccati.closed_loop)
+        );
+    }
+    Ok(())
+}
+
+/// `design passive`: the springs and dampers minimising the report's cost
+/// from several starts, beside the vehicle file's own.
+fn design_passive(v: &Vehicle, args: &DesignArgs) -> CliResult {
+    let file = Springs::of(v);
+    let j_file = passive::passive_cost(v, &file)?;
+    if !(args.box_factor.is_finite() && args.box_factor > 1.0) || !(args.max_time_constant > 0.0) {
+        return Err(super::CliError::bad_input(anyhow::anyhow!(
+            "--box-factor must be > 1 and --max-time-constant > 0 (got {} and {})",
+            args.box_factor,
+            args.max_time_constant
+        )));
+    }
+    let bounds = passive::SearchBounds {
+        box_factor: args.box_factor,
+        max_time_constant_s: args.max_time_constant,
+    };
+    let opt = passive::optimise(v, &passive::default_starts(v), bounds, args.max_iters)?;
+    if args.common.json {
+        print_json(
+            &json!({"best": opt.best, "cost": opt.cost, "file": file, "file_cost": j_file, "runs": opt.runs}),
+        );
+        return Ok(());
+    }
+    println!(
+        "passive cost J = (rms accel c.g./0.01 g)² + (rms gap LE/0.33 in)² + (rms gap TE/0.33 in)²"
+    );
+    match j_file {
+        Some(j) => println!("  vehicle file: {}  J = {j:.4}", springs_text(&file)),
+        None => println!("  vehicle file: {}  unstable", springs_text(&file)),
+    }
+    for r in &opt.runs {
+        println!(
+            "  start {}\n     -> {}  J = {:.4} ({} iterations{}{})",
+            springs_text(&r.start),
+            springs_text(&r.best),
+            r.cost,
+            r.iterations,
+            if r.converged { "" } else { ", NOT converged" },
+            if r.on_box.is_empty() {
+                String::new()
+            } else {
+                format!(", on the box: {}", r.on_box.join(" "))
+            }
+        );
+    }
+    println!("best: {}  J = {:.4}", springs_text(&opt.best), opt.cost);
+    println!(
+        "(search box: x{} either side of the file's values, modes faster than {} s; optimum on the box for: {})",
+        opt.bounds.box_factor,
+        opt.bounds.max_time_constant_s,
+        if opt.on_box.is_empty() { "none".to_string() } else { opt.on_box.join(", ") }
+    );
     Ok(())
 }

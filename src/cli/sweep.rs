@@ -15,6 +15,7 @@ use ridesweep::sweep::driver::{
     run_sweep, RunObserver, RunStart, ShardReport, StderrNotes, SweepOutcome, SweepRequest,
 };
 use ridesweep::sweep::outputs::assemble::Assembled;
+use ridesweep::sweep::outputs::summary::Verification;
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::run::MAX_CHUNK_POINTS;
 use ridesweep::sweep::shard::Shard;
@@ -285,6 +286,24 @@ pub fn print_assembled(plan: &Plan, a: &Assembled, json: bool, resume_hint: Opti
         print_json(&a.summary);
         return;
     }
+    print_run_totals(plan, a, resume_hint);
+    if let Some(p) = a.summary.get("probability_unstable") {
+        print_probability(p);
+    }
+    print_worst_and_boundaries(plan, a);
+    if let Some(v) = &a.verification {
+        print_verification(v);
+    }
+    println!(
+        "wrote {} and {}",
+        a.written.join(", "),
+        a.summary_path.display()
+    );
+}
+
+/// Points, time, throughput and backend; the stable fraction; whether rows
+/// were written.
+fn print_run_totals(plan: &Plan, a: &Assembled, resume_hint: Option<&str>) {
     println!(
         "{} of {} points in {:.2} s ({:.3e} points/s) on {} [{}, {}]{}",
         a.stats.evaluated,
@@ -314,35 +333,43 @@ pub fn print_assembled(plan: &Plan, a: &Assembled, json: bool, resume_hint: Opti
             plan.count()
         );
     }
-    if let Some(p) = a.summary.get("probability_unstable") {
+}
+
+/// Monte Carlo: P(unstable) with its intervals, and the samples a given
+/// interval width needs (`p`: the summary's `probability_unstable`).
+fn print_probability(p: &serde_json::Value) {
+    println!(
+        "P(unstable) = {:.3e}, 95 % Wilson interval [{:.3e}, {:.3e}] ({} of {} samples)",
+        p["estimate"].as_f64().unwrap_or(0.0),
+        p["wilson_95"][0].as_f64().unwrap_or(0.0),
+        p["wilson_95"][1].as_f64().unwrap_or(0.0),
+        p["unstable"],
+        p["samples"]
+    );
+    println!(
+        "  Clopper-Pearson 95 % [{:.3e}, {:.3e}]; samples a 95 % interval of full width 0.01 / 0.001 would need here: {} / {}",
+        p["clopper_pearson_95"][0].as_f64().unwrap_or(f64::NAN),
+        p["clopper_pearson_95"][1].as_f64().unwrap_or(f64::NAN),
+        p["samples_for_width_95"]["0.01"],
+        p["samples_for_width_95"]["0.001"]
+    );
+    if let Some(r) = p.get("requested_width") {
         println!(
-            "P(unstable) = {:.3e}, 95 % Wilson interval [{:.3e}, {:.3e}] ({} of {} samples)",
-            p["estimate"].as_f64().unwrap_or(0.0),
-            p["wilson_95"][0].as_f64().unwrap_or(0.0),
-            p["wilson_95"][1].as_f64().unwrap_or(0.0),
-            p["unstable"],
-            p["samples"]
+            "  requested interval width {}: {} samples needed ({})",
+            r["width"],
+            r["samples_needed"],
+            if r["met"] == true {
+                "met by this run"
+            } else {
+                "not met by this run"
+            }
         );
-        println!(
-            "  Clopper-Pearson 95 % [{:.3e}, {:.3e}]; samples a 95 % interval of full width 0.01 / 0.001 would need here: {} / {}",
-            p["clopper_pearson_95"][0].as_f64().unwrap_or(f64::NAN),
-            p["clopper_pearson_95"][1].as_f64().unwrap_or(f64::NAN),
-            p["samples_for_width_95"]["0.01"],
-            p["samples_for_width_95"]["0.001"]
-        );
-        if let Some(r) = p.get("requested_width") {
-            println!(
-                "  requested interval width {}: {} samples needed ({})",
-                r["width"],
-                r["samples_needed"],
-                if r["met"] == true {
-                    "met by this run"
-                } else {
-                    "not met by this run"
-                }
-            );
-        }
     }
+}
+
+/// The worst point (or why there is none) and the stability boundary along
+/// each axis.
+fn print_worst_and_boundaries(plan: &Plan, a: &Assembled) {
     if let Some(why) = a.summary["worst_point_absent"].as_str() {
         println!("worst point: none ({why})");
     }
@@ -374,37 +401,34 @@ pub fn print_assembled(plan: &Plan, a: &Assembled, json: bool, resume_hint: Opti
             f(b.above, b.above_ratio)
         );
     }
-    if let Some(v) = &a.verification {
-        println!(
-            "verify: {} points recomputed on the CPU: {}; {} classifications differ ({} within the boundary band, ≤ {:.1e})",
-            v.points,
-            if v.passed {
-                "all within tolerance".to_string()
-            } else {
-                format!("{} disagreement(s) beyond tolerance", v.failures)
-            },
-            v.classification_differences,
-            v.within_tolerance,
-            v.boundary_tolerance
-        );
-        for c in &v.columns {
-            println!(
-                "  {:<28} worst |diff| {:.3e} (relative {:.3e}), {:.2e} of its tolerance{}",
-                c.column,
-                c.worst_abs,
-                c.worst_rel,
-                c.worst_ratio,
-                c.worst_index
-                    .map(|i| format!(" at point {i}"))
-                    .unwrap_or_default()
-            );
-        }
-    }
+}
+
+/// `--verify`: the verdict and each column's worst difference.
+fn print_verification(v: &Verification) {
     println!(
-        "wrote {} and {}",
-        a.written.join(", "),
-        a.summary_path.display()
+        "verify: {} points recomputed on the CPU: {}; {} classifications differ ({} within the boundary band, ≤ {:.1e})",
+        v.points,
+        if v.passed {
+            "all within tolerance".to_string()
+        } else {
+            format!("{} disagreement(s) beyond tolerance", v.failures)
+        },
+        v.classification_differences,
+        v.within_tolerance,
+        v.boundary_tolerance
     );
+    for c in &v.columns {
+        println!(
+            "  {:<28} worst |diff| {:.3e} (relative {:.3e}), {:.2e} of its tolerance{}",
+            c.column,
+            c.worst_abs,
+            c.worst_rel,
+            c.worst_ratio,
+            c.worst_index
+                .map(|i| format!(" at point {i}"))
+                .unwrap_or_default()
+        );
+    }
 }
 
 /// Ctrl-C: the first stops the run after the chunks in flight (the files then

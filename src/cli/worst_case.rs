@@ -7,8 +7,9 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
-use ridesweep::robust::worst_case::{worst_case, WorstCaseOptions, WorstMetric};
+use ridesweep::robust::worst_case::{worst_case, WorstCase, WorstCaseOptions, WorstMetric};
 use ridesweep::sweep::plan::Plan;
+use ridesweep::sweep::run::Backend;
 
 use super::margins::robust_error;
 use ridesweep::sweep::backends::open_backend;
@@ -82,23 +83,35 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
         WorstMetric::IsoMargin => metric.unit().to_string(),
     };
     if args.json {
-        let mut v = json!(w);
-        v["sweep_file"] = json!(plan.source);
-        v["suspension"] = json!(plan.family.suspension().map(|s| s.name()));
-        v["model"] = json!(plan.family.model().map(|m| m.model.name.clone()));
-        v["unit"] = json!(unit);
-        v["backend"] = json!(backend.name());
-        v["adapter"] = json!(backend.adapter());
-        v["precision"] = json!(backend.precision());
-        v["worst_point"] = json!(w
-            .names
-            .iter()
-            .zip(&w.params)
-            .map(|(k, x)| (k.clone(), json!(x)))
-            .collect::<serde_json::Map<_, _>>());
-        print_json(&v);
+        print_worst_json(&plan, &w, &unit, &backend);
         return Ok(());
     }
+    print_search(&plan, metric, &w, &unit, &backend);
+    print_verdict(&plan, metric, &w);
+    Ok(())
+}
+
+/// `--json`: the search's result with the sweep, backend and worst point.
+fn print_worst_json(plan: &Plan, w: &WorstCase, unit: &str, backend: &Backend) {
+    let mut v = json!(w);
+    v["sweep_file"] = json!(plan.source);
+    v["suspension"] = json!(plan.family.suspension().map(|s| s.name()));
+    v["model"] = json!(plan.family.model().map(|m| m.model.name.clone()));
+    v["unit"] = json!(unit);
+    v["backend"] = json!(backend.name());
+    v["adapter"] = json!(backend.adapter());
+    v["precision"] = json!(backend.precision());
+    v["worst_point"] = json!(w
+        .names
+        .iter()
+        .zip(&w.params)
+        .map(|(k, x)| (k.clone(), json!(x)))
+        .collect::<serde_json::Map<_, _>>());
+    print_json(&v);
+}
+
+/// The box searched, the coarse grid, each local search, and the worst point.
+fn print_search(plan: &Plan, metric: WorstMetric, w: &WorstCase, unit: &str, backend: &Backend) {
     println!(
         "{}: worst {} over the box of {} ({})",
         plan.title,
@@ -150,6 +163,11 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
             .collect::<Vec<_>>()
             .join(", ")
     );
+}
+
+/// The worst value found and what it means: stable or not, within the ISO
+/// boundary or not.
+fn print_verdict(plan: &Plan, metric: WorstMetric, w: &WorstCase) {
     match metric {
         WorstMetric::SpectralAbscissa => println!(
             "worst max Re λ = {:.6} 1/{}: {}",
@@ -178,5 +196,4 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
             }
         }
     }
-    Ok(())
 }
