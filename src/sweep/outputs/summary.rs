@@ -487,12 +487,7 @@ pub fn verify(
     let eps = precision.epsilon();
     let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
     let stride = layout.len();
-    let params: Vec<f64> = points.iter().flat_map(|p| p.1.iter().copied()).collect();
-    let mut cpu = vec![0.0; points.len() * stride];
-    if !points.is_empty() {
-        evaluate_cpu(sys, spec, &PointSet::Samples { params: &params }, &mut cpu)?;
-    }
-    let scales = spectral_scales(sys, spec, &params, points.len())?;
+    let (cpu, scales) = reference_records(sys, spec, points, stride)?;
     // Which output each `rms_<i>` column is, for its condition estimate.
     let rms_output = column_outputs(&layout, "rms_");
     // Which output each `peak_freq_hz_<i>` column is, for its width.
@@ -563,6 +558,24 @@ pub fn verify(
         first_failures: failures,
         tolerances: VERIFY_TOLERANCES,
     })
+}
+
+/// The CPU reference's records of the verification points and the
+/// spectral scales at each.
+#[allow(clippy::type_complexity)]
+fn reference_records(
+    sys: &ParametricSystem,
+    spec: &MetricSpec,
+    points: &[(u64, Vec<f64>, Vec<f64>)],
+    stride: usize,
+) -> Result<(Vec<f64>, Vec<(f64, f64, f64)>), SweepError> {
+    let params: Vec<f64> = points.iter().flat_map(|p| p.1.iter().copied()).collect();
+    let mut cpu = vec![0.0; points.len() * stride];
+    if !points.is_empty() {
+        evaluate_cpu(sys, spec, &PointSet::Samples { params: &params }, &mut cpu)?;
+    }
+    let scales = spectral_scales(sys, spec, &params, points.len())?;
+    Ok((cpu, scales))
 }
 
 /// For each record column, the output `<prefix><i>` names (`None` for the
