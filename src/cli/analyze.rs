@@ -18,7 +18,7 @@ pub struct AnalyzeArgs {
     /// Suspension: rigid, passive, active (full state feedback) or blind (position feedback only).
     #[arg(long, short, value_name = "NAME", required_unless_present = "model")]
     pub suspension: Option<Suspension>,
-    /// A model file (any linear system; README "Model files") instead of the vehicle.
+    /// A model file (any linear system; docs/model-files.md) instead of the vehicle.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["suspension", "stations", "rms_scale", "spectrum", "bands", "history"])]
     pub model: Option<std::path::PathBuf>,
     #[command(flatten)]

@@ -595,8 +595,8 @@ impl RideSums {
             form.log_increments(ws * lo, ws * hi, &mut inc);
             let mut v = [0.0f64; MAX_OUTPUTS];
             if (0..na).all(|i| form.band(i, &inc).map(|x| v[i] = x).is_some()) {
-                for i in 0..na {
-                    self.band[b * na + i] = ride.psd_scale[i] / ws * v[i];
+                for (i, &vi) in v.iter().enumerate().take(na) {
+                    self.band[b * na + i] = ride.psd_scale[i] / ws * vi;
                 }
                 self.band_by_quadrature[b] = false;
             }
@@ -604,8 +604,8 @@ impl RideSums {
         if let Some(w) = &ride.weighted {
             let mut v = [0.0f64; MAX_OUTPUTS];
             if form.weighted(w, ws, ws * w.lo_hz, ws * w.hi_hz, &mut v[..na]) {
-                for i in 0..na {
-                    self.wk[i] = ride.psd_scale[i] / ws * v[i];
+                for (i, &vi) in v.iter().enumerate().take(na) {
+                    self.wk[i] = ride.psd_scale[i] / ws * vi;
                 }
                 self.weighted_by_quadrature = false;
             }

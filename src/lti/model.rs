@@ -1,6 +1,6 @@
 //! Model files: any linear time-invariant vehicle or control system, written
-//! as named parameters and matrices of expressions of them (README, "Model
-//! files").
+//! as named parameters and matrices of expressions of them (the language:
+//! `docs/model-files.md`).
 //!
 //! This file exists to turn such a TOML file into a [`Model`] whose every
 //! entry is a parsed [`Expr`], checked once for everything a user can get
