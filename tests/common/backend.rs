@@ -151,11 +151,21 @@ impl TestBackend {
     }
 }
 
+/// One GPU test of a binary at a time: they share the binary's one context,
+/// and a test's time limits (lavapipe compiling a kernel, a hang detector)
+/// must not count the time another test holds the device.
+static GPU_TESTS: Mutex<()> = Mutex::new(());
+
 /// Run the body of the generated test `test::kind` on the backend its name
-/// gives if it opens (see [`TestBackend::open`]), else say SKIPPED.
+/// gives if it opens (see [`TestBackend::open`]), else say SKIPPED. GPU
+/// bodies run one at a time ([`GPU_TESTS`]); CPU bodies in parallel.
 pub fn run_on(test: &str, kind: &str, body: fn(TestBackend)) {
     let backend = TestBackend::named(kind);
     if backend.open() {
+        let _serial = match backend {
+            TestBackend::Cpu => None,
+            TestBackend::Gpu(_) => Some(GPU_TESTS.lock().unwrap_or_else(|e| e.into_inner())),
+        };
         body(backend);
     } else {
         // Straight to the process's stderr, as `super::context` does.
