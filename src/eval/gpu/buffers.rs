@@ -7,7 +7,7 @@
 //! arrays whose offsets it records in the parameter block. Everything is per
 //! system and per metric spec; per chunk only the point count, the grid's
 //! base digits (or the sample vectors) change. The reused device buffers
-//! ([`Buffers`]) are grown on demand and never shrunk, so that a long sweep
+//! (`Buffers`) are grown on demand and never shrunk, so that a long sweep
 //! allocates nothing per chunk.
 use crate::eval::gpu::GpuContext;
 use crate::eval::metrics::{GridAxis, MetricSpec, PointSet, RecordLayout, RideSpec};
