@@ -1032,12 +1032,12 @@ fn box_axes(
 ) -> Result<Vec<BoxAxis>, RobustError> {
     let mut axes = Vec::new();
     for a in grid {
-        let (lo, hi) = (a.lo.min(a.hi), a.lo.max(a.hi));
-        if a.steps <= 1 || lo == hi {
-            nominal[a.param] = a.lo;
+        let (lo, hi) = (a.grid.lo.min(a.grid.hi), a.grid.lo.max(a.grid.hi));
+        if a.grid.steps <= 1 || lo == hi {
+            nominal[a.grid.param] = a.grid.lo;
             continue;
         }
-        let x0 = nominal[a.param];
+        let x0 = nominal[a.grid.param];
         if !(lo <= x0 && x0 <= hi) {
             return Err(RobustError::BadInput(format!(
                 "{}: axis {} spans [{lo}, {hi}], which does not contain its nominal {x0}; certify scales the box about the nominal, so the range must contain it",
@@ -1046,7 +1046,7 @@ fn box_axes(
         }
         axes.push(BoxAxis {
             name: a.name.clone(),
-            param: a.param,
+            param: a.grid.param,
             nominal: x0,
             below: x0 - lo,
             above: hi - x0,

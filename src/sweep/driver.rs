@@ -205,11 +205,15 @@ pub fn checked_spec(plan: &Plan, sys: &ParametricSystem) -> Result<MetricSpec, E
     let refuse = |m: String| Error::bad_input(anyhow::anyhow!("{}: {m}", plan.source));
     if let Points::Grid(axes) = &plan.points {
         for a in axes {
-            let width = if a.log { a.hi / a.lo } else { a.hi - a.lo };
+            let width = if a.grid.log {
+                a.grid.hi / a.grid.lo
+            } else {
+                a.grid.hi - a.grid.lo
+            };
             if !width.is_finite() {
                 return Err(refuse(format!(
                     "axis `{}`: the range [{:?}, {:?}] is too wide for f64 arithmetic: narrow it",
-                    a.name, a.lo, a.hi
+                    a.name, a.grid.lo, a.grid.hi
                 )));
             }
         }

@@ -44,6 +44,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use crate::analysis::iso2631::{Boundary1978, Exposure};
+use crate::eval::metrics::GridAxis;
 use crate::family::parametric::{MAX_OUTPUTS, MAX_STATES};
 use crate::family::{Family, FamilyError};
 use crate::lti::model::{Model, ModelError};
@@ -180,16 +181,13 @@ struct RawOutput {
     points: Option<Spanned<bool>>,
 }
 
-/// One validated grid axis.
+/// One validated grid axis: its name as the sweep file writes it, and the
+/// axis in the kernels' form (parameter index, lo, hi, steps, log; values are
+/// actual parameter values, or the factor for a `path.*` scale).
 #[derive(Clone, Debug)]
 pub struct Axis {
     pub name: String,
-    pub param: usize,
-    /// Parameter values (actual values, or the factor for a `path.*` scale).
-    pub lo: f64,
-    pub hi: f64,
-    pub steps: u32,
-    pub log: bool,
+    pub grid: GridAxis,
 }
 
 /// A sampling distribution, in actual parameter values.
@@ -257,7 +255,7 @@ impl Plan {
     /// Number of points.
     pub fn count(&self) -> u64 {
         match &self.points {
-            Points::Grid(axes) => axes.iter().map(|a| a.steps as u64).product(),
+            Points::Grid(axes) => axes.iter().map(|a| a.grid.steps as u64).product(),
             Points::Samples(s) => s.count,
         }
     }
@@ -768,7 +766,7 @@ fn parse_grid(
     let mut total: u64 = 1;
     for (k, a) in raw_axes.iter().enumerate() {
         let axis = parse_axis(k, a, family.is_scale(k), nominal[k], src)?;
-        total = total.saturating_mul(axis.steps as u64);
+        total = total.saturating_mul(axis.grid.steps as u64);
         axes.push(axis);
     }
     if total > MAX_POINTS {
@@ -860,11 +858,13 @@ fn parse_axis(
     }
     Ok(Axis {
         name,
-        param: k,
-        lo,
-        hi,
-        steps: steps as u32,
-        log,
+        grid: GridAxis {
+            param: k,
+            lo,
+            hi,
+            steps: steps as u32,
+            log,
+        },
     })
 }
 
@@ -904,7 +904,7 @@ fn parse_formats(
         }
     };
     let count = match points {
-        Points::Grid(axes) => axes.iter().map(|a| a.steps as u64).product(),
+        Points::Grid(axes) => axes.iter().map(|a| a.grid.steps as u64).product(),
         Points::Samples(s) => s.count,
     };
     let rows_asked = output.points.as_ref().map(|p| *p.get_ref());
@@ -973,9 +973,10 @@ steps = 8
         let Points::Grid(axes) = &p.points else {
             panic!()
         };
-        assert_eq!((axes[0].lo, axes[0].hi), (0.0, 2.0));
+        assert_eq!((axes[0].grid.lo, axes[0].grid.hi), (0.0, 2.0));
         assert!(
-            (axes[1].lo / p.family.tracv().unwrap().vehicle.derivatives.CL_h - 0.7).abs() < 1e-12
+            (axes[1].grid.lo / p.family.tracv().unwrap().vehicle.derivatives.CL_h - 0.7).abs()
+                < 1e-12
         );
     }
 

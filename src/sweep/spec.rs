@@ -103,16 +103,7 @@ pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<Str
 /// Grid axes in the metric module's form.
 pub fn grid_axes(plan: &Plan) -> Vec<GridAxis> {
     match &plan.points {
-        Points::Grid(axes) => axes
-            .iter()
-            .map(|a| GridAxis {
-                param: a.param,
-                lo: a.lo,
-                hi: a.hi,
-                steps: a.steps,
-                log: a.log,
-            })
-            .collect(),
+        Points::Grid(axes) => axes.iter().map(|a| a.grid).collect(),
         Points::Samples(_) => Vec::new(),
     }
 }

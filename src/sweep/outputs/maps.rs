@@ -53,17 +53,17 @@ fn label(plan: &Plan, metric: &str) -> (String, bool, Option<f64>) {
 
 /// Axis value list of a grid axis.
 fn axis_values(a: &crate::sweep::plan::Axis) -> Vec<f64> {
-    let n = a.steps.max(1);
+    let n = a.grid.steps.max(1);
     (0..n)
         .map(|j| {
             if n == 1 {
-                return a.lo;
+                return a.grid.lo;
             }
             let t = j as f64 / (n - 1) as f64;
-            if a.log {
-                a.lo * (a.hi / a.lo).powf(t)
+            if a.grid.log {
+                a.grid.lo * (a.grid.hi / a.grid.lo).powf(t)
             } else {
-                a.lo + (a.hi - a.lo) * t
+                a.grid.lo + (a.grid.hi - a.grid.lo) * t
             }
         })
         .collect()
@@ -117,7 +117,7 @@ fn draw_heat_maps(
     let (ax, ay) = (&axes[0], &axes[1]);
     // A scale range on a negative nominal (e.g. C_L_h) runs downwards: draw
     // every axis increasing, reordering the cells to match.
-    let (flip_x, flip_y) = (ax.hi < ax.lo, ay.hi < ay.lo);
+    let (flip_x, flip_y) = (ax.grid.hi < ax.grid.lo, ay.grid.hi < ay.grid.lo);
     let increasing = |mut v: Vec<f64>, flip: bool| {
         if flip {
             v.reverse();
@@ -163,9 +163,9 @@ fn draw_heat_maps(
             &values,
             &colour,
             level,
-            Some((nominal[ax.param], nominal[ay.param])),
-            ax.log,
-            ay.log,
+            Some((nominal[ax.grid.param], nominal[ay.grid.param])),
+            ax.grid.log,
+            ay.grid.log,
         )?;
         out.push(path);
     }

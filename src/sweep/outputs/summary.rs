@@ -69,21 +69,21 @@ pub fn axis_boundaries(
     let nominal = plan.family.nominal();
     let mut out = Vec::new();
     for a in axes {
-        let x0 = nominal[a.param];
+        let x0 = nominal[a.grid.param];
         let n = 1025;
         let xs: Vec<f64> = (0..n)
             .map(|i| {
                 let t = i as f64 / (n - 1) as f64;
-                if a.log {
-                    a.lo * (a.hi / a.lo).powf(t)
+                if a.grid.log {
+                    a.grid.lo * (a.grid.hi / a.grid.lo).powf(t)
                 } else {
-                    a.lo + (a.hi - a.lo) * t
+                    a.grid.lo + (a.grid.hi - a.grid.lo) * t
                 }
             })
             .collect();
         let at = |x: f64| {
             let mut p = nominal.clone();
-            p[a.param] = x;
+            p[a.grid.param] = x;
             abscissa(sys, &spec, &p)
         };
         let vals: Vec<f64> = xs.iter().map(|&x| at(x)).collect::<Result<_, _>>()?;
