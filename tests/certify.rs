@@ -456,7 +456,10 @@ fn the_command_prints_the_certificate_and_refuses_bad_boxes() {
 
 #[test]
 fn a_time_limit_gives_the_interval_reached_so_far() {
-    let plan = shipped_plan("certify-stability-derivatives");
+    // The quarter car's damper enters two rows and two columns, so only the
+    // Lyapunov test applies and the lower bound grows sub-box by sub-box (the
+    // TRACV boxes now finish in a handful).
+    let plan = shipped_plan("quarter-car-spring-damper");
     let opts = CertifyOptions {
         width: 1e-6,
         max_boxes: 2000,

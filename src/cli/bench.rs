@@ -42,6 +42,26 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
+/// A shipped sweep file built into the binary; one of a model file
+/// (`model`: its path relative to the sweep file and its text) is read from
+/// a temporary copy of the two, since a plan loads its model from disk.
+fn builtin_plan(name: &str, text: &str, model: Option<(&str, &str)>) -> Result<Plan, CliError> {
+    let Some((path, model_text)) = model else {
+        return Plan::from_toml(text, name, None).map_err(CliError::other);
+    };
+    let dir = std::env::temp_dir().join(format!("ridesweep-bench-{}", std::process::id()));
+    let file = dir.join(path);
+    let written = file
+        .parent()
+        .map_or(Ok(()), std::fs::create_dir_all)
+        .and_then(|()| std::fs::write(&file, model_text));
+    let plan = written
+        .map_err(CliError::other)
+        .and_then(|()| Plan::from_toml(text, name, Some(&dir)).map_err(CliError::other));
+    let _ = std::fs::remove_dir_all(&dir);
+    plan
+}
+
 /// The certify benchmark (`--certify`): the shipped boxes, each backend.
 fn bench_certify(args: &BenchArgs) -> CliResult {
     use ridesweep::robust::certify::{certify_plan, CertifyOptions, CpuVertices, VertexBackend};
@@ -49,12 +69,23 @@ fn bench_certify(args: &BenchArgs) -> CliResult {
         (
             "active-critical-gains",
             include_str!("../../sweeps/active-critical-gains.toml"),
+            None,
             1e-3,
         ),
         (
             "certify-stability-derivatives",
             include_str!("../../sweeps/certify-stability-derivatives.toml"),
+            None,
             1e-2,
+        ),
+        (
+            "certify-companion-sextic",
+            include_str!("../../sweeps/certify-companion-sextic.toml"),
+            Some((
+                "models/companion-sextic.toml",
+                include_str!("../../sweeps/models/companion-sextic.toml"),
+            )),
+            1e-3,
         ),
     ];
     let mut backends: Vec<Box<dyn VertexBackend>> = Vec::new();
@@ -69,8 +100,8 @@ fn bench_certify(args: &BenchArgs) -> CliResult {
     }
     let mut results = Vec::new();
     for backend in &mut backends {
-        for (name, text, width) in boxes {
-            let plan = Plan::from_toml(text, name, None).map_err(CliError::other)?;
+        for (name, text, model, width) in boxes {
+            let plan = builtin_plan(name, text, model)?;
             let opts = CertifyOptions {
                 width,
                 ..CertifyOptions::default()
@@ -80,19 +111,21 @@ fn bench_certify(args: &BenchArgs) -> CliResult {
             let c = &pc.certificate;
             if !args.json {
                 println!(
-                    "{:<60} {:<34} width {width:.0e}: [{:.6}, {}] in {:.2} s, {:.0} sub-boxes/s ({} tested)",
+                    "{:<60} {:<34} width {width:.0e}: [{:.6}, {}] in {:.2} s, {:.0} sub-boxes/s ({} tested, {} proven by the coefficient test)",
                     c.backend,
                     name,
                     c.lower,
                     c.upper.map_or("-".into(), |u| format!("{u:.6}")),
                     c.elapsed_s,
                     c.boxes_per_s,
-                    c.tested
+                    c.tested,
+                    c.boxes.proven_by_coefficients
                 );
             }
             results.push(json!({"backend": c.backend, "box": name, "width": width,
                 "lower": c.lower, "upper": c.upper, "elapsed_s": c.elapsed_s,
-                "sub_boxes_per_s": c.boxes_per_s, "tested": c.tested}));
+                "sub_boxes_per_s": c.boxes_per_s, "tested": c.tested,
+                "proven_by_coefficients": c.boxes.proven_by_coefficients}));
         }
     }
     if args.json {

@@ -289,8 +289,12 @@ fn print_summary(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) {
         );
     }
     println!(
-        "sub-boxes: {} proven, {} split, {} open, {} pruned; {} tested in {:.2} s ({:.0}/s, {})",
+        "sub-boxes: {} proven{}, {} split, {} open, {} pruned; {} tested in {:.2} s ({:.0}/s, {})",
         c.boxes.proven,
+        match c.boxes.proven_by_coefficients {
+            0 => String::new(),
+            k => format!(" ({k} by the coefficient test)"),
+        },
         c.boxes.split,
         c.boxes.open,
         c.boxes.pruned,

@@ -3,14 +3,16 @@
 //! ([`eig`], with the Francis QR of [`hqr`]), Lyapunov equations by Kronecker
 //! form and by Bartels–Stewart ([`lyapunov`]), the Riccati equation
 //! ([`riccati`]), quadrature ([`quadrature`]), one-dimensional search
-//! ([`search`]), binomial confidence intervals ([`probability`]) and exact
+//! ([`search`]), binomial confidence intervals ([`probability`]), exact
 //! Laurent polynomials ([`polynomial`], behind the exact multi-affine forms of
-//! `certify` and the sweep kernels). Their failures are one type, [`NumericError`].
+//! `certify` and the sweep kernels) and outward-rounded interval arithmetic
+//! ([`interval`], behind `certify`'s coefficient test). Their failures are one type, [`NumericError`].
 use crate::error::{ErrorKind, Kinded};
 use nalgebra::Complex;
 
 pub mod eig;
 pub mod hqr;
+pub mod interval;
 pub mod lyapunov;
 pub mod polynomial;
 pub mod probability;

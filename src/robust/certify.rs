@@ -18,7 +18,11 @@
 //! call, on the GPU or the CPU twin). Each is
 //!
 //! - **proven** by the common-Lyapunov vertex test of [`crate::robust::subbox`] (sound
-//!   with rounding; P from the sub-box centre), and dropped; or
+//!   with rounding; P from the sub-box centre), or, where the characteristic
+//!   polynomial is multi-affine in the parameters, by the coefficient hull and
+//!   Kharitonov's theorem of [`crate::robust::kharitonov`] (exact for interval
+//!   polynomials, where a common quadratic Lyapunov function is weak near a
+//!   Hopf crossing), and dropped; or
 //! - **split** in two along its widest axis (widths relative to a_i + b_i),
 //!   after the eigenvalues at its centre and at its first failing vertex are
 //!   checked by the CPU reference: an unstable one is a counterexample.
@@ -55,7 +59,7 @@ use crate::robust::margins::{margin_along_at, value_at, Direction, MarginOptions
 use crate::robust::subbox::{
     first_failing_vertex, lyapunov_certificate, CertSystem, SubBox, VertexJob, MAX_FREE_AXES,
 };
-use crate::robust::{dominant_eigenvalue, RobustError};
+use crate::robust::{dominant_eigenvalue, kharitonov, RobustError};
 use crate::sweep::plan::{Plan, Points};
 use rand::{Rng, SeedableRng};
 
@@ -166,6 +170,9 @@ fn complex<S: serde::Serializer>(z: &Complex<f64>, s: S) -> Result<S::Ok, S::Err
 pub struct BoxCounts {
     /// Proven stable.
     pub proven: u64,
+    /// Of those, proven by the coefficient test of [`crate::robust::kharitonov`]
+    /// after the Lyapunov test failed (0 where that test does not apply).
+    pub proven_by_coefficients: u64,
     /// Split in two.
     pub split: u64,
     /// Left undecided with d < U (they hold the lower bound down).
@@ -565,6 +572,7 @@ pub fn certify(
         &mut best,
     );
     let mut search = Search::new(problem, region, best);
+    let coefficients = kharitonov::applies(&problem.sys);
     loop {
         let t = search.target(opts);
         let batch = search.take_batch(problem, t, opts.batch);
@@ -576,8 +584,10 @@ pub fn certify(
             search.heap.extend(batch);
             break;
         }
-        let (centres, verdicts) = check_batch(problem, backend, &batch)?;
+        let (centres, verdicts, by_coefficients) =
+            check_batch(problem, backend, &batch, coefficients)?;
         cert.tested += batch.len() as u64;
+        cert.boxes.proven_by_coefficients += by_coefficients;
         let (to_split, cands) = sort_verdicts(&mut cert, opts, batch, centres, verdicts);
         let found = search.counterexample_among(problem, &cands);
         offer(problem, k_max, found, &mut search.best);
@@ -678,7 +688,7 @@ fn limit_reached(tested: u64, opts: &CertifyOptions, start: Instant) -> Option<S
 /// (CPU), then the backend's vertex check of those that have one. Returns the
 /// centres and per sub-box `None` (no certificate) or the backend's verdict.
 #[allow(clippy::type_complexity)]
-fn check_batch(
+fn lyapunov_batch(
     problem: &CertifyProblem,
     backend: &mut dyn VertexBackend,
     batch: &[Queued],
@@ -706,6 +716,36 @@ fn check_batch(
     let verdicts = job_of.iter().map(|j| j.map(|j| verdicts[j])).collect();
     let centres = prepared.into_iter().map(|(c, _)| c).collect();
     Ok((centres, verdicts))
+}
+
+/// A batch's two tests: the Lyapunov test of [`lyapunov_batch`], then, where
+/// `coefficients` (the family qualifies, [`kharitonov::applies`]), the
+/// coefficient test on each sub-box it did not prove. Returns the centres,
+/// the verdicts (a sub-box the second test proves becomes `Some(None)`) and
+/// how many the second test proved.
+#[allow(clippy::type_complexity)]
+fn check_batch(
+    problem: &CertifyProblem,
+    backend: &mut dyn VertexBackend,
+    batch: &[Queued],
+    coefficients: bool,
+) -> Result<(Vec<Vec<f64>>, Vec<Option<Option<u64>>>, u64), RobustError> {
+    let (centres, mut verdicts) = lyapunov_batch(problem, backend, batch)?;
+    if !coefficients {
+        return Ok((centres, verdicts, 0));
+    }
+    let proven: Vec<bool> = batch
+        .par_iter()
+        .zip(&verdicts)
+        .map(|(q, v)| *v != Some(None) && kharitonov::coefficients_proven(&problem.sys, &q.bx))
+        .collect();
+    for (v, &p) in verdicts.iter_mut().zip(&proven) {
+        if p {
+            *v = Some(None);
+        }
+    }
+    let count = proven.iter().filter(|&&p| p).count() as u64;
+    Ok((centres, verdicts, count))
 }
 
 /// Count the proven sub-boxes of a batch (keeping some for the figure) and

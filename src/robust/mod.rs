@@ -27,6 +27,7 @@ pub mod certify;
 pub mod certify_figures;
 pub mod certify_gpu;
 pub mod disk;
+pub mod kharitonov;
 pub mod margins;
 pub mod sensitivity;
 pub mod subbox;
