@@ -4,10 +4,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use serde_json::{json, Value};
-
 use ridesweep::lti::model::Model;
 use ridesweep::robust::disk::{disk_margins, DiskMargin, DiskMargins, FeedbackLoop};
+use ridesweep::robust::report::disk_json;
 
 use super::{load_vehicle, print_json, CliError, CliResult};
 use crate::Common;
@@ -23,23 +22,6 @@ pub struct DiskArgs {
     /// complementary sensitivity T (MATLAB diskmargin, python-control disk_margins).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub skew: f64,
-}
-
-fn margin_json(label: &str, name: &str, d: &DiskMargin, seconds: f64) -> Value {
-    json!({
-        label: name,
-        "disk_margin": d.disk_margin,
-        "gain_margin_db": if d.gain_margin_db.is_finite() { json!(d.gain_margin_db) } else { Value::Null },
-        "phase_margin_deg": d.phase_margin_deg,
-        "frequency_hz": d.omega / (2.0 * std::f64::consts::PI * seconds),
-    })
-}
-
-fn side_json(d: &DiskMargins, names: &[String], seconds: f64) -> Value {
-    json!({
-        "loops": d.loops.iter().zip(names).map(|(m, n)| margin_json("loop", n, m, seconds)).collect::<Vec<_>>(),
-        "multiloop": margin_json("loops", "all", &d.multiloop, seconds),
-    })
 }
 
 fn print_side(title: &str, d: &DiskMargins, names: &[String], seconds: f64) {
@@ -85,11 +67,7 @@ pub fn run(args: DiskArgs) -> CliResult {
     let (input, output) =
         disk_margins(&l.a, &l.b, &l.k, args.skew).map_err(|e| e.in_seconds(seconds))?;
     if args.common.json {
-        print_json(&json!({
-            "skew": args.skew,
-            "input": side_json(&input, inputs, seconds),
-            "output": side_json(&output, states, seconds),
-        }));
+        print_json(&disk_json(args.skew, &input, &output, &l));
     } else {
         print_side("plant input (controls)", &input, inputs, seconds);
         print_side("plant output (states)", &output, states, seconds);

@@ -3,13 +3,12 @@
 //! margin" table). The search is `ridesweep::robust::margins`; this file parses
 //! the options and renders the table or the JSON.
 use clap::Args;
-use serde_json::{json, Value};
-
 use std::path::PathBuf;
 
 use ridesweep::family::model_parameters;
 use ridesweep::lti::model::Model;
 use ridesweep::robust::margins::{all_margins, margins_of_family, Margin, MarginOptions};
+use ridesweep::robust::report::{model_margins_json, tracv_margins_json};
 use ridesweep::robust::{parameter_unit, RobustError};
 use ridesweep::vehicle::statespace::Suspension;
 
@@ -76,14 +75,12 @@ pub fn run(args: MarginsArgs) -> CliResult {
     let v = load_vehicle(args.common.vehicle.as_deref())?;
     let margins = all_margins(&v, args.suspension, &opts).map_err(robust_error)?;
     if args.common.json {
-        print_json(&json!({
-            "suspension": args.suspension.name(),
-            "range": [opts.lo, opts.hi],
-            "tol": opts.tol,
-            "eigenvalue_unit": "1/tau_D",
-            "tau_d_s": v.flight.tau_dynamic_s,
-            "margins": margins.iter().map(margin_json).collect::<Vec<_>>(),
-        }));
+        print_json(&tracv_margins_json(
+            args.suspension,
+            v.flight.tau_dynamic_s,
+            &opts,
+            &margins,
+        ));
         return Ok(());
     }
     println!(
@@ -138,13 +135,7 @@ fn run_model(args: &MarginsArgs, path: &std::path::Path, opts: &MarginOptions) -
     let margins = margins_of_family(&family, opts).map_err(robust_error)?;
     let unit = &model.time_unit;
     if args.common.json {
-        print_json(&json!({
-            "model": model.name,
-            "range": [opts.lo, opts.hi],
-            "tol": opts.tol,
-            "eigenvalue_unit": format!("1/{unit}"),
-            "margins": margins.iter().map(margin_json).collect::<Vec<_>>(),
-        }));
+        print_json(&model_margins_json(&model, opts, &margins));
         return Ok(());
     }
     println!(
@@ -226,23 +217,4 @@ fn print_notes(margins: &[Margin]) {
             m.stopped.as_deref().unwrap_or("")
         );
     }
-}
-
-/// One margin as JSON (the issue's shape plus the bracket and search extent).
-pub fn margin_json(m: &Margin) -> Value {
-    json!({
-        "param": m.param,
-        "direction": m.direction.symbol(),
-        "nominal": m.nominal,
-        "unit": parameter_unit(&m.param),
-        "absolute_steps": m.absolute,
-        "boundary_scale": m.boundary_scale,
-        "boundary_value": m.boundary_value,
-        "bracket": m.bracket.map(|(a, b)| json!([a, b])),
-        "crossing": m.crossing.map(|z| json!({"re": z.re, "im": z.im})),
-        "kind": m.kind(),
-        "frequency_hz": m.frequency_hz,
-        "searched_to": m.searched_to,
-        "stopped": m.stopped,
-    })
 }

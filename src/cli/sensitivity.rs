@@ -6,9 +6,10 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use serde_json::{json, Value};
+use serde_json::json;
 
 use ridesweep::lti::model::Model;
+use ridesweep::robust::report::sensitivity_json;
 use ridesweep::robust::sensitivity::{
     model_sensitivities, sensitivities, write_figures, DerivativeSource, Sensitivities,
 };
@@ -71,60 +72,6 @@ pub fn run(args: SensitivityArgs) -> CliResult {
         println!("wrote {}", files.join(", "));
     }
     Ok(())
-}
-
-/// The whole result as JSON.
-pub fn sensitivity_json(s: &Sensitivities) -> Value {
-    let eig: Vec<Value> = s
-        .eigenvalues
-        .iter()
-        .zip(&s.condition)
-        .map(|(z, k)| {
-            json!({"re": z.re, "im": z.im, "condition": k,
-                   "frequency_hz": is_oscillatory(*z).then(|| frequency_hz(*z, s.seconds_per_time_unit))})
-        })
-        .collect();
-    let r = s.rms.as_ref().ok().copied();
-    let params: Vec<Value> = s
-        .params
-        .iter()
-        .map(|p| {
-            json!({
-                "param": p.param,
-                "nominal": p.nominal,
-                "unit": p.unit,
-                "dA_dp": p.source,
-                "abscissa": {"derivative": p.abscissa, "normalised": p.abscissa_normalised()},
-                "rms": p.rms.map(|d| json!({
-                    "derivative": d,
-                    "normalised": p.nominal * d,
-                    "logarithmic": r.map(|r| p.nominal * d / r),
-                })),
-                "eigenvalues": p.eigen.iter().enumerate().map(|(i, d)| {
-                    let n = p.eigen_normalised(i);
-                    json!({"re": d.re, "im": d.im, "normalised_re": n.re, "normalised_im": n.im})
-                }).collect::<Vec<_>>(),
-            })
-        })
-        .collect();
-    let mut obj = json!({
-        "system": s.system,
-        "suspension": s.suspension.map(|x| x.name()),
-        "eigenvalue_unit": format!("1/{}", s.time_unit),
-        "method": {
-            "dA_dp": "linear term L of the one-parameter exact polynomial expansion Family::polynomial (chain rule dz/dp = -1/p^2 where the entry is affine in 1/p); a central difference with step 1e-6|p| where there is none (each parameter's dA_dp says which)",
-            "eigenvalues": "first-order perturbation dλ/dp = wᴴ A' v / (wᴴ v), left and right eigenvectors",
-            "rms": "derivative of the Lyapunov solution: A Σ' + Σ' Aᵀ + (A'Σ + ΣA'ᵀ + d'dᵀ + dd'ᵀ) = 0",
-        },
-        "eigenvalues": eig,
-        "dominant": s.dominant,
-        "rms": {"output": s.rms_output, "unit": s.rms_unit, "value": r},
-        "parameters": params,
-    });
-    if let Err(why) = &s.rms {
-        obj["rms_unavailable"] = json!(why);
-    }
-    obj
 }
 
 fn print_tables(s: &Sensitivities) {

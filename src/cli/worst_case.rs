@@ -5,8 +5,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use serde_json::json;
-
+use ridesweep::robust::report::{worst_case_json, worst_case_unit};
 use ridesweep::robust::worst_case::{worst_case, WorstCase, WorstCaseOptions, WorstMetric};
 use ridesweep::sweep::plan::Plan;
 use ridesweep::sweep::run::Backend;
@@ -78,36 +77,14 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
         eprintln!("note: {n}");
     }
     let w = worst_case(&plan, metric, &mut backend, &opts).map_err(robust_error)?;
-    let unit = match metric {
-        WorstMetric::SpectralAbscissa => format!("1/{}", plan.family.time_unit_name()),
-        WorstMetric::IsoMargin => metric.unit().to_string(),
-    };
+    let unit = worst_case_unit(&plan, metric);
     if args.json {
-        print_worst_json(&plan, &w, &unit, &backend);
+        print_json(&worst_case_json(&plan, &w, &unit, &backend));
         return Ok(());
     }
     print_search(&plan, metric, &w, &unit, &backend);
     print_verdict(&plan, metric, &w);
     Ok(())
-}
-
-/// `--json`: the search's result with the sweep, backend and worst point.
-fn print_worst_json(plan: &Plan, w: &WorstCase, unit: &str, backend: &Backend) {
-    let mut v = json!(w);
-    v["sweep_file"] = json!(plan.source);
-    v["suspension"] = json!(plan.family.suspension().map(|s| s.name()));
-    v["model"] = json!(plan.family.model().map(|m| m.model.name.clone()));
-    v["unit"] = json!(unit);
-    v["backend"] = json!(backend.name());
-    v["adapter"] = json!(backend.adapter());
-    v["precision"] = json!(backend.precision());
-    v["worst_point"] = json!(w
-        .names
-        .iter()
-        .zip(&w.params)
-        .map(|(k, x)| (k.clone(), json!(x)))
-        .collect::<serde_json::Map<_, _>>());
-    print_json(&v);
 }
 
 /// The box searched, the coarse grid, each local search, and the worst point.

@@ -12,7 +12,7 @@
 //!
 //! Everything here works on a [`Family`] (named parameters → direct model
 //! assembly); nothing here knows clap. [`bars`] draws the sensitivity bar chart
-//! with the [`crate::figures`] plumbing.
+//! with the [`crate::figures`] plumbing; [`report`] builds the commands' JSON.
 use crate::error::{ErrorKind, Kinded};
 use nalgebra::{Complex, DMatrix};
 
@@ -28,6 +28,7 @@ pub mod certify_figures;
 pub mod certify_gpu;
 pub mod disk;
 pub mod margins;
+pub mod report;
 pub mod sensitivity;
 pub mod subbox;
 pub mod worst_case;
