@@ -30,7 +30,9 @@ import csv
 import json
 import os
 import re
+import shutil
 import tempfile
+import weakref
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -215,7 +217,8 @@ class Model:
         """A python-control ``StateSpace`` at the nominal or given values, with
         inputs ``inputs + noises`` and named states and outputs. With
         ``closed_loop`` the feedback is closed, u = K x + v: A + BK, [B E],
-        C + DK, [D 0] (v the input named as u); else A, [B E], C, [D 0]."""
+        C + DK, [D 0] (v the input named as u); else A, [B E], C, [D 0].
+        Time is in the model's ``time_unit`` (``seconds_per_unit`` s)."""
         control = _import_control("Model.to_statespace")
         m = self.matrices(**values)
         a, c = m["A"], m["C"]
@@ -357,10 +360,9 @@ class Sweep:
     """A finished sweep: its ``summary`` (``summary.json`` as a dict), the
     output directory ``out``, and the points file's ``columns``."""
 
-    def __init__(self, result: Dict[str, Any], keep: Any = None) -> None:
+    def __init__(self, result: Dict[str, Any]) -> None:
         """Wrap the native sweep's result (use :func:`sweep`)."""
         self._result = result
-        self._keep = keep  # a TemporaryDirectory that lives as long as this sweep
         self._columns: Optional[Dict[str, np.ndarray]] = None
 
     @property
@@ -441,19 +443,31 @@ def sweep(
     """Run a sweep file (or a dict with a sweep file's keys) as ``ridesweep
     sweep FILE --out OUT --no-maps`` does: ``backend`` "auto", "gpu" or
     "cpu"; ``precision`` "auto", "f32" or "f64"; ``out`` the output
-    directory (default: a temporary one, kept as long as the returned
+    directory (default: a temporary one, removed with the returned
     :class:`Sweep`); ``progress`` draws a bar on stderr. Ctrl-C stops it after
-    the chunks in flight (stored in ``out``) and raises ``KeyboardInterrupt``."""
-    keep = tempfile.TemporaryDirectory(prefix="ridesweep-")
+    the chunks in flight and raises ``KeyboardInterrupt`` naming the
+    directory that holds the completed chunks (kept, a temporary one too)."""
+    base = tempfile.mkdtemp(prefix="ridesweep-")
     if isinstance(path_or_dict, Mapping):
-        file = os.path.join(keep.name, "sweep.toml")
+        file = os.path.join(base, "sweep.toml")
         with open(file, "w") as f:
             f.write(_sweep_text(path_or_dict))
     else:
         file = os.fspath(path_or_dict)
-    target = os.path.join(keep.name, "out") if out is None else os.fspath(out)
-    result = json.loads(_native.sweep(file, target, backend, precision, bool(progress)))
-    return Sweep(result, keep)
+    target = os.path.join(base, "out") if out is None else os.fspath(out)
+    try:
+        result = json.loads(_native.sweep(file, target, backend, precision, bool(progress)))
+    except KeyboardInterrupt:
+        # The completed chunks stay where they are (a temporary directory too).
+        raise KeyboardInterrupt(
+            f"sweep interrupted: the completed chunks are stored in {target}"
+        ) from None
+    except BaseException:
+        shutil.rmtree(base, ignore_errors=True)
+        raise
+    done = Sweep(result)
+    weakref.finalize(done, shutil.rmtree, base, True)
+    return done
 
 
 def _plan_source(path_or_dict: SweepSpec) -> Tuple[Optional[str], Optional[str]]:
