@@ -16,7 +16,7 @@ def binary() -> Path:
     """The ridesweep binary built from this repository."""
     env = os.environ.get("RIDESWEEP_BIN")
     target = os.environ.get("CARGO_TARGET_DIR", str(REPO / "target"))
-    path = Path(env) if env else Path(target) / "release" / "ridesweep"
+    path = (Path(env) if env else Path(target) / "release" / "ridesweep").resolve()
     assert path.exists(), (
         f"no ridesweep binary at {path}: run `cargo build --release` in {REPO} "
         "or set RIDESWEEP_BIN"
