@@ -11,7 +11,7 @@ use serde_json::Value;
 
 use common::cli::{exits, ok, run_in};
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
-use ridesweep::lti::analysis::analyze;
+use ridesweep::lti::analysis::{analyze, ModeInfo};
 use ridesweep::lti::model::Model;
 use ridesweep::numeric::riccati::solve_care;
 
@@ -29,6 +29,60 @@ fn matrix(v: &Value) -> DMatrix<f64> {
 
 fn load(file: &str) -> Model {
     Model::load(std::path::Path::new(&format!("{ROOT}/{file}"))).unwrap()
+}
+
+/// The modes, as python-control's `damp` gives each pole's natural frequency
+/// (rad/s) and damping ratio: ours list a pair once (Im > 0), so every pole
+/// of `damp` with Im ≥ 0 is one of our modes and there are no others.
+#[test]
+fn modes_are_what_damp_gives() {
+    for case in reference()["models"].as_array().unwrap() {
+        let file = case["file"].as_str().unwrap();
+        let m = load(file);
+        assert_eq!(m.time_unit, "s", "{file}: damp's frequencies are rad/s");
+        let r = analyze(&m, &m.nominal, Boundary1978::ReducedComfort, Exposure::H1).unwrap();
+        let damp: Vec<[f64; 4]> = serde_json::from_value(case["damp"].clone()).unwrap();
+        let upper: Vec<&[f64; 4]> = damp.iter().filter(|d| d[1] >= 0.0).collect();
+        assert_eq!(
+            r.modes.len(),
+            upper.len(),
+            "{file}: one mode per real pole and pair"
+        );
+        let scale = damp.iter().map(|d| d[2]).fold(0.0, f64::max);
+        for d in upper {
+            let mode = r
+                .modes
+                .iter()
+                .min_by(|a, b| {
+                    let dist = |x: &&ModeInfo| (x.re - d[0]).hypot(x.im - d[1]);
+                    dist(a).total_cmp(&dist(b))
+                })
+                .unwrap();
+            assert!(
+                (mode.re - d[0]).hypot(mode.im - d[1]) <= 1e-10 * scale,
+                "{file}: no mode at {d:?}"
+            );
+            assert!(
+                (mode.natural_frequency_rad_s - d[2]).abs() <= 1e-10 * scale,
+                "{file}: ω_n {} vs {}",
+                mode.natural_frequency_rad_s,
+                d[2]
+            );
+            assert!(
+                (mode.damping - d[3]).abs() <= 1e-9,
+                "{file}: ζ {} vs {}",
+                mode.damping,
+                d[3]
+            );
+            let two_pi = 2.0 * std::f64::consts::PI;
+            assert!(
+                (mode.natural_frequency_hz * two_pi - mode.natural_frequency_rad_s).abs()
+                    <= 1e-12 * scale
+            );
+            assert!((mode.damped_frequency_hz * two_pi - d[1]).abs() <= 1e-10 * scale);
+            assert_eq!(mode.period_s.is_some(), d[1] != 0.0);
+        }
+    }
 }
 
 #[test]

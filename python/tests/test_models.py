@@ -56,6 +56,27 @@ def test_eigenvalues_and_rms_match_python_control(name):
     assert set(r["units"]) == set(m.outputs)
 
 
+@pytest.mark.parametrize("name", SHIPPED)
+def test_modes_are_what_damp_gives(name):
+    """Modes as python-control's damp: natural frequency |λ| and damping ratio
+    −Re λ/|λ| of every pole; ours list a pair once (Im > 0), so damp's poles
+    with Im ≥ 0 are exactly our modes."""
+    m = ridesweep.load_model(MODELS / name)
+    modes = m.analyze()["modes"]
+    wn, zeta, poles = control.damp(m.to_statespace(closed_loop=True), doprint=False)
+    upper = [(p, w, z) for p, w, z in zip(poles, wn, zeta) if p.imag >= 0]
+    assert len(modes) == len(upper), name
+    scale = max(wn)  # |λ| in 1/time unit, as the eigenvalues
+    for p, w, z in upper:
+        mode = min(modes, key=lambda x: abs(complex(x["eigenvalue"]["re"], x["eigenvalue"]["im"]) - p))
+        assert abs(complex(mode["eigenvalue"]["re"], mode["eigenvalue"]["im"]) - p) <= 1e-10 * scale
+        # damp's frequency is in rad per the system's time unit; ours in rad/s.
+        assert abs(mode["natural_frequency_rad_s"] * m.seconds_per_unit - w) <= 1e-10 * scale, name
+        assert abs(mode["damping_ratio"] - z) <= 1e-9, name
+        assert math.isclose(mode["natural_frequency_hz"] * 2 * math.pi, mode["natural_frequency_rad_s"])
+        assert (mode["period_s"] is None) == (p.imag == 0)
+
+
 def test_lqr_with_cross_terms_matches_python_control():
     """quarter-car-lqr weighs outputs with a feedthrough D, so its cost has
     the cross term N = C' Qy D: python-control's lqr(A, B, Q, R, N) with

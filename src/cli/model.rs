@@ -65,21 +65,23 @@ fn print_analysis(model: &Model, r: &ModelAnalysis, boundary: Boundary1978, expo
         print_gain_rows(model, k);
     }
     println!(
-        "modes (eigenvalues in 1/{}, frequency in Hz, period in s):",
+        "modes as `damp` lists them (a pair once, by its eigenvalue with Im > 0; eigenvalue in 1/{}, natural frequency |λ| in rad/s and Hz, damped frequency |Im λ|/2π in Hz, period in s):",
         model.time_unit
     );
     println!(
-        "  {:>14} {:>14} {:>12} {:>12} {:>9}",
-        "Re", "Im", "freq Hz", "period s", "zeta"
+        "  {:>14} {:>14} {:>9} {:>13} {:>12} {:>12} {:>12}",
+        "Re", "Im", "zeta", "wn rad/s", "wn Hz", "wd Hz", "period s"
     );
     for m in &r.modes {
         println!(
-            "  {:>14.6e} {:>14.6e} {:>12.5} {:>12} {:>9.5}",
+            "  {:>14.6e} {:>14.6e} {:>9.5} {:>13.6e} {:>12.5} {:>12.5} {:>12}",
             m.re,
             m.im,
-            m.frequency_hz,
+            m.damping,
+            m.natural_frequency_rad_s,
+            m.natural_frequency_hz,
+            m.damped_frequency_hz,
             m.period_s.map_or("-".to_string(), |p| format!("{p:.5}")),
-            m.damping
         );
     }
     match &r.rms {

@@ -17,17 +17,23 @@ use crate::numeric::eig::{eigenvalues, unstable};
 use crate::numeric::lyapunov::covariance;
 use crate::numeric::NumericError;
 
-/// One eigenvalue as a mode.
+/// One mode as python-control's and MATLAB's `damp` give it: a real
+/// eigenvalue, or a complex pair (listed once, by its eigenvalue with Im > 0).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModeInfo {
-    /// The eigenvalue, 1/time_unit.
+    /// The eigenvalue, 1/time_unit (Im ≥ 0).
     pub re: f64,
     pub im: f64,
-    /// Damped frequency |Im λ|/2π, Hz.
-    pub frequency_hz: f64,
+    /// Natural frequency ω_n = |λ| in rad/s.
+    pub natural_frequency_rad_s: f64,
+    /// ω_n / 2π, Hz.
+    pub natural_frequency_hz: f64,
+    /// Damped frequency |Im λ| / 2π, Hz (0 for a real eigenvalue).
+    pub damped_frequency_hz: f64,
     /// 2π/|Im λ| in seconds; `None` for a real eigenvalue.
     pub period_s: Option<f64>,
-    /// ζ = −Re λ / |λ| (1 for a real negative eigenvalue).
+    /// ζ = −Re λ / |λ| (1 for a real negative eigenvalue, −1 for a real
+    /// positive one, as `damp`; 0 for λ = 0, where `damp` has NaN).
     pub damping: f64,
 }
 
@@ -58,16 +64,28 @@ pub struct ModelAnalysis {
     pub iso: Vec<OutputIso>,
 }
 
-/// The modes of eigenvalues `ev` (1/time unit of `seconds_per_unit` s).
+/// The modes of eigenvalues `ev` (1/time unit of `seconds_per_unit` s), in
+/// their order, a conjugate pair once: an eigenvalue with Im < 0 is dropped
+/// when its conjugate (to 1e-9 of its size, as `numeric::eig` pairs them) is
+/// in the list.
 pub fn modes(ev: &[Complex<f64>], seconds_per_unit: f64) -> Vec<ModeInfo> {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let paired = |z: &Complex<f64>| {
+        ev.iter()
+            .any(|w| w.im > 0.0 && (w - z.conj()).norm() <= 1e-9 * z.norm())
+    };
     ev.iter()
+        .filter(|z| !(z.im < 0.0 && paired(z)))
         .map(|z| {
-            let w = z.im.abs() / seconds_per_unit;
+            let wn = z.norm() / seconds_per_unit;
+            let wd = z.im.abs() / seconds_per_unit;
             ModeInfo {
                 re: z.re,
-                im: z.im,
-                frequency_hz: w / (2.0 * std::f64::consts::PI),
-                period_s: (z.im != 0.0).then(|| 2.0 * std::f64::consts::PI / w),
+                im: z.im.abs(),
+                natural_frequency_rad_s: wn,
+                natural_frequency_hz: wn / two_pi,
+                damped_frequency_hz: wd / two_pi,
+                period_s: (z.im != 0.0).then(|| two_pi / wd),
                 damping: if z.norm() > 0.0 {
                     -z.re / z.norm()
                 } else {

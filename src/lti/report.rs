@@ -50,8 +50,12 @@ pub fn analysis_json(
         "eigenvalue_unit": format!("1/{}", model.time_unit),
         "eigenvalues": eig_json(&r.eigenvalues),
         "modes": r.modes.iter().map(|m| json!({
-            "re": m.re, "im": m.im, "frequency_hz": m.frequency_hz,
-            "period_s": m.period_s, "damping_ratio": m.damping,
+            "eigenvalue": {"re": m.re, "im": m.im},
+            "natural_frequency_rad_s": m.natural_frequency_rad_s,
+            "natural_frequency_hz": m.natural_frequency_hz,
+            "damped_frequency_hz": m.damped_frequency_hz,
+            "damping_ratio": m.damping,
+            "period_s": m.period_s,
         })).collect::<Vec<_>>(),
         "stable": r.unstable.is_empty(),
     });

@@ -115,6 +115,11 @@ def model_case(file, active):
             ["body_accel", "travel", "tyre_defl"] if active is not None
             else ["body_accel", "pitch_accel", "travel_f", "travel_r", "tyre_f", "tyre_r"], rms)},
     }
+    # python-control's damp: natural frequency (rad/s) and damping ratio of
+    # every pole, a pair's two poles each.
+    wn, zeta, poles = control.damp(control.ss(A, E, C, np.zeros((C.shape[0], E.shape[1]))),
+                                   doprint=False)
+    out["damp"] = [[p.real, p.imag, w, z] for p, w, z in zip(poles, wn, zeta)]
     if K is not None:
         out["gains"] = K.tolist()
     return out
