@@ -67,6 +67,7 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    ridesweep::eval::gpu::device::provide_runtime_dir();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Analyze(a) => cli::analyze::run(a),

@@ -720,3 +720,48 @@ fn verify_on_the_gpu_passes_and_writes_its_section() {
     }
     assert!(ver["tolerances"].as_array().unwrap().len() >= 5);
 }
+
+/// `--backend auto` never runs on a software renderer when the CPU path is
+/// there: on a host whose best adapter is llvmpipe (CI) it runs the CPU path
+/// and says why in one note; with a hardware adapter it takes the GPU. Mesa's
+/// XDG_RUNTIME_DIR warning never reaches the user, even with the variable unset.
+#[test]
+fn auto_prefers_the_cpu_path_to_a_software_adapter() {
+    use ridesweep::eval::gpu::device::{AdapterSelection, GpuContext};
+    let software = match GpuContext::new(AdapterSelection::Default) {
+        Ok(ctx) => ctx.is_software(),
+        Err(e) => {
+            if std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("RIDESWEEP_REQUIRE_GPU=1 but no adapter: {e}");
+            }
+            eprintln!("SKIPPED: no adapter ({e})");
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = sweep_file(dir.path(), "auto.toml", SMALL);
+    for backend in [None, Some("gpu")] {
+        let mut args = vec!["sweep", sweep.as_str(), "--out", "out", "--no-maps"];
+        if let Some(b) = backend {
+            args.extend(["--backend", b]);
+        }
+        let o = Command::new(BIN)
+            .args(&args)
+            .current_dir(dir.path())
+            .env_remove("XDG_RUNTIME_DIR")
+            .output()
+            .unwrap();
+        let err = stderr(&o);
+        assert!(o.status.success(), "{err}");
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(!err.contains("XDG_RUNTIME_DIR"), "{err}");
+        let on_cpu = out.contains("on cpu [");
+        match backend {
+            None if software => {
+                assert!(on_cpu, "{out}");
+                assert_eq!(err.matches("software renderer").count(), 1, "{err}");
+            }
+            _ => assert!(!on_cpu && out.contains("on gpu ["), "{backend:?}: {out}"),
+        }
+    }
+}

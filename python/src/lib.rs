@@ -88,6 +88,8 @@ pub(crate) fn json_text(v: &serde_json::Value) -> String {
 
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // Before any of ridesweep's threads: Mesa's XDG_RUNTIME_DIR warning.
+    ridesweep::eval::gpu::device::provide_runtime_dir();
     let py = m.py();
     m.add("InputError", py.get_type::<InputError>())?;
     m.add("NumericalError", py.get_type::<NumericalError>())?;

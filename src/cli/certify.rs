@@ -71,6 +71,13 @@ fn open_vertex_backend(choice: CertifyBackend) -> Result<Box<dyn VertexBackend>,
         CertifyBackend::Cpu => Ok(Box::new(CpuVertices)),
         CertifyBackend::Gpu | CertifyBackend::Auto => {
             match ridesweep::robust::certify_gpu::GpuVertices::open() {
+                Ok(g) if choice == CertifyBackend::Auto && g.is_software() => {
+                    eprintln!(
+                        "certify: {}",
+                        ridesweep::sweep::backends::software_adapter_note(&g.adapter_name())
+                    );
+                    Ok(Box::new(CpuVertices))
+                }
                 Ok(g) => Ok(Box::new(g)),
                 Err(e) if choice == CertifyBackend::Auto => {
                     eprintln!("certify: no f64 GPU adapter ({e}); using the CPU twin");

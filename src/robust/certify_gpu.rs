@@ -50,6 +50,11 @@ pub struct GpuVertices {
 }
 
 impl GpuVertices {
+    /// Whether the adapter is a software renderer on the CPU.
+    pub fn is_software(&self) -> bool {
+        self.ctx.is_software()
+    }
+
     /// Open the best adapter (`WGPU_ADAPTER_NAME` and `WGPU_BACKEND` apply);
     /// refused when it has no f64.
     pub fn open() -> Result<GpuVertices, GpuError> {

@@ -74,6 +74,14 @@ fn gpu_precision(
 
 const CPU_FALLBACK: &str = "falling back to the CPU backend (nalgebra, f64)";
 
+/// The note of `--backend auto` on a host whose only adapter, `adapter`, is a
+/// software renderer on the CPU.
+pub fn software_adapter_note(adapter: &str) -> String {
+    format!(
+        "the only GPU adapter, {adapter}, is a software renderer on the CPU: --backend auto runs the CPU backend (nalgebra, f64) instead; --backend gpu uses the adapter"
+    )
+}
+
 /// Open one backend: the CPU, or the default or given GPU adapter.
 pub fn open_backend(
     choice: BackendChoice,
@@ -89,6 +97,10 @@ pub fn open_backend(
         None => AdapterSelection::Default,
     };
     match GpuContext::new(selection) {
+        Ok(ctx) if choice == BackendChoice::Auto && adapter.is_none() && ctx.is_software() => {
+            notes.push(software_adapter_note(&ctx.adapter_name()));
+            Ok(Backend::Cpu)
+        }
         Ok(ctx) => {
             let precision = gpu_precision(precision, ctx.supports_f64(), || {
                 format!(
@@ -150,7 +162,8 @@ pub fn available_adapters() -> String {
 
 /// Every GPU of this host for `--adapter all`: the adapters of the first
 /// hardware adapter's API (a GPU seen through Vulkan and DX12 counts once), CPU
-/// adapters such as lavapipe only when there is nothing else. One precision
+/// adapters such as lavapipe only when there is nothing else and the backend
+/// is `gpu` (`auto` runs the CPU path then). One precision
 /// for all of them.
 fn open_all(
     choice: BackendChoice,
@@ -165,9 +178,13 @@ fn open_all(
             Err(e) => notes.push(format!("adapter {i} skipped: {e}")),
         }
     }
-    let is_cpu = |c: &GpuContext| c.adapter_info().device_type == wgpu::DeviceType::Cpu;
-    if ctxs.iter().any(|c| !is_cpu(c)) {
-        ctxs.retain(|c| !is_cpu(c));
+    if ctxs.iter().any(|c| !c.is_software()) {
+        ctxs.retain(|c| !c.is_software());
+    } else if choice == BackendChoice::Auto {
+        if let Some(c) = ctxs.first() {
+            notes.push(software_adapter_note(&c.adapter_name()));
+            return Ok(vec![Backend::Cpu]);
+        }
     }
     if let Some(api) = ctxs.first().map(|c| c.adapter_info().backend) {
         ctxs.retain(|c| c.adapter_info().backend == api);

@@ -47,6 +47,35 @@ pub struct AdapterSummary {
 /// Invocations per workgroup (measured best on lavapipe).
 pub const DEFAULT_WORKGROUP_SIZE: u32 = 64;
 
+/// Give Mesa's Vulkan drivers the `XDG_RUNTIME_DIR` they complain about
+/// ("XDG_RUNTIME_DIR is invalid or not set", on every adapter enumeration)
+/// when the environment has none: a private directory
+/// `<temp>/ridesweep-runtime-<uid>` (mode 0700), created if needed. Nothing
+/// is written there by ridesweep. Call it before any other thread starts
+/// (it sets an environment variable): the binary's `main` and the Python
+/// module's initialisation do.
+pub fn provide_runtime_dir() {
+    let usable = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(std::path::PathBuf::from)
+        .is_some_and(|d| d.is_dir());
+    if usable {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+        // SAFETY: getuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::getuid() };
+        let dir = std::env::temp_dir().join(format!("ridesweep-runtime-{uid}"));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        let private = std::fs::metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.permissions().mode() & 0o077 == 0);
+        if private {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
+}
+
 /// A device, its queue, cached pipelines and reused buffers.
 pub struct GpuContext {
     // Kept alive for the adapter and device.
@@ -279,6 +308,12 @@ impl GpuContext {
     /// Whether f64 kernels can run.
     pub fn supports_f64(&self) -> bool {
         self.shader_f64
+    }
+
+    /// Whether the adapter is a software renderer on the CPU (llvmpipe,
+    /// SwiftShader, WARP): `--backend auto` prefers the nalgebra path there.
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
     }
 
     /// Invocations per workgroup (1..=the adapter's limit); pipelines are rebuilt.
