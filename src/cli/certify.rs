@@ -13,6 +13,8 @@ use ridesweep::robust::certify::{
 };
 use ridesweep::robust::certify_figures::{margin_bars, partition_figure};
 use ridesweep::robust::frequency_hz;
+use ridesweep::robust::ride_certify::{RideInterval, RideOptions};
+use ridesweep::robust::ride_plan::{certify_ride, ride_targets, RideReport};
 use ridesweep::sweep::plan::Plan;
 
 use super::{num, print_json, CliError, CliResult};
@@ -61,9 +63,36 @@ pub struct CertifyArgs {
     /// Write the figures here: the margin bar chart, and the partition for a 2-D box.
     #[arg(long, value_name = "DIR")]
     pub figures: Option<PathBuf>,
+    /// Also bound the worst-case ride over the box (scale 1) once it is proven
+    /// stable: each output's rms and the `[lqr]` cost, as certified intervals.
+    #[arg(long)]
+    pub ride: bool,
+    /// With --ride: only these outputs (repeat; default every output).
+    #[arg(long = "output", value_name = "NAME", requires = "ride")]
+    pub outputs: Vec<String>,
+    /// With --ride: relative gap (upper − lower)/upper at which an interval is good enough.
+    #[arg(long, default_value_t = 1e-2, requires = "ride")]
+    pub gap: f64,
+    /// With --ride: stop each interval after this many seconds with the interval reached.
+    #[arg(long, value_name = "SECONDS", requires = "ride")]
+    pub ride_time_limit: Option<f64>,
+    /// With --ride: most sub-boxes (SDPs) per interval.
+    #[arg(long, default_value_t = 20_000, requires = "ride")]
+    pub ride_max_boxes: u64,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Seconds → a limit; a bad value is named with its option.
+fn seconds(option: &str, t: Option<f64>) -> Result<Option<Duration>, CliError> {
+    match t {
+        None => Ok(None),
+        Some(t) if t.is_finite() && t > 0.0 => Ok(Some(Duration::from_secs_f64(t))),
+        Some(t) => Err(CliError::bad_input(anyhow::anyhow!(
+            "{option} {t}: write a positive number of seconds, e.g. 60"
+        ))),
+    }
 }
 
 fn open_vertex_backend(choice: CertifyBackend) -> Result<Box<dyn VertexBackend>, CliError> {
@@ -129,14 +158,23 @@ pub fn run(args: CertifyArgs) -> CliResult {
         }
         None => box_plan(&args)?,
     };
-    let time_limit = match args.time_limit {
-        None => None,
-        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-        Some(t) => {
-            return Err(CliError::bad_input(anyhow::anyhow!(
-                "--time-limit {t}: write a positive number of seconds, e.g. 60"
-            )))
-        }
+    let time_limit = seconds("--time-limit", args.time_limit)?;
+    let ride_opts = RideOptions {
+        gap: args.gap,
+        time_limit: seconds("--ride-time-limit", args.ride_time_limit)?,
+        max_boxes: args.ride_max_boxes,
+    };
+    if args.ride && !(args.gap > 0.0 && args.gap < 1.0) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--gap {}: write a relative gap in (0, 1), e.g. 1e-2",
+            args.gap
+        )));
+    }
+    // Named outputs are checked before the (long) stability search.
+    let targets = if args.ride {
+        Some(ride_targets(&plan, &args.outputs).map_err(CliError::from)?)
+    } else {
+        None
     };
     let keep = if args.figures.is_some() { 200_000 } else { 0 };
     let opts = CertifyOptions {
@@ -167,6 +205,17 @@ pub fn run(args: CertifyArgs) -> CliResult {
         bar.tick();
     };
     let pc = certify_plan(&plan, &opts, backend.as_mut(), &mut progress).map_err(CliError::from)?;
+    let ride = match &targets {
+        Some((outputs, cost)) => {
+            let mut progress = |name: &str| {
+                bar.set_message(format!("worst-case ride: bounding {name}"));
+                bar.tick();
+            };
+            certify_ride(&plan, &pc, outputs, cost, &ride_opts, &mut progress)
+                .map_err(CliError::from)?
+        }
+        None => None,
+    };
     bar.finish_and_clear();
     if let Some(dir) = &args.figures {
         std::fs::create_dir_all(dir).map_err(|e| {
@@ -194,9 +243,16 @@ pub fn run(args: CertifyArgs) -> CliResult {
         }
     }
     if args.json {
-        print_json(&certificate_json(&plan, &pc, &opts));
+        let mut v = certificate_json(&plan, &pc, &opts);
+        if args.ride {
+            v["ride"] = ride.as_ref().map_or(Value::Null, |r| ride_json(&pc, r));
+        }
+        print_json(&v);
     } else {
         print_summary(&plan, &pc, &opts);
+        if args.ride {
+            print_ride(&pc, ride.as_ref());
+        }
     }
     Ok(())
 }
@@ -301,5 +357,69 @@ fn print_summary(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) {
     );
     if let Some(s) = &c.stopped {
         println!("stopped early: {s}");
+    }
+}
+
+fn interval_json(pc: &PlanCertificate, r: &RideInterval) -> Value {
+    json!({
+        "unit": r.unit, "nominal": r.nominal, "lower": r.lower, "upper": r.upper,
+        "at": params_json(pc, &r.at), "stopped": r.stopped,
+        "sub_boxes": r.boxes, "unbounded_sub_boxes": r.unbounded, "elapsed_s": r.elapsed_s,
+    })
+}
+
+/// `"ride"`: the gap, each output's interval, the cost's (or null and why).
+fn ride_json(pc: &PlanCertificate, r: &RideReport) -> Value {
+    let outputs: serde_json::Map<String, Value> = r
+        .outputs
+        .iter()
+        .map(|o| (o.name.clone(), interval_json(pc, o)))
+        .collect();
+    json!({
+        "gap": r.gap,
+        "outputs": outputs,
+        "cost": r.cost.as_ref().map(|c| interval_json(pc, c)),
+        "cost_absent": r.cost_absent,
+    })
+}
+
+/// The worst-case ride table, or why there is none.
+fn print_ride(pc: &PlanCertificate, ride: Option<&RideReport>) {
+    let Some(r) = ride else {
+        println!(
+            "worst-case ride: not bounded, as the box is not proven stable; the certified margin [{}, {}] says how far it must shrink (scale the box by less than the lower end)",
+            num(pc.certificate.lower),
+            pc.certificate.upper.map_or("-".into(), num)
+        );
+        return;
+    };
+    println!("certified worst-case ride over the box (target gap {:.0e}):", r.gap);
+    println!(
+        "  {:<22} {:>12} {:>12} {:>12} {:>8}  unit",
+        "output", "nominal", "lower", "upper", "gap"
+    );
+    for o in r.outputs.iter().chain(r.cost.iter()) {
+        let gap = o.upper.map_or("-".into(), |u| format!("{:.2}%", 100.0 * (u - o.lower) / u));
+        println!(
+            "  {:<22} {:>12} {:>12} {:>12} {:>8}  {}{}",
+            o.name,
+            num(o.nominal),
+            num(o.lower),
+            o.upper.map_or("none".into(), num),
+            gap,
+            o.unit,
+            o.stopped.as_ref().map_or(String::new(), |s| format!("  (stopped: {s})"))
+        );
+    }
+    for o in r.outputs.iter().chain(r.cost.iter()) {
+        let at: Vec<String> = pc
+            .axes
+            .iter()
+            .map(|a| format!("{}={}", a.name, num(o.at[a.param])))
+            .collect();
+        println!("  lower of {} at {}", o.name, at.join(", "));
+    }
+    if let Some(why) = &r.cost_absent {
+        println!("  no cost interval: {why}");
     }
 }

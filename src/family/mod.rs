@@ -185,6 +185,23 @@ impl Family {
         }
     }
 
+    /// Unit of each output row after [`Family::output_scales`] (TRACV: `g`
+    /// for accelerations, `in` for gaps; a model: its `[outputs.*]` unit).
+    pub fn output_units(&self) -> Vec<String> {
+        match &self.source {
+            Source::Tracv(t) => t
+                .output_names()
+                .iter()
+                .map(|n| if n.starts_with("accel_g") { "g" } else { "in" }.to_string())
+                .collect(),
+            Source::Model(m) => m
+                .order
+                .iter()
+                .map(|&i| m.model.output_units[i].clone())
+                .collect(),
+        }
+    }
+
     /// Unit factor of each output row (TRACV: nondimensional → g or inches;
     /// a model's outputs are in their own units: 1).
     pub fn output_scales(&self) -> Vec<f64> {

@@ -58,7 +58,7 @@
 //! P need not be accurate: any symmetric P with these two properties is a proof.
 use nalgebra::DMatrix;
 
-use crate::family::parametric::{ParametricSystem, Term, VarMap, MAX_STATES};
+use crate::family::parametric::{ParametricSystem, Term, VarMap, MAX_OUTPUTS, MAX_STATES};
 use crate::numeric::lyapunov::solve_lyapunov;
 use crate::robust::dominant_eigenvalue;
 
@@ -66,7 +66,7 @@ use crate::robust::dominant_eigenvalue;
 /// with ‖row i‖ = ‖column i‖ of D⁻¹ S D off the diagonal (to 1e-6), found by
 /// d_i ← d_i (r_i / c_i)^½ sweeps (at most 200); a state with an empty row or
 /// column keeps d_i = 1. `None` if the pattern is not finite or a factor is.
-fn osborne_diagonal(n: usize, size: &[f64]) -> Option<Vec<f64>> {
+pub(crate) fn osborne_diagonal(n: usize, size: &[f64]) -> Option<Vec<f64>> {
     if !size.iter().all(|x| x.is_finite()) {
         return None;
     }
@@ -108,10 +108,10 @@ fn osborne_diagonal(n: usize, size: &[f64]) -> Option<Vec<f64>> {
 }
 
 /// Unit roundoff of f64.
-const U: f64 = f64::EPSILON / 2.0;
+pub(crate) const U: f64 = f64::EPSILON / 2.0;
 
 /// γ_k = k u / (1 − k u).
-fn gamma(k: usize) -> f64 {
+pub(crate) fn gamma(k: usize) -> f64 {
     let ku = k as f64 * U;
     ku / (1.0 - ku)
 }
@@ -222,30 +222,11 @@ impl CertSystem {
         }
     }
 
-    /// δ (index 0 is the constant 1) and a bound on each δ's rounding error.
-    fn deltas(&self, p: &[f64], delta: &mut [f64], err: &mut [f64]) {
-        delta[0] = 1.0;
-        err[0] = 0.0;
-        for (k, (&x, &(map, centre))) in p.iter().zip(&self.vars).enumerate() {
-            let (z, ez) = match map {
-                VarMap::Identity => (x, 0.0),
-                VarMap::Reciprocal => {
-                    // 4u: a GPU's f64 divide may be off by up to ~2.5 ulp.
-                    let z = 1.0 / x;
-                    (z, 4.0 * U * z.abs())
-                }
-            };
-            let d = z - centre;
-            delta[k + 1] = d;
-            err[k + 1] = ez + 2.0 * U * (d.abs() + ez);
-        }
-    }
-
     /// A(p) in f64, row-major.
     pub fn a_at(&self, p: &[f64], a: &mut [f64]) {
         let mut delta = [0.0; 1 + 64];
         let mut err = [0.0; 1 + 64];
-        self.deltas(p, &mut delta, &mut err);
+        deltas(&self.vars, p, &mut delta, &mut err);
         a.copy_from_slice(&self.nominal);
         for t in &self.terms {
             a[t.entry as usize] += t.value(&delta);
@@ -254,32 +235,14 @@ impl CertSystem {
 
     /// A(p) and the entrywise bound R on |Ã − A(δ*)| (module doc).
     pub fn a_with_bounds(&self, p: &[f64], a: &mut [f64], r: &mut [f64]) {
-        let mut delta = [0.0; 1 + 64];
-        let mut err = [0.0; 1 + 64];
-        self.deltas(p, &mut delta, &mut err);
-        a.copy_from_slice(&self.nominal);
-        // r first accumulates Σ|coef| Π g_k (g = |δ| + its error), and
-        // `exact` Σ|coef Π δ_k| for the propagated part.
-        let mut exact = [0.0; MAX_STATES * MAX_STATES];
-        for (e, x) in r.iter_mut().enumerate() {
-            *x = self.nominal[e].abs();
-            exact[e] = self.nominal[e].abs();
-        }
-        for t in &self.terms {
-            let e = t.entry as usize;
-            let value = t.value(&delta);
-            a[e] += value;
-            let g = t
-                .variables()
-                .fold(t.coef.abs(), |x, k| x * (delta[k + 1].abs() + err[k + 1]));
-            r[e] += g;
-            exact[e] += value.abs();
-        }
-        for e in 0..r.len() {
-            let propagated = r[e] - exact[e];
-            let sum_rounding = gamma(self.rounding_count[e] as usize) * r[e];
-            r[e] = 1.01 * (propagated.max(0.0) + sum_rounding) + self.model_tol;
-        }
+        let form = ExactForm {
+            nominal: &self.nominal,
+            terms: &self.terms,
+            rounding_count: &self.rounding_count,
+            vars: &self.vars,
+            model_tol: self.model_tol,
+        };
+        form.values_with_bounds(p, a, r);
     }
 
     /// For each variable k, ‖∂A/∂z_k‖_F at `centre` times the width of z_k
@@ -288,7 +251,7 @@ impl CertSystem {
         let nv = self.vars.len();
         let mut delta = [0.0; 1 + 64];
         let mut err = [0.0; 1 + 64];
-        self.deltas(centre, &mut delta, &mut err);
+        deltas(&self.vars, centre, &mut delta, &mut err);
         let mut grad = vec![0.0; nv * self.n * self.n];
         let nn = self.n * self.n;
         for t in &self.terms {
@@ -318,6 +281,75 @@ impl CertSystem {
         let mut a = vec![0.0; self.n * self.n];
         self.a_at(p, &mut a);
         DMatrix::from_row_slice(self.n, self.n, &a)
+    }
+}
+
+/// δ (index 0 is the constant 1) and a bound on each δ's rounding error.
+pub(crate) fn deltas(vars: &[(VarMap, f64)], p: &[f64], delta: &mut [f64], err: &mut [f64]) {
+    delta[0] = 1.0;
+    err[0] = 0.0;
+    for (k, (&x, &(map, centre))) in p.iter().zip(vars).enumerate() {
+        let (z, ez) = match map {
+            VarMap::Identity => (x, 0.0),
+            VarMap::Reciprocal => {
+                // 4u: a GPU's f64 divide may be off by up to ~2.5 ulp.
+                let z = 1.0 / x;
+                (z, 4.0 * U * z.abs())
+            }
+        };
+        let d = z - centre;
+        delta[k + 1] = d;
+        err[k + 1] = ez + 2.0 * U * (d.abs() + ez);
+    }
+}
+
+/// The most entries an [`ExactForm`] holds: [A; C] and the noise column.
+pub(crate) const FORM_ENTRIES_MAX: usize = (MAX_STATES + MAX_OUTPUTS) * MAX_STATES + MAX_STATES;
+
+/// Any list of multi-affine entries (nominal + sparse terms), as
+/// [`CertSystem`] holds A's and `robust::ride_certify` the whole [A; C] and
+/// the noise column: their values at a point with the module doc's entrywise
+/// rounding bound R.
+pub(crate) struct ExactForm<'a> {
+    pub nominal: &'a [f64],
+    pub terms: &'a [Term],
+    /// Per entry: its term count + its highest degree + 7.
+    pub rounding_count: &'a [u32],
+    pub vars: &'a [(VarMap, f64)],
+    pub model_tol: f64,
+}
+
+impl ExactForm<'_> {
+    /// The entries at p and the bound R on |computed − exact| of each.
+    pub fn values_with_bounds(&self, p: &[f64], a: &mut [f64], r: &mut [f64]) {
+        let mut delta = [0.0; 1 + 64];
+        let mut err = [0.0; 1 + 64];
+        deltas(self.vars, p, &mut delta, &mut err);
+        a.copy_from_slice(self.nominal);
+        // r first accumulates Σ|coef| Π g_k (g = |δ| + its error), and
+        // `exact` Σ|coef Π δ_k| for the propagated part.
+        // On the stack: this runs once per vertex in certify's inner loop.
+        let mut stack = [0.0f64; FORM_ENTRIES_MAX];
+        let exact = &mut stack[..self.nominal.len()];
+        for (e, x) in exact.iter_mut().enumerate() {
+            *x = self.nominal[e].abs();
+        }
+        r.copy_from_slice(exact);
+        for t in self.terms {
+            let e = t.entry as usize;
+            let value = t.value(&delta);
+            a[e] += value;
+            let g = t
+                .variables()
+                .fold(t.coef.abs(), |x, k| x * (delta[k + 1].abs() + err[k + 1]));
+            r[e] += g;
+            exact[e] += value.abs();
+        }
+        for e in 0..r.len() {
+            let propagated = r[e] - exact[e];
+            let sum_rounding = gamma(self.rounding_count[e] as usize) * r[e];
+            r[e] = 1.01 * (propagated.max(0.0) + sum_rounding) + self.model_tol;
+        }
     }
 }
 

@@ -1,0 +1,225 @@
+//! The targets of `certify --ride` for a sweep file's family, and the run
+//! over its certified box: each output's rms (the sweep's `rms_<output>`
+//! columns, in their units) and, for a model with an `[lqr]` law, its cost
+//! J = E[xᵀQx + 2xᵀNu + uᵀRu + yᵀQ_y y] with u = Kx, K the nominal design.
+//!
+//! The cost as a target of [`crate::robust::ride_certify`]: with u = Kx and
+//! y = (C + DK)x (the family's output rows, so the perturbed plant's own),
+//! J = tr(Q̃ X), Q̃ = [I; K]ᵀ [[Q, N], [Nᵀ, R]] [I; K] + (C + DK)ᵀ Q_y (C + DK).
+//! Both weights must be positive semidefinite (refused otherwise: the bound
+//! needs Q̃ ⪰ 0) and must not depend on a swept parameter (the weights are
+//! fixed; what they weigh is each point's own). The rows are the PSD
+//! factors: √λ_k v_kᵀ of the constant part's eigen-decomposition (negative
+//! rounding-level eigenvalues of a PSD matrix set to 0, which can only raise
+//! the target, so the upper bound stays one for tr(Q̃X)), and √μ_k u_kᵀ (C + DK)
+//! of Q_y's.
+use nalgebra::DMatrix;
+
+use crate::family::model::ModelParam;
+use crate::family::{FamilyError, Scope};
+use crate::lti::model::ControlLaw;
+use crate::robust::certify::PlanCertificate;
+use crate::robust::ride_certify::{
+    ride_interval, RideInterval, RideOptions, RideProblem, RideSystem, RideTarget, TargetKind,
+    TargetRow,
+};
+use crate::robust::RobustError;
+use crate::sweep::plan::Plan;
+
+/// The certified worst-case ride of a box.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RideReport {
+    pub gap: f64,
+    pub outputs: Vec<RideInterval>,
+    pub cost: Option<RideInterval>,
+    /// Why there is no cost interval, when there is none.
+    pub cost_absent: Option<String>,
+}
+
+/// The outputs to bound (`select`: by name; empty: every output, in the
+/// family's order) and the cost target or why there is none.
+pub fn ride_targets(
+    plan: &Plan,
+    select: &[String],
+) -> Result<(Vec<RideTarget>, Result<RideTarget, String>), RobustError> {
+    let family = &plan.family;
+    let names = family.output_names();
+    let units = family.output_units();
+    let scales = family.output_scales();
+    let n = family.n_states();
+    let m = names.len();
+    let picked: Vec<usize> = if select.is_empty() {
+        (0..m).collect()
+    } else {
+        select
+            .iter()
+            .map(|s| {
+                names.iter().position(|x| x == s).ok_or_else(|| {
+                    RobustError::BadInput(format!(
+                        "--output {s}: {} has no output of that name; its outputs are {}",
+                        family.label(),
+                        names.join(", ")
+                    ))
+                })
+            })
+            .collect::<Result<_, _>>()?
+    };
+    let outputs = picked
+        .iter()
+        .map(|&i| RideTarget::output(&names[i], &units[i], n, m, i, scales[i]))
+        .collect();
+    Ok((outputs, cost_target(plan)))
+}
+
+/// The `[lqr]` cost of a model family as a target (module doc).
+fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
+    let family = &plan.family;
+    let Some(mf) = family.model() else {
+        return Err("the TRACV cost (report eq. 26-27) is not bounded by certify --ride yet; only its outputs are".into());
+    };
+    let ControlLaw::Lqr { q, r, n: nw, qy, .. } = &mf.model.law else {
+        return Err(format!("the model `{}` has no [lqr] law", mf.model.name));
+    };
+    let k = mf.base_gain.clone().ok_or("the [lqr] law has no gain")?;
+    if let Some(i) = mf.params.iter().position(|p| matches!(p, ModelParam::Gain(..))) {
+        return Err(format!(
+            "the gain entry {} is swept, so the cost's rows u = Kx vary; bound the outputs instead",
+            family.names[i]
+        ));
+    }
+    let values = mf.model.nominal.clone();
+    let weights = [q, r, nw, qy];
+    for (param, name) in mf.params.iter().zip(&family.names) {
+        let ModelParam::Parameter(i) = *param else { continue };
+        let mut moved = values.clone();
+        moved[i] = if moved[i] == 0.0 { 1.0 } else { 1.5 * moved[i] };
+        if weights.iter().any(|w| w.eval(&moved) != w.eval(&values)) {
+            return Err(format!(
+                "the [lqr] weights depend on the swept parameter {name}; the cost over a box needs fixed weights"
+            ));
+        }
+    }
+    let ns = family.n_states();
+    let (qm, rm, nm, qym) = (q.eval(&values), r.eval(&values), nw.eval(&values), qy.eval(&values));
+    let ni = k.nrows();
+    let mut w0 = DMatrix::zeros(ns + ni, ns + ni);
+    w0.view_mut((0, 0), (ns, ns)).copy_from(&qm);
+    w0.view_mut((ns, ns), (ni, ni)).copy_from(&rm);
+    if nm.nrows() == ns && nm.ncols() == ni {
+        w0.view_mut((0, ns), (ns, ni)).copy_from(&nm);
+        w0.view_mut((ns, 0), (ni, ns)).copy_from(&nm.transpose());
+    }
+    check_psd(&w0, "[[Q, N], [N', R]]")?;
+    let mut ik = DMatrix::zeros(ns + ni, ns);
+    ik.view_mut((0, 0), (ns, ns)).fill_with_identity();
+    ik.view_mut((ns, 0), (ni, ns)).copy_from(&k);
+    let q0 = ik.transpose() * &w0 * &ik;
+    let m = family.output_names().len();
+    let mut rows = Vec::new();
+    for (lambda, v) in psd_factor(&q0) {
+        rows.push(TargetRow {
+            s_coef: vec![0.0; ns + m],
+            constant: v.iter().map(|x| x * lambda.sqrt()).collect(),
+            weight: 1.0,
+        });
+    }
+    if qym.nrows() > 0 {
+        check_psd(&qym, "Qy")?;
+        for (mu, u) in psd_factor(&qym) {
+            let mut s_coef = vec![0.0; ns + m];
+            for (o, &uo) in u.iter().enumerate().filter(|(_, x)| **x != 0.0) {
+                let pos = mf.order.iter().position(|&x| x == o).ok_or("an output weighed by Qy is not in the family")?;
+                s_coef[ns + pos] = uo * mu.sqrt();
+            }
+            rows.push(TargetRow {
+                s_coef,
+                constant: vec![0.0; ns],
+                weight: 1.0,
+            });
+        }
+    }
+    Ok(RideTarget {
+        name: "lqr_cost".into(),
+        unit: "the [lqr] integrand's units".into(),
+        kind: TargetKind::Cost,
+        rows,
+    })
+}
+
+/// Refuses a weight with an eigenvalue below −1e-12 · its largest |entry|.
+fn check_psd(w: &DMatrix<f64>, name: &str) -> Result<(), String> {
+    let scale = w.amax();
+    let eig = w.clone().symmetric_eigen();
+    let min = eig.eigenvalues.min();
+    if min < -1e-12 * scale {
+        return Err(format!(
+            "the [lqr] weight {name} is not positive semidefinite (eigenvalue {min:e}), so the cost is not a sum of squares and has no covariance bound"
+        ));
+    }
+    Ok(())
+}
+
+/// The positive eigenpairs of a symmetric PSD matrix (eigenvalues ≤ 0 dropped).
+fn psd_factor(w: &DMatrix<f64>) -> Vec<(f64, Vec<f64>)> {
+    let sym = 0.5 * (w + w.transpose());
+    let eig = sym.symmetric_eigen();
+    (0..eig.eigenvalues.len())
+        .filter(|&i| eig.eigenvalues[i] > 0.0)
+        .map(|i| {
+            (
+                eig.eigenvalues[i],
+                eig.eigenvectors.column(i).iter().copied().collect(),
+            )
+        })
+        .collect()
+}
+
+/// The certified worst-case ride of the certificate's box (scale 1), or None
+/// when the box is not proven stable (the margin says how far it must shrink).
+pub fn certify_ride(
+    plan: &Plan,
+    pc: &PlanCertificate,
+    targets: &[RideTarget],
+    cost: &Result<RideTarget, String>,
+    opts: &RideOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Option<RideReport>, RobustError> {
+    if pc.certificate.stable_for_all != Some(true) {
+        return Ok(None);
+    }
+    let family = &plan.family;
+    let psys = family.exact_form(Scope::Whole).map_err(|e| match e {
+        FamilyError::NotMultiAffine(why) => RobustError::BadInput(format!(
+            "{}: certify --ride needs the state matrix, the output rows and the noise column multi-affine in the box's parameters (each entering as p or 1/p); {why}",
+            plan.source
+        )),
+        e => e.into(),
+    })?;
+    let sys = RideSystem::new(&psys)
+        .map_err(|e| RobustError::BadInput(format!("{}: certify --ride: {e}", plan.source)))?;
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys,
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference: &reference,
+    };
+    let mut outputs = Vec::new();
+    for t in targets {
+        progress(&t.name);
+        outputs.push(ride_interval(&problem, t, opts)?);
+    }
+    let (cost, cost_absent) = match cost {
+        Ok(t) => {
+            progress(&t.name);
+            (Some(ride_interval(&problem, t, opts)?), None)
+        }
+        Err(why) => (None, Some(why.clone())),
+    };
+    Ok(Some(RideReport {
+        gap: opts.gap,
+        outputs,
+        cost,
+        cost_absent,
+    }))
+}
