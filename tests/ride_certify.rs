@@ -1,0 +1,351 @@
+//! `certify --ride` against exact answers: a scalar system with an interval
+//! pole (worst case at a vertex, rms in closed form), a lightly damped
+//! rotating oscillator whose worst case is inside the box (closed form), the
+//! quarter car over (ks, cs, ms) against a dense grid plus local search and
+//! against scipy (tests/data/ride/reference.py), each bound checked against
+//! the Lyapunov value at every corner and at random points of random
+//! sub-boxes; and the command's JSON, its null ride for an unstable box and
+//! its refusal of an unknown output.
+use std::path::Path;
+use std::process::Command;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
+use ridesweep::robust::certify::{certify_plan, BoxAxis, CertifyOptions, CpuVertices};
+use ridesweep::robust::ride_certify::{
+    bound_sub_box, ride_interval, RideOptions, RideProblem, RideSystem, RideTarget,
+};
+use ridesweep::robust::ride_plan::{certify_ride, ride_targets};
+use ridesweep::robust::subbox::SubBox;
+use ridesweep::sweep::plan::Plan;
+
+mod common;
+use common::cli::BIN;
+
+const QUARTER_BOX: &str = "tests/data/ride/quarter-car-box.toml";
+
+fn path(rel: &str) -> String {
+    format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A random sub-box of `whole` (every free axis a random sub-interval) and a
+/// random point in it.
+fn random_sub_box(rng: &mut ChaCha8Rng, whole: &SubBox) -> (SubBox, Vec<f64>) {
+    let mut bx = whole.clone();
+    let mut p = whole.lo.clone();
+    for k in whole.free_axes() {
+        let (lo, hi) = (whole.lo[k], whole.hi[k]);
+        let a = rng.random_range(lo..hi);
+        let b = rng.random_range(a..=hi.min(a + 0.3 * (hi - lo)));
+        bx.lo[k] = a;
+        bx.hi[k] = b.max(a);
+        p[k] = if bx.hi[k] > a { rng.random_range(a..=bx.hi[k]) } else { a };
+    }
+    (bx, p)
+}
+
+/// Soundness at points: the whole box's upper bound above the reference at
+/// every corner and 64 random points; each of 16 random sub-boxes' own bound
+/// above the reference at a random point inside it.
+fn check_bounds_hold(problem: &RideProblem, target: &RideTarget, upper: f64) {
+    let whole = problem.whole_box();
+    let free = whole.free_axes();
+    let nominal_j = problem.reference_value(target, &problem.nominal).unwrap();
+    let mut p = whole.lo.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x21DE);
+    let mut points = Vec::new();
+    for idx in 0..1u64 << free.len() {
+        whole.vertex(&free, idx, &mut p);
+        points.push(p.clone());
+    }
+    for _ in 0..64 {
+        points.push(random_sub_box(&mut rng, &whole).1);
+    }
+    for p in &points {
+        let v = target.reported(problem.reference_value(target, p).unwrap());
+        assert!(v <= upper, "{}: value {v} at {p:?} above the upper bound {upper}", target.name);
+    }
+    let mut bounded = 0;
+    for _ in 0..16 {
+        let (bx, p) = random_sub_box(&mut rng, &whole);
+        let Some(b) = bound_sub_box(&problem.sys, target, nominal_j, &bx) else {
+            continue;
+        };
+        bounded += 1;
+        let v = problem.reference_value(target, &p).unwrap();
+        assert!(v <= b.value, "{}: J {v} at {p:?} above its sub-box's bound {}", target.name, b.value);
+    }
+    assert!(bounded >= 8, "only {bounded} of 16 random sub-boxes were bounded");
+}
+
+/// A one-parameter family: nominal S = [A; C] and noise, A's entry 0 moved by
+/// `a_coef` δ, the parameter mapped by `map` about `centre`.
+fn one_parameter(
+    n: usize,
+    nominal: Vec<f64>,
+    noise: Vec<f64>,
+    terms: Vec<Term>,
+    centre: f64,
+) -> ParametricSystem {
+    ParametricSystem {
+        n_states: n,
+        n_outputs: nominal.len() / n - n,
+        nominal,
+        noise,
+        vars: vec![(VarMap::Identity, centre)],
+        terms,
+        programs: Default::default(),
+    }
+}
+
+fn axis(name: &str, nominal: f64, lo: f64, hi: f64) -> BoxAxis {
+    BoxAxis {
+        name: name.into(),
+        param: 0,
+        nominal,
+        below: nominal - lo,
+        above: hi - nominal,
+    }
+}
+
+#[test]
+fn a_scalar_interval_pole_has_its_worst_rms_at_the_slow_end() {
+    // x' = −a x + w, y = x: rms² = 1/(2a), worst at a_lo.
+    let (a_lo, a_nom, a_hi) = (0.5, 1.0, 2.0);
+    let sys = one_parameter(1, vec![-a_nom, 1.0], vec![1.0], vec![Term::linear(0, 0, -1.0)], a_nom);
+    let reference = |p: &[f64]| (vec![-p[0], 1.0], vec![1.0]);
+    let problem = RideProblem {
+        sys: RideSystem::new(&sys).unwrap(),
+        nominal: vec![a_nom],
+        axes: vec![axis("a", a_nom, a_lo, a_hi)],
+        reference: &reference,
+    };
+    let target = RideTarget::output("y", "1", 1, 1, 0, 1.0);
+    let r = ride_interval(&problem, &target, &RideOptions::default()).unwrap();
+    let exact = (1.0 / (2.0 * a_lo)).sqrt();
+    let upper = r.upper.unwrap();
+    assert!(r.lower <= exact * (1.0 + 1e-12) && exact <= upper, "{r:?}");
+    assert!((upper - r.lower) / upper <= 1e-2, "{r:?}");
+    assert_eq!(r.at, vec![a_lo]);
+    assert!((r.nominal - (0.5f64).sqrt()).abs() < 1e-12);
+    check_bounds_hold(&problem, &target, upper);
+}
+
+#[test]
+fn a_worst_case_inside_the_box_is_bracketed() {
+    // A = [[−ζ, p], [−p, −ζ]], e = (1, 0), y = x1: rotation at rate p of a
+    // damped state, J(p) = ∫ e^{−2ζt} cos²(pt) dt = 1/(4ζ) + ζ/(4(ζ² + p²)):
+    // a resonance peak at p = 0, inside the box [−0.6, 1.0], not at its
+    // nominal 0.5 nor at a vertex.
+    let zeta = 0.1;
+    let (lo, nom, hi) = (-0.6, 0.5, 1.0);
+    let a = |p: f64| vec![-zeta, p, -p, -zeta, 1.0, 0.0];
+    let sys = one_parameter(
+        2,
+        a(nom),
+        vec![1.0, 0.0],
+        vec![Term::linear(1, 0, 1.0), Term::linear(2, 0, -1.0)],
+        nom,
+    );
+    let reference = move |p: &[f64]| (a(p[0]), vec![1.0, 0.0]);
+    let problem = RideProblem {
+        sys: RideSystem::new(&sys).unwrap(),
+        nominal: vec![nom],
+        axes: vec![axis("p", nom, lo, hi)],
+        reference: &reference,
+    };
+    let target = RideTarget::output("y", "1", 2, 1, 0, 1.0);
+    let j = |p: f64| 1.0 / (4.0 * zeta) + zeta / (4.0 * (zeta * zeta + p * p));
+    assert!((problem.reference_value(&target, &[0.3]).unwrap() - j(0.3)).abs() < 1e-12);
+    let r = ride_interval(&problem, &target, &RideOptions::default()).unwrap();
+    let exact = j(0.0).sqrt();
+    let upper = r.upper.unwrap();
+    assert!(r.lower <= exact * (1.0 + 1e-12) && exact <= upper, "{r:?} exact {exact}");
+    assert!((upper - r.lower) / upper <= 1e-2, "{r:?}");
+    assert!(r.at[0].abs() < 0.02, "worst point {} not near the peak at 0", r.at[0]);
+    assert!(j(lo).max(j(hi)).sqrt() < 0.75 * exact, "the peak must beat the vertices");
+    check_bounds_hold(&problem, &target, upper);
+}
+
+/// The quarter-car box's plan, its stability certificate and the problem.
+fn quarter_car() -> (Plan, ridesweep::robust::certify::PlanCertificate) {
+    let plan = Plan::from_file(Path::new(&path(QUARTER_BOX))).unwrap();
+    let pc = certify_plan(&plan, &CertifyOptions::default(), &mut CpuVertices, &mut |_| {}).unwrap();
+    assert_eq!(pc.certificate.stable_for_all, Some(true));
+    (plan, pc)
+}
+
+/// max J over a 17³ grid of the box, then a compass search from its best node.
+fn dense_grid_max(problem: &RideProblem, target: &RideTarget) -> (f64, Vec<f64>) {
+    let whole = problem.whole_box();
+    let free = whole.free_axes();
+    let steps = 17;
+    let mut best = (f64::NEG_INFINITY, whole.lo.clone());
+    for idx in 0..steps * steps * steps {
+        let mut p = whole.lo.clone();
+        let mut rest = idx;
+        for &k in &free {
+            let t = (rest % steps) as f64 / (steps - 1) as f64;
+            rest /= steps;
+            p[k] = whole.lo[k] + t * (whole.hi[k] - whole.lo[k]);
+        }
+        let v = problem.reference_value(target, &p).unwrap();
+        if v > best.0 {
+            best = (v, p);
+        }
+    }
+    let mut h = 0.5 / (steps - 1) as f64;
+    while h > 1e-6 {
+        let mut improved = false;
+        for &k in &free {
+            for s in [-1.0, 1.0] {
+                let mut p = best.1.clone();
+                p[k] = (p[k] + s * h * (whole.hi[k] - whole.lo[k])).clamp(whole.lo[k], whole.hi[k]);
+                let v = problem.reference_value(target, &p).unwrap();
+                if v > best.0 {
+                    best = (v, p);
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            h *= 0.5;
+        }
+    }
+    best
+}
+
+#[test]
+fn the_quarter_car_box_brackets_the_dense_grid_worst_case() {
+    let (plan, pc) = quarter_car();
+    let (targets, cost) = ride_targets(&plan, &["body_accel".into()]).unwrap();
+    let report = certify_ride(&plan, &pc, &targets, &cost, &RideOptions::default(), &mut |_| {})
+        .unwrap()
+        .expect("the box is proven stable");
+    let r = &report.outputs[0];
+    let family = &plan.family;
+    let reference = |p: &[f64]| family.assemble(p);
+    let psys = family.polynomial().unwrap();
+    let problem = RideProblem {
+        sys: RideSystem::new(&psys).unwrap(),
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference: &reference,
+    };
+    let (j_max, at) = dense_grid_max(&problem, &targets[0]);
+    let worst = j_max.sqrt();
+    let upper = r.upper.unwrap();
+    assert!(worst <= upper, "grid worst {worst} at {at:?} above the upper bound {upper}");
+    assert!(r.lower <= upper && (upper - r.lower) / upper <= 1e-2, "{r:?}");
+    assert!(
+        (r.lower - worst).abs() <= 1e-2 * worst,
+        "lower {} far from the grid + local search worst {worst} at {at:?}",
+        r.lower
+    );
+    check_bounds_hold(&problem, &targets[0], upper);
+}
+
+#[test]
+fn the_quarter_car_values_match_scipy() {
+    // tests/data/ride/reference.py: scipy's Lyapunov solution of the quarter
+    // car written out by hand, at the nominal and at the box's corners.
+    let text = std::fs::read_to_string(path("tests/data/ride/reference.json")).unwrap();
+    let data: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let (plan, pc) = quarter_car();
+    let (targets, _) = ride_targets(&plan, &[]).unwrap();
+    let family = &plan.family;
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference: &reference,
+    };
+    let names = &family.names;
+    let points = data["points"].as_array().unwrap();
+    assert!(points.len() >= 9);
+    for pt in points {
+        let mut p = pc.nominal.clone();
+        for (k, name) in names.iter().enumerate() {
+            p[k] = pt["params"][name].as_f64().unwrap();
+        }
+        for t in &targets {
+            let ours = t.reported(problem.reference_value(t, &p).unwrap());
+            let theirs = pt["rms"][&t.name].as_f64().unwrap();
+            assert!((ours - theirs).abs() <= 1e-9 * theirs, "{} at {p:?}: {ours} vs scipy {theirs}", t.name);
+        }
+    }
+    // cvxpy's bound on one sub-box (the SDP over its eight vertices, an
+    // independent formulation; the whole box has no common P): ours, with
+    // its margin η and rounding, is at or above it and within 1e-3.
+    let mut bx = problem.whole_box();
+    for (k, name) in names.iter().enumerate() {
+        bx.lo[k] = data["sub_box"][name][0].as_f64().unwrap();
+        bx.hi[k] = data["sub_box"][name][1].as_f64().unwrap();
+    }
+    for t in &targets {
+        let nominal_j = problem.reference_value(t, &pc.nominal).unwrap();
+        let ours = bound_sub_box(&problem.sys, t, nominal_j, &bx).unwrap().value.sqrt();
+        let theirs = data["sub_box_bound"][&t.name].as_f64().unwrap();
+        assert!(ours >= theirs * (1.0 - 1e-6) && ours <= theirs * (1.0 + 1e-3), "{}: ours {ours}, cvxpy {theirs}", t.name);
+    }
+}
+
+fn certify_json(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
+    let out = Command::new(BIN)
+        .args(["certify", "--backend", "cpu"])
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    (out.status.code(), v, stderr)
+}
+
+#[test]
+fn the_command_writes_the_ride_json() {
+    let (code, v, err) = certify_json(&[
+        "--sweep", QUARTER_BOX, "--ride", "--output", "tyre_defl", "--output", "body_accel", "--json",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let ride = &v["ride"];
+    assert_eq!(ride["gap"].as_f64(), Some(1e-2));
+    let outputs = ride["outputs"].as_object().unwrap();
+    assert_eq!(outputs.len(), 2);
+    let o = &outputs["body_accel"];
+    assert_eq!(o["unit"], "m/s^2");
+    let (nom, lo, hi) = (o["nominal"].as_f64().unwrap(), o["lower"].as_f64().unwrap(), o["upper"].as_f64().unwrap());
+    assert!(nom < lo && lo <= hi && (hi - lo) / hi <= 1e-2, "{o}");
+    let at = o["at"].as_object().unwrap();
+    assert_eq!(at.keys().collect::<Vec<_>>(), ["cs", "ks", "ms"]);
+    assert!(ride["cost"].is_null());
+    assert!(ride["cost_absent"].as_str().unwrap().contains("no [lqr] law"));
+}
+
+#[test]
+fn an_unstable_box_has_no_ride() {
+    // A negative damper (cs down to −0.2 × nominal) makes the box unstable.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("unstable.toml");
+    let model = path("sweeps/models/quarter-car.toml");
+    std::fs::write(
+        &file,
+        format!("title = \"unstable\"\nmodel = {model:?}\n\n[[axis]]\nparam = \"cs\"\nscale = [-0.2, 1.5]\nsteps = 2\n"),
+    )
+    .unwrap();
+    let (code, v, err) = certify_json(&["--sweep", file.to_str().unwrap(), "--ride", "--json"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(v["stable_for_all"], false);
+    assert!(v["ride"].is_null(), "{}", v["ride"]);
+    assert!(v["margin"]["upper"].as_f64().unwrap() < 1.0);
+}
+
+#[test]
+fn an_unknown_output_is_refused_naming_the_known_ones() {
+    let (code, _, err) = certify_json(&["--sweep", QUARTER_BOX, "--ride", "--output", "seat_accel"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("seat_accel") && err.contains("body_accel, travel, tyre_defl"), "{err}");
+}
