@@ -349,3 +349,39 @@ fn an_unknown_output_is_refused_naming_the_known_ones() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("seat_accel") && err.contains("body_accel, travel, tyre_defl"), "{err}");
 }
+
+#[test]
+fn the_lqr_cost_matches_scipy_and_is_bracketed() {
+    // tests/data/ride/reference.py: the LQR quarter car's gain from scipy's
+    // Riccati solver, held over the box, and its cost tr([I; K]'W[I; K] X).
+    let text = std::fs::read_to_string(path("tests/data/ride/reference.json")).unwrap();
+    let data: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let plan = Plan::from_file(Path::new(&path("tests/data/ride/quarter-car-lqr-box.toml"))).unwrap();
+    let pc = certify_plan(&plan, &CertifyOptions::default(), &mut CpuVertices, &mut |_| {}).unwrap();
+    assert_eq!(pc.certificate.stable_for_all, Some(true));
+    let (_, cost) = ride_targets(&plan, &[]).unwrap();
+    let cost = cost.unwrap();
+    let family = &plan.family;
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference: &reference,
+    };
+    let mut scipy_max = 0.0f64;
+    for pt in data["lqr_cost"].as_array().unwrap() {
+        let mut p = pc.nominal.clone();
+        for (k, name) in family.names.iter().enumerate() {
+            p[k] = pt["params"][name].as_f64().unwrap();
+        }
+        let ours = problem.reference_value(&cost, &p).unwrap();
+        let theirs = pt["cost"].as_f64().unwrap();
+        scipy_max = scipy_max.max(theirs);
+        assert!((ours - theirs).abs() <= 1e-7 * theirs, "cost at {p:?}: {ours} vs scipy {theirs}");
+    }
+    let r = ride_interval(&problem, &cost, &RideOptions::default()).unwrap();
+    let upper = r.upper.unwrap();
+    assert!(scipy_max <= upper && r.lower <= upper && (upper - r.lower) / upper <= 1e-2, "{r:?}");
+    check_bounds_hold(&problem, &cost, upper);
+}

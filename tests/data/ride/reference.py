@@ -16,6 +16,12 @@ ms x [0.8, 1.2]):
   nominal, time by the scaled A's norm and the objective by its nominal
   value first; the bound does not change.)
 
+- "lqr_cost": the quarter car of sweeps/models/quarter-car-lqr.toml (actuator
+  force u, weights Qy = diag(1, 1e4, 1e5) on the outputs, R = 1e-8): its LQR
+  gain K at the nominal from scipy's Riccati solver (Q = C'QyC, N = C'QyD,
+  R + D'QyD), then, with K held, the cost J = tr([I; K]' W [I; K] X) of the
+  closed loop at the nominal and at the 8 corners of the same box.
+
     python3 -m venv /tmp/ride-py && /tmp/ride-py/bin/pip install numpy scipy cvxpy clarabel
     /tmp/ride-py/bin/python tests/data/ride/reference.py > tests/data/ride/reference.json
 """
@@ -94,12 +100,48 @@ def sub_box_bound(i):
     return math.sqrt(t.value * j0)
 
 
+def lqr_plant(p):
+    a, e, c = matrices(p)
+    b = np.array([[0], [0], [1 / p["ms"]], [-1 / p["mu"]], [0]])
+    d = np.array([[1 / p["ms"]], [0], [0]])
+    return a, b, e, c, d
+
+
+def lqr_weights(p):
+    a, b, e, c, d = lqr_plant(p)
+    qy = np.diag([1.0, 1e4, 1e5])
+    q, n, r = c.T @ qy @ c, c.T @ qy @ d, np.array([[1e-8]]) + d.T @ qy @ d
+    return q, n, r
+
+
+def lqr_cost(p, k):
+    a, b, e, c, d = lqr_plant(p)
+    q, n, r = lqr_weights(p)
+    acl = a + b @ k
+    x = scipy.linalg.solve_continuous_lyapunov(acl, -e @ e.T)
+    ik = np.vstack([np.eye(5), k])
+    w = np.block([[q, n], [n.T, r]])
+    return float(np.trace(ik.T @ w @ ik @ x))
+
+
+def lqr_costs():
+    a, b, e, c, d = lqr_plant(NOMINAL)
+    q, n, r = lqr_weights(NOMINAL)
+    x = scipy.linalg.solve_continuous_are(a, b, q, r, s=n)
+    k = -np.linalg.solve(r, b.T @ x + n.T)
+    points = [dict(params={kk: NOMINAL[kk] for kk in BOX}, cost=lqr_cost(NOMINAL, k))]
+    for p in corners():
+        points.append(dict(params={kk: p[kk] for kk in BOX}, cost=lqr_cost(p, k)))
+    return points
+
+
 def main():
     points = [dict(params={k: NOMINAL[k] for k in BOX}, rms=rms(NOMINAL))]
     for p in corners():
         points.append(dict(params={k: p[k] for k in BOX}, rms=rms(p)))
     bound = {name: sub_box_bound(i) for i, name in enumerate(OUTPUTS)}
-    print(json.dumps(dict(points=points, sub_box=SUB_BOX, sub_box_bound=bound), indent=1))
+    print(json.dumps(dict(points=points, sub_box=SUB_BOX, sub_box_bound=bound,
+                          lqr_cost=lqr_costs()), indent=1))
 
 
 if __name__ == "__main__":
