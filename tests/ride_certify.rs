@@ -41,7 +41,11 @@ fn random_sub_box(rng: &mut ChaCha8Rng, whole: &SubBox) -> (SubBox, Vec<f64>) {
         let b = rng.random_range(a..=hi.min(a + 0.3 * (hi - lo)));
         bx.lo[k] = a;
         bx.hi[k] = b.max(a);
-        p[k] = if bx.hi[k] > a { rng.random_range(a..=bx.hi[k]) } else { a };
+        p[k] = if bx.hi[k] > a {
+            rng.random_range(a..=bx.hi[k])
+        } else {
+            a
+        };
     }
     (bx, p)
 }
@@ -65,7 +69,11 @@ fn check_bounds_hold(problem: &RideProblem, target: &RideTarget, upper: f64) {
     }
     for p in &points {
         let v = target.reported(problem.reference_value(target, p).unwrap());
-        assert!(v <= upper, "{}: value {v} at {p:?} above the upper bound {upper}", target.name);
+        assert!(
+            v <= upper,
+            "{}: value {v} at {p:?} above the upper bound {upper}",
+            target.name
+        );
     }
     let mut bounded = 0;
     for _ in 0..16 {
@@ -75,9 +83,17 @@ fn check_bounds_hold(problem: &RideProblem, target: &RideTarget, upper: f64) {
         };
         bounded += 1;
         let v = problem.reference_value(target, &p).unwrap();
-        assert!(v <= b.value, "{}: J {v} at {p:?} above its sub-box's bound {}", target.name, b.value);
+        assert!(
+            v <= b.value,
+            "{}: J {v} at {p:?} above its sub-box's bound {}",
+            target.name,
+            b.value
+        );
     }
-    assert!(bounded >= 8, "only {bounded} of 16 random sub-boxes were bounded");
+    assert!(
+        bounded >= 8,
+        "only {bounded} of 16 random sub-boxes were bounded"
+    );
 }
 
 /// A one-parameter family: nominal S = [A; C] and noise, A's entry 0 moved by
@@ -114,7 +130,13 @@ fn axis(name: &str, nominal: f64, lo: f64, hi: f64) -> BoxAxis {
 fn a_scalar_interval_pole_has_its_worst_rms_at_the_slow_end() {
     // x' = −a x + w, y = x: rms² = 1/(2a), worst at a_lo.
     let (a_lo, a_nom, a_hi) = (0.5, 1.0, 2.0);
-    let sys = one_parameter(1, vec![-a_nom, 1.0], vec![1.0], vec![Term::linear(0, 0, -1.0)], a_nom);
+    let sys = one_parameter(
+        1,
+        vec![-a_nom, 1.0],
+        vec![1.0],
+        vec![Term::linear(0, 0, -1.0)],
+        a_nom,
+    );
     let reference = |p: &[f64]| (vec![-p[0], 1.0], vec![1.0]);
     let problem = RideProblem {
         sys: RideSystem::new(&sys).unwrap(),
@@ -162,17 +184,33 @@ fn a_worst_case_inside_the_box_is_bracketed() {
     let r = ride_interval(&problem, &target, &RideOptions::default()).unwrap();
     let exact = j(0.0).sqrt();
     let upper = r.upper.unwrap();
-    assert!(r.lower <= exact * (1.0 + 1e-12) && exact <= upper, "{r:?} exact {exact}");
+    assert!(
+        r.lower <= exact * (1.0 + 1e-12) && exact <= upper,
+        "{r:?} exact {exact}"
+    );
     assert!((upper - r.lower) / upper <= 1e-2, "{r:?}");
-    assert!(r.at[0].abs() < 0.02, "worst point {} not near the peak at 0", r.at[0]);
-    assert!(j(lo).max(j(hi)).sqrt() < 0.75 * exact, "the peak must beat the vertices");
+    assert!(
+        r.at[0].abs() < 0.02,
+        "worst point {} not near the peak at 0",
+        r.at[0]
+    );
+    assert!(
+        j(lo).max(j(hi)).sqrt() < 0.75 * exact,
+        "the peak must beat the vertices"
+    );
     check_bounds_hold(&problem, &target, upper);
 }
 
 /// The quarter-car box's plan, its stability certificate and the problem.
 fn quarter_car() -> (Plan, ridesweep::robust::certify::PlanCertificate) {
     let plan = Plan::from_file(Path::new(&path(QUARTER_BOX))).unwrap();
-    let pc = certify_plan(&plan, &CertifyOptions::default(), &mut CpuVertices, &mut |_| {}).unwrap();
+    let pc = certify_plan(
+        &plan,
+        &CertifyOptions::default(),
+        &mut CpuVertices,
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(pc.certificate.stable_for_all, Some(true));
     (plan, pc)
 }
@@ -221,9 +259,16 @@ fn dense_grid_max(problem: &RideProblem, target: &RideTarget) -> (f64, Vec<f64>)
 fn the_quarter_car_box_brackets_the_dense_grid_worst_case() {
     let (plan, pc) = quarter_car();
     let (targets, cost) = ride_targets(&plan, &["body_accel".into()]).unwrap();
-    let report = certify_ride(&plan, &pc, &targets, &cost, &RideOptions::default(), &mut |_| {})
-        .unwrap()
-        .expect("the box is proven stable");
+    let report = certify_ride(
+        &plan,
+        &pc,
+        &targets,
+        &cost,
+        &RideOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap()
+    .expect("the box is proven stable");
     let r = &report.outputs[0];
     let family = &plan.family;
     let reference = |p: &[f64]| family.assemble(p);
@@ -237,8 +282,14 @@ fn the_quarter_car_box_brackets_the_dense_grid_worst_case() {
     let (j_max, at) = dense_grid_max(&problem, &targets[0]);
     let worst = j_max.sqrt();
     let upper = r.upper.unwrap();
-    assert!(worst <= upper, "grid worst {worst} at {at:?} above the upper bound {upper}");
-    assert!(r.lower <= upper && (upper - r.lower) / upper <= 1e-2, "{r:?}");
+    assert!(
+        worst <= upper,
+        "grid worst {worst} at {at:?} above the upper bound {upper}"
+    );
+    assert!(
+        r.lower <= upper && (upper - r.lower) / upper <= 1e-2,
+        "{r:?}"
+    );
     assert!(
         (r.lower - worst).abs() <= 1e-2 * worst,
         "lower {} far from the grid + local search worst {worst} at {at:?}",
@@ -274,7 +325,11 @@ fn the_quarter_car_values_match_scipy() {
         for t in &targets {
             let ours = t.reported(problem.reference_value(t, &p).unwrap());
             let theirs = pt["rms"][&t.name].as_f64().unwrap();
-            assert!((ours - theirs).abs() <= 1e-9 * theirs, "{} at {p:?}: {ours} vs scipy {theirs}", t.name);
+            assert!(
+                (ours - theirs).abs() <= 1e-9 * theirs,
+                "{} at {p:?}: {ours} vs scipy {theirs}",
+                t.name
+            );
         }
     }
     // cvxpy's bound on one sub-box (the SDP over its eight vertices, an
@@ -287,9 +342,16 @@ fn the_quarter_car_values_match_scipy() {
     }
     for t in &targets {
         let nominal_j = problem.reference_value(t, &pc.nominal).unwrap();
-        let ours = bound_sub_box(&problem.sys, t, nominal_j, &bx).unwrap().value.sqrt();
+        let ours = bound_sub_box(&problem.sys, t, nominal_j, &bx)
+            .unwrap()
+            .value
+            .sqrt();
         let theirs = data["sub_box_bound"][&t.name].as_f64().unwrap();
-        assert!(ours >= theirs * (1.0 - 1e-6) && ours <= theirs * (1.0 + 1e-3), "{}: ours {ours}, cvxpy {theirs}", t.name);
+        assert!(
+            ours >= theirs * (1.0 - 1e-6) && ours <= theirs * (1.0 + 1e-3),
+            "{}: ours {ours}, cvxpy {theirs}",
+            t.name
+        );
     }
 }
 
@@ -308,7 +370,14 @@ fn certify_json(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
 #[test]
 fn the_command_writes_the_ride_json() {
     let (code, v, err) = certify_json(&[
-        "--sweep", QUARTER_BOX, "--ride", "--output", "tyre_defl", "--output", "body_accel", "--json",
+        "--sweep",
+        QUARTER_BOX,
+        "--ride",
+        "--output",
+        "tyre_defl",
+        "--output",
+        "body_accel",
+        "--json",
     ]);
     assert_eq!(code, Some(0), "{err}");
     let ride = &v["ride"];
@@ -317,12 +386,19 @@ fn the_command_writes_the_ride_json() {
     assert_eq!(outputs.len(), 2);
     let o = &outputs["body_accel"];
     assert_eq!(o["unit"], "m/s^2");
-    let (nom, lo, hi) = (o["nominal"].as_f64().unwrap(), o["lower"].as_f64().unwrap(), o["upper"].as_f64().unwrap());
+    let (nom, lo, hi) = (
+        o["nominal"].as_f64().unwrap(),
+        o["lower"].as_f64().unwrap(),
+        o["upper"].as_f64().unwrap(),
+    );
     assert!(nom < lo && lo <= hi && (hi - lo) / hi <= 1e-2, "{o}");
     let at = o["at"].as_object().unwrap();
     assert_eq!(at.keys().collect::<Vec<_>>(), ["cs", "ks", "ms"]);
     assert!(ride["cost"].is_null());
-    assert!(ride["cost_absent"].as_str().unwrap().contains("no [lqr] law"));
+    assert!(ride["cost_absent"]
+        .as_str()
+        .unwrap()
+        .contains("no [lqr] law"));
 }
 
 #[test]
@@ -345,9 +421,13 @@ fn an_unstable_box_has_no_ride() {
 
 #[test]
 fn an_unknown_output_is_refused_naming_the_known_ones() {
-    let (code, _, err) = certify_json(&["--sweep", QUARTER_BOX, "--ride", "--output", "seat_accel"]);
+    let (code, _, err) =
+        certify_json(&["--sweep", QUARTER_BOX, "--ride", "--output", "seat_accel"]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("seat_accel") && err.contains("body_accel, travel, tyre_defl"), "{err}");
+    assert!(
+        err.contains("seat_accel") && err.contains("body_accel, travel, tyre_defl"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -356,8 +436,15 @@ fn the_lqr_cost_matches_scipy_and_is_bracketed() {
     // Riccati solver, held over the box, and its cost tr([I; K]'W[I; K] X).
     let text = std::fs::read_to_string(path("tests/data/ride/reference.json")).unwrap();
     let data: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let plan = Plan::from_file(Path::new(&path("tests/data/ride/quarter-car-lqr-box.toml"))).unwrap();
-    let pc = certify_plan(&plan, &CertifyOptions::default(), &mut CpuVertices, &mut |_| {}).unwrap();
+    let plan =
+        Plan::from_file(Path::new(&path("tests/data/ride/quarter-car-lqr-box.toml"))).unwrap();
+    let pc = certify_plan(
+        &plan,
+        &CertifyOptions::default(),
+        &mut CpuVertices,
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(pc.certificate.stable_for_all, Some(true));
     let (_, cost) = ride_targets(&plan, &[]).unwrap();
     let cost = cost.unwrap();
@@ -378,10 +465,16 @@ fn the_lqr_cost_matches_scipy_and_is_bracketed() {
         let ours = problem.reference_value(&cost, &p).unwrap();
         let theirs = pt["cost"].as_f64().unwrap();
         scipy_max = scipy_max.max(theirs);
-        assert!((ours - theirs).abs() <= 1e-7 * theirs, "cost at {p:?}: {ours} vs scipy {theirs}");
+        assert!(
+            (ours - theirs).abs() <= 1e-7 * theirs,
+            "cost at {p:?}: {ours} vs scipy {theirs}"
+        );
     }
     let r = ride_interval(&problem, &cost, &RideOptions::default()).unwrap();
     let upper = r.upper.unwrap();
-    assert!(scipy_max <= upper && r.lower <= upper && (upper - r.lower) / upper <= 1e-2, "{r:?}");
+    assert!(
+        scipy_max <= upper && r.lower <= upper && (upper - r.lower) / upper <= 1e-2,
+        "{r:?}"
+    );
     check_bounds_hold(&problem, &cost, upper);
 }

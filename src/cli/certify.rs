@@ -393,13 +393,18 @@ fn print_ride(pc: &PlanCertificate, ride: Option<&RideReport>) {
         );
         return;
     };
-    println!("certified worst-case ride over the box (target gap {:.0e}):", r.gap);
+    println!(
+        "certified worst-case ride over the box (target gap {:.0e}):",
+        r.gap
+    );
     println!(
         "  {:<22} {:>12} {:>12} {:>12} {:>8}  unit",
         "output", "nominal", "lower", "upper", "gap"
     );
     for o in r.outputs.iter().chain(r.cost.iter()) {
-        let gap = o.upper.map_or("-".into(), |u| format!("{:.2}%", 100.0 * (u - o.lower) / u));
+        let gap = o
+            .upper
+            .map_or("-".into(), |u| format!("{:.2}%", 100.0 * (u - o.lower) / u));
         println!(
             "  {:<22} {:>12} {:>12} {:>12} {:>8}  {}{}",
             o.name,
@@ -408,7 +413,9 @@ fn print_ride(pc: &PlanCertificate, ride: Option<&RideReport>) {
             o.upper.map_or("none".into(), num),
             gap,
             o.unit,
-            o.stopped.as_ref().map_or(String::new(), |s| format!("  (stopped: {s})"))
+            o.stopped
+                .as_ref()
+                .map_or(String::new(), |s| format!("  (stopped: {s})"))
         );
     }
     for o in r.outputs.iter().chain(r.cost.iter()) {

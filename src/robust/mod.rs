@@ -28,9 +28,9 @@ pub mod certify_figures;
 pub mod certify_gpu;
 pub mod disk;
 pub mod margins;
-pub mod sensitivity;
 pub mod ride_certify;
 pub mod ride_plan;
+pub mod sensitivity;
 pub mod subbox;
 pub mod worst_case;
 

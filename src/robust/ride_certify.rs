@@ -61,9 +61,7 @@ use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::DMatrix;
 
 use crate::family::parametric::{ParametricSystem, Term, VarMap};
@@ -222,7 +220,11 @@ impl RideSystem {
                 ..*t
             })
             .collect();
-        if !nominal.iter().chain(terms.iter().map(|t| &t.coef)).all(|x| x.is_finite()) {
+        if !nominal
+            .iter()
+            .chain(terms.iter().map(|t| &t.coef))
+            .all(|x| x.is_finite())
+        {
             return Err("the balanced system has a non-finite coefficient".into());
         }
         let mut count = vec![0u32; len];
@@ -285,7 +287,13 @@ impl RideSystem {
             .iter()
             .map(|r| TargetRow {
                 s_coef: (0..n + self.m)
-                    .map(|s| if s < n { r.s_coef[s] * d[s] } else { r.s_coef[s] })
+                    .map(|s| {
+                        if s < n {
+                            r.s_coef[s] * d[s]
+                        } else {
+                            r.s_coef[s]
+                        }
+                    })
                     .collect(),
                 constant: (0..n).map(|j| r.constant[j] * d[j]).collect(),
                 weight: r.weight,
@@ -317,6 +325,9 @@ fn stable_covariance(a: &DMatrix<f64>, e: &nalgebra::DVector<f64>) -> Option<DMa
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
+/// Direct assembly: S = [A; C] row-major and the noise column at a point.
+pub type Assembly<'a> = dyn Fn(&[f64]) -> (Vec<f64>, Vec<f64>) + Sync + 'a;
+
 /// The problem: the family's form, the box, and the direct assembly that
 /// the lower bound and the checks use.
 pub struct RideProblem<'a> {
@@ -325,7 +336,7 @@ pub struct RideProblem<'a> {
     pub nominal: Vec<f64>,
     pub axes: Vec<BoxAxis>,
     /// S = [A; C] row-major and the noise column at a parameter vector.
-    pub reference: &'a (dyn Fn(&[f64]) -> (Vec<f64>, Vec<f64>) + Sync),
+    pub reference: &'a Assembly<'a>,
 }
 
 impl RideProblem<'_> {
@@ -536,7 +547,15 @@ fn solve_sdp(
     for v in verts {
         let a_hat: Vec<f64> = v.a.iter().map(|x| x / alpha).collect();
         let e_hat: Vec<f64> = v.e.iter().map(|x| x * e_scale).collect();
-        row = lmi_block(n, &a_hat, &e_hat, eta, row, (&mut ri, &mut ci, &mut vals), &mut b);
+        row = lmi_block(
+            n,
+            &a_hat,
+            &e_hat,
+            eta,
+            row,
+            (&mut ri, &mut ci, &mut vals),
+            &mut b,
+        );
         cones.push(SupportedConeT::PSDTriangleConeT(n + 1));
     }
     for v in verts {
@@ -544,7 +563,11 @@ fn solve_sdp(
             let w = r.weight * w_scale;
             for j in 0..n {
                 for i in 0..=j {
-                    let c = if i == j { w * rho[i] * rho[i] } else { 2.0 * w * rho[i] * rho[j] };
+                    let c = if i == j {
+                        w * rho[i] * rho[i]
+                    } else {
+                        2.0 * w * rho[i] * rho[j]
+                    };
                     if c != 0.0 {
                         ri.push(row);
                         ci.push(var_index(i, j));
@@ -587,6 +610,7 @@ fn solve_sdp(
 /// One vertex's PSD block s = svec(−[[Â P̃ + P̃ Âᵀ + ηI, ê], [êᵀ, −1]]) =
 /// b − A x, in Clarabel's column-major upper triangle with √2 off the
 /// diagonal; returns the next row.
+#[allow(clippy::needless_range_loop)] // (k, l) index the block, not e_hat
 fn lmi_block(
     n: usize,
     a_hat: &[f64],
@@ -809,7 +833,11 @@ pub fn ride_interval(
         // A last local ascent from the best point, as a limit may come early.
         ascent(problem, target, &whole, &mut best);
     }
-    let top = part.heap.peek().expect("the partition is never empty").bound;
+    let top = part
+        .heap
+        .peek()
+        .expect("the partition is never empty")
+        .bound;
     Ok(RideInterval {
         name: target.name.clone(),
         unit: target.unit.clone(),
@@ -845,7 +873,9 @@ fn limit_reached(
         return Some(format!("sub-box limit of {}", opts.max_boxes));
     }
     let widest = widest_axis(problem, top).map_or(0.0, |(_, w)| w);
-    (widest < 1e-9).then(|| "the worst sub-box is 1e-9 of the box wide and still has no bound within the gap".into())
+    (widest < 1e-9).then(|| {
+        "the worst sub-box is 1e-9 of the box wide and still has no bound within the gap".into()
+    })
 }
 
 /// The free axis of widest relative width (hi − lo)/(below + above).
@@ -853,7 +883,12 @@ fn widest_axis(problem: &RideProblem, bx: &SubBox) -> Option<(usize, f64)> {
     problem
         .axes
         .iter()
-        .map(|a| (a.param, (bx.hi[a.param] - bx.lo[a.param]) / (a.below + a.above)))
+        .map(|a| {
+            (
+                a.param,
+                (bx.hi[a.param] - bx.lo[a.param]) / (a.below + a.above),
+            )
+        })
         .max_by(|x, y| x.1.total_cmp(&y.1))
 }
 

@@ -77,11 +77,18 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
     let Some(mf) = family.model() else {
         return Err("the TRACV cost (report eq. 26-27) is not bounded by certify --ride yet; only its outputs are".into());
     };
-    let ControlLaw::Lqr { q, r, n: nw, qy, .. } = &mf.model.law else {
+    let ControlLaw::Lqr {
+        q, r, n: nw, qy, ..
+    } = &mf.model.law
+    else {
         return Err(format!("the model `{}` has no [lqr] law", mf.model.name));
     };
     let k = mf.base_gain.clone().ok_or("the [lqr] law has no gain")?;
-    if let Some(i) = mf.params.iter().position(|p| matches!(p, ModelParam::Gain(..))) {
+    if let Some(i) = mf
+        .params
+        .iter()
+        .position(|p| matches!(p, ModelParam::Gain(..)))
+    {
         return Err(format!(
             "the gain entry {} is swept, so the cost's rows u = Kx vary; bound the outputs instead",
             family.names[i]
@@ -90,7 +97,9 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
     let values = mf.model.nominal.clone();
     let weights = [q, r, nw, qy];
     for (param, name) in mf.params.iter().zip(&family.names) {
-        let ModelParam::Parameter(i) = *param else { continue };
+        let ModelParam::Parameter(i) = *param else {
+            continue;
+        };
         let mut moved = values.clone();
         moved[i] = if moved[i] == 0.0 { 1.0 } else { 1.5 * moved[i] };
         if weights.iter().any(|w| w.eval(&moved) != w.eval(&values)) {
@@ -100,7 +109,12 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
         }
     }
     let ns = family.n_states();
-    let (qm, rm, nm, qym) = (q.eval(&values), r.eval(&values), nw.eval(&values), qy.eval(&values));
+    let (qm, rm, nm, qym) = (
+        q.eval(&values),
+        r.eval(&values),
+        nw.eval(&values),
+        qy.eval(&values),
+    );
     let ni = k.nrows();
     let mut w0 = DMatrix::zeros(ns + ni, ns + ni);
     w0.view_mut((0, 0), (ns, ns)).copy_from(&qm);
@@ -128,7 +142,11 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
         for (mu, u) in psd_factor(&qym) {
             let mut s_coef = vec![0.0; ns + m];
             for (o, &uo) in u.iter().enumerate().filter(|(_, x)| **x != 0.0) {
-                let pos = mf.order.iter().position(|&x| x == o).ok_or("an output weighed by Qy is not in the family")?;
+                let pos = mf
+                    .order
+                    .iter()
+                    .position(|&x| x == o)
+                    .ok_or("an output weighed by Qy is not in the family")?;
                 s_coef[ns + pos] = uo * mu.sqrt();
             }
             rows.push(TargetRow {
