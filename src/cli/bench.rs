@@ -95,10 +95,70 @@ fn bench_certify(args: &BenchArgs) -> CliResult {
                 "sub_boxes_per_s": c.boxes_per_s, "tested": c.tested}));
         }
     }
+    if !args.gpu_only {
+        results.push(bench_ride(args.json)?);
+    }
     if args.json {
         print_json(&json!({ "results": results }));
     }
     Ok(())
+}
+
+/// `certify --ride`'s SDP sub-boxes/s (Clarabel, CPU): the quarter car's
+/// (ks, cs, ms) box of tests/ride_certify.rs, body acceleration to a 1e-2 gap.
+fn bench_ride(json_only: bool) -> Result<serde_json::Value, CliError> {
+    use ridesweep::robust::certify::{certify_plan, CertifyOptions, CpuVertices};
+    use ridesweep::robust::ride_certify::RideOptions;
+    use ridesweep::robust::ride_plan::{certify_ride, ride_targets};
+    // The box names its model by a relative path: both files go to a
+    // scratch folder of this process.
+    let dir = std::env::temp_dir().join(format!("ridesweep-bench-ride-{}", std::process::id()));
+    let models = dir.join("sweeps/models");
+    std::fs::create_dir_all(&models).map_err(CliError::other)?;
+    let model = include_str!("../../sweeps/models/quarter-car.toml");
+    std::fs::write(models.join("quarter-car.toml"), model).map_err(CliError::other)?;
+    let boxes = dir.join("tests/data/ride");
+    std::fs::create_dir_all(&boxes).map_err(CliError::other)?;
+    let file = boxes.join("quarter-car-box.toml");
+    let text = include_str!("../../tests/data/ride/quarter-car-box.toml");
+    std::fs::write(&file, text).map_err(CliError::other)?;
+    let plan = Plan::from_file(&file).map_err(CliError::other);
+    let _ = std::fs::remove_dir_all(&dir);
+    let plan = plan?;
+    let pc = certify_plan(
+        &plan,
+        &CertifyOptions::default(),
+        &mut CpuVertices,
+        &mut |_| {},
+    )
+    .map_err(CliError::from)?;
+    let (targets, _) = ride_targets(&plan, &["body_accel".into()]).map_err(CliError::from)?;
+    let opts = RideOptions::default();
+    let no_cost = Err("not benchmarked".into());
+    let report = certify_ride(&plan, &pc, &targets, &no_cost, &opts, &mut |_| {})
+        .map_err(CliError::from)?
+        .ok_or_else(|| CliError::other(anyhow::anyhow!("the bench box is not proven stable")))?;
+    let r = &report.outputs[0];
+    let per_s = r.boxes as f64 / r.elapsed_s;
+    if !json_only {
+        println!(
+            "{:<60} {:<34} gap {:.0e}: [{:.6}, {}] {} in {:.2} s, {:.0} ride sub-boxes/s ({} SDPs)",
+            "cpu (Clarabel SDPs)",
+            "ride quarter-car-box body_accel",
+            opts.gap,
+            r.lower,
+            r.upper.map_or("-".into(), |u| format!("{u:.6}")),
+            r.unit,
+            r.elapsed_s,
+            per_s,
+            r.boxes
+        );
+    }
+    Ok(
+        json!({"backend": "cpu (Clarabel SDPs)", "box": "ride quarter-car-box body_accel",
+        "gap": opts.gap, "lower": r.lower, "upper": r.upper, "unit": r.unit,
+        "elapsed_s": r.elapsed_s, "ride_sub_boxes_per_s": per_s, "tested": r.boxes}),
+    )
 }
 
 pub fn run(args: BenchArgs) -> CliResult {
