@@ -526,6 +526,22 @@ fn var_index(i: usize, j: usize) -> usize {
     j * (j + 1) / 2 + i
 }
 
+extern "C" {
+    /// OpenBLAS's own setter (the system library `openblas-src` links).
+    fn openblas_set_num_threads(n: std::os::raw::c_int);
+}
+
+/// One OpenBLAS thread: the LAPACK calls of the PSD cones are on matrices of
+/// order n + 1 ≤ 13, where OpenBLAS's thread pool only contends (measured:
+/// the TRACV 8-derivative box ran 5× slower in wall time with its default
+/// threads on two shared cores).
+fn single_threaded_blas() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: a plain setter of OpenBLAS's global thread count, called once
+    // before any solve; it takes an int and touches no Rust memory.
+    ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
+}
+
 /// The normalised SDP (module doc) at margin η: P̃ (n × n row-major, the
 /// solver's) when Clarabel reports `Solved`.
 fn solve_sdp(
@@ -535,6 +551,7 @@ fn solve_sdp(
     verts: &[Vertex],
     eta: f64,
 ) -> Option<Vec<f64>> {
+    single_threaded_blas();
     let n = sys.n;
     let nt = n * (n + 1) / 2;
     let (alpha, sigma) = (sys.alpha, sys.sigma);
