@@ -46,7 +46,8 @@
 //! factorisation with the slack of `subbox::vertex_proven` plus the terms
 //! for e; P ≻ 0 likewise. The bound itself is evaluated from that P with
 //! the rounding of ρ_v (its bound r) and of the products added:
-//! ρPρᵀ ≤ fl(ρ̃Pρ̃ᵀ) + 2‖P‖_F‖ρ̃‖‖r‖ + ‖P‖_F‖r‖² + γ_{2n+1} Σ|ρ̃_i||P_ij||ρ̃_j|.
+//! ρPρᵀ ≤ fl(ρ̃Pρ̃ᵀ) + 2‖P‖_F‖ρ̃‖‖r‖ + ‖P‖_F‖r‖² + γ_{n²+2} Σ|ρ̃_i||P_ij||ρ̃_j|
+//! (the flat sum of n² products of three factors).
 //!
 //! **Branch and bound.** The sub-box of largest bound is split in two along
 //! its widest axis (widths relative to the box's, as `certify` does) until
@@ -474,7 +475,7 @@ fn vertex_bound(target: &RideTarget, v: &Vertex, p: &[f64], n: usize) -> f64 {
                 abs += (rho[i] * p[i * n + j] * rho[j]).abs();
             }
         }
-        let q = quadratic(rho, p, n) + 2.0 * pf * rn * rr + pf * rr * rr + gamma(2 * n + 1) * abs;
+        let q = quadratic(rho, p, n) + 2.0 * pf * rn * rr + pf * rr * rr + gamma(n * n + 2) * abs;
         total += row.weight * q * (1.0 + 4.0 * U);
     }
     total * (1.0 + gamma(target.rows.len() + 2))
@@ -506,7 +507,8 @@ fn covariance_vertex_proven(v: &Vertex, p: &[f64], n: usize) -> bool {
     }
     let (af, pf, ef) = (frobenius(&v.a), frobenius(p), norm2(&v.e));
     let (raf, ref_) = (frobenius(&v.ra), norm2(&v.re));
-    let e_form = 2.0 * gamma(n + 1) * af * pf + 2.0 * gamma(3) * ef * ef;
+    // Each entry: two sums of n products, then three terms added.
+    let e_form = 2.0 * gamma(n + 3) * af * pf + 2.0 * gamma(3) * ef * ef;
     let e_a = 2.0 * pf * raf;
     let e_e = 2.0 * ef * ref_ + ref_ * ref_;
     let trace: f64 = (0..n).map(|i| h[i * n + i]).sum();
