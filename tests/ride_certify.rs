@@ -332,6 +332,12 @@ fn the_quarter_car_values_match_scipy() {
             );
         }
     }
+    // The whole box has no common P (cvxpy: infeasible): no bound, never a
+    // number.
+    assert_eq!(data["whole_box_status"], "infeasible");
+    let whole = problem.whole_box();
+    let nominal_j = problem.reference_value(&targets[0], &pc.nominal).unwrap();
+    assert!(bound_sub_box(&problem.sys, &targets[0], nominal_j, &whole).is_none());
     // cvxpy's bound on one sub-box (the SDP over its eight vertices, an
     // independent formulation; the whole box has no common P): ours, with
     // its margin η and rounding, is at or above it and within 1e-3.

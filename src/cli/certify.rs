@@ -13,7 +13,7 @@ use ridesweep::robust::certify::{
 };
 use ridesweep::robust::certify_figures::{margin_bars, partition_figure};
 use ridesweep::robust::frequency_hz;
-use ridesweep::robust::ride_certify::{RideInterval, RideOptions};
+use ridesweep::robust::ride_certify::{RideInterval, RideOptions, RideTarget};
 use ridesweep::robust::ride_plan::{certify_ride, ride_targets, RideReport};
 use ridesweep::sweep::plan::Plan;
 
@@ -159,17 +159,7 @@ pub fn run(args: CertifyArgs) -> CliResult {
         None => box_plan(&args)?,
     };
     let time_limit = seconds("--time-limit", args.time_limit)?;
-    let ride_opts = RideOptions {
-        gap: args.gap,
-        time_limit: seconds("--ride-time-limit", args.ride_time_limit)?,
-        max_boxes: args.ride_max_boxes,
-    };
-    if args.ride && !(args.gap > 0.0 && args.gap < 1.0) {
-        return Err(CliError::bad_input(anyhow::anyhow!(
-            "--gap {}: write a relative gap in (0, 1), e.g. 1e-2",
-            args.gap
-        )));
-    }
+    let ride_opts = ride_options(&args)?;
     // Named outputs are checked before the (long) stability search.
     let targets = if args.ride {
         Some(ride_targets(&plan, &args.outputs).map_err(CliError::from)?)
@@ -206,14 +196,7 @@ pub fn run(args: CertifyArgs) -> CliResult {
     };
     let pc = certify_plan(&plan, &opts, backend.as_mut(), &mut progress).map_err(CliError::from)?;
     let ride = match &targets {
-        Some((outputs, cost)) => {
-            let mut progress = |name: &str| {
-                bar.set_message(format!("worst-case ride: bounding {name}"));
-                bar.tick();
-            };
-            certify_ride(&plan, &pc, outputs, cost, &ride_opts, &mut progress)
-                .map_err(CliError::from)?
-        }
+        Some(targets) => ride_of(&plan, &pc, targets, &ride_opts, &bar)?,
         None => None,
     };
     bar.finish_and_clear();
@@ -242,19 +225,30 @@ pub fn run(args: CertifyArgs) -> CliResult {
             .map_err(CliError::from)?;
         }
     }
+    print_answer(&args, &plan, &pc, &opts, ride.as_ref());
+    Ok(())
+}
+
+/// The JSON object or the summary, with the ride when asked for.
+fn print_answer(
+    args: &CertifyArgs,
+    plan: &Plan,
+    pc: &PlanCertificate,
+    opts: &CertifyOptions,
+    ride: Option<&RideReport>,
+) {
     if args.json {
-        let mut v = certificate_json(&plan, &pc, &opts);
+        let mut v = certificate_json(plan, pc, opts);
         if args.ride {
-            v["ride"] = ride.as_ref().map_or(Value::Null, |r| ride_json(&pc, r));
+            v["ride"] = ride.map_or(Value::Null, |r| ride_json(pc, r));
         }
         print_json(&v);
     } else {
-        print_summary(&plan, &pc, &opts);
+        print_summary(plan, pc, opts);
         if args.ride {
-            print_ride(&pc, ride.as_ref());
+            print_ride(pc, ride);
         }
     }
-    Ok(())
 }
 
 fn params_json(pc: &PlanCertificate, p: &[f64]) -> Value {
@@ -358,6 +352,36 @@ fn print_summary(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) {
     if let Some(s) = &c.stopped {
         println!("stopped early: {s}");
     }
+}
+
+/// The --ride options, checked.
+fn ride_options(args: &CertifyArgs) -> Result<RideOptions, CliError> {
+    if args.ride && !(args.gap > 0.0 && args.gap < 1.0) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--gap {}: write a relative gap in (0, 1), e.g. 1e-2",
+            args.gap
+        )));
+    }
+    Ok(RideOptions {
+        gap: args.gap,
+        time_limit: seconds("--ride-time-limit", args.ride_time_limit)?,
+        max_boxes: args.ride_max_boxes,
+    })
+}
+
+/// The worst-case ride of a certified box, the bar naming each target.
+fn ride_of(
+    plan: &Plan,
+    pc: &PlanCertificate,
+    (outputs, cost): &(Vec<RideTarget>, Result<RideTarget, String>),
+    opts: &RideOptions,
+    bar: &indicatif::ProgressBar,
+) -> Result<Option<RideReport>, CliError> {
+    let mut progress = |name: &str| {
+        bar.set_message(format!("worst-case ride: bounding {name}"));
+        bar.tick();
+    };
+    certify_ride(plan, pc, outputs, cost, opts, &mut progress).map_err(CliError::from)
 }
 
 fn interval_json(pc: &PlanCertificate, r: &RideInterval) -> Value {

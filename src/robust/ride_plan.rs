@@ -138,23 +138,7 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
         });
     }
     if qym.nrows() > 0 {
-        check_psd(&qym, "Qy")?;
-        for (mu, u) in psd_factor(&qym) {
-            let mut s_coef = vec![0.0; ns + m];
-            for (o, &uo) in u.iter().enumerate().filter(|(_, x)| **x != 0.0) {
-                let pos = mf
-                    .order
-                    .iter()
-                    .position(|&x| x == o)
-                    .ok_or("an output weighed by Qy is not in the family")?;
-                s_coef[ns + pos] = uo * mu.sqrt();
-            }
-            rows.push(TargetRow {
-                s_coef,
-                constant: vec![0.0; ns],
-                weight: 1.0,
-            });
-        }
+        rows.extend(output_weight_rows(&qym, &mf.order, ns, m)?);
     }
     Ok(RideTarget {
         name: "lqr_cost".into(),
@@ -162,6 +146,34 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
         kind: TargetKind::Cost,
         rows,
     })
+}
+
+/// The rows √μ_k u_kᵀ (C + DK) of the output weight Q_y, as combinations of
+/// S's output rows (`order`: the model output of each).
+fn output_weight_rows(
+    qy: &DMatrix<f64>,
+    order: &[usize],
+    ns: usize,
+    m: usize,
+) -> Result<Vec<TargetRow>, String> {
+    check_psd(qy, "Qy")?;
+    let mut rows = Vec::new();
+    for (mu, u) in psd_factor(qy) {
+        let mut s_coef = vec![0.0; ns + m];
+        for (o, &uo) in u.iter().enumerate().filter(|(_, x)| **x != 0.0) {
+            let pos = order
+                .iter()
+                .position(|&x| x == o)
+                .ok_or("an output weighed by Qy is not in the family")?;
+            s_coef[ns + pos] = uo * mu.sqrt();
+        }
+        rows.push(TargetRow {
+            s_coef,
+            constant: vec![0.0; ns],
+            weight: 1.0,
+        });
+    }
+    Ok(rows)
 }
 
 /// Refuses a weight with an eigenvalue below −1e-12 · its largest |entry|.

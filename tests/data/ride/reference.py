@@ -16,6 +16,8 @@ ms x [0.8, 1.2]):
   nominal, time by the scaled A's norm and the objective by its nominal
   value first; the bound does not change.)
 
+- "whole_box_status": cvxpy's status of the same SDP on the whole box (its
+  8 corners): "infeasible", no common P, so certify --ride must split it;
 - "lqr_cost": the quarter car of sweeps/models/quarter-car-lqr.toml (actuator
   force u, weights Qy = diag(1, 1e4, 1e5) on the outputs, R = 1e-8): its LQR
   gain K at the nominal from scipy's Riccati solver (Q = C'QyC, N = C'QyD,
@@ -77,7 +79,7 @@ def sub_box_vertices():
         yield p
 
 
-def sub_box_bound(i):
+def sub_box_bound(i, vertices=sub_box_vertices, status_only=False):
     a0, e0, _ = matrices(NOMINAL)
     x0 = scipy.linalg.solve_continuous_lyapunov(a0, -e0 @ e0.T)
     d = np.sqrt(np.diag(x0))
@@ -88,7 +90,7 @@ def sub_box_bound(i):
     pv = cp.Variable((n, n), symmetric=True)
     t = cp.Variable()
     cons = []
-    for p in sub_box_vertices():
+    for p in vertices():
         a, e, c = matrices(p)
         a, e, c = dinv @ a @ np.diag(d) / alpha, dinv @ e / math.sqrt(alpha), c @ np.diag(d)
         blk = cp.bmat([[a @ pv + pv @ a.T, e], [e.T, -np.ones((1, 1))]])
@@ -96,6 +98,8 @@ def sub_box_bound(i):
         cons.append(c[i] @ pv @ c[i] / j0 <= t)
     prob = cp.Problem(cp.Minimize(t), cons)
     prob.solve(solver=cp.CLARABEL)
+    if status_only:
+        return prob.status
     assert prob.status == "optimal", prob.status
     return math.sqrt(t.value * j0)
 
@@ -140,8 +144,9 @@ def main():
     for p in corners():
         points.append(dict(params={k: p[k] for k in BOX}, rms=rms(p)))
     bound = {name: sub_box_bound(i) for i, name in enumerate(OUTPUTS)}
+    whole = sub_box_bound(0, vertices=corners, status_only=True)
     print(json.dumps(dict(points=points, sub_box=SUB_BOX, sub_box_bound=bound,
-                          lqr_cost=lqr_costs()), indent=1))
+                          whole_box_status=whole, lqr_cost=lqr_costs()), indent=1))
 
 
 if __name__ == "__main__":
