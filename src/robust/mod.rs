@@ -30,6 +30,8 @@ pub mod disk;
 pub mod kharitonov;
 pub mod margins;
 pub mod report;
+pub mod ride_certify;
+pub mod ride_plan;
 pub mod sensitivity;
 pub mod subbox;
 pub mod worst_case;

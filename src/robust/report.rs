@@ -173,7 +173,7 @@ pub fn worst_case_json(plan: &Plan, w: &WorstCase, unit: &str, backend: &Backend
 }
 
 /// The values of a certificate's box axes at the parameter vector `p`.
-fn certificate_params_json(pc: &PlanCertificate, p: &[f64]) -> Value {
+pub fn certificate_params_json(pc: &PlanCertificate, p: &[f64]) -> Value {
     json!(pc
         .axes
         .iter()
@@ -181,8 +181,8 @@ fn certificate_params_json(pc: &PlanCertificate, p: &[f64]) -> Value {
         .collect::<Map<_, _>>())
 }
 
-/// `certify --json`: the certificate, its margin interval and counterexample.
-/// (The same object `cli/certify.rs` builds; that file is to call this one.)
+/// `certify --json`: the certificate, its margin interval and counterexample
+/// (the command adds `"ride"` with `--ride`).
 pub fn certificate_json(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions) -> Value {
     let c = &pc.certificate;
     json!({
