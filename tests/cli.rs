@@ -765,3 +765,61 @@ fn auto_prefers_the_cpu_path_to_a_software_adapter() {
         }
     }
 }
+
+/// Units travel with the data: `columns.json` (and summary.json's `columns`)
+/// name every column of points.csv in order with its unit, and summary.json's
+/// `files` lists every file of the output directory but itself, relative to it.
+#[test]
+fn columns_json_and_the_file_list_describe_the_output_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let qc = format!(
+        "{}/sweeps/quarter-car-spring-damper.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let (o, out) = sweep_in(dir.path(), &qc, &["--backend", "cpu"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let read = |f: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(out.join(f)).unwrap()).unwrap()
+    };
+    let columns = read("columns.json")["columns"].clone();
+    let summary = read("summary.json");
+    assert_eq!(summary["columns"], columns);
+    let header = std::fs::read_to_string(out.join("points.csv")).unwrap();
+    let header: Vec<&str> = header.lines().next().unwrap().split(',').collect();
+    let names: Vec<&str> = columns
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, header);
+    let unit = |n: &str| {
+        columns
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == n)
+            .unwrap()["unit"]
+            .clone()
+    };
+    assert_eq!(unit("rms_body_accel"), "m/s^2");
+    assert_eq!(unit("rms_travel"), "m");
+    assert_eq!(unit("spectral_abscissa"), "1/s");
+    assert_eq!(unit("peak_freq_hz_body_accel"), "Hz");
+    let mut listed: Vec<String> = summary["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap().to_string())
+        .collect();
+    let mut present: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .filter(|e| e.file_type().unwrap().is_file())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "summary.json")
+        .collect();
+    listed.sort();
+    present.sort();
+    assert_eq!(listed, present);
+}

@@ -12,8 +12,8 @@ use ridesweep::robust::certify::{
     certify_plan, CertifyOptions, CpuVertices, PlanCertificate, VertexBackend,
 };
 use ridesweep::robust::certify_figures::{margin_bars, partition_figure};
-use ridesweep::robust::report::certificate_params_json;
 use ridesweep::robust::frequency_hz;
+use ridesweep::robust::report::certificate_params_json;
 use ridesweep::robust::ride_certify::{RideInterval, RideOptions, RideTarget};
 use ridesweep::robust::ride_plan::{certify_ride, ride_targets, RideReport};
 use ridesweep::sweep::plan::Plan;

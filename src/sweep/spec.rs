@@ -100,6 +100,43 @@ pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<Str
     (plan.family.names.clone(), metrics)
 }
 
+/// The unit of every column of [`column_names`], in the same order: the
+/// swept parameters' ("" where the file states none: a model parameter's
+/// unit lives in its comment), then each metric's: `1/<time unit>` for the
+/// spectral abscissa, `1` for ratios (damping, ISO margin), `0 or 1` for the
+/// flags, each output's own unit for its rms, its square per Hz for a peak
+/// PSD, `Hz`, and `m/s^2` for the W_k-weighted rms.
+pub fn column_units(plan: &Plan, layout: &RecordLayout) -> Vec<String> {
+    let units = plan.family.output_units();
+    let params = plan.family.names.iter().map(|_| String::new());
+    let metrics = layout.columns.iter().map(|c| {
+        let idx = |p: &str| c.strip_prefix(p).and_then(|i| i.parse::<usize>().ok());
+        let squared_per_hz = |u: &str| match u {
+            "" => "1/Hz".to_string(),
+            u if u.contains(['/', '*', ' ']) => format!("({u})^2/Hz"),
+            u => format!("{u}^2/Hz"),
+        };
+        if let Some(i) = idx("rms_") {
+            units[i].clone()
+        } else if let Some(i) = idx("peak_psd_") {
+            squared_per_hz(&units[i])
+        } else if c.starts_with("peak_freq_hz_") {
+            "Hz".into()
+        } else if c.starts_with("iso_margin_") || c == "min_damping" {
+            "1".into()
+        } else if c.starts_with("wk_rms_") {
+            "m/s^2".into()
+        } else if c == "spectral_abscissa" {
+            format!("1/{}", plan.family.time_unit_name())
+        } else if c == "stable" || c == "converged" {
+            "0 or 1".into()
+        } else {
+            String::new()
+        }
+    });
+    params.chain(metrics).collect()
+}
+
 /// Grid axes in the metric module's form.
 pub fn grid_axes(plan: &Plan) -> Vec<GridAxis> {
     match &plan.points {

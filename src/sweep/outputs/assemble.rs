@@ -16,7 +16,7 @@ use crate::sweep::outputs::maps;
 use crate::sweep::outputs::summary::{self, AxisBoundary, Verification};
 use crate::sweep::plan::Plan;
 use crate::sweep::run::replay;
-use crate::sweep::spec::column_names;
+use crate::sweep::spec::{column_names, column_units};
 use crate::sweep::store::checkpoint::Checkpoint;
 use crate::sweep::store::output::{create_dir, write_atomic, PointFiles};
 use crate::sweep::store::reduce::{Accumulator, RunStats};
@@ -162,9 +162,33 @@ pub fn assemble(
         };
         for p in maps::draw(plan, &stats, dir, &prefix).map_err(Error::other)? {
             written.push(p.display().to_string());
+            // The CSVs the figure writer puts beside each picture.
+            let stem = p.with_extension("");
+            for csv in [
+                stem.with_extension("csv"),
+                stem.with_file_name(format!(
+                    "{}_contour.csv",
+                    stem.file_name().unwrap_or_default().to_string_lossy()
+                )),
+            ] {
+                if csv.is_file() {
+                    written.push(csv.display().to_string());
+                }
+            }
         }
     }
-    let summary = summary::summary_json(
+    let columns = columns_json(&header, &column_units(plan, &layout));
+    let columns_path = out.join("columns.json");
+    write_atomic(
+        &columns_path,
+        serde_json::to_string_pretty(&serde_json::json!({ "columns": columns }))
+            .expect("serialises")
+            .as_bytes(),
+    )
+    .map_err(io)?;
+    written.push(columns_path.display().to_string());
+    let relative: Vec<String> = written.iter().map(|f| relative_to(out, f)).collect();
+    let mut summary = summary::summary_json(
         plan,
         &stats,
         a.backend,
@@ -172,8 +196,9 @@ pub fn assemble(
         a.precision,
         &boundaries,
         verification.as_ref(),
-        &written,
+        &relative,
     );
+    summary["columns"] = columns;
     let summary_path = out.join("summary.json");
     write_atomic(
         &summary_path,
@@ -194,4 +219,21 @@ pub fn assemble(
         adapter: a.adapter.to_string(),
         precision: a.precision,
     })
+}
+
+/// `[{"name", "unit"}]` of the points files' columns.
+fn columns_json(names: &[String], units: &[String]) -> serde_json::Value {
+    names
+        .iter()
+        .zip(units)
+        .map(|(n, u)| serde_json::json!({ "name": n, "unit": u }))
+        .collect()
+}
+
+/// `file` relative to the output directory `out` where it lies inside it
+/// (summary.json's `files`), else as written (e.g. under `--figures DIR`).
+fn relative_to(out: &Path, file: &str) -> String {
+    Path::new(file)
+        .strip_prefix(out)
+        .map_or(file.to_string(), |p| p.display().to_string())
 }
