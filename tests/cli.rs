@@ -556,15 +556,15 @@ stations = ["cg"]
     let cells = 5 * 4;
     let max = |a: f64, b: f64| a.max(b);
     let min = |a: f64, b: f64| a.min(b);
-    // (metric, the worse of two present values, the CSV's words, drawn as log10)
+    // (metric, the worse of two present values, the CSV's words)
     type Worse<'a> = &'a dyn Fn(f64, f64) -> f64;
-    let cases: [(&str, Worse, &str, bool); 4] = [
-        ("spectral_abscissa", &max, "worst_max", false),
-        ("min_damping", &min, "worst_min", false),
-        ("rms_accel_g_cg", &max, "worst_max", true),
-        ("iso_margin_cg", &max, "worst_max", true),
+    let cases: [(&str, Worse, &str); 4] = [
+        ("spectral_abscissa", &max, "worst (max)"),
+        ("min_damping", &min, "worst (min)"),
+        ("rms_accel_g_cg", &max, "worst (max)"),
+        ("iso_margin_cg", &max, "worst (max)"),
     ];
-    for (metric, worse, words, log) in cases {
+    for (metric, worse, words) in cases {
         let k = col(metric);
         let mut expected = vec![f64::NAN; cells];
         for (i, row) in points.iter().enumerate() {
@@ -578,21 +578,26 @@ stations = ["cg"]
                 };
             }
         }
+        // The map's CSV uses the points file's column names and holds the
+        // quantity itself (not the log10 it is drawn in), and says how the
+        // cells were reduced.
         let (mh, map) = csv_file(&out.join(format!("{metric}.csv")));
-        assert!(
-            mh[2].contains(&format!("{words}_over_steps_of_axes_3_3")),
-            "{metric}: the CSV says how cells were reduced: {mh:?}"
+        assert_eq!(
+            mh,
+            ["path.h_r", "path.th_r", metric, "reduced_over"],
+            "{metric}"
         );
         assert_eq!(map.len(), cells);
         for (c, row) in map.iter().enumerate() {
             // Cell c is point c's (h_r, th_r) on the first two axes.
             assert_eq!(row[0], points[c][0], "{metric} cell {c} x");
             assert_eq!(row[1], points[c][1], "{metric} cell {c} y");
-            let want = if log {
-                expected[c].log10()
-            } else {
-                expected[c]
-            };
+            assert!(
+                row[3].contains(&format!("{words} over steps of axes 3..3")),
+                "{metric}: {}",
+                row[3]
+            );
+            let want = expected[c];
             let got = value(&row[2]);
             let same = (got.is_nan() && want.is_nan())
                 || (got - want).abs() <= 1e-12 * want.abs().max(1e-300);
@@ -602,7 +607,12 @@ stations = ["cg"]
     // The stable fraction per cell.
     let st = col("stable");
     let (fh, map) = csv_file(&out.join("stable_fraction.csv"));
-    assert!(fh[2].contains("fraction_stable_over_steps"), "{fh:?}");
+    assert_eq!(fh[2], "stable_fraction", "{fh:?}");
+    assert!(
+        map[0][3].contains("fraction stable over steps"),
+        "{:?}",
+        map[0]
+    );
     let mut some_partial = false;
     for (c, row) in map.iter().enumerate() {
         let stable = (0..3)

@@ -21,6 +21,41 @@ use crate::figures::{
     title_font, write_csv, DrawResult, FigureError, FIGURE_SIZE,
 };
 
+/// A heat map's values: as drawn (colour scale and contour level, e.g. the
+/// log10 of the quantity) and as written to its CSV (the quantity itself,
+/// under column names given verbatim, with a note of how the cells were
+/// reduced where they hold more than one point).
+pub struct MapValues<'a> {
+    /// Drawn values, row-major, x fastest.
+    pub drawn: &'a [f64],
+    /// The colour bar's label.
+    pub label: &'a str,
+    /// The CSV's values (same layout as `drawn`).
+    pub data: &'a [f64],
+    /// The CSV's x, y and value column names.
+    pub columns: [String; 3],
+    /// Written in a last column `reduced_over` of every row when given.
+    pub reduced_over: Option<&'a str>,
+}
+
+impl<'a> MapValues<'a> {
+    /// Values drawn and written as they are, the columns named after the
+    /// labels ([`column_name`]).
+    pub fn plain(values: &'a [f64], x_label: &str, y_label: &str, label: &'a str) -> MapValues<'a> {
+        MapValues {
+            drawn: values,
+            label,
+            data: values,
+            columns: [
+                column_name(x_label),
+                column_name(y_label),
+                column_name(label),
+            ],
+            reduced_over: None,
+        }
+    }
+}
+
 /// Number of flat colours the colour map is quantised to.
 pub const COLOUR_LEVELS: usize = 48;
 
@@ -259,8 +294,9 @@ pub fn contour_segments(x: &[f64], y: &[f64], values: &[f64], level: f64) -> Vec
 /// at the nominal design if it lies on the map.
 ///
 /// Writes `path` (PNG), `<stem>.csv` with one row per grid point, columns
-/// `<x column>,<y column>,<colour column>` (empty value for NaN), and, with
-/// a contour, `<stem>_contour.csv` with one row per contour segment.
+/// `map.columns` and `reduced_over` if given (`map.data`; empty for NaN),
+/// and, with a contour, `<stem>_contour.csv` with one row per contour
+/// segment (`<x>_start, <y>_start, <x>_end, <y>_end`).
 ///
 /// # Errors
 /// [`FigureError::InvalidInput`] for an empty, non-increasing or
@@ -277,16 +313,16 @@ pub fn heat_map(
     y_label: &str,
     x: &[f64],
     y: &[f64],
-    values: &[f64],
-    colour_label: &str,
+    map: &MapValues<'_>,
     contour_level: Option<f64>,
     marker: Option<(f64, f64)>,
     log_x: bool,
     log_y: bool,
 ) -> Result<(), FigureError> {
+    let (values, colour_label) = (map.drawn, map.label);
     let ax = Axis::new(x, log_x, "x", path)?;
     let ay = Axis::new(y, log_y, "y", path)?;
-    if values.len() != x.len() * y.len() {
+    if values.len() != x.len() * y.len() || map.data.len() != values.len() {
         return Err(FigureError::InvalidInput {
             path: path.to_path_buf(),
             reason: format!(
@@ -299,12 +335,15 @@ pub fn heat_map(
         });
     }
 
-    let (xc, yc) = (column_name(x_label), column_name(y_label));
-    let header = vec![xc.clone(), yc.clone(), column_name(colour_label)];
+    let [xc, yc, _] = map.columns.clone();
+    let mut header = map.columns.to_vec();
+    header.extend(map.reduced_over.map(|_| "reduced_over".to_string()));
     let mut rows = Vec::with_capacity(values.len());
     for (j, &yj) in y.iter().enumerate() {
         for (i, &xi) in x.iter().enumerate() {
-            rows.push(vec![cell(xi), cell(yj), cell(values[j * x.len() + i])]);
+            let mut row = vec![cell(xi), cell(yj), cell(map.data[j * x.len() + i])];
+            row.extend(map.reduced_over.map(str::to_string));
+            rows.push(row);
         }
     }
     write_csv(&csv_path(path), &header, &rows)?;
@@ -612,8 +651,12 @@ mod tests {
             "damping c (N·s/m)",
             &x,
             &y,
-            &v,
-            "max Re λ (1/s)",
+            &MapValues::plain(
+                &v,
+                "winglet stiffness k (N/m)",
+                "damping c (N·s/m)",
+                "max Re λ (1/s)",
+            ),
             Some(0.0),
             Some((0.3, -0.2)),
             false,
@@ -661,8 +704,7 @@ mod tests {
             "c (N·s/m)",
             &x,
             &y,
-            &v,
-            "log10 kc",
+            &MapValues::plain(&v, "k (N/m)", "c (N·s/m)", "log10 kc"),
             Some(0.5),
             Some((1.0, 3.0)),
             true,
@@ -686,8 +728,7 @@ mod tests {
             "c",
             &x,
             &y,
-            &nan,
-            "v",
+            &MapValues::plain(&nan, "k", "c", "v"),
             Some(0.0),
             None,
             true,
@@ -703,7 +744,17 @@ mod tests {
         let x = [1.0, 2.0];
         let y = [1.0, 2.0, 3.0];
         let err = heat_map(
-            &p, "t", "x", "y", &x, &y, &[0.0; 5], "v", None, None, false, false,
+            &p,
+            "t",
+            "x",
+            "y",
+            &x,
+            &y,
+            &MapValues::plain(&[0.0; 5], "x", "y", "v"),
+            None,
+            None,
+            false,
+            false,
         )
         .unwrap_err();
         assert!(matches!(err, FigureError::InvalidInput { .. }), "{err:?}");
@@ -714,8 +765,7 @@ mod tests {
             "y",
             &[2.0, 1.0],
             &y,
-            &[0.0; 6],
-            "v",
+            &MapValues::plain(&[0.0; 6], "x", "y", "v"),
             None,
             None,
             false,
@@ -730,8 +780,7 @@ mod tests {
             "y",
             &[0.0, 1.0],
             &y,
-            &[0.0; 6],
-            "v",
+            &MapValues::plain(&[0.0; 6], "x", "y", "v"),
             None,
             None,
             true,
@@ -746,8 +795,7 @@ mod tests {
             "y",
             &x,
             &y,
-            &[0.0; 6],
-            "v",
+            &MapValues::plain(&[0.0; 6], "x", "y", "v"),
             None,
             None,
             false,

@@ -24,7 +24,7 @@ use crate::error::{ErrorKind, Kinded};
 pub use bands::band_plot;
 pub use histogram::histogram;
 pub use history::time_history;
-pub use maps::{contour_segments, heat_map};
+pub use maps::{contour_segments, heat_map, MapValues};
 pub use poles::{pole_cloud, pole_map};
 pub use spectrum::psd_plot;
 

@@ -134,24 +134,31 @@ fn draw_heat_maps(
         }
         let (what, log, level) = label(plan, metric);
         // Each cell holds the points of the other axes' steps: say how
-        // they were reduced, in the title and (through the colour
-        // label) in the CSV's value column.
-        let (title, colour) = match reduction_note(axes, metric) {
-            Some(note) => (format!("{what}, {note}"), format!("{what} ({note})")),
-            None => (what.to_string(), what.to_string()),
+        // they were reduced, in the title and in the CSV's `reduced_over`.
+        let note = reduction_note(axes, metric);
+        let title = match &note {
+            Some(note) => format!("{what}, {note}"),
+            None => what.to_string(),
         };
         let path = dir.join(format!("{prefix}{metric}.png"));
-        let values = reorder_cells(values, x.len(), y.len(), flip_x, flip_y);
-        let (values, level) = if log {
+        let data = reorder_cells(values, x.len(), y.len(), flip_x, flip_y);
+        let (drawn, level) = if log {
             (
-                values
-                    .iter()
+                data.iter()
                     .map(|v| if *v > 0.0 { v.log10() } else { f64::NAN })
                     .collect(),
                 level.map(f64::log10),
             )
         } else {
-            (values, level)
+            (data.clone(), level)
+        };
+        // The CSV holds the quantity itself under the points file's name.
+        let map = figures::MapValues {
+            drawn: &drawn,
+            label: &what,
+            data: &data,
+            columns: [ax.name.clone(), ay.name.clone(), metric.clone()],
+            reduced_over: note.as_deref(),
         };
         figures::maps::heat_map(
             &path,
@@ -160,8 +167,7 @@ fn draw_heat_maps(
             &ay.name,
             &x,
             &y,
-            &values,
-            &colour,
+            &map,
             level,
             Some((nominal[ax.grid.param], nominal[ay.grid.param])),
             ax.grid.log,

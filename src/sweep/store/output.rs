@@ -85,11 +85,9 @@ impl PointFiles {
             let mut w = create_file(&path)?;
             w.write_all(&npy_header(0, header.len()))
                 .map_err(|e| path_error(&path, e))?;
+            // Its columns' names (and units) are in columns.json, which
+            // `sweep::outputs::assemble` writes for every run.
             files.npy = Some((w, path, 0));
-            write_atomic(
-                &dir.join("columns.json"),
-                serde_json::to_string_pretty(header)?.as_bytes(),
-            )?;
         }
         Ok(files)
     }
