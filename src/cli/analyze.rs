@@ -19,31 +19,120 @@ pub struct AnalyzeArgs {
     #[arg(long, short, value_name = "NAME", required_unless_present = "model")]
     pub suspension: Option<Suspension>,
     /// A model file (any linear system; docs/model-files.md) instead of the vehicle.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["suspension", "stations", "rms_scale", "spectrum", "bands", "history"])]
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["suspension", "stations", "rms_scale"])]
     pub model: Option<std::path::PathBuf>,
+    /// With --model: evaluate the model at parameter NAME = VALUE instead of its
+    /// nominal value (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    pub sets: Vec<(String, f64)>,
     #[command(flatten)]
     pub design: DesignOverrides,
     /// Extra seat station, in chords from the nose (repeatable).
     #[arg(long = "station", value_name = "X", allow_negative_numbers = true)]
     pub stations: Vec<f64>,
-    /// ISO 2631:1978 boundary: fdp, exposure-limit or reduced-comfort.
-    #[arg(long, default_value = "reduced-comfort")]
-    pub boundary: Boundary1978,
-    /// ISO 2631:1978 exposure time: 24h, 16h, 8h, 4h, 2.5h, 1h, 25min, 16min, 1min.
-    #[arg(long, default_value = "1h")]
-    pub exposure: Exposure,
+    /// ISO 2631:1978 boundary: fdp, exposure-limit or reduced-comfort (default reduced-comfort).
+    #[arg(long)]
+    pub boundary: Option<Boundary1978>,
+    /// ISO 2631:1978 exposure time: 24h, 16h, 8h, 4h, 2.5h, 1h, 25min, 16min, 1min (default 1h).
+    #[arg(long)]
+    pub exposure: Option<Exposure>,
     /// Input intensity scale k on the rms (default: the vehicle file's `guideway.rms_scale`).
     #[arg(long, value_name = "K", allow_negative_numbers = true)]
     pub rms_scale: Option<f64>,
-    /// Also print the acceleration PSD at each seat (g²/Hz, one-sided) on a log grid.
+    /// Also print the acceleration PSD at each seat (g²/Hz, one-sided) on a log grid
+    /// (with --model: the PSD of every output, unit²/Hz).
     #[arg(long)]
     pub spectrum: bool,
-    /// Also print the one-third-octave band rms at each seat against the boundary.
+    /// Also print the one-third-octave band rms at each seat (with --model: each
+    /// acceleration output) against the boundary.
     #[arg(long)]
     pub bands: bool,
-    /// Also print the free response to θ_r0 = 0.1, h̄_r0' = −1.0 (report Figs. 4, 7, 10).
+    /// Also print the free response to θ_r0 = 0.1, h̄_r0' = −1.0 (report Figs. 4, 7, 10);
+    /// with --model, every output's response to an impulse in each noise.
     #[arg(long)]
     pub history: bool,
+}
+
+impl AnalyzeArgs {
+    /// The ISO 2631:1978 boundary asked for, or reduced comfort.
+    pub fn boundary(&self) -> Boundary1978 {
+        self.boundary.unwrap_or(Boundary1978::ReducedComfort)
+    }
+
+    /// The ISO 2631:1978 exposure asked for, or 1 h.
+    pub fn exposure(&self) -> Exposure {
+        self.exposure.unwrap_or(Exposure::H1)
+    }
+}
+
+/// `--set NAME=VALUE`: a parameter name and a finite number.
+fn parse_set(s: &str) -> Result<(String, f64), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: write NAME=VALUE, e.g. ks=20000"))?;
+    let name = name.trim();
+    if name.is_empty() {
+        return Err(format!("`{s}`: the parameter name before `=` is empty"));
+    }
+    match value.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok((name.to_string(), v)),
+        _ => Err(format!("`{s}`: {} is not a finite number", value.trim())),
+    }
+}
+
+/// A vehicle option given with --model, or a design option the chosen
+/// suspension does not have: refused, naming what applies instead.
+fn refuse_inapplicable(args: &AnalyzeArgs) -> CliResult {
+    let d = &args.design;
+    let springs = [
+        ("--k1", d.k1),
+        ("--k2", d.k2),
+        ("--b1", d.b1),
+        ("--b2", d.b2),
+    ]
+    .into_iter()
+    .find(|(_, x)| x.is_some())
+    .map(|(name, _)| name);
+    let refuse = |msg: String| Err(super::not_applicable(msg));
+    if args.bands && args.common.json {
+        return refuse(
+            "--bands adds the band table to the printed report; --json always carries every band \
+             (`iso[].band_rms_ms2`, with --model `iso2631.<output>.bands`): drop --bands"
+                .into(),
+        );
+    }
+    if args.model.is_some() {
+        if let Some(name) = springs.or(d.gains.as_ref().map(|_| "--gains")) {
+            return refuse(format!(
+                "{name} sets the built-in vehicle's suspension and does not apply to --model: \
+                 set the model file's parameters with --set NAME=VALUE (its gains are its [feedback] K or its [lqr] design)"
+            ));
+        }
+        return Ok(());
+    }
+    if !args.sets.is_empty() {
+        return refuse(
+            "--set sets a model file's parameters and applies only with --model FILE; \
+             for the vehicle use --k1, --k2, --b1, --b2 or --gains"
+                .into(),
+        );
+    }
+    let suspension = args
+        .suspension
+        .expect("clap requires --suspension without --model");
+    if let (Some(name), false) = (springs, suspension == Suspension::Passive) {
+        return refuse(format!(
+            "{name} sets the passive suspension's springs and dampers: use it with -s passive \
+             (the {suspension} suspension has none; --gains sets the active one's gains)"
+        ));
+    }
+    if d.gains.is_some() && !matches!(suspension, Suspension::Active | Suspension::Blind) {
+        return refuse(format!(
+            "--gains sets the active regulator: use it with -s active or -s blind \
+             (the {suspension} suspension has no feedback; --k1, --k2, --b1, --b2 set the passive one)"
+        ));
+    }
+    Ok(())
 }
 
 /// Springs, dampers and gains given on the command line.
@@ -119,16 +208,18 @@ pub fn run(args: AnalyzeArgs) -> CliResult {
                 "--model and --vehicle: a model file is the whole system; give one of them"
             )));
         }
-        return super::model::analyze(path, args.common.json, args.boundary, args.exposure);
+        refuse_inapplicable(&args)?;
+        return super::model::analyze(path, &model_request(&args));
     }
+    refuse_inapplicable(&args)?;
     let suspension = args
         .suspension
         .expect("clap requires --suspension without --model");
     let mut v = load_vehicle(args.common.vehicle.as_deref())?;
     super::apply_rms_scale(&mut v, args.rms_scale)?;
     let mut opt = StudyOptions::defaults(&v);
-    opt.boundary = args.boundary;
-    opt.exposure = args.exposure;
+    opt.boundary = args.boundary();
+    opt.exposure = args.exposure();
     for &x in &args.stations {
         if !x.is_finite() {
             return Err(CliError::bad_input(anyhow::anyhow!(
@@ -153,6 +244,20 @@ pub fn run(args: AnalyzeArgs) -> CliResult {
         print_tables(&v, &s, &opt, &args, extra.as_ref());
     }
     Ok(())
+}
+
+/// What `analyze --model` was asked for.
+fn model_request(args: &AnalyzeArgs) -> super::model::AnalyzeRequest {
+    super::model::AnalyzeRequest {
+        json: args.common.json,
+        boundary: args.boundary(),
+        exposure: args.exposure(),
+        boundary_given: args.boundary.is_some() || args.exposure.is_some(),
+        sets: args.sets.clone(),
+        spectrum: args.spectrum,
+        bands: args.bands,
+        history: args.history,
+    }
 }
 
 /// The JSON object of one study (the shape the issue fixes, plus `iso`).
@@ -220,7 +325,7 @@ pub fn study_json(_v: &Vehicle, s: &Study, args: &AnalyzeArgs, extra: Option<&Ex
         .iter()
         .map(|seat| {
             json!({"station": seat.station.name, "x": seat.station.x,
-                "boundary": format!("{} {}", args.boundary, args.exposure),
+                "boundary": format!("{} {}", args.boundary(), args.exposure()),
                 "worst_band_hz": seat.comparison.worst_band.map(|i| seat.bands[i].nominal_hz),
                 "worst_ratio": seat.comparison.worst_ratio,
                 "band_centre_hz": seat.bands.iter().map(|b| b.centre_hz).collect::<Vec<_>>(),

@@ -20,7 +20,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 1 << 21, value_parser = clap::value_parser!(u64).range(1..))]
     pub points: u64,
     /// Skip the GPU.
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["gpu_only", "adapter"])]
     pub cpu_only: bool,
     /// Skip the CPU.
     #[arg(long)]
@@ -30,7 +30,7 @@ pub struct BenchArgs {
     pub adapter: Option<usize>,
     /// Instead: certify's sub-boxes/s on each backend, on the critical-paths box
     /// to width 1e-3 and the eight-stability-derivative box to width 1e-2.
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["points", "adapter"])]
     pub certify: bool,
     /// Instead of the TRACV systems: a model file, on a 2048 × 2048 grid of
     /// ±10 % over its first two parameters that change its closed loop

@@ -29,18 +29,35 @@ pub struct DesignArgs {
     /// `lqr` only: design from a model file's [lqr] table instead of the vehicle.
     #[arg(long, value_name = "FILE")]
     pub model: Option<std::path::PathBuf>,
-    /// Passive optimiser: iterations per start.
-    #[arg(long, default_value_t = 2000)]
-    pub max_iters: u64,
-    /// Passive optimiser: search within this factor either side of the file's K and B.
-    #[arg(long, default_value_t = 10.0)]
-    pub box_factor: f64,
-    /// Passive optimiser: reject designs with a mode slower than this (s).
-    #[arg(long, default_value_t = 60.0)]
-    pub max_time_constant: f64,
+    /// Passive optimiser: iterations per start (default 2000).
+    #[arg(long)]
+    pub max_iters: Option<u64>,
+    /// Passive optimiser: search within this factor either side of the file's K and B (default 10).
+    #[arg(long)]
+    pub box_factor: Option<f64>,
+    /// Passive optimiser: reject designs with a mode slower than this (s; default 60).
+    #[arg(long)]
+    pub max_time_constant: Option<f64>,
+}
+
+/// The passive optimiser's options refused for `design lqr`.
+fn refuse_optimiser_options(args: &DesignArgs) -> CliResult {
+    let given = [
+        ("--max-iters", args.max_iters.is_some()),
+        ("--box-factor", args.box_factor.is_some()),
+        ("--max-time-constant", args.max_time_constant.is_some()),
+    ];
+    match (args.what, given.iter().find(|(_, on)| *on)) {
+        (What::Lqr, Some((name, _))) => Err(super::not_applicable(format!(
+            "{name} sets the passive optimiser and applies only to `design passive`; \
+             `design lqr` solves the Riccati equation directly (its weights are the vehicle file's [weights] or the model's [lqr])"
+        ))),
+        _ => Ok(()),
+    }
 }
 
 pub fn run(args: DesignArgs) -> CliResult {
+    refuse_optimiser_options(&args)?;
     if let Some(path) = &args.model {
         if !matches!(args.what, What::Lqr) || args.common.vehicle.is_some() {
             return Err(super::CliError::bad_input(anyhow::anyhow!(
@@ -104,18 +121,19 @@ fn design_lqr(v: &Vehicle, json: bool) -> CliResult {
 fn design_passive(v: &Vehicle, args: &DesignArgs) -> CliResult {
     let file = Springs::of(v);
     let j_file = passive::passive_cost(v, &file)?;
-    if !(args.box_factor.is_finite() && args.box_factor > 1.0) || !(args.max_time_constant > 0.0) {
+    let box_factor = args.box_factor.unwrap_or(10.0);
+    let max_time_constant = args.max_time_constant.unwrap_or(60.0);
+    if !(box_factor.is_finite() && box_factor > 1.0) || !(max_time_constant > 0.0) {
         return Err(super::CliError::bad_input(anyhow::anyhow!(
-            "--box-factor must be > 1 and --max-time-constant > 0 (got {} and {})",
-            args.box_factor,
-            args.max_time_constant
+            "--box-factor must be > 1 and --max-time-constant > 0 (got {box_factor} and {max_time_constant})"
         )));
     }
     let bounds = passive::SearchBounds {
-        box_factor: args.box_factor,
-        max_time_constant_s: args.max_time_constant,
+        box_factor,
+        max_time_constant_s: max_time_constant,
     };
-    let opt = passive::optimise(v, &passive::default_starts(v), bounds, args.max_iters)?;
+    let max_iters = args.max_iters.unwrap_or(2000);
+    let opt = passive::optimise(v, &passive::default_starts(v), bounds, max_iters)?;
     if args.common.json {
         print_json(
             &json!({"best": opt.best, "cost": opt.cost, "file": file, "file_cost": j_file, "runs": opt.runs}),

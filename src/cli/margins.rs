@@ -19,9 +19,9 @@ use crate::Common;
 pub struct MarginsArgs {
     #[command(flatten)]
     pub common: Common,
-    /// Suspension: rigid, passive, active (full state feedback) or blind.
-    #[arg(long, short, value_name = "NAME", default_value = "active")]
-    pub suspension: Suspension,
+    /// Suspension: rigid, passive, active (full state feedback) or blind (default active; not with --model).
+    #[arg(long, short, value_name = "NAME")]
+    pub suspension: Option<Suspension>,
     /// A model file instead of the built-in vehicle: every parameter of the
     /// file and every gain entry K[i,j] that changes its closed loop.
     #[arg(long, value_name = "FILE", conflicts_with = "vehicle")]
@@ -42,6 +42,17 @@ pub struct MarginsArgs {
     /// March steps per direction before bisection (quadratic spacing, dense near 1).
     #[arg(long, default_value_t = 1000)]
     pub steps: usize,
+}
+
+/// `--suspension` picks one of the vehicle's suspensions: refused with `--model`.
+pub fn refuse_suspension_with_model(s: Option<Suspension>) -> CliResult {
+    match s {
+        None => Ok(()),
+        Some(s) => Err(super::not_applicable(format!(
+            "--suspension {s} picks a suspension of the built-in vehicle and does not apply to --model: \
+             a model file is the whole system, its feedback law included ([feedback] or [lqr]); drop --suspension"
+        ))),
+    }
 }
 
 /// A robustness error as the command's error (its kind decides the exit code).
@@ -70,13 +81,15 @@ pub fn options(range: &[f64], tol: f64, steps: usize) -> Result<MarginOptions, C
 pub fn run(args: MarginsArgs) -> CliResult {
     let opts = options(&args.range, args.tol, args.steps)?;
     if let Some(path) = &args.model {
+        refuse_suspension_with_model(args.suspension)?;
         return run_model(&args, path, &opts);
     }
+    let suspension = args.suspension.unwrap_or(Suspension::Active);
     let v = load_vehicle(args.common.vehicle.as_deref())?;
-    let margins = all_margins(&v, args.suspension, &opts).map_err(robust_error)?;
+    let margins = all_margins(&v, suspension, &opts).map_err(robust_error)?;
     if args.common.json {
         print_json(&tracv_margins_json(
-            args.suspension,
+            suspension,
             v.flight.tau_dynamic_s,
             &opts,
             &margins,
@@ -86,7 +99,7 @@ pub fn run(args: MarginsArgs) -> CliResult {
     println!(
         "stability margins of the {} suspension of {}: each parameter scaled from 1x nominal to the first \
          crossing of max Re λ through 0 (searched {}x..{}x, bisection to ±{:.1e} on the scale)",
-        args.suspension,
+        suspension,
         v.name,
         opts.lo,
         opts.hi,

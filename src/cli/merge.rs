@@ -20,7 +20,7 @@ pub struct MergeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Directory for the maps (default: the output directory).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_maps")]
     pub figures: Option<PathBuf>,
     /// Recompute N random points (at most 1000) on the CPU and report the worst differences.
     #[arg(long, default_value_t = 0, value_parser = verify_count)]

@@ -64,6 +64,12 @@ pub fn apply_rms_scale(v: &mut Vehicle, k: Option<f64>) -> Result<(), CliError> 
     }
 }
 
+/// An option given where it has no effect: exit 2 with `msg`, which names
+/// the option and says what applies instead (no option is silently ignored).
+pub fn not_applicable(msg: String) -> CliError {
+    CliError::bad_input(anyhow::anyhow!(msg))
+}
+
 /// Print a JSON value on stdout.
 pub fn print_json(v: &serde_json::Value) {
     println!(

@@ -23,7 +23,7 @@ pub struct ReportArgs {
     #[arg(long, value_name = "K", allow_negative_numbers = true)]
     pub rms_scale: Option<f64>,
     /// Do not write figures.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "out")]
     pub no_figures: bool,
 }
 

@@ -24,9 +24,9 @@ use crate::Common;
 pub struct SensitivityArgs {
     #[command(flatten)]
     pub common: Common,
-    /// Suspension: rigid, passive, active (full state feedback) or blind.
-    #[arg(long, short, value_name = "NAME", default_value = "active")]
-    pub suspension: Suspension,
+    /// Suspension: rigid, passive, active (full state feedback) or blind (default active; not with --model).
+    #[arg(long, short, value_name = "NAME")]
+    pub suspension: Option<Suspension>,
     /// A model file instead of the built-in vehicle: every parameter of the
     /// file and every gain entry K[i,j] that changes its closed loop or noise.
     #[arg(long, value_name = "FILE", conflicts_with = "vehicle")]
@@ -43,11 +43,15 @@ pub struct SensitivityArgs {
 
 pub fn run(args: SensitivityArgs) -> CliResult {
     let s = match &args.model {
-        Some(path) => model_sensitivities(&Model::load(path)?, args.output.as_deref())
-            .map_err(robust_error)?,
+        Some(path) => {
+            super::margins::refuse_suspension_with_model(args.suspension)?;
+            model_sensitivities(&Model::load(path)?, args.output.as_deref())
+                .map_err(robust_error)?
+        }
         None => {
             let v = load_vehicle(args.common.vehicle.as_deref())?;
-            sensitivities(&v, args.suspension).map_err(robust_error)?
+            let suspension = args.suspension.unwrap_or(Suspension::Active);
+            sensitivities(&v, suspension).map_err(robust_error)?
         }
     };
     let mut files = Vec::new();

@@ -65,12 +65,14 @@ pub struct SweepArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Directory for the maps (default: the output directory).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_maps")]
     pub figures: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "auto")]
     pub backend: BackendChoice,
-    #[arg(long, value_enum, default_value = "auto")]
-    pub precision: PrecisionChoice,
+    /// GPU precision: auto (f64 where the adapter has SHADER_F64, else f32), f32 or
+    /// f64 (default auto; not with --backend cpu, which is f64).
+    #[arg(long, value_enum)]
+    pub precision: Option<PrecisionChoice>,
     /// GPU adapter index (see `ridesweep bench`), or `all` to share the chunks
     /// among every GPU of this host; default: the first suitable one.
     #[arg(long, value_parser = parse_adapter, value_name = "INDEX|all")]
@@ -143,7 +145,7 @@ impl SweepArgs {
             figures: self.figures.clone(),
             backends: BackendRequest {
                 backend: self.backend.into(),
-                precision: self.precision.into(),
+                precision: self.precision.unwrap_or(PrecisionChoice::Auto).into(),
                 adapter: match self.adapter {
                     None => AdapterChoice::Default,
                     Some(AdapterArg::Index(i)) => AdapterChoice::Index(i),
@@ -213,7 +215,28 @@ impl RunObserver for Terminal {
     }
 }
 
+/// `--precision` and `--adapter` choose among GPUs: refused with `--backend cpu`.
+pub fn refuse_gpu_options_on_cpu(
+    backend: BackendChoice,
+    precision: Option<PrecisionChoice>,
+    adapter: bool,
+) -> CliResult {
+    let name = match (precision.is_some(), adapter) {
+        (true, _) => "--precision",
+        (false, true) => "--adapter",
+        _ => return Ok(()),
+    };
+    if backend != BackendChoice::Cpu {
+        return Ok(());
+    }
+    Err(super::not_applicable(format!(
+        "{name} chooses how the GPU computes and does not apply to --backend cpu \
+         (the CPU reference is always f64 on every core): drop {name}, or use --backend gpu or auto"
+    )))
+}
+
 pub fn run(args: SweepArgs) -> CliResult {
+    refuse_gpu_options_on_cpu(args.backend, args.precision, args.adapter.is_some())?;
     let stop = Arc::new(AtomicBool::new(false));
     install_ctrlc(stop.clone());
     let bar = indicatif::ProgressBar::new(0);

@@ -35,8 +35,9 @@ pub struct WorstCaseArgs {
     pub metric: MetricChoice,
     #[arg(long, value_enum, default_value = "auto")]
     pub backend: BackendChoice,
-    #[arg(long, value_enum, default_value = "auto")]
-    pub precision: PrecisionChoice,
+    /// GPU precision: auto, f32 or f64 (default auto; not with --backend cpu).
+    #[arg(long, value_enum)]
+    pub precision: Option<PrecisionChoice>,
     /// Coarse grid nodes per axis (fewer when the grid would exceed 2^20 points).
     #[arg(long, default_value_t = 32)]
     pub steps: u32,
@@ -52,6 +53,7 @@ pub struct WorstCaseArgs {
 }
 
 pub fn run(args: WorstCaseArgs) -> CliResult {
+    super::sweep::refuse_gpu_options_on_cpu(args.backend, args.precision, false)?;
     let plan = Plan::from_file(&args.sweep).map_err(CliError::bad_input)?;
     let metric = match args.metric {
         MetricChoice::SpectralAbscissa => WorstMetric::SpectralAbscissa,
@@ -72,7 +74,8 @@ pub fn run(args: WorstCaseArgs) -> CliResult {
         )));
     }
     let mut notes = Vec::new();
-    let mut backend = open_backend(args.backend.into(), args.precision.into(), None, &mut notes)?;
+    let precision = args.precision.unwrap_or(PrecisionChoice::Auto);
+    let mut backend = open_backend(args.backend.into(), precision.into(), None, &mut notes)?;
     for n in &notes {
         eprintln!("note: {n}");
     }

@@ -12,6 +12,8 @@ use nalgebra::{Complex, DMatrix};
 
 use crate::analysis::iso2631::{self, BandComparison, Boundary1978, Exposure, Weighting};
 use crate::analysis::octave::{band_mean_squares, third_octave_bands, Band};
+use crate::analysis::spectra::log_grid;
+use crate::analysis::transient::free_response;
 use crate::lti::model::{acceleration_unit_ms2, ClosedLoop, Model};
 use crate::numeric::eig::{eigenvalues, unstable};
 use crate::numeric::lyapunov::covariance;
@@ -164,6 +166,73 @@ pub fn analyze(
         });
     }
     Ok(out)
+}
+
+/// `analyze --model --spectrum`: the one-sided PSD of every output
+/// (unit²/Hz) on the frequency grid `analyze` uses for the vehicle, 61
+/// log-spaced points from 0.05 to 80 Hz.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Spectrum {
+    pub f_hz: Vec<f64>,
+    /// `psd[i][k]`: output `i` at `f_hz[k]`.
+    pub psd: Vec<Vec<f64>>,
+}
+
+/// The PSD of every output of the closed loop on the 0.05–80 Hz grid.
+pub fn spectrum(cl: &ClosedLoop, seconds_per_unit: f64) -> Spectrum {
+    let f_hz = log_grid(0.05, 80.0, 61);
+    let at_f: Vec<Vec<f64>> = f_hz.iter().map(|&f| psd(cl, seconds_per_unit, f)).collect();
+    let psd = (0..cl.c.nrows())
+        .map(|i| at_f.iter().map(|row| row[i]).collect())
+        .collect();
+    Spectrum { f_hz, psd }
+}
+
+/// `analyze --model --history`: the impulse response of every output to
+/// each noise, x(0) = E e_j, ẋ = A x, y = C x, over five of the slowest
+/// mode's time constants in 200 equal steps. For unit-intensity white noise
+/// Σ_j ∫₀^∞ y_i(t)² dt is the output's variance, so these are the responses
+/// the rms adds up.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImpulseResponses {
+    /// Time in seconds (201 samples, from 0).
+    pub t_s: Vec<f64>,
+    /// `y[j][i][k]`: output `i` at `t_s[k]` after an impulse in noise `j`.
+    pub y: Vec<Vec<Vec<f64>>>,
+}
+
+/// Samples of the impulse responses (`ImpulseResponses`).
+pub const HISTORY_STEPS: usize = 200;
+
+/// The impulse responses of a stable closed loop with eigenvalues `ev`.
+pub fn impulse_responses(
+    cl: &ClosedLoop,
+    ev: &[Complex<f64>],
+    seconds_per_unit: f64,
+) -> Result<ImpulseResponses, NumericError> {
+    let slowest_rate = ev.iter().map(|z| -z.re).fold(f64::INFINITY, f64::min);
+    let duration_s = 5.0 * seconds_per_unit / slowest_rate;
+    let mut t_s = Vec::new();
+    let mut y = Vec::with_capacity(cl.e.ncols());
+    for j in 0..cl.e.ncols() {
+        let h = free_response(
+            &cl.a,
+            &cl.e.column(j).into_owned(),
+            seconds_per_unit,
+            duration_s,
+            HISTORY_STEPS,
+        )?;
+        let outputs: Vec<Vec<f64>> = (0..cl.c.nrows())
+            .map(|i| {
+                h.x.iter()
+                    .map(|x| cl.c.row(i).dot(&x.transpose()))
+                    .collect()
+            })
+            .collect();
+        t_s = h.t_s;
+        y.push(outputs);
+    }
+    Ok(ImpulseResponses { t_s, y })
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use serde_json::{json, Map, Value};
 
 use crate::analysis::iso2631::{Boundary1978, Exposure};
 use crate::error::Error;
-use crate::lti::analysis::ModelAnalysis;
+use crate::lti::analysis::{ImpulseResponses, ModelAnalysis, Spectrum};
 use crate::lti::model::{ClosedLoop, ControlLaw, Model};
 use crate::numeric::eig::eigenvalues;
 use crate::numeric::riccati::RiccatiSolution;
@@ -77,6 +77,37 @@ pub fn analysis_json(
         s["iso2631"] = iso_json(model, r, boundary, exposure);
     }
     s
+}
+
+/// `analyze --model --spectrum --json`: `{"f_hz": [...], "psd_per_hz_<output>":
+/// [...]}`, each PSD in its output's unit²/Hz (one-sided).
+pub fn spectrum_json(model: &Model, s: &Spectrum) -> Value {
+    let mut obj = Map::new();
+    obj.insert("f_hz".into(), json!(s.f_hz));
+    for (name, values) in model.outputs.iter().zip(&s.psd) {
+        obj.insert(format!("psd_per_hz_{name}"), json!(values));
+    }
+    Value::Object(obj)
+}
+
+/// `analyze --model --history --json`: `{"t_s": [...], "impulse": {"<noise>":
+/// {"<output>": [...]}}}`, each output in its own unit.
+pub fn history_json(model: &Model, h: &ImpulseResponses) -> Value {
+    let impulse: Map<String, Value> = model
+        .noises
+        .iter()
+        .zip(&h.y)
+        .map(|(noise, ys)| {
+            let by_output: Map<String, Value> = model
+                .outputs
+                .iter()
+                .zip(ys)
+                .map(|(o, y)| (o.clone(), json!(y)))
+                .collect();
+            (noise.clone(), Value::Object(by_output))
+        })
+        .collect();
+    json!({"t_s": h.t_s, "impulse": impulse})
 }
 
 /// The ISO 2631 comparison of each acceleration output, by output name.
