@@ -21,13 +21,24 @@ def test_the_shipped_models_are_found():
         assert name in SHIPPED
 
 
+def eigenvalue_tolerance(w, want, scale):
+    """How far two correct eigenvalue solvers may differ at w: 1e-10 of the
+    largest |λ| for a simple eigenvalue, and for one of a cluster of m (a
+    Jordan block, as in companion-sextic.toml's (s² + s + 1)³) the
+    perturbation bound of a defective eigenvalue, 10 (ε)^(1/m) of it."""
+    m = sum(1 for v in want if abs(v - w) <= 1e-3 * scale)
+    return 1e-10 * scale if m == 1 else 10 * np.finfo(float).eps ** (1 / m) * scale
+
+
 def match_eigenvalues(got, want):
-    """Largest distance after pairing each wanted eigenvalue with the nearest unused one."""
+    """Largest distance, relative to its tolerance, after pairing each wanted
+    eigenvalue with the nearest unused one (≤ 1 passes)."""
     got, worst = list(got), 0.0
     assert len(got) == len(want)
+    scale = max(abs(np.asarray(want)))
     for w in want:
         i = int(np.argmin([abs(g - w) for g in got]))
-        worst = max(worst, abs(got.pop(i) - w))
+        worst = max(worst, abs(got.pop(i) - w) / eigenvalue_tolerance(w, want, scale))
     return worst
 
 
@@ -41,7 +52,7 @@ def test_eigenvalues_and_rms_match_python_control(name):
     np.testing.assert_array_equal(sys.A, acl)
     want = control.poles(sys)
     scale = max(abs(want))
-    assert match_eigenvalues(r["eigenvalues"], want) <= 1e-10 * scale, name
+    assert match_eigenvalues(r["eigenvalues"], want) <= 1, name
     assert r["eigenvalues"].dtype == complex
     assert r["stable"] == bool(np.all(want.real < 0))
     if not m.noises or not r["stable"]:
@@ -68,11 +79,12 @@ def test_modes_are_what_damp_gives(name):
     assert len(modes) == len(upper), name
     scale = max(wn)  # |λ| in 1/time unit, as the eigenvalues
     for p, w, z in upper:
+        tol = eigenvalue_tolerance(p, poles, scale)
         mode = min(modes, key=lambda x: abs(complex(x["eigenvalue"]["re"], x["eigenvalue"]["im"]) - p))
-        assert abs(complex(mode["eigenvalue"]["re"], mode["eigenvalue"]["im"]) - p) <= 1e-10 * scale
+        assert abs(complex(mode["eigenvalue"]["re"], mode["eigenvalue"]["im"]) - p) <= tol
         # damp's frequency is in rad per the system's time unit; ours in rad/s.
-        assert abs(mode["natural_frequency_rad_s"] * m.seconds_per_unit - w) <= 1e-10 * scale, name
-        assert abs(mode["damping_ratio"] - z) <= 1e-9, name
+        assert abs(mode["natural_frequency_rad_s"] * m.seconds_per_unit - w) <= tol, name
+        assert abs(mode["damping_ratio"] - z) <= max(1e-9, 2 * tol / w), name
         assert math.isclose(mode["natural_frequency_hz"] * 2 * math.pi, mode["natural_frequency_rad_s"])
         assert (mode["period_s"] is None) == (p.imag == 0)
 
@@ -93,7 +105,7 @@ def test_lqr_with_cross_terms_matches_python_control():
     k = design["gains"]
     assert np.abs(k + k_ctl).max() < 1e-8 * np.abs(k_ctl).max()
     np.testing.assert_array_equal(k, mx["K"])
-    assert match_eigenvalues(design["closed_loop_eigenvalues"], e_ctl) <= 1e-10 * max(abs(e_ctl))
+    assert match_eigenvalues(design["closed_loop_eigenvalues"], e_ctl) <= 1
     assert design["riccati_relative_residual"] < 1e-12
 
 
@@ -119,7 +131,7 @@ def test_lqr_with_explicit_cross_weights(tmp_path):
     design = ridesweep.load_model(file).lqr()
     k_ctl, _, e_ctl = control.lqr(base["A"], b, q, np.array([[0.5]]), nq)
     assert np.abs(design["gains"] + k_ctl).max() < 1e-8 * np.abs(k_ctl).max()
-    assert match_eigenvalues(design["closed_loop_eigenvalues"], e_ctl) <= 1e-10 * max(abs(e_ctl))
+    assert match_eigenvalues(design["closed_loop_eigenvalues"], e_ctl) <= 1
 
 
 def disk_reference(a, b, k, omega, skew):

@@ -51,7 +51,7 @@ def test_from_statespace_analyze_matches_python_control(name, make, noises):
     assert len(m.inputs) + len(m.noises) == sys.ninputs
     r = m.analyze()
     want = control.poles(sys)
-    assert match_eigenvalues(r["eigenvalues"], want) <= 1e-10 * max(abs(want))
+    assert match_eigenvalues(r["eigenvalues"], want) <= 1
     assert r["stable"] and all(want.real < 0)
     e = np.asarray(sys.B)[:, noises]
     p = control.lyap(np.asarray(sys.A), e @ e.T)
@@ -112,4 +112,5 @@ def test_closed_loop_statespace_of_a_feedback_model(tmp_path):
     m = ridesweep.load_model(file)
     cl = m.to_statespace()
     np.testing.assert_array_equal(cl.A, [[0.0, 1.0], [-1.0, -1.4]])
-    assert match_eigenvalues(m.analyze()["eigenvalues"], control.poles(cl)) < 1e-14
+    # |λ| = 1: a distance below 1e-14, in units of the 1e-10 tolerance.
+    assert match_eigenvalues(m.analyze()["eigenvalues"], control.poles(cl)) < 1e-4
