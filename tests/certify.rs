@@ -9,9 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
-use ridesweep::robust::certify::{
-    certify, certify_plan, BoxAxis, CertifyOptions, CertifyProblem, CpuVertices,
-};
+use ridesweep::robust::certify::{certify_plan, CertifyOptions, CpuVertices};
 use ridesweep::robust::dominant_eigenvalue;
 use ridesweep::robust::subbox::{
     first_failing_vertex, lyapunov_certificate, CertSystem, SubBox, VertexJob,
@@ -20,6 +18,7 @@ use ridesweep::sweep::plan::Plan;
 
 mod common;
 use common::cli::BIN;
+use common::companion::kharitonov_margin;
 
 /// A shipped sweep file, `sweeps/<name>.toml`.
 fn shipped_plan(name: &str) -> Plan {
@@ -27,118 +26,18 @@ fn shipped_plan(name: &str) -> Plan {
     Plan::from_file(std::path::Path::new(&path)).unwrap()
 }
 
-/// Whether the monic polynomial s^n + c[n-1] s^(n-1) + … + c[0] is Hurwitz
-/// (Routh array: every first-column entry positive).
-fn hurwitz(c: &[f64]) -> bool {
-    let n = c.len();
-    let mut coef = vec![1.0];
-    coef.extend(c.iter().rev()); // descending powers
-    let width = n / 2 + 1;
-    let row = |start: usize| -> Vec<f64> {
-        (0..width)
-            .map(|j| coef.get(start + 2 * j).copied().unwrap_or(0.0))
-            .collect()
-    };
-    let (mut r0, mut r1) = (row(0), row(1));
-    for _ in 0..n {
-        if !(r0[0] > 0.0 && r1[0] > 0.0) {
-            return false;
-        }
-        let next: Vec<f64> = (0..width)
-            .map(|j| {
-                let a = r0.get(j + 1).copied().unwrap_or(0.0);
-                let b = r1.get(j + 1).copied().unwrap_or(0.0);
-                (r1[0] * a - r0[0] * b) / r1[0]
-            })
-            .collect();
-        r0 = r1;
-        r1 = next;
-        if r1.iter().all(|&x| x == 0.0) {
-            return true;
-        }
-    }
-    true
-}
-
-/// The exact margin of the interval polynomial ā ± k r by Kharitonov's four
-/// polynomials and bisection on k.
-fn kharitonov_margin(abar: &[f64], r: &[f64]) -> f64 {
-    let stable_at = |k: f64| {
-        // Patterns over the coefficient index mod 4 (l = lower, u = upper).
-        let patterns = [[0, 0, 1, 1], [1, 1, 0, 0], [0, 1, 1, 0], [1, 0, 0, 1]];
-        patterns.iter().all(|pat| {
-            let c: Vec<f64> = (0..abar.len())
-                .map(|i| abar[i] + if pat[i % 4] == 1 { k * r[i] } else { -k * r[i] })
-                .collect();
-            hurwitz(&c)
-        })
-    };
-    assert!(stable_at(0.0));
-    let (mut lo, mut hi) = (0.0, 2.0);
-    assert!(!stable_at(hi));
-    for _ in 0..80 {
-        let mid = 0.5 * (lo + hi);
-        if stable_at(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    0.5 * (lo + hi)
-}
-
-/// The companion matrix of s^n + a_{n-1} s^(n-1) + … + a_0 with the a_i as
-/// parameters (last row −a).
-fn companion(abar: &[f64]) -> ParametricSystem {
-    let n = abar.len();
-    let mut nominal = vec![0.0; n * n];
-    for i in 0..n - 1 {
-        nominal[i * n + i + 1] = 1.0;
-    }
-    for (i, &a) in abar.iter().enumerate() {
-        nominal[(n - 1) * n + i] = -a;
-    }
-    ParametricSystem {
-        programs: Default::default(),
-        n_states: n,
-        n_outputs: 0,
-        nominal,
-        noise: vec![0.0; n],
-        vars: abar.iter().map(|&a| (VarMap::Identity, a)).collect(),
-        terms: (0..n)
-            .map(|i| Term::linear(((n - 1) * n + i) as u32, i, -1.0))
-            .collect(),
-    }
-}
-
+/// `certify` of ā ± r to `width` (two minutes at most).
 fn certify_companion(
     abar: &[f64],
     r: &[f64],
     width: f64,
 ) -> ridesweep::robust::certify::Certificate {
-    let sys = CertSystem::new(&companion(abar), 0.0).unwrap();
-    let reference = |p: &[f64]| sys.matrix(p);
-    let axes = (0..abar.len())
-        .map(|i| BoxAxis {
-            name: format!("a{i}"),
-            param: i,
-            nominal: abar[i],
-            below: r[i],
-            above: r[i],
-        })
-        .collect();
-    let problem = CertifyProblem {
-        sys: sys.clone(),
-        nominal: abar.to_vec(),
-        axes,
-        reference: &reference,
-    };
     let opts = CertifyOptions {
         width,
         time_limit: Some(std::time::Duration::from_secs(120)),
         ..CertifyOptions::default()
     };
-    certify(&problem, &opts, &mut CpuVertices, &[], &mut |_| {}).unwrap()
+    common::companion::certify_companion(abar, r, &opts)
 }
 
 #[test]

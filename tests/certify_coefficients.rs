@@ -10,10 +10,13 @@ use rand_chacha::ChaCha8Rng;
 
 use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
 use ridesweep::numeric::interval::Interval;
-use ridesweep::robust::certify::{certify, BoxAxis, CertifyOptions, CertifyProblem, CpuVertices};
+use ridesweep::robust::certify::CertifyOptions;
 use ridesweep::robust::dominant_eigenvalue;
 use ridesweep::robust::kharitonov::{applies, characteristic_polynomial, coefficients_proven};
 use ridesweep::robust::subbox::{CertSystem, SubBox};
+
+mod common;
+use common::companion::{certify_companion, companion, kharitonov_abscissa, kharitonov_margin};
 
 /// det of an integer matrix by the Leibniz sum over permutations (exact).
 fn leibniz(m: &[i128], n: usize) -> i128 {
@@ -234,42 +237,6 @@ fn a_variable_in_two_rows_and_two_columns_does_not_qualify() {
     assert!(!applies(&CertSystem::new(&psys, 0.0).unwrap()));
 }
 
-/// Exact margin of the monic interval polynomial ā ± k r (ascending
-/// coefficients) by Kharitonov's four polynomials (each judged by its
-/// eigenvalues) and bisection on k.
-fn kharitonov_margin(abar: &[f64], r: &[f64]) -> f64 {
-    let hurwitz = |c: &[f64]| {
-        let n = c.len();
-        let mut m = nalgebra::DMatrix::zeros(n, n);
-        for i in 0..n - 1 {
-            m[(i, i + 1)] = 1.0;
-        }
-        for i in 0..n {
-            m[(n - 1, i)] = -c[i];
-        }
-        dominant_eigenvalue(&m).unwrap().re < 0.0
-    };
-    let stable_at = |k: f64| {
-        let patterns = [[0, 0, 1, 1], [1, 1, 0, 0], [0, 1, 1, 0], [1, 0, 0, 1]];
-        patterns.iter().all(|pat| {
-            let c: Vec<f64> = (0..abar.len())
-                .map(|i| abar[i] + if pat[i % 4] == 1 { k * r[i] } else { -k * r[i] })
-                .collect();
-            hurwitz(&c)
-        })
-    };
-    let (mut lo, mut hi) = (0.0, 4.0);
-    for _ in 0..80 {
-        let mid = 0.5 * (lo + hi);
-        if stable_at(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    0.5 * (lo + hi)
-}
-
 #[test]
 fn a_hopf_crossing_in_six_coefficients_gets_its_exact_margin_at_once() {
     // (s² + s + 1)³ = s⁶ + 3s⁵ + 6s⁴ + 7s³ + 6s² + 3s + 1, every coefficient
@@ -277,48 +244,12 @@ fn a_hopf_crossing_in_six_coefficients_gets_its_exact_margin_at_once() {
     let abar = [1.0, 3.0, 6.0, 7.0, 6.0, 3.0];
     let r: Vec<f64> = abar.iter().map(|a| 0.05 * a).collect();
     let exact = kharitonov_margin(&abar, &r);
-    let n = abar.len();
-    let mut nominal = vec![0.0; n * n];
-    for i in 0..n - 1 {
-        nominal[i * n + i + 1] = 1.0;
-    }
-    for (i, &a) in abar.iter().enumerate() {
-        nominal[(n - 1) * n + i] = -a;
-    }
-    let psys = ParametricSystem {
-        programs: Default::default(),
-        n_states: n,
-        n_outputs: 0,
-        nominal,
-        noise: vec![0.0; n],
-        vars: abar.iter().map(|&a| (VarMap::Identity, a)).collect(),
-        terms: (0..n)
-            .map(|i| Term::linear(((n - 1) * n + i) as u32, i, -1.0))
-            .collect(),
-    };
-    let sys = CertSystem::new(&psys, 0.0).unwrap();
-    let reference = |p: &[f64]| sys.matrix(p);
-    let axes = (0..n)
-        .map(|i| BoxAxis {
-            name: format!("a{i}"),
-            param: i,
-            nominal: abar[i],
-            below: r[i],
-            above: r[i],
-        })
-        .collect();
-    let problem = CertifyProblem {
-        sys: sys.clone(),
-        nominal: abar.to_vec(),
-        axes,
-        reference: &reference,
-    };
     let opts = CertifyOptions {
         width: 1e-4,
         max_boxes: 2000,
         ..CertifyOptions::default()
     };
-    let c = certify(&problem, &opts, &mut CpuVertices, &[], &mut |_| {}).unwrap();
+    let c = certify_companion(&abar, &r, &opts);
     let upper = c.upper.expect("a counterexample: the margin is below 2");
     assert!(c.stopped.is_none(), "{:?}", c.stopped);
     assert!(
@@ -333,29 +264,6 @@ fn a_hopf_crossing_in_six_coefficients_gets_its_exact_margin_at_once() {
         "sextic ± 5 %: exact {exact:.6}, certified [{:.6}, {upper:.6}], {} sub-boxes ({} by the coefficient test)",
         c.lower, c.tested, c.boxes.proven_by_coefficients
     );
-}
-
-/// Whether every polynomial of the monic interval polynomial with ascending
-/// coefficients in [lo_i, hi_i] is Hurwitz: Kharitonov's four, each judged by
-/// the eigenvalues of its companion matrix (a second implementation: no
-/// intervals, no Routh array).
-fn interval_polynomial_stable(lo: &[f64], hi: &[f64]) -> Option<f64> {
-    let n = lo.len();
-    let patterns = [[0, 0, 1, 1], [1, 1, 0, 0], [0, 1, 1, 0], [1, 0, 0, 1]];
-    let worst = patterns
-        .iter()
-        .map(|pat| {
-            let mut m = nalgebra::DMatrix::zeros(n, n);
-            for i in 0..n - 1 {
-                m[(i, i + 1)] = 1.0;
-            }
-            for i in 0..n {
-                m[(n - 1, i)] = -if pat[i % 4] == 1 { hi[i] } else { lo[i] };
-            }
-            dominant_eigenvalue(&m).unwrap().re
-        })
-        .fold(f64::NEG_INFINITY, f64::max);
-    Some(worst)
 }
 
 #[test]
@@ -389,26 +297,7 @@ fn on_interval_polynomials_the_test_is_kharitonovs_verdict() {
             poly = next;
         }
         let abar = &poly[..n];
-        let psys = ParametricSystem {
-            programs: Default::default(),
-            n_states: n,
-            n_outputs: 0,
-            nominal: {
-                let mut a = vec![0.0; n * n];
-                for i in 0..n - 1 {
-                    a[i * n + i + 1] = 1.0;
-                }
-                for i in 0..n {
-                    a[(n - 1) * n + i] = -abar[i];
-                }
-                a
-            },
-            noise: vec![0.0; n],
-            vars: abar.iter().map(|&a| (VarMap::Identity, a)).collect(),
-            terms: (0..n)
-                .map(|i| Term::linear(((n - 1) * n + i) as u32, i, -1.0))
-                .collect(),
-        };
+        let psys = companion(abar);
         let sys = CertSystem::new(&psys, 0.0).unwrap();
         assert!(applies(&sys));
         let rel = 10f64.powf(rng.random_range(-2.0..0.0));
@@ -427,7 +316,7 @@ fn on_interval_polynomials_the_test_is_kharitonovs_verdict() {
                 hi: hi.clone(),
             },
         );
-        let worst = interval_polynomial_stable(&lo, &hi).unwrap();
+        let worst = kharitonov_abscissa(&lo, &hi);
         if got {
             proven += 1;
             assert!(

@@ -26,6 +26,7 @@ use std::sync::{Mutex, OnceLock};
 
 pub mod backend;
 pub mod cli;
+pub mod companion;
 
 #[allow(unused_imports)] // not every binary stamps out backend tests
 pub(crate) use backend::{backend_tests, gpu_tests, TestBackend};
