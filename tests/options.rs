@@ -106,7 +106,7 @@ fn options_that_do_not_apply_exit_2_naming_the_option() {
                 "--backend",
                 "cpu",
                 "--precision",
-                "f64",
+                "f32",
             ],
             "--precision",
         ),

@@ -221,8 +221,10 @@ pub fn refuse_gpu_options_on_cpu(
     precision: Option<PrecisionChoice>,
     adapter: bool,
 ) -> CliResult {
-    let name = match (precision.is_some(), adapter) {
-        (true, _) => "--precision",
+    // `--precision f64` (and `auto`) is what the CPU computes in: it applies.
+    let f32_asked = matches!(precision, Some(PrecisionChoice::F32));
+    let name = match (f32_asked, adapter) {
+        (true, _) => "--precision f32",
         (false, true) => "--adapter",
         _ => return Ok(()),
     };
@@ -231,7 +233,7 @@ pub fn refuse_gpu_options_on_cpu(
     }
     Err(super::not_applicable(format!(
         "{name} chooses how the GPU computes and does not apply to --backend cpu \
-         (the CPU reference is always f64 on every core): drop {name}, or use --backend gpu or auto"
+         (the CPU reference is always f64 on every core): drop it, or use --backend gpu or auto"
     )))
 }
 
