@@ -95,26 +95,45 @@ pub fn colour_map(t: f64) -> RGBColor {
 struct ColourScale {
     lo: f64,
     hi: f64,
+    /// Every finite value is one (to rounding): all take the middle level.
+    flat: bool,
 }
 
 impl ColourScale {
+    /// The finite values' range; a range within rounding of one value (a
+    /// metric that does not depend on the swept parameters, computed with
+    /// ulp-level noise) is drawn as that constant, not as a colour ramp of
+    /// the noise.
     fn from_values(values: &[f64]) -> ColourScale {
         let finite = values.iter().copied().filter(|v| v.is_finite());
         match crate::figures::extent(finite) {
-            Some((lo, hi)) if hi > lo => ColourScale { lo, hi },
-            Some((v, _)) => {
+            Some((lo, hi)) if hi - lo > 1e-12 * lo.abs().max(hi.abs()) => ColourScale {
+                lo,
+                hi,
+                flat: false,
+            },
+            Some((lo, hi)) => {
+                let v = 0.5 * (lo + hi);
                 let pad = if v == 0.0 { 0.5 } else { 0.05 * v.abs() };
                 ColourScale {
                     lo: v - pad,
                     hi: v + pad,
+                    flat: true,
                 }
             }
-            None => ColourScale { lo: 0.0, hi: 1.0 },
+            None => ColourScale {
+                lo: 0.0,
+                hi: 1.0,
+                flat: false,
+            },
         }
     }
 
     /// Level index 0 … COLOUR_LEVELS−1 of a finite value.
     fn level(&self, v: f64) -> usize {
+        if self.flat {
+            return COLOUR_LEVELS / 2;
+        }
         let t = (v - self.lo) / (self.hi - self.lo);
         ((t * COLOUR_LEVELS as f64).floor().max(0.0) as usize).min(COLOUR_LEVELS - 1)
     }
@@ -803,6 +822,25 @@ mod tests {
         )
         .unwrap_err();
         assert!(matches!(err, FigureError::Io { .. }), "{err:?}");
+    }
+
+    #[test]
+    fn a_range_within_rounding_is_one_colour() {
+        // A damping ratio that does not depend on the grid, off by an ulp or
+        // two from point to point: one colour, not a ramp of the noise.
+        let v = [
+            0.20794739927662187,
+            0.20794739927662195,
+            0.20794739927662198,
+        ];
+        let s = ColourScale::from_values(&v);
+        assert!(s.lo < v[0] && v[2] < s.hi);
+        let levels: Vec<usize> = v.iter().map(|&x| s.level(x)).collect();
+        assert!(levels.iter().all(|&l| l == levels[0]), "{levels:?}");
+        // A real range of 1e-9 relative still spreads over the scale.
+        let w = [1.0, 1.0 + 1e-9];
+        let s = ColourScale::from_values(&w);
+        assert_eq!((s.level(w[0]), s.level(w[1])), (0, COLOUR_LEVELS - 1));
     }
 
     #[test]
