@@ -39,6 +39,19 @@ pub enum BinOp {
     Pow,
 }
 
+impl BinOp {
+    /// The operator as the model-file language writes it.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            BinOp::Add => "+",
+            BinOp::Sub => "-",
+            BinOp::Mul => "*",
+            BinOp::Div => "/",
+            BinOp::Pow => "^",
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Func {
     Sqrt,
@@ -218,16 +231,7 @@ impl<'a> fmt::Display for Shown<'a> {
             Expr::Num(x) => write!(f, "{x}"),
             Expr::Param(i) => write!(f, "{}", self.names[*i]),
             Expr::Neg(e) => write!(f, "-({})", sub(e)),
-            Expr::Bin(op, a, b) => {
-                let s = match op {
-                    BinOp::Add => "+",
-                    BinOp::Sub => "-",
-                    BinOp::Mul => "*",
-                    BinOp::Div => "/",
-                    BinOp::Pow => "^",
-                };
-                write!(f, "({} {s} {})", sub(a), sub(b))
-            }
+            Expr::Bin(op, a, b) => write!(f, "({} {} {})", sub(a), op.symbol(), sub(b)),
             Expr::Call(func, e) => write!(f, "{}({})", func.name(), sub(e)),
         }
     }

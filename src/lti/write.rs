@@ -11,7 +11,7 @@
 //! the parameters keep their order.
 use std::fmt::Write;
 
-use crate::lti::expr::{BinOp, Expr};
+use crate::lti::expr::Expr;
 use crate::lti::model::{ControlLaw, ExprMatrix, Model};
 
 /// A TOML string literal.
@@ -40,16 +40,12 @@ fn expression(e: &Expr, params: &[String]) -> String {
         Expr::Num(x) => number(*x),
         Expr::Param(i) => params[*i].clone(),
         Expr::Neg(a) => format!("(-{})", expression(a, params)),
-        Expr::Bin(op, a, b) => {
-            let s = match op {
-                BinOp::Add => "+",
-                BinOp::Sub => "-",
-                BinOp::Mul => "*",
-                BinOp::Div => "/",
-                BinOp::Pow => "^",
-            };
-            format!("({} {s} {})", expression(a, params), expression(b, params))
-        }
+        Expr::Bin(op, a, b) => format!(
+            "({} {} {})",
+            expression(a, params),
+            op.symbol(),
+            expression(b, params)
+        ),
         Expr::Call(f, a) => format!("{}({})", f.name(), expression(a, params)),
     }
 }
