@@ -484,3 +484,81 @@ fn the_lqr_cost_matches_scipy_and_is_bracketed() {
     );
     check_bounds_hold(&problem, &cost, upper);
 }
+
+/// J = Σ Z_i E[y_i²] with y = M(v)[I; G] x, M the cost rows of the vehicle
+/// `v` itself (`design::lqr::cost_outputs`, assembled from its plant) and X
+/// its closed loop's covariance: the cost computed without the target's rows.
+fn tracv_cost_direct(v: &ridesweep::vehicle::file::Vehicle, g: &nalgebra::DMatrix<f64>) -> f64 {
+    use ridesweep::vehicle::statespace::{active, Gains};
+    let gains = Gains::from_fn(|r, c| g[(r, c)]);
+    let (x, _) = active(v, &gains).covariance().unwrap();
+    let mut ig = nalgebra::DMatrix::zeros(8, 6);
+    ig.view_mut((0, 0), (6, 6)).fill_with_identity();
+    ig.view_mut((6, 0), (2, 6)).copy_from(g);
+    let y = ridesweep::design::lqr::cost_outputs(v) * ig;
+    let z = v.weights.as_array();
+    (0..6)
+        .map(|i| z[i] * (y.row(i) * &x * y.row(i).transpose())[(0, 0)])
+        .sum()
+}
+
+#[test]
+fn the_tracv_regulator_cost_is_the_riccati_cost_and_is_bracketed() {
+    // At the nominal the LQR design's cost is dᵀPd (P the Riccati solution:
+    // a second algorithm, the sign iteration, not a Lyapunov solve); at
+    // random points of the box it is the cost of the perturbed vehicle's own
+    // cost rows (tracv_cost_direct).
+    use ridesweep::vehicle::file::Vehicle;
+    let plan = Plan::from_file(Path::new(&path("tests/data/ride/tracv-cost-box.toml"))).unwrap();
+    let pc = certify_plan(
+        &plan,
+        &CertifyOptions::default(),
+        &mut CpuVertices,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(pc.certificate.stable_for_all, Some(true));
+    let (_, cost) = ride_targets(&plan, &[]).unwrap();
+    let cost = cost.unwrap();
+    let family = &plan.family;
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference: &reference,
+    };
+    let v = Vehicle::tracv_1977();
+    let lqr = ridesweep::design::lqr::design(&v, &v.weights).unwrap();
+    let d = ridesweep::vehicle::statespace::plant(&v).d;
+    let riccati = (d.transpose() * &lqr.riccati.p * &d)[(0, 0)];
+    let ours = problem.reference_value(&cost, &pc.nominal).unwrap();
+    assert!(
+        (ours - riccati).abs() <= 1e-9 * riccati,
+        "nominal cost {ours} vs the Riccati cost {riccati}"
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(26);
+    let whole = problem.whole_box();
+    for _ in 0..8 {
+        let p: Vec<f64> = (0..3)
+            .map(|k| rng.random_range(whole.lo[k]..=whole.hi[k]))
+            .collect();
+        let mut pv = v.clone();
+        pv.derivatives.CL_h = p[0];
+        pv.derivatives.CM_theta = p[1];
+        pv.control.CL_dw1 = p[2];
+        let direct = tracv_cost_direct(&pv, &lqr.riccati.gain);
+        let ours = problem.reference_value(&cost, &p).unwrap();
+        assert!(
+            (ours - direct).abs() <= 1e-9 * direct,
+            "cost at {p:?}: {ours} vs the perturbed vehicle's own {direct}"
+        );
+    }
+    let r = ride_interval(&problem, &cost, &RideOptions::default()).unwrap();
+    let upper = r.upper.unwrap();
+    assert!(
+        r.lower >= ours && r.lower <= upper && (upper - r.lower) / upper <= 1e-2,
+        "{r:?}"
+    );
+    check_bounds_hold(&problem, &cost, upper);
+}

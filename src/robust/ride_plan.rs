@@ -12,10 +12,13 @@
 //! factors: √λ_k v_kᵀ of the constant part's eigen-decomposition (negative
 //! rounding-level eigenvalues of a PSD matrix set to 0, which can only raise
 //! the target, so the upper bound stays one for tr(Q̃X)), and √μ_k u_kᵀ (C + DK)
-//! of Q_y's.
+//! of Q_y's. A TRACV active or blind family's cost is the report's
+//! regulator cost (eq. 26–27), rows in [`tracv_cost_target`].
 use nalgebra::DMatrix;
 
+use crate::design::lqr;
 use crate::family::model::ModelParam;
+use crate::family::tracv::{Param as TracvParam, TracvFamily};
 use crate::family::{FamilyError, Scope};
 use crate::lti::model::ControlLaw;
 use crate::robust::certify::PlanCertificate;
@@ -25,6 +28,7 @@ use crate::robust::ride_certify::{
 };
 use crate::robust::RobustError;
 use crate::sweep::plan::Plan;
+use crate::vehicle::statespace::Suspension;
 
 /// The certified worst-case ride of a box.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -71,11 +75,15 @@ pub fn ride_targets(
     Ok((outputs, cost_target(plan)))
 }
 
-/// The `[lqr]` cost of a model family as a target (module doc).
+/// The `[lqr]` cost of a model family, or the report's regulator cost of a
+/// TRACV active or blind family, as a target (module doc).
 fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
     let family = &plan.family;
+    if let Some(tf) = family.tracv() {
+        return tracv_cost_target(tf, &family.names);
+    }
     let Some(mf) = family.model() else {
-        return Err("the TRACV cost (report eq. 26-27) is not bounded by certify --ride yet; only its outputs are".into());
+        return Err(format!("{} has no cost", family.label()));
     };
     let ControlLaw::Lqr {
         q, r, n: nw, qy, ..
@@ -143,6 +151,62 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
     Ok(RideTarget {
         name: "lqr_cost".into(),
         unit: "the [lqr] integrand's units".into(),
+        kind: TargetKind::Cost,
+        rows,
+    })
+}
+
+/// The report's regulator cost (eq. 26–27) of a TRACV active or blind family:
+/// J = Σ_i Z_i E[y_i²], y = M [x; u] with u = U x (`design::lqr::cost_outputs`,
+/// `U` the family's fixed feedback, blind's masked). The two acceleration
+/// rows of M [I; U] are rows 0 and 1 of the closed-loop A + BU, taken from S
+/// so that they are the perturbed vehicle's own; the gap and winglet rows
+/// hold only geometry and U, so they are constant. Nondimensional, in the
+/// report's time unit τ_D, as `design lqr` minimises it.
+fn tracv_cost_target(tf: &TracvFamily, names: &[String]) -> Result<RideTarget, String> {
+    if !matches!(tf.suspension, Suspension::Active | Suspension::Blind) {
+        return Err(format!(
+            "the report's regulator cost (eq. 26-27) weighs the winglet commands of the active suspensions; the {} suspension has none (its outputs are bounded)",
+            tf.suspension
+        ));
+    }
+    if let Some(i) = tf
+        .params
+        .iter()
+        .position(|p| matches!(p, TracvParam::Gain(..) | TracvParam::Path(_)))
+    {
+        return Err(format!(
+            "the feedback gain {} is swept, so the cost's rows u = Gx vary; bound the outputs instead",
+            names[i]
+        ));
+    }
+    let sys = tf.system(&tf.nominal());
+    let (n, m) = (sys.n(), tf.output_names().len());
+    let cost_rows = lqr::cost_outputs(&tf.vehicle);
+    let z = tf.vehicle.weights.as_array();
+    let mut rows = Vec::new();
+    for (i, &zi) in z.iter().enumerate().filter(|(_, zi)| **zi > 0.0) {
+        let mut s_coef = vec![0.0; n + m];
+        let mut constant = vec![0.0; n];
+        if i < 2 {
+            s_coef[i] = 1.0;
+        } else {
+            for (c, x) in constant.iter_mut().enumerate() {
+                let u_part: f64 = (0..2)
+                    .map(|k| cost_rows[(i, 6 + k)] * sys.controls[(k, c)])
+                    .sum();
+                *x = if c < 6 { cost_rows[(i, c)] } else { 0.0 } + u_part;
+            }
+        }
+        rows.push(TargetRow {
+            s_coef,
+            constant,
+            weight: zi,
+        });
+    }
+    Ok(RideTarget {
+        name: "lqr_cost".into(),
+        unit: "nondimensional (report eq. 26-27, time unit tau_D)".into(),
         kind: TargetKind::Cost,
         rows,
     })
