@@ -126,9 +126,18 @@ fn analyze_json_has_the_fixed_shape() {
     assert_eq!(v["eigenvalues"].as_array().unwrap().len(), 6);
     assert!(v["eigenvalues"][0]["re"].is_number() && v["eigenvalues"][0]["im"].is_number());
     let m = &v["modes"][0];
-    for k in ["period_s", "damping", "ratio_mag", "ratio_deg"] {
+    for k in [
+        "natural_frequency_rad_s",
+        "natural_frequency_hz",
+        "damped_frequency_hz",
+        "damping_ratio",
+        "period_s",
+        "ratio_mag",
+        "ratio_deg",
+    ] {
         assert!(m[k].is_number(), "modes[0].{k}");
     }
+    assert!(m["eigenvalue"]["re"].is_number() && m["eigenvalue"]["im"].is_number());
     for k in ["front", "cg", "rear"] {
         assert!(v["rms"]["accel_g"][k].as_f64().unwrap() > 0.0);
     }

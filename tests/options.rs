@@ -72,6 +72,14 @@ fn options_that_do_not_apply_exit_2_naming_the_option() {
         (&["bench", "--cpu-only", "--gpu-only"], "--gpu-only"),
         (&["bench", "--cpu-only", "--adapter", "0"], "--adapter"),
         (&["bench", "--certify", "--points", "5"], "--points"),
+        (
+            &["certify", "--sweep", sweep, "-s", "passive"],
+            "--suspension",
+        ),
+        (
+            &["certify", "--sweep", sweep, "--vehicle", "x.toml"],
+            "--vehicle",
+        ),
         (&["bench", "--certify", "--adapter", "0"], "--adapter"),
         (
             &["sweep", sweep, "--backend", "cpu", "--precision", "f32"],

@@ -562,3 +562,74 @@ fn the_tracv_regulator_cost_is_the_riccati_cost_and_is_bracketed() {
     );
     check_bounds_hold(&problem, &cost, upper);
 }
+
+#[test]
+fn the_batched_candidates_agree_across_backends_and_bound_the_lower_end() {
+    // The lower bound's batched search: the GPU kernels' top point per output
+    // is the CPU reference's (the CPU twin of the batch), and the interval's
+    // lower end is at least the CPU reference value of every candidate.
+    use ridesweep::robust::ride_plan::{batched_candidates, certify_ride_batched};
+    use ridesweep::sweep::backends::{open_backend, BackendChoice, PrecisionChoice};
+    use ridesweep::sweep::run::Backend;
+    let (plan, pc) = quarter_car();
+    let family = &plan.family;
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference: &reference,
+    };
+    let whole = problem.whole_box();
+    let cpu = batched_candidates(&plan, &whole, &mut Backend::Cpu).unwrap();
+    assert_eq!(cpu.summary.points, 8 + (1 << 14));
+    ridesweep::eval::gpu::device::provide_runtime_dir();
+    match open_backend(
+        BackendChoice::Gpu,
+        PrecisionChoice::F64,
+        None,
+        &mut Vec::new(),
+    ) {
+        Ok(mut gpu) => {
+            let g = batched_candidates(&plan, &whole, &mut gpu).unwrap();
+            for ((name, c), (_, gp)) in cpu.per_output.iter().zip(&g.per_output) {
+                assert_eq!(
+                    c[0], gp[0],
+                    "{name}: the GPU's worst batched point is not the CPU's"
+                );
+            }
+        }
+        Err(e) if std::env::var("RIDESWEEP_REQUIRE_GPU").as_deref() == Ok("1") => {
+            panic!("RIDESWEEP_REQUIRE_GPU=1 but no f64 GPU backend: {e}")
+        }
+        Err(e) => eprintln!("SKIPPED: ride_certify GPU batch ({e})"),
+    }
+    let (targets, cost) = ride_targets(&plan, &["travel".into()]).unwrap();
+    let report = certify_ride_batched(
+        &plan,
+        &pc,
+        &targets,
+        &cost,
+        &RideOptions::default(),
+        Some(&mut Backend::Cpu),
+        &mut |_| {},
+    )
+    .unwrap()
+    .unwrap();
+    let travel = &cpu
+        .per_output
+        .iter()
+        .find(|(n, _)| n == "travel")
+        .unwrap()
+        .1;
+    let best = travel
+        .iter()
+        .map(|p| problem.reference_value(&targets[0], p).unwrap().sqrt())
+        .fold(0.0, f64::max);
+    let r = &report.outputs[0];
+    assert!(
+        r.lower >= best && r.lower <= r.upper.unwrap(),
+        "{r:?} vs best candidate {best}"
+    );
+    assert_eq!(report.batch.as_ref().unwrap().points, cpu.summary.points);
+}

@@ -157,6 +157,40 @@ fn analyze_of_the_model_files_prints_the_built_in_numbers() {
         }
         assert_eq!(mine["eigenvalue_unit"], "1/tau_D");
         assert_eq!(theirs["eigenvalue_unit"], "1/tau_D");
+        same_damp_modes(s, &mine, &theirs);
+    }
+}
+
+/// The modes in `damp`'s columns: the model file's (`lti::analysis::modes`,
+/// checked against python-control's `damp` in python/tests) and the built-in
+/// vehicle's (`analysis::modes` with its heave/pitch ratio) hold the same
+/// modes, matched by natural frequency.
+fn same_damp_modes(s: Suspension, mine: &Value, theirs: &Value) {
+    let keys = [
+        "natural_frequency_rad_s",
+        "natural_frequency_hz",
+        "damped_frequency_hz",
+        "damping_ratio",
+    ];
+    let rows = |v: &Value| {
+        let mut r: Vec<Vec<f64>> = v["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| keys.iter().map(|k| m[*k].as_f64().unwrap()).collect())
+            .collect();
+        r.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        r
+    };
+    let (a, b) = (rows(mine), rows(theirs));
+    assert_eq!(a.len(), b.len(), "{s}: modes");
+    for (x, y) in a.iter().zip(&b) {
+        for (k, (p, q)) in keys.iter().zip(x.iter().zip(y)) {
+            assert!(
+                (p - q).abs() <= 1e-10 * q.abs().max(1e-3),
+                "{s}: {k} {p} vs built-in {q}"
+            );
+        }
     }
 }
 

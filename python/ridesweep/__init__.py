@@ -485,17 +485,38 @@ def certify(
     time_limit: Optional[float] = None,
     max_boxes: int = 100_000_000,
     backend: str = "auto",
+    ride: bool = False,
+    outputs: Optional[List[str]] = None,
+    gap: float = 1e-2,
+    ride_time_limit: Optional[float] = None,
+    ride_max_boxes: int = 20_000,
 ) -> Dict[str, Any]:
     """``ridesweep certify --sweep FILE --json``: a proof that every point of
     a grid sweep's box is stable, or a confirmed counterexample, and the
     certified margin [lower, upper] (x the box's half-widths). The options
     are the command's (``--width``, ``--max-scale``, ``--time-limit`` in s,
-    ``--max-boxes``, ``--backend`` auto|gpu|cpu)."""
+    ``--max-boxes``, ``--backend`` auto|gpu|cpu). With ``ride=True``
+    (``--ride``), the result's ``"ride"`` holds the certified worst-case rms
+    of each output (``outputs``: names; default all) and the cost, each as
+    [lower, upper] to the relative ``gap``, each interval stopped after
+    ``ride_time_limit`` s or ``ride_max_boxes`` sub-boxes; ``None`` when the
+    box is not proven stable."""
     file, text = _plan_source(path_or_dict)
+    ride_request = None
+    if ride:
+        ride_request = {
+            "outputs": list(outputs or []),
+            "gap": float(gap),
+            "time_limit": None if ride_time_limit is None else float(ride_time_limit),
+            "max_boxes": int(ride_max_boxes),
+        }
+    elif outputs is not None or ride_time_limit is not None:
+        raise InputError("outputs= and ride_time_limit= apply only with ride=True")
     return json.loads(
         _native.certify(
             file, text, float(width), float(max_scale),
             None if time_limit is None else float(time_limit), int(max_boxes), backend,
+            ride_request,
         )
     )
 

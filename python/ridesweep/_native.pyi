@@ -1,7 +1,7 @@
 """Type stub of the native module ``ridesweep._native`` (python/src/*.rs).
 Its calls return the ridesweep commands' JSON as text; ``ridesweep``
 (``__init__.py``) turns it into dicts and numpy arrays."""
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 __version__: str
 
@@ -87,8 +87,10 @@ def certify(
     time_limit: Optional[float],
     max_boxes: int,
     backend: str,
+    ride: Optional[Dict[str, Any]],
 ) -> str:
-    """``certify --sweep --json``."""
+    """``certify --sweep --json`` (with ``--ride`` when ``ride`` is given:
+    ``{"outputs", "gap", "time_limit", "max_boxes"}``)."""
 
 def worst_case(
     file: Optional[str],

@@ -11,9 +11,11 @@ use pyo3::prelude::*;
 use serde_json::json;
 
 use ridesweep::error::Error;
-use ridesweep::robust::certify::{certify_plan, CertifyOptions, CpuVertices, VertexBackend};
-use ridesweep::robust::certify_gpu::GpuVertices;
-use ridesweep::robust::report::{certificate_json, worst_case_json, worst_case_unit};
+use ridesweep::robust::certify::{certify_plan, CertifyOptions};
+use ridesweep::robust::certify_gpu::open_vertex_backend;
+use ridesweep::robust::report::{certificate_json, ride_json, worst_case_json, worst_case_unit};
+use ridesweep::robust::ride_certify::RideOptions;
+use ridesweep::robust::ride_plan::{certify_ride_batched, ride_targets};
 use ridesweep::robust::worst_case::{
     worst_case as search_worst_case, WorstCaseOptions, WorstMetric,
 };
@@ -22,7 +24,6 @@ use ridesweep::sweep::backends::{
 };
 use ridesweep::sweep::driver::{run_sweep, RunObserver, RunStart, SweepOutcome, SweepRequest};
 use ridesweep::sweep::plan::Plan;
-use ridesweep::sweep::run::RunError;
 
 use crate::{bad_input, compute, json_text, panic_error, py_err};
 
@@ -224,27 +225,9 @@ fn wait_for(
 }
 
 /// The certify command's vertex backend: the GPU kernel in f64, the CPU twin,
-/// or (auto) the GPU where one with f64 opens, else the CPU.
-fn vertex_backend(choice: &str) -> Result<Box<dyn VertexBackend>, Error> {
-    match choice {
-        "cpu" => Ok(Box::new(CpuVertices)),
-        "gpu" | "auto" => match GpuVertices::open() {
-            Ok(g) => Ok(Box::new(g)),
-            Err(e) if choice == "auto" => {
-                eprintln!("certify: no f64 GPU adapter ({e}); using the CPU twin");
-                Ok(Box::new(CpuVertices))
-            }
-            Err(e) => Err(Error::from(RunError::Gpu(e))),
-        },
-        _ => Err(bad_input(format!(
-            "backend=\"{choice}\": write \"auto\", \"gpu\" or \"cpu\""
-        ))),
-    }
-}
-
 /// `certify --sweep FILE --json` (or the sweep's text).
 #[pyfunction]
-#[pyo3(signature = (file, text, width, max_scale, time_limit, max_boxes, backend))]
+#[pyo3(signature = (file, text, width, max_scale, time_limit, max_boxes, backend, ride))]
 #[allow(clippy::too_many_arguments)]
 pub fn certify(
     py: Python<'_>,
@@ -255,29 +238,68 @@ pub fn certify(
     time_limit: Option<f64>,
     max_boxes: u64,
     backend: String,
+    ride: Option<RideRequest>,
 ) -> PyResult<String> {
     compute(py, || {
         let plan = read_plan(file.as_deref(), text.as_deref())?;
-        let time_limit = match time_limit {
-            None => None,
-            Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-            Some(t) => {
-                return Err(bad_input(format!(
-                    "time_limit={t}: write a positive number of seconds, e.g. 60"
-                )))
-            }
-        };
         let opts = CertifyOptions {
             width,
             max_scale,
-            time_limit,
+            time_limit: seconds("time_limit", time_limit)?,
             max_boxes,
             ..CertifyOptions::default()
         };
-        let mut vertices = vertex_backend(&backend)?;
+        let choice = backend_choice(&backend)?;
+        let mut notes = Vec::new();
+        let mut vertices = open_vertex_backend(choice, &mut notes)?;
+        for n in &notes {
+            eprintln!("certify: {n}");
+        }
         let pc = certify_plan(&plan, &opts, vertices.as_mut(), &mut |_| {})?;
-        Ok(json_text(&certificate_json(&plan, &pc, &opts)))
+        let mut v = certificate_json(&plan, &pc, &opts);
+        if let Some(r) = ride {
+            let (outputs, cost) = ride_targets(&plan, &r.outputs)?;
+            let ride_opts = RideOptions {
+                gap: r.gap,
+                time_limit: seconds("ride_time_limit", r.time_limit)?,
+                max_boxes: r.max_boxes,
+            };
+            let mut batch = open_backend(choice, PrecisionChoice::Auto, None, &mut Vec::new())?;
+            let report = certify_ride_batched(
+                &plan,
+                &pc,
+                &outputs,
+                &cost,
+                &ride_opts,
+                Some(&mut batch),
+                &mut |_| {},
+            )?;
+            v["ride"] = report.map_or(serde_json::Value::Null, |r| ride_json(&pc, &r));
+        }
+        Ok(json_text(&v))
     })
+}
+
+/// `certify(ride=True, ...)`'s options: the outputs (empty: all), the gap,
+/// the time limit per interval (s) and the sub-box limit.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct RideRequest {
+    outputs: Vec<String>,
+    gap: f64,
+    time_limit: Option<f64>,
+    max_boxes: u64,
+}
+
+/// Seconds → a limit; a bad value is named with its argument.
+fn seconds(name: &str, t: Option<f64>) -> Result<Option<Duration>, Error> {
+    match t {
+        None => Ok(None),
+        Some(t) if t.is_finite() && t > 0.0 => Ok(Some(Duration::from_secs_f64(t))),
+        Some(t) => Err(bad_input(format!(
+            "{name}={t}: write a positive number of seconds, e.g. 60"
+        ))),
+    }
 }
 
 /// `worst-case --sweep FILE --json` (or the sweep's text).

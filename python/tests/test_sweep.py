@@ -77,6 +77,31 @@ def test_certify_is_the_commands_json(run_binary):
     assert got["stable_for_all"] is True
 
 
+def strip_times_deep(v):
+    """The JSON without wall-clock entries at any depth."""
+    if isinstance(v, dict):
+        return {k: strip_times_deep(x) for k, x in v.items() if not (k.endswith("_s") or k.endswith("per_s"))}
+    if isinstance(v, list):
+        return [strip_times_deep(x) for x in v]
+    return v
+
+
+def test_certify_ride_is_the_commands_json(run_binary):
+    file = REPO / "tests" / "data" / "ride" / "quarter-car-box.toml"
+    args = ("certify", "--sweep", file, "--backend", "cpu", "--json", "--ride", "--output", "body_accel")
+    code, out, err = run_binary(*args)
+    assert code == 0, err
+    got = ridesweep.certify(file, backend="cpu", ride=True, outputs=["body_accel"])
+    assert strip_times_deep(got) == strip_times_deep(json.loads(out))
+    r = got["ride"]["outputs"]["body_accel"]
+    assert r["lower"] <= r["upper"] and (r["upper"] - r["lower"]) <= 1e-2 * r["upper"]
+    assert got["ride"]["batch"]["points"] > 0
+    with pytest.raises(ridesweep.InputError, match="ride=True"):
+        ridesweep.certify(file, backend="cpu", outputs=["body_accel"])
+    with pytest.raises(ridesweep.InputError, match="no output of that name"):
+        ridesweep.certify(file, backend="cpu", ride=True, outputs=["nope"])
+
+
 def test_worst_case_is_the_commands_json(run_binary):
     file = REPO / "sweeps" / "active-critical-gains.toml"
     code, out, err = run_binary("worst-case", "--sweep", file, "--backend", "cpu", "--json", "--steps", "8")

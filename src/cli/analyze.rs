@@ -4,6 +4,7 @@ use clap::Args;
 use serde_json::{json, Map, Value};
 
 use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
+use ridesweep::analysis::modes::Mode;
 use ridesweep::study::{study, study_extras, Extras, Study, StudyOptions};
 use ridesweep::vehicle::file::{Station, Vehicle};
 use ridesweep::vehicle::statespace::{Gains, Quantity, Springs, Suspension, H_R, TH_R};
@@ -261,18 +262,24 @@ fn model_request(args: &AnalyzeArgs) -> super::model::AnalyzeRequest {
 }
 
 /// The JSON object of one study (the shape the issue fixes, plus `iso`).
-pub fn study_json(_v: &Vehicle, s: &Study, args: &AnalyzeArgs, extra: Option<&Extras>) -> Value {
+pub fn study_json(v: &Vehicle, s: &Study, args: &AnalyzeArgs, extra: Option<&Extras>) -> Value {
     let eig: Vec<Value> = s
         .eigenvalues
         .iter()
         .map(|z| json!({"re": z.re, "im": z.im}))
         .collect();
+    let tau = v.flight.tau_dynamic_s;
     let modes: Vec<Value> = s
         .modes
         .iter()
         .map(|m| {
-            json!({"re": m.re, "im": m.im, "period_s": m.period_s, "frequency_hz": m.frequency_hz,
-                   "damping": m.damping, "time_constant_s": m.time_constant_s,
+            let d = DampColumns::of(m, tau);
+            json!({"eigenvalue": {"re": m.re, "im": m.im},
+                   "natural_frequency_rad_s": d.natural_rad_s,
+                   "natural_frequency_hz": d.natural_hz,
+                   "damped_frequency_hz": d.damped_hz,
+                   "damping_ratio": m.damping, "period_s": m.period_s,
+                   "time_constant_s": m.time_constant_s,
                    "ratio_mag": m.ratio_mag, "ratio_deg": m.ratio_deg})
         })
         .collect();
@@ -400,16 +407,44 @@ fn print_gains(s: &Study) {
     }
 }
 
-/// The modes table: eigenvalue, period, frequency, damping, time constant
-/// and heave/pitch ratio of each.
+/// A mode's frequencies as `damp` gives them, in real time: ω_n = |λ|/τ_D
+/// (rad/s and Hz) and the damped frequency |Im λ|/(2π τ_D) (Hz; 0 for a
+/// real pole).
+struct DampColumns {
+    natural_rad_s: f64,
+    natural_hz: f64,
+    damped_hz: f64,
+}
+
+impl DampColumns {
+    fn of(m: &Mode, tau_d_s: f64) -> DampColumns {
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let natural_rad_s = m.re.hypot(m.im) / tau_d_s;
+        DampColumns {
+            natural_rad_s,
+            natural_hz: natural_rad_s / two_pi,
+            damped_hz: m.im.abs() / (two_pi * tau_d_s),
+        }
+    }
+}
+
+/// The modes table in `damp`'s columns (eigenvalue, natural frequency,
+/// damping ratio, damped frequency, period), with the time constant of a
+/// real pole and the heave/pitch ratio of an oscillatory mode.
 fn print_modes(v: &Vehicle, s: &Study) {
+    let tau = v.flight.tau_dynamic_s;
+    println!("\nmodes (eigenvalues in 1/tau_D, tau_D = {tau} s; frequencies in real time):");
     println!(
-        "\nmodes (eigenvalues in 1/tau_D, tau_D = {} s):",
-        v.flight.tau_dynamic_s
-    );
-    println!(
-        "  {:>22}  {:>9} {:>9} {:>8} {:>9} {:>12} {:>10}",
-        "eigenvalue", "period s", "freq Hz", "damping", "tau s", "|h_r/th_r|", "phase deg"
+        "  {:>22}  {:>9} {:>8} {:>8} {:>9} {:>9} {:>8} {:>11} {:>9}",
+        "eigenvalue",
+        "wn rad/s",
+        "wn Hz",
+        "damping",
+        "wd Hz",
+        "period s",
+        "tau s",
+        "|h_r/th_r|",
+        "phase deg"
     );
     for m in &s.modes {
         let opt_num = |x: Option<f64>| x.map(num).unwrap_or_else(|| "-".into());
@@ -418,12 +453,15 @@ fn print_modes(v: &Vehicle, s: &Study) {
         } else {
             format!("{:.4}", m.re)
         };
+        let d = DampColumns::of(m, tau);
         println!(
-            "  {:>22}  {:>9} {:>9} {:>8.4} {:>9} {:>12} {:>10}",
+            "  {:>22}  {:>9} {:>8} {:>8.4} {:>9} {:>9} {:>8} {:>11} {:>9}",
             ev,
-            opt_num(m.period_s),
-            opt_num(m.frequency_hz),
+            num(d.natural_rad_s),
+            num(d.natural_hz),
             m.damping,
+            num(d.damped_hz),
+            opt_num(m.period_s),
             opt_num(m.time_constant_s),
             opt_num(m.ratio_mag),
             opt_num(m.ratio_deg)

@@ -6,17 +6,18 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::{Args, ValueEnum};
-use serde_json::{json, Value};
+use serde_json::Value;
 
-use ridesweep::robust::certify::{
-    certify_plan, CertifyOptions, CpuVertices, PlanCertificate, VertexBackend,
-};
+use ridesweep::robust::certify::{certify_plan, CertifyOptions, PlanCertificate};
 use ridesweep::robust::certify_figures::{margin_bars, partition_figure};
+use ridesweep::robust::certify_gpu::open_vertex_backend;
 use ridesweep::robust::frequency_hz;
-use ridesweep::robust::report::certificate_params_json;
-use ridesweep::robust::ride_certify::{RideInterval, RideOptions, RideTarget};
-use ridesweep::robust::ride_plan::{certify_ride, ride_targets, RideReport};
+use ridesweep::robust::report::ride_json;
+use ridesweep::robust::ride_certify::{RideOptions, RideTarget};
+use ridesweep::robust::ride_plan::{certify_ride_batched, ride_targets, RideReport};
+use ridesweep::sweep::backends::{open_backend, BackendChoice, PrecisionChoice};
 use ridesweep::sweep::plan::Plan;
+use ridesweep::vehicle::statespace::Suspension;
 
 use super::{num, print_json, CliError, CliResult};
 
@@ -41,9 +42,9 @@ pub struct CertifyArgs {
     /// `--box derivatives.CM_theta=0.9,1.1`.
     #[arg(long = "box", id = "box_axes", value_name = "NAME=LO,HI")]
     pub box_axes: Vec<String>,
-    /// With --box: the suspension.
-    #[arg(long, short, value_name = "NAME", default_value = "active")]
-    pub suspension: ridesweep::vehicle::statespace::Suspension,
+    /// With --box: the suspension (default active).
+    #[arg(long, short, value_name = "NAME")]
+    pub suspension: Option<ridesweep::vehicle::statespace::Suspension>,
     /// With --box: a vehicle file instead of the built-in TRACV.
     #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,
@@ -96,26 +97,12 @@ fn seconds(option: &str, t: Option<f64>) -> Result<Option<Duration>, CliError> {
     }
 }
 
-fn open_vertex_backend(choice: CertifyBackend) -> Result<Box<dyn VertexBackend>, CliError> {
+/// `--backend` as the sweeper's choice (the vertex kernel and the ride's batch).
+fn backend_choice(choice: CertifyBackend) -> BackendChoice {
     match choice {
-        CertifyBackend::Cpu => Ok(Box::new(CpuVertices)),
-        CertifyBackend::Gpu | CertifyBackend::Auto => {
-            match ridesweep::robust::certify_gpu::GpuVertices::open() {
-                Ok(g) if choice == CertifyBackend::Auto && g.is_software() => {
-                    eprintln!(
-                        "certify: {}",
-                        ridesweep::sweep::backends::software_adapter_note(&g.adapter_name())
-                    );
-                    Ok(Box::new(CpuVertices))
-                }
-                Ok(g) => Ok(Box::new(g)),
-                Err(e) if choice == CertifyBackend::Auto => {
-                    eprintln!("certify: no f64 GPU adapter ({e}); using the CPU twin");
-                    Ok(Box::new(CpuVertices))
-                }
-                Err(e) => Err(CliError::from(ridesweep::sweep::run::RunError::Gpu(e))),
-            }
-        }
+        CertifyBackend::Auto => BackendChoice::Auto,
+        CertifyBackend::Gpu => BackendChoice::Gpu,
+        CertifyBackend::Cpu => BackendChoice::Cpu,
     }
 }
 
@@ -125,7 +112,7 @@ fn box_plan(args: &CertifyArgs) -> Result<Plan, CliError> {
     let quote = |s: &str| toml::Value::String(s.to_string()).to_string();
     let mut text = format!(
         "title = \"command-line box\"\nsuspension = {}\n",
-        quote(args.suspension.name())
+        quote(args.suspension.unwrap_or(Suspension::Active).name())
     );
     if let Some(v) = &args.vehicle {
         let v = std::path::absolute(v).unwrap_or_else(|_| v.clone());
@@ -162,6 +149,11 @@ pub fn run(args: CertifyArgs) -> CliResult {
                     "--vehicle goes with --box; a sweep file names its vehicle itself"
                 )));
             }
+            if args.suspension.is_some() {
+                return Err(super::not_applicable(
+                    "--suspension goes with --box; a sweep file names its suspension (or model) itself".to_string(),
+                ));
+            }
             Plan::from_file(path).map_err(CliError::bad_input)?
         }
         None => box_plan(&args)?,
@@ -183,7 +175,12 @@ pub fn run(args: CertifyArgs) -> CliResult {
         keep_boxes: keep,
         ..CertifyOptions::default()
     };
-    let mut backend = open_vertex_backend(args.backend)?;
+    let mut notes = Vec::new();
+    let mut backend =
+        open_vertex_backend(backend_choice(args.backend), &mut notes).map_err(CliError::from)?;
+    for n in &notes {
+        eprintln!("certify: {n}");
+    }
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").expect("template"),
@@ -204,7 +201,7 @@ pub fn run(args: CertifyArgs) -> CliResult {
     };
     let pc = certify_plan(&plan, &opts, backend.as_mut(), &mut progress).map_err(CliError::from)?;
     let ride = match &targets {
-        Some(targets) => ride_of(&plan, &pc, targets, &ride_opts, &bar)?,
+        Some(targets) => ride_of(&plan, &pc, targets, &ride_opts, args.backend, &bar)?,
         None => None,
     };
     bar.finish_and_clear();
@@ -351,36 +348,31 @@ fn ride_of(
     pc: &PlanCertificate,
     (outputs, cost): &(Vec<RideTarget>, Result<RideTarget, String>),
     opts: &RideOptions,
+    choice: CertifyBackend,
     bar: &indicatif::ProgressBar,
 ) -> Result<Option<RideReport>, CliError> {
     let mut progress = |name: &str| {
-        bar.set_message(format!("worst-case ride: bounding {name}"));
+        bar.set_message(format!("worst-case ride: {name}"));
         bar.tick();
     };
-    certify_ride(plan, pc, outputs, cost, opts, &mut progress).map_err(CliError::from)
-}
-
-fn interval_json(pc: &PlanCertificate, r: &RideInterval) -> Value {
-    json!({
-        "unit": r.unit, "nominal": r.nominal, "lower": r.lower, "upper": r.upper,
-        "at": certificate_params_json(pc, &r.at), "stopped": r.stopped,
-        "sub_boxes": r.boxes, "unbounded_sub_boxes": r.unbounded, "elapsed_s": r.elapsed_s,
-    })
-}
-
-/// `"ride"`: the gap, each output's interval, the cost's (or null and why).
-fn ride_json(pc: &PlanCertificate, r: &RideReport) -> Value {
-    let outputs: serde_json::Map<String, Value> = r
-        .outputs
-        .iter()
-        .map(|o| (o.name.clone(), interval_json(pc, o)))
-        .collect();
-    json!({
-        "gap": r.gap,
-        "outputs": outputs,
-        "cost": r.cost.as_ref().map(|c| interval_json(pc, c)),
-        "cost_absent": r.cost_absent,
-    })
+    // The sweep's backend batches the lower bounds' candidates; under auto
+    // its notes repeat the vertex backend's, already printed.
+    let mut batch = open_backend(
+        backend_choice(choice),
+        PrecisionChoice::Auto,
+        None,
+        &mut Vec::new(),
+    )?;
+    certify_ride_batched(
+        plan,
+        pc,
+        outputs,
+        cost,
+        opts,
+        Some(&mut batch),
+        &mut progress,
+    )
+    .map_err(CliError::from)
 }
 
 /// The worst-case ride table, or why there is none.
@@ -428,5 +420,14 @@ fn print_ride(pc: &PlanCertificate, ride: Option<&RideReport>) {
     }
     if let Some(why) = &r.cost_absent {
         println!("  no cost interval: {why}");
+    }
+    if let Some(b) = &r.batch {
+        println!(
+            "  lower bounds seeded by {} batched points on {} ({}) in {:.2} s, each recomputed on the CPU",
+            b.points, b.backend, b.adapter, b.elapsed_s
+        );
+    }
+    if let Some(why) = &r.batch_absent {
+        println!("  no batched search for the lower bounds: {why}");
     }
 }

@@ -411,3 +411,28 @@ impl VertexBackend for GpuVertices {
         format!("gpu f64 ({})", self.adapter_name())
     }
 }
+
+/// The vertex backend of `certify --backend auto|gpu|cpu`, for the binary and
+/// the Python package alike: `auto` takes the GPU kernel on an f64 hardware
+/// adapter and the CPU twin otherwise (a software adapter or none; `notes`
+/// says why), `gpu` takes whatever f64 adapter there is or fails.
+pub fn open_vertex_backend(
+    choice: crate::sweep::backends::BackendChoice,
+    notes: &mut Vec<String>,
+) -> Result<Box<dyn VertexBackend>, RobustError> {
+    use crate::robust::certify::CpuVertices;
+    use crate::sweep::backends::{software_adapter_note, BackendChoice};
+    match (choice, GpuVertices::open()) {
+        (BackendChoice::Cpu, _) => Ok(Box::new(CpuVertices)),
+        (BackendChoice::Auto, Ok(g)) if g.is_software() => {
+            notes.push(software_adapter_note(&g.adapter_name()));
+            Ok(Box::new(CpuVertices))
+        }
+        (_, Ok(g)) => Ok(Box::new(g)),
+        (BackendChoice::Auto, Err(e)) => {
+            notes.push(format!("no f64 GPU adapter ({e}); using the CPU twin"));
+            Ok(Box::new(CpuVertices))
+        }
+        (BackendChoice::Gpu, Err(e)) => Err(RobustError::Run(RunError::Gpu(e))),
+    }
+}

@@ -8,6 +8,8 @@ use crate::lti::model::Model;
 use crate::robust::certify::{CertifyOptions, PlanCertificate};
 use crate::robust::disk::{DiskMargin, DiskMargins, FeedbackLoop};
 use crate::robust::margins::{Margin, MarginOptions};
+use crate::robust::ride_certify::RideInterval;
+use crate::robust::ride_plan::RideReport;
 use crate::robust::sensitivity::Sensitivities;
 use crate::robust::worst_case::{WorstCase, WorstMetric};
 use crate::robust::{frequency_hz, is_oscillatory, parameter_unit};
@@ -208,5 +210,31 @@ pub fn certificate_json(plan: &Plan, pc: &PlanCertificate, opts: &CertifyOptions
         "axes": pc.axes,
         "axis_margins": pc.axis_margins,
         "expansion_error": pc.expansion_error,
+    })
+}
+
+/// One interval of `certify --ride --json`.
+fn interval_json(pc: &PlanCertificate, r: &RideInterval) -> Value {
+    json!({
+        "unit": r.unit, "nominal": r.nominal, "lower": r.lower, "upper": r.upper,
+        "at": certificate_params_json(pc, &r.at), "stopped": r.stopped,
+        "sub_boxes": r.boxes, "unbounded_sub_boxes": r.unbounded, "elapsed_s": r.elapsed_s,
+    })
+}
+
+/// `"ride"`: the gap, each output's interval, the cost's (or null and why).
+pub fn ride_json(pc: &PlanCertificate, r: &RideReport) -> Value {
+    let outputs: serde_json::Map<String, Value> = r
+        .outputs
+        .iter()
+        .map(|o| (o.name.clone(), interval_json(pc, o)))
+        .collect();
+    json!({
+        "gap": r.gap,
+        "outputs": outputs,
+        "cost": r.cost.as_ref().map(|c| interval_json(pc, c)),
+        "cost_absent": r.cost_absent,
+        "batch": r.batch,
+        "batch_absent": r.batch_absent,
     })
 }

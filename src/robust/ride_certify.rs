@@ -54,9 +54,11 @@
 //! (upper − lower)/upper ≤ gap (on the reported value: rms, or the cost), or
 //! a sub-box/time limit (then `stopped`). The **lower** bound is the
 //! reference value (direct assembly, Lyapunov by Bartels–Stewart) at real
-//! points: the box's corners (the first 2^12), each new sub-box's centre and
-//! its worst vertex, and a compass-search local ascent from the best of them
-//! (at the start and at the end).
+//! points: candidates from a batched evaluation of the box on the sweep's
+//! backend (`ride_plan::batched_candidates`: corners and seeded samples, the
+//! largest batched values), the box's corners (the first 2^12), each new
+//! sub-box's centre and its worst vertex, and a compass-search local ascent
+//! from the best of them (at the start and at the end).
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
@@ -805,6 +807,18 @@ pub fn ride_interval(
     target: &RideTarget,
     opts: &RideOptions,
 ) -> Result<RideInterval, RobustError> {
+    ride_interval_from(problem, target, opts, &[])
+}
+
+/// [`ride_interval`] with `candidates` (points of the box, every parameter)
+/// offered to the lower bound first: each is recomputed by the CPU
+/// reference, so a candidate can only raise `lower` to a real point's value.
+pub fn ride_interval_from(
+    problem: &RideProblem,
+    target: &RideTarget,
+    opts: &RideOptions,
+    candidates: &[Vec<f64>],
+) -> Result<RideInterval, RobustError> {
     if !(opts.gap > 0.0 && opts.gap < 1.0) {
         return Err(RobustError::BadInput(format!(
             "--gap {}: write a relative gap in (0, 1), e.g. 1e-2",
@@ -826,6 +840,9 @@ pub fn ride_interval(
         j: nominal_j,
         at: problem.nominal.clone(),
     };
+    for p in candidates {
+        best.offer(problem, target, p);
+    }
     corners_and_ascent(problem, target, &whole, &mut best);
     let mut part = Partition {
         heap: BinaryHeap::new(),

@@ -15,19 +15,25 @@
 //! of Q_y's. A TRACV active or blind family's cost is the report's
 //! regulator cost (eq. 26–27), rows in [`tracv_cost_target`].
 use nalgebra::DMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use crate::design::lqr;
+use crate::eval::metrics::{PointSet, RecordLayout};
 use crate::family::model::ModelParam;
 use crate::family::tracv::{Param as TracvParam, TracvFamily};
 use crate::family::{FamilyError, Scope};
 use crate::lti::model::ControlLaw;
 use crate::robust::certify::PlanCertificate;
 use crate::robust::ride_certify::{
-    ride_interval, RideInterval, RideOptions, RideProblem, RideSystem, RideTarget, TargetKind,
+    ride_interval_from, RideInterval, RideOptions, RideProblem, RideSystem, RideTarget, TargetKind,
     TargetRow,
 };
+use crate::robust::subbox::SubBox;
 use crate::robust::RobustError;
 use crate::sweep::plan::Plan;
+use crate::sweep::run::Backend;
+use crate::sweep::spec::try_metric_spec;
 use crate::vehicle::statespace::Suspension;
 
 /// The certified worst-case ride of a box.
@@ -38,6 +44,10 @@ pub struct RideReport {
     pub cost: Option<RideInterval>,
     /// Why there is no cost interval, when there is none.
     pub cost_absent: Option<String>,
+    /// The batched evaluation that seeded the lower bounds, if one ran, or
+    /// why none did.
+    pub batch: Option<BatchSummary>,
+    pub batch_absent: Option<String>,
 }
 
 /// The outputs to bound (`select`: by name; empty: every output, in the
@@ -278,6 +288,20 @@ pub fn certify_ride(
     opts: &RideOptions,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Option<RideReport>, RobustError> {
+    certify_ride_batched(plan, pc, targets, cost, opts, None, progress)
+}
+
+/// [`certify_ride`] with the lower bounds seeded by one batched evaluation of
+/// the box on `batch` (GPU or CPU sweep backend; [`batched_candidates`]).
+pub fn certify_ride_batched(
+    plan: &Plan,
+    pc: &PlanCertificate,
+    targets: &[RideTarget],
+    cost: &Result<RideTarget, String>,
+    opts: &RideOptions,
+    batch: Option<&mut Backend>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Option<RideReport>, RobustError> {
     if pc.certificate.stable_for_all != Some(true) {
         return Ok(None);
     }
@@ -298,15 +322,41 @@ pub fn certify_ride(
         axes: pc.axes.clone(),
         reference: &reference,
     };
+    // A family without the sweep's ride metrics has no batch (the CPU
+    // search still runs); a device failure is an error.
+    let (candidates, batch_absent) = match batch {
+        Some(backend) => {
+            progress("batched candidates");
+            match batched_candidates(plan, &problem.whole_box(), backend) {
+                Ok(c) => (Some(c), None),
+                Err(RobustError::BadInput(why)) => (None, Some(why)),
+                Err(e) => return Err(e),
+            }
+        }
+        None => (None, Some("no batch backend was given".into())),
+    };
+    let seeds = |name: &str| -> Vec<Vec<f64>> {
+        let Some(c) = &candidates else {
+            return Vec::new();
+        };
+        match c.per_output.iter().position(|(n, _)| n == name) {
+            Some(i) => c.per_output[i].1.clone(),
+            // The cost is not a batched column: every output's best points.
+            None => c.per_output.iter().flat_map(|(_, p)| p.clone()).collect(),
+        }
+    };
     let mut outputs = Vec::new();
     for t in targets {
         progress(&t.name);
-        outputs.push(ride_interval(&problem, t, opts)?);
+        outputs.push(ride_interval_from(&problem, t, opts, &seeds(&t.name))?);
     }
     let (cost, cost_absent) = match cost {
         Ok(t) => {
             progress(&t.name);
-            (Some(ride_interval(&problem, t, opts)?), None)
+            (
+                Some(ride_interval_from(&problem, t, opts, &seeds(&t.name))?),
+                None,
+            )
         }
         Err(why) => (None, Some(why.clone())),
     };
@@ -315,5 +365,104 @@ pub fn certify_ride(
         outputs,
         cost,
         cost_absent,
+        batch: candidates.map(|c| c.summary),
+        batch_absent,
     }))
+}
+
+/// Points the batch evaluated and where.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BatchSummary {
+    pub backend: String,
+    pub adapter: String,
+    pub points: u64,
+    pub elapsed_s: f64,
+}
+
+/// Each output's best batched points (name, points).
+pub struct Candidates {
+    pub summary: BatchSummary,
+    pub per_output: Vec<(String, Vec<Vec<f64>>)>,
+}
+
+/// Seeded samples of a batch beyond the corners.
+pub const BATCH_SAMPLES: usize = 1 << 14;
+/// Best points kept per output.
+pub const BATCH_KEEP: usize = 8;
+
+/// One batched evaluation of the box (the sweep's kernels, every output's
+/// rms): its corners (the first 2^12) and [`BATCH_SAMPLES`] uniform samples
+/// (ChaCha8, seed 25), and per output the [`BATCH_KEEP`] points of largest
+/// batched rms. They are candidates only: the lower bound is each one's CPU
+/// reference value.
+pub fn batched_candidates(
+    plan: &Plan,
+    whole: &SubBox,
+    backend: &mut Backend,
+) -> Result<Candidates, RobustError> {
+    let start = std::time::Instant::now();
+    let mut ride_plan = plan.clone();
+    ride_plan.metrics.ride = true;
+    let spec = try_metric_spec(&ride_plan).map_err(|e| {
+        RobustError::BadInput(format!(
+            "{}: the batched ride search needs the sweep's ride metrics: {e}",
+            plan.source
+        ))
+    })?;
+    let sys = plan.family.parametric()?;
+    let points = box_points(whole);
+    let layout = RecordLayout::new(sys.n_states, sys.n_outputs, &spec);
+    let stride = layout.len();
+    let mut rec = vec![0.0; points.len() * stride];
+    let flat: Vec<f64> = points.iter().flatten().copied().collect();
+    backend.evaluate(&sys, &spec, &PointSet::Samples { params: &flat }, &mut rec)?;
+    let rms = layout
+        .rms
+        .ok_or_else(|| RobustError::BadInput("the batched ride search: no rms columns".into()))?;
+    let per_output = plan
+        .family
+        .output_names()
+        .into_iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let mut order: Vec<usize> = (0..points.len())
+                .filter(|&j| {
+                    let r = &rec[j * stride..(j + 1) * stride];
+                    r[RecordLayout::CONVERGED] == 1.0 && r[rms + i].is_finite()
+                })
+                .collect();
+            order.sort_by(|&a, &b| rec[b * stride + rms + i].total_cmp(&rec[a * stride + rms + i]));
+            let best = order.iter().take(BATCH_KEEP).map(|&j| points[j].clone());
+            (name, best.collect())
+        })
+        .collect();
+    Ok(Candidates {
+        summary: BatchSummary {
+            backend: backend.name().into(),
+            adapter: backend.adapter(),
+            points: points.len() as u64,
+            elapsed_s: start.elapsed().as_secs_f64(),
+        },
+        per_output,
+    })
+}
+
+/// The box's corners (the first 2^12) and [`BATCH_SAMPLES`] seeded uniform points.
+fn box_points(whole: &SubBox) -> Vec<Vec<f64>> {
+    let free = whole.free_axes();
+    let mut points = Vec::new();
+    let mut p = whole.lo.clone();
+    for idx in 0..1u64 << free.len().min(12) {
+        whole.vertex(&free, idx, &mut p);
+        points.push(p.clone());
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(25);
+    for _ in 0..BATCH_SAMPLES {
+        let mut q = whole.lo.clone();
+        for &k in &free {
+            q[k] = rng.random_range(whole.lo[k]..=whole.hi[k]);
+        }
+        points.push(q);
+    }
+    points
 }
