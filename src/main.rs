@@ -47,6 +47,8 @@ enum Command {
     DiskMargins(cli::disk::DiskArgs),
     /// Certified robust stability over a grid sweep file's box: a proof or a counterexample, and the margin.
     Certify(cli::certify::CertifyArgs),
+    /// A model file's evaluated matrices A, B, E, C, D, K with their names, as JSON or NumPy .npz.
+    Export(cli::export::ExportArgs),
 }
 
 /// Options every analysis command shares.
@@ -81,6 +83,7 @@ fn main() -> ExitCode {
         Command::WorstCase(a) => cli::worst_case::run(a),
         Command::DiskMargins(a) => cli::disk::run(a),
         Command::Certify(a) => cli::certify::run(a),
+        Command::Export(a) => cli::export::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -158,6 +158,13 @@ class Model:
             k: _array(v["data"]).reshape(v["rows"], v["cols"]) for k, v in raw.items()
         }
 
+    def export(self, path: str, format: str = "npz", **values: float) -> None:
+        """Write :meth:`matrices` with the names of states, inputs, noises and
+        outputs and the parameter values to ``path``, as ``ridesweep export
+        --model FILE --format json|npz`` does (atomically: a temporary file
+        beside ``path``, then a rename). ``np.load(path)`` reads an npz."""
+        self._m.export(_floats(values), str(path), format)
+
     def analyze(
         self, boundary: str = "reduced-comfort", exposure: str = "1h", **values: float
     ) -> Dict[str, Any]:

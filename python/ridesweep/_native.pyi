@@ -65,6 +65,8 @@ class NativeModel:
         """The model file's text."""
     def matrices(self, values: Dict[str, float]) -> str:
         """JSON {A, B, E, C, D, K: {rows, cols, data}}."""
+    def export(self, values: Dict[str, float], path: str, format: str) -> None:
+        """``ridesweep export``: the matrices and names as json or npz at path."""
     def analyze(self, values: Dict[str, float], boundary: str, exposure: str) -> str:
         """``analyze --model --json``."""
     def lqr(self, values: Dict[str, float]) -> str:

@@ -15,6 +15,7 @@ use ridesweep::analysis::iso2631::{Boundary1978, Exposure};
 use ridesweep::error::Error;
 use ridesweep::family::model_parameters;
 use ridesweep::lti::analysis::analyze;
+use ridesweep::lti::export::{evaluate, export_json, export_npz};
 use ridesweep::lti::expr::Expr;
 use ridesweep::lti::model::{ControlLaw, ExprMatrix, Model};
 use ridesweep::lti::report::{analysis_json, law_name, lqr_design, rows};
@@ -23,6 +24,7 @@ use ridesweep::robust::disk::{disk_margins, FeedbackLoop};
 use ridesweep::robust::margins::{margins_of_family, MarginOptions};
 use ridesweep::robust::report::{disk_json, model_margins_json, sensitivity_json};
 use ridesweep::robust::sensitivity::model_sensitivities;
+use ridesweep::sweep::store::output::write_atomic;
 
 use crate::{bad_input, compute, json_text, py_err};
 
@@ -211,21 +213,47 @@ impl NativeModel {
     }
 
     /// JSON {A, B, E, C, D, K} at the nominal moved by `values` (K: the
-    /// gain `analyze` uses, zeros for an open loop).
+    /// gain `analyze` uses, zeros for an open loop), evaluated by the
+    /// library's `lti::export::evaluate`, as `ridesweep export` is.
     fn matrices(&self, py: Python<'_>, values: HashMap<String, f64>) -> PyResult<String> {
         compute(py, || {
             let m = self.moved(&values)?;
-            let p = &m.nominal;
-            let cl = m.closed_loop(p)?;
-            let k = cl
-                .gain
-                .unwrap_or_else(|| DMatrix::zeros(m.inputs.len(), m.states.len()));
+            let ev = evaluate(&m, &m.nominal)?;
             let shaped =
-                |x: DMatrix<f64>| json!({"rows": x.nrows(), "cols": x.ncols(), "data": rows(&x)});
-            Ok(json_text(&json!({
-                "A": shaped(m.a.eval(p)), "B": shaped(m.b.eval(p)), "E": shaped(m.e.eval(p)),
-                "C": shaped(m.c.eval(p)), "D": shaped(m.d.eval(p)), "K": shaped(k),
-            })))
+                |x: &DMatrix<f64>| json!({"rows": x.nrows(), "cols": x.ncols(), "data": rows(x)});
+            let obj: serde_json::Map<String, serde_json::Value> = ev
+                .named()
+                .iter()
+                .map(|(name, x)| (name.to_string(), shaped(x)))
+                .collect();
+            Ok(json_text(&serde_json::Value::Object(obj)))
+        })
+    }
+
+    /// `ridesweep export --model FILE --format FORMAT --out PATH` at the
+    /// nominal moved by `values`: the file written atomically.
+    fn export(
+        &self,
+        py: Python<'_>,
+        values: HashMap<String, f64>,
+        path: PathBuf,
+        format: String,
+    ) -> PyResult<()> {
+        compute(py, || {
+            let m = self.moved(&values)?;
+            let ev = evaluate(&m, &m.nominal)?;
+            let bytes = match format.as_str() {
+                "json" => (json_text(&export_json(&m, &m.nominal, &ev)) + "\n").into_bytes(),
+                "npz" => export_npz(&m, &m.nominal, &ev)?,
+                other => {
+                    return Err(bad_input(format!(
+                        "format `{other}`: write \"json\" or \"npz\""
+                    )))
+                }
+            };
+            write_atomic(&path, &bytes).map_err(|e| {
+                bad_input(format!("{}: cannot write it ({e})", path.display()))
+            })
         })
     }
 

@@ -66,7 +66,7 @@ impl AnalyzeArgs {
 }
 
 /// `--set NAME=VALUE`: a parameter name and a finite number.
-fn parse_set(s: &str) -> Result<(String, f64), String> {
+pub fn parse_set(s: &str) -> Result<(String, f64), String> {
     let (name, value) = s
         .split_once('=')
         .ok_or_else(|| format!("`{s}`: write NAME=VALUE, e.g. ks=20000"))?;

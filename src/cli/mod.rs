@@ -12,6 +12,7 @@ pub mod bench;
 pub mod certify;
 pub mod design;
 pub mod disk;
+pub mod export;
 pub mod margins;
 pub mod merge;
 pub mod model;

@@ -53,7 +53,7 @@ pub struct AnalyzeRequest {
 
 /// The model's nominal parameters with each `--set` applied; an unknown name
 /// is refused, listing the model's parameters.
-fn parameter_values(model: &Model, sets: &[(String, f64)]) -> Result<Vec<f64>, CliError> {
+pub fn parameter_values(model: &Model, sets: &[(String, f64)]) -> Result<Vec<f64>, CliError> {
     let mut p = model.nominal.clone();
     for (name, value) in sets {
         let Some(i) = model.param_names.iter().position(|n| n == name) else {
