@@ -184,22 +184,25 @@ pub fn run(args: CertifyArgs) -> CliResult {
         ..CertifyOptions::default()
     };
     let mut backend = open_vertex_backend(args.backend)?;
-    let bar = indicatif::ProgressBar::new_spinner();
-    bar.set_style(
+    let bar = super::progress::bar(
         indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").expect("template"),
+        args.json,
     );
-    if args.json {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
     let mut progress = |p: &ridesweep::robust::certify::CertifyProgress| {
-        bar.set_message(format!(
-            "margin in [{}, {}]  {} sub-boxes tested, {} proven, {} queued",
-            num(p.lower),
-            p.upper.map_or("-".into(), num),
-            p.tested,
-            p.proven,
-            p.queued
-        ));
+        if p.compiling_kernels {
+            bar.enable_steady_tick(Duration::from_millis(100));
+        }
+        bar.set_message(match p.compiling_kernels {
+            true => "compiling kernels".to_string(),
+            false => format!(
+                "margin in [{}, {}]  {} sub-boxes tested, {} proven, {} queued",
+                num(p.lower),
+                p.upper.map_or("-".into(), num),
+                p.tested,
+                p.proven,
+                p.queued
+            ),
+        });
         bar.tick();
     };
     let pc = certify_plan(&plan, &opts, backend.as_mut(), &mut progress).map_err(CliError::from)?;

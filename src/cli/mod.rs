@@ -16,6 +16,7 @@ pub mod export;
 pub mod margins;
 pub mod merge;
 pub mod model;
+pub mod progress;
 pub mod report;
 pub mod sensitivity;
 pub mod sweep;

@@ -12,7 +12,7 @@ use clap::{Args, ValueEnum};
 
 use ridesweep::sweep::backends::{self, AdapterChoice, BackendRequest};
 use ridesweep::sweep::driver::{
-    run_sweep, RunObserver, RunStart, ShardReport, StderrNotes, SweepOutcome, SweepRequest,
+    run_sweep, RunObserver, RunStart, ShardReport, SweepOutcome, SweepRequest,
 };
 use ridesweep::sweep::outputs::assemble::Assembled;
 use ridesweep::sweep::outputs::summary::Verification;
@@ -21,7 +21,7 @@ use ridesweep::sweep::run::MAX_CHUNK_POINTS;
 use ridesweep::sweep::shard::Shard;
 use ridesweep::sweep::store::reduce::VERIFY_POOL;
 
-use super::{print_json, CliResult};
+use super::{print_json, progress, CliResult};
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum BackendChoice {
@@ -169,43 +169,31 @@ struct Terminal {
 
 impl RunObserver for Terminal {
     fn note(&mut self, message: &str) {
-        StderrNotes.note(message);
+        progress::note(&self.bar, &format!("note: {message}"));
     }
     fn start(&mut self, r: &RunStart) {
+        // The first line before the bar is shown, on a line of its own;
+        // the bar shows points only once points are being computed.
+        if !self.json {
+            progress::note(&self.bar, &first_line(r));
+        }
         self.bar.set_length(r.points);
         self.bar.set_position(r.points_done);
-        if self.json {
-            return;
+        if !r.compiles_kernels {
+            self.bar.set_draw_target(progress::draw_target());
+            self.bar.tick();
         }
-        eprintln!(
-            "{}: {} points{}, {}, backend {} ({}, {}){}{}",
-            r.title,
-            r.plan_points,
-            r.shard
-                .as_ref()
-                .map(|(s, range, n_chunks)| format!(
-                    " (shard {s}: chunks {}..{} of {n_chunks})",
-                    range.start, range.end
-                ))
-                .unwrap_or_default(),
-            r.family,
-            r.backend,
-            r.adapter,
-            r.precision,
-            if r.rows {
-                ""
-            } else {
-                "; reductions only (no per-point rows)"
-            },
-            if r.chunks_done == 0 {
-                String::new()
-            } else {
-                format!(
-                    "; resuming with {} of {} chunks done",
-                    r.chunks_done, r.chunks
-                )
-            }
-        );
+    }
+    fn compiling_kernels(&mut self) {
+        self.bar.set_style(progress::compiling_style());
+        self.bar.set_draw_target(progress::draw_target());
+        self.bar.tick();
+        self.bar
+            .enable_steady_tick(std::time::Duration::from_millis(100));
+    }
+    fn kernels_compiled(&mut self) {
+        self.bar.disable_steady_tick();
+        self.bar.set_style(points_style());
     }
     fn progress(&mut self, points: u64) {
         self.bar.inc(points);
@@ -213,6 +201,45 @@ impl RunObserver for Terminal {
     fn computed(&mut self) {
         self.bar.finish_and_clear();
     }
+}
+
+/// The bar while points are computed.
+fn points_style() -> indicatif::ProgressStyle {
+    indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} points  {per_sec}  eta {eta}")
+        .expect("valid template")
+}
+
+/// The run's first line: what is computed, where, and how.
+fn first_line(r: &RunStart) -> String {
+    format!(
+        "{}: {} points{}, {}, backend {} ({}, {}){}{}",
+        r.title,
+        r.plan_points,
+        r.shard
+            .as_ref()
+            .map(|(s, range, n_chunks)| format!(
+                " (shard {s}: chunks {}..{} of {n_chunks})",
+                range.start, range.end
+            ))
+            .unwrap_or_default(),
+        r.family,
+        r.backend,
+        r.adapter,
+        r.precision,
+        if r.rows {
+            ""
+        } else {
+            "; reductions only (no per-point rows)"
+        },
+        if r.chunks_done == 0 {
+            String::new()
+        } else {
+            format!(
+                "; resuming with {} of {} chunks done",
+                r.chunks_done, r.chunks
+            )
+        }
+    )
 }
 
 /// `--precision` and `--adapter` choose among GPUs: refused with `--backend cpu`.
@@ -240,14 +267,9 @@ pub fn refuse_gpu_options_on_cpu(
 pub fn run(args: SweepArgs) -> CliResult {
     refuse_gpu_options_on_cpu(args.backend, args.precision, args.adapter.is_some())?;
     let stop = Arc::new(AtomicBool::new(false));
-    install_ctrlc(stop.clone());
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} points  {per_sec}  eta {eta}",
-        )
-        .expect("valid template"),
-    );
+    // Hidden until `start` or `compiling_kernels` shows it.
+    let bar = progress::bar(points_style(), true);
+    install_ctrlc(stop.clone(), bar.clone());
     let mut terminal = Terminal {
         json: args.json,
         bar,
@@ -459,15 +481,19 @@ fn print_verification(v: &Verification) {
 /// Ctrl-C: the first stops the run after the chunks in flight (the files then
 /// hold the completed chunks); a second exits at once, which is safe because
 /// every stored chunk is complete.
-fn install_ctrlc(stop: Arc<AtomicBool>) {
+fn install_ctrlc(stop: Arc<AtomicBool>, bar: indicatif::ProgressBar) {
     // A second handler cannot be installed (tests call run twice): ignore that.
     let _ = ctrlc::set_handler(move || {
         if stop.swap(true, Ordering::SeqCst) {
-            eprintln!(
-                "\ninterrupted again: exiting now; the checkpoint holds the completed chunks"
+            progress::note(
+                &bar,
+                "interrupted again: exiting now; the checkpoint holds the completed chunks",
             );
             std::process::exit(130);
         }
-        eprintln!("\ninterrupted: finishing the chunks in flight (Ctrl-C again to exit now)");
+        progress::note(
+            &bar,
+            "interrupted: finishing the chunks in flight (Ctrl-C again to exit now)",
+        );
     });
 }

@@ -124,6 +124,16 @@ pub trait VertexBackend {
         jobs: &[VertexJob],
     ) -> Result<Vec<Option<u64>>, RobustError>;
     fn name(&self) -> String;
+    /// Compiles what checking systems like `sys` needs before the search
+    /// starts (the GPU's kernel), calling `compiling` first when there is
+    /// something to compile; the CPU twin has nothing to compile.
+    fn prepare(
+        &mut self,
+        _sys: &CertSystem,
+        _compiling: &mut dyn FnMut(),
+    ) -> Result<(), RobustError> {
+        Ok(())
+    }
 }
 
 /// The CPU twin: [`first_failing_vertex`] per box, rayon-parallel.
@@ -235,6 +245,9 @@ impl Ord for Queued {
 /// Progress of the search, for a bar.
 #[derive(Clone, Copy, Debug)]
 pub struct CertifyProgress {
+    /// The backend's kernels are compiling (the search has not started:
+    /// the numbers below are the ones it starts from).
+    pub compiling_kernels: bool,
     pub lower: f64,
     pub upper: Option<f64>,
     pub tested: u64,
@@ -531,6 +544,33 @@ fn validate(problem: &CertifyProblem, opts: &CertifyOptions) -> Result<(), Robus
     Ok(())
 }
 
+/// Lets the backend compile its kernels before the clock starts, the bar
+/// told while it compiles and told again, with the search's starting point,
+/// when it is done.
+fn prepare_backend(
+    problem: &CertifyProblem,
+    backend: &mut dyn VertexBackend,
+    progress: &mut dyn FnMut(&CertifyProgress),
+) -> Result<(), RobustError> {
+    let starting = |compiling_kernels| CertifyProgress {
+        compiling_kernels,
+        lower: 0.0,
+        upper: None,
+        tested: 0,
+        proven: 0,
+        queued: 0,
+    };
+    let mut compiled = false;
+    backend.prepare(&problem.sys, &mut || {
+        compiled = true;
+        progress(&starting(true));
+    })?;
+    if compiled {
+        progress(&starting(false));
+    }
+    Ok(())
+}
+
 /// Certify `problem` (module doc). `seeds` are points to try as counterexamples
 /// first (e.g. each parameter's own margin); `progress` is called after every batch.
 pub fn certify(
@@ -541,6 +581,7 @@ pub fn certify(
     progress: &mut dyn FnMut(&CertifyProgress),
 ) -> Result<Certificate, RobustError> {
     validate(problem, opts)?;
+    prepare_backend(problem, backend, progress)?;
     let start = Instant::now();
     let mut cert = Certificate {
         stable_for_all: None,
@@ -910,6 +951,7 @@ impl Search {
                     .fold(f64::INFINITY, f64::min),
             );
         CertifyProgress {
+            compiling_kernels: false,
             lower: lower
                 .min(self.clipped_at)
                 .min(self.best.as_ref().map_or(k_max, |c| c.scale)),

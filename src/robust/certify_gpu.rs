@@ -410,4 +410,16 @@ impl VertexBackend for GpuVertices {
     fn name(&self) -> String {
         format!("gpu f64 ({})", self.adapter_name())
     }
+    fn prepare(
+        &mut self,
+        sys: &CertSystem,
+        compiling: &mut dyn FnMut(),
+    ) -> Result<(), RobustError> {
+        if self.pipelines.contains_key(&sys.n) {
+            return Ok(());
+        }
+        compiling();
+        self.pipeline(sys.n)
+            .map_err(|e| RobustError::Run(RunError::Gpu(e)))
+    }
 }

@@ -53,7 +53,9 @@ use crate::family::parametric::ParametricSystem;
 use crate::sweep::backends::{open_backends, BackendChoice, BackendRequest};
 use crate::sweep::outputs::assemble::{assemble, Assembled, Assembly, Source};
 use crate::sweep::plan::{Plan, PlanError, Points};
-use crate::sweep::run::{check_distribution, compute, default_chunk_points, Backend, ChunkError};
+use crate::sweep::run::{
+    check_distribution, compute, default_chunk_points, Backend, ChunkError, RunError,
+};
 use crate::sweep::shard::Shard;
 use crate::sweep::spec::{column_names, try_metric_spec};
 use crate::sweep::store::checkpoint::{
@@ -92,6 +94,11 @@ pub trait RunObserver {
     fn note(&mut self, message: &str);
     /// The run is about to compute.
     fn start(&mut self, _run: &RunStart) {}
+    /// The GPU kernels are compiling (seconds on a CPU driver): no point is
+    /// computed until [`RunObserver::kernels_compiled`].
+    fn compiling_kernels(&mut self) {}
+    /// The kernels are compiled; points follow.
+    fn kernels_compiled(&mut self) {}
     /// `points` more points are computed and stored.
     fn progress(&mut self, _points: u64) {}
     /// Computing has ended (finished, interrupted or failed).
@@ -127,6 +134,9 @@ pub struct RunStart {
     /// Points of this run (shard) and those already stored.
     pub points: u64,
     pub points_done: u64,
+    /// Whether GPU kernels compile before the first point
+    /// ([`RunObserver::compiling_kernels`] follows).
+    pub compiles_kernels: bool,
 }
 
 /// A shard run's stored chunks.
@@ -642,7 +652,27 @@ fn run_start(
         chunks: progress.chunks,
         points: shard_points,
         points_done: shard_points - todo_points,
+        compiles_kernels: !todo.is_empty() && run.backends.iter().any(Backend::compiles),
     }
+}
+
+/// Compile every GPU backend's kernels before the first chunk, the observer
+/// told while they compile (nothing to do with no chunk left or on the CPU).
+fn compile_kernels(
+    checked: &CheckedPlan,
+    backends: &mut [Backend],
+    todo: &[u64],
+    observer: &mut dyn RunObserver,
+) -> Result<(), RunError> {
+    if todo.is_empty() || !backends.iter().any(Backend::compiles) {
+        return Ok(());
+    }
+    observer.compiling_kernels();
+    for b in backends.iter_mut() {
+        b.compile_kernels(&checked.sys, &checked.spec)?;
+    }
+    observer.kernels_compiled();
+    Ok(())
 }
 
 /// Compute the chunks not yet stored, storing (or folding in) each as it
@@ -658,6 +688,7 @@ fn compute_chunks(
 ) -> Result<(bool, Progress), Error> {
     let (todo, mut progress) = begin_session(&run.ckpt, done, &run.adapter);
     observer.start(&run_start(req, &checked.plan, run, done, &todo, &progress));
+    let compiled = compile_kernels(checked, &mut run.backends, &todo, observer);
     let ckpt = &run.ckpt;
     let started = Instant::now();
     // Reductions mode: the state is saved after every chunk while it is
@@ -685,32 +716,35 @@ fn compute_chunks(
             }
         }
     };
-    let result = compute(
-        &checked.plan,
-        &checked.sys,
-        &checked.spec,
-        &mut run.backends,
-        &ckpt.manifest,
-        &todo,
-        stop,
-        &store,
-        &mut |_, count| {
-            observer.progress(count);
-            progress.chunks_done += 1;
-            if let Some(s) = progress.sessions.last_mut() {
-                s.chunks += 1;
-                s.points += count;
-                s.elapsed_s = started.elapsed().as_secs_f64();
-            }
-            if let Some(m) = fold {
-                if small_state || last_save.elapsed().as_secs_f64() >= REDUCTION_SAVE_INTERVAL_S {
-                    save_state(m)?;
-                    last_save = Instant::now();
+    let result = compiled.map_err(ChunkError::from).and_then(|()| {
+        compute(
+            &checked.plan,
+            &checked.sys,
+            &checked.spec,
+            &mut run.backends,
+            &ckpt.manifest,
+            &todo,
+            stop,
+            &store,
+            &mut |_, count| {
+                observer.progress(count);
+                progress.chunks_done += 1;
+                if let Some(s) = progress.sessions.last_mut() {
+                    s.chunks += 1;
+                    s.points += count;
+                    s.elapsed_s = started.elapsed().as_secs_f64();
                 }
-            }
-            Ok(ckpt.write_progress(&progress)?)
-        },
-    );
+                if let Some(m) = fold {
+                    if small_state || last_save.elapsed().as_secs_f64() >= REDUCTION_SAVE_INTERVAL_S
+                    {
+                        save_state(m)?;
+                        last_save = Instant::now();
+                    }
+                }
+                Ok(ckpt.write_progress(&progress)?)
+            },
+        )
+    });
     observer.computed();
     // Whatever happened, keep every chunk that was folded in.
     let saved = fold.as_ref().map_or(Ok(()), save_state);

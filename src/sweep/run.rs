@@ -91,6 +91,25 @@ impl Backend {
         }
     }
 
+    /// Whether [`Self::compile_kernels`] has work to do (a GPU compiles its
+    /// kernels; the CPU reference has none).
+    pub fn compiles(&self) -> bool {
+        matches!(self, Backend::Gpu { .. })
+    }
+
+    /// Compiles the kernels `evaluate` will run for `sys` and `spec`, so
+    /// the first chunk does not (a no-op on the CPU).
+    pub fn compile_kernels(
+        &mut self,
+        sys: &ParametricSystem,
+        spec: &MetricSpec,
+    ) -> Result<(), RunError> {
+        match self {
+            Backend::Cpu => Ok(()),
+            Backend::Gpu { ctx, precision } => Ok(ctx.compile_kernels(sys, spec, *precision)?),
+        }
+    }
+
     pub fn evaluate(
         &mut self,
         sys: &ParametricSystem,

@@ -15,7 +15,7 @@ use crate::eval::gpu::buffers::{to_real_bytes, Buffers, SystemUpload, AXIS_INDEX
 use crate::eval::gpu::shader::{Kernel, Specialization};
 use crate::eval::gpu::{GpuContext, GpuError, Precision};
 use crate::eval::metrics::MetricSpec;
-use crate::eval::metrics::{check_inputs, PointSet, RecordLayout};
+use crate::eval::metrics::{check_inputs, validate_system, PointSet, RecordLayout};
 use crate::family::parametric::ParametricSystem;
 
 /// Points per chunk unless buffer limits demand fewer.
@@ -139,21 +139,7 @@ impl GpuContext {
                 ),
             });
         }
-        let ride = spec.ride.is_some() && sys.n_outputs > 0;
-        let freq_spec = Specialization {
-            precision,
-            n_states: sys.n_states as u32,
-            n_outputs: sys.n_outputs.max(1) as u32,
-            n_accel: n_accel as u32,
-            workgroup_size: self.workgroup_size,
-            program_math: sys.programs.uses_math(),
-        };
-        // The eigen kernel forms A only: it compiles the programs' powers and
-        // transcendentals only if A (or a temporary) needs them.
-        let eigen_spec = Specialization {
-            program_math: sys.programs.uses_math_below(sys.n_states * sys.n_states),
-            ..freq_spec
-        };
+        let (ride, eigen_spec, freq_spec) = self.specializations(sys, &layout, spec, precision);
         Ok(Some(Prepared {
             layout,
             count,
@@ -163,6 +149,59 @@ impl GpuContext {
             eigen_spec,
             freq_spec,
         }))
+    }
+
+    /// Whether the ride kernel runs, and the eigen and frequency-response
+    /// kernels' specialisations for `sys` and `spec` in `precision`.
+    fn specializations(
+        &self,
+        sys: &ParametricSystem,
+        layout: &RecordLayout,
+        spec: &MetricSpec,
+        precision: Precision,
+    ) -> (bool, Specialization, Specialization) {
+        let ride = spec.ride.is_some() && sys.n_outputs > 0;
+        let freq_spec = Specialization {
+            precision,
+            n_states: sys.n_states as u32,
+            n_outputs: sys.n_outputs.max(1) as u32,
+            n_accel: layout.n_accel.max(1) as u32,
+            workgroup_size: self.workgroup_size,
+            program_math: sys.programs.uses_math(),
+        };
+        // The eigen kernel forms A only: it compiles the programs' powers and
+        // transcendentals only if A (or a temporary) needs them.
+        let eigen_spec = Specialization {
+            program_math: sys.programs.uses_math_below(sys.n_states * sys.n_states),
+            ..freq_spec
+        };
+        (ride, eigen_spec, freq_spec)
+    }
+
+    /// Compiles (or finds in the cache) the kernels that [`Self::evaluate`]
+    /// runs for `sys` and `spec` in `precision`, so that a caller can say
+    /// "compiling kernels" while it happens (seconds on a CPU driver) and
+    /// nothing compiles inside the first dispatch.
+    pub fn compile_kernels(
+        &mut self,
+        sys: &ParametricSystem,
+        spec: &MetricSpec,
+        precision: Precision,
+    ) -> Result<(), GpuError> {
+        if precision == Precision::F64 && !self.shader_f64 {
+            return Err(GpuError::PrecisionUnsupported {
+                adapter: self.adapter_name(),
+            });
+        }
+        validate_system(sys)?;
+        spec.validate(sys)?;
+        let layout = RecordLayout::new(sys.n_states, sys.n_outputs, spec);
+        let (ride, eigen_spec, freq_spec) = self.specializations(sys, &layout, spec, precision);
+        self.pipeline(Kernel::ClosedLoopEigen, eigen_spec)?;
+        if ride {
+            self.pipeline(Kernel::FrequencyResponse, freq_spec)?;
+        }
+        Ok(())
     }
 
     /// The chunk size within the binding, buffer and dispatch limits.
