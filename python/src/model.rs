@@ -128,6 +128,7 @@ impl NativeModel {
                 seconds_per_unit: 1.0,
                 param_names: Vec::new(),
                 nominal: Vec::new(),
+                param_units: Vec::new(),
                 output_units: vec![String::new(); o],
                 a: number_matrix("A", &a, n, n)?,
                 b: number_matrix("B", &b, n, m)?,

@@ -202,6 +202,36 @@ impl Family {
         }
     }
 
+    /// Unit of each swept parameter, in [`Family::names`] order (TRACV:
+    /// [`tracv::parameter_unit`]; a model: its `[parameters.units]`, "" for
+    /// a parameter without one and for a gain entry `K[i,j]`).
+    pub fn parameter_units(&self) -> Vec<String> {
+        match &self.source {
+            Source::Tracv(_) => self
+                .names
+                .iter()
+                .map(|n| tracv::parameter_unit(n).to_string())
+                .collect(),
+            Source::Model(m) => m
+                .params
+                .iter()
+                .map(|p| match p {
+                    model::ModelParam::Parameter(i) => m.model.param_units[*i].clone(),
+                    model::ModelParam::Gain(..) => String::new(),
+                })
+                .collect(),
+        }
+    }
+
+    /// A swept parameter's name with its unit, for an axis: "ks (N/m)", or
+    /// the name alone where it has no unit.
+    pub fn axis_label(&self, k: usize) -> String {
+        match self.parameter_units().get(k).filter(|u| !u.is_empty()) {
+            Some(u) => format!("{} ({u})", self.names[k]),
+            None => self.names[k].clone(),
+        }
+    }
+
     /// Unit factor of each output row (TRACV: nondimensional → g or inches;
     /// a model's outputs are in their own units: 1).
     pub fn output_scales(&self) -> Vec<f64> {

@@ -72,6 +72,20 @@ pub fn parameter_names() -> Vec<String> {
     v
 }
 
+/// Unit of a TRACV parameter's value, for tables and axis labels:
+/// stability and control derivatives and gains are nondimensional (report
+/// eq. 5, u = G x on nondimensional states), a path is a scale factor, the
+/// passive constants carry their units.
+pub fn parameter_unit(name: &str) -> &'static str {
+    match name.split_once('.') {
+        Some(("path", _)) => "x nominal",
+        Some(("passive", k)) if k.starts_with('K') => "ft·lb/rad",
+        Some(("passive", k)) if k.starts_with('B') => "ft·lb·s/rad",
+        Some(("passive", "hinge_moment_scale_ftlb")) => "ft·lb",
+        _ => "nondim",
+    }
+}
+
 impl Param {
     /// Parse a parameter name as written in sweep files.
     pub fn parse(name: &str) -> Result<Param, FamilyError> {

@@ -12,10 +12,11 @@ use plotters::prelude::*;
 use crate::analysis::octave::{band_index, nominal_centre_hz};
 
 use crate::figures::spectrum::positive_points;
+use crate::figures::ticks::Ticks;
 use crate::figures::{
     cell, column_name, csv_path, extent, label_font, padded_range, render_png, series_colour,
     tick_font, tick_label, title_font, write_csv, DrawResult, FigureError, Series, FIGURE_SIZE,
-    GRID_GREY,
+    GRID_GREY, Y_LABELS,
 };
 
 /// Colours of boundary curves: dark and neutral so they read as limits.
@@ -75,6 +76,7 @@ pub fn band_plot(
         _ => tick_label(*v),
     };
 
+    let yt = Ticks::log(y0, y1, Y_LABELS);
     render_png(path, FIGURE_SIZE, |root| {
         let x_axis = (x0..x1)
             .log_scale()
@@ -85,7 +87,7 @@ pub fn band_plot(
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d(x_axis, (y0..y1).log_scale())?;
+            .build_cartesian_2d(x_axis, yt.axis(y0, y1, true))?;
         chart
             .configure_mesh()
             .x_desc("one-third-octave band centre frequency (Hz)")
@@ -93,7 +95,7 @@ pub fn band_plot(
             .axis_desc_style(label_font())
             .label_style(tick_font())
             .x_label_formatter(&x_ticks)
-            .y_label_formatter(&|v| tick_label(*v))
+            .y_label_formatter(&|v| yt.label(*v))
             .light_line_style(RGBColor(242, 242, 242))
             .y_max_light_lines(0)
             .bold_line_style(GRID_GREY)

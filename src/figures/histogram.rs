@@ -9,9 +9,9 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::figures::{
-    column_name, csv_path, extent, label_font, linear_tick_label, padded_range, render_png,
-    series_colour, tick_font, tick_label, title_font, write_csv, FigureError, FIGURE_SIZE,
-    GRID_GREY,
+    column_name, csv_path, extent, label_font, padded_range, render_png, series_colour, tick_font,
+    tick_label, ticks::Ticks, title_font, write_csv, FigureError, FIGURE_SIZE, GRID_GREY, X_LABELS,
+    Y_LABELS,
 };
 
 /// Equal-width bins over `[lo, hi]`: edges lo + (hi − lo)·k/bins, counts of
@@ -99,21 +99,22 @@ pub fn histogram(
     let max_count = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
     let y1 = max_count * 1.08;
 
+    let (xt, yt) = (Ticks::linear(x0, x1, X_LABELS), Ticks::counts(y1, Y_LABELS));
     render_png(path, FIGURE_SIZE, |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, title_font())
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, 0.0..y1)?;
+            .build_cartesian_2d(xt.axis(x0, x1, false), yt.axis(0.0, y1, false))?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc("count")
             .axis_desc_style(label_font())
             .label_style(tick_font())
-            .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
-            .y_label_formatter(&|v| linear_tick_label(*v, y1))
+            .x_label_formatter(&|v| xt.label(*v))
+            .y_label_formatter(&|v| yt.label(*v))
             .disable_x_mesh()
             .light_line_style(WHITE)
             .bold_line_style(GRID_GREY)

@@ -12,13 +12,13 @@
 
 use std::path::Path;
 
-use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::figures::ticks::Ticks;
 use crate::figures::{
-    cell, column_name, csv_path, label_font, linear_tick_label, render_png, tick_font, tick_label,
-    title_font, write_csv, DrawResult, FigureError, FIGURE_SIZE,
+    cell, column_name, csv_path, label_font, render_png, tick_font, title_font, write_csv,
+    DrawResult, FigureError, FIGURE_SIZE, X_LABELS, Y_LABELS,
 };
 
 /// A heat map's values: as drawn (colour scale and contour level, e.g. the
@@ -410,14 +410,7 @@ pub fn heat_map(
         marker,
         any_nan: values.iter().any(|v| !v.is_finite()),
     };
-    let (x0, x1) = ax.range();
-    let (y0, y1) = ay.range();
-    render_png(path, FIGURE_SIZE, |root| match (log_x, log_y) {
-        (false, false) => draw_map(root, &spec, x0..x1, y0..y1),
-        (true, false) => draw_map(root, &spec, (x0..x1).log_scale(), y0..y1),
-        (false, true) => draw_map(root, &spec, x0..x1, (y0..y1).log_scale()),
-        (true, true) => draw_map(root, &spec, (x0..x1).log_scale(), (y0..y1).log_scale()),
-    })
+    render_png(path, FIGURE_SIZE, |root| draw_map(root, &spec))
 }
 
 /// Everything the drawing needs, independent of the axis types.
@@ -435,38 +428,26 @@ struct MapSpec<'a> {
     any_nan: bool,
 }
 
-/// Draws the map with axis coordinate types `X`, `Y` (linear or log).
-fn draw_map<X, Y>(
-    root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    spec: &MapSpec<'_>,
-    x_range: X,
-    y_range: Y,
-) -> DrawResult
-where
-    X: AsRangedCoord<Value = f64>,
-    Y: AsRangedCoord<Value = f64>,
-    X::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
-    Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
-{
+/// The ticks of a map axis over `[lo, hi]`, log or linear.
+fn axis_ticks(a: &Axis, max_labels: usize) -> Ticks {
+    let (lo, hi) = a.range();
+    match a.log {
+        true => Ticks::log(lo, hi, max_labels),
+        false => Ticks::linear(lo, hi, max_labels),
+    }
+}
+
+/// Draws the map: the cells, the contour, the nominal's cross, the colour bar.
+fn draw_map(root: &DrawingArea<BitMapBackend<'_>, Shift>, spec: &MapSpec<'_>) -> DrawResult {
     let (main, bar) = root.split_horizontally(FIGURE_SIZE.0 - BAR_STRIP);
-    let formatter = |a: &Axis| {
-        let (lo, hi) = a.range();
-        let log = a.log;
-        move |v: &f64| {
-            if log {
-                tick_label(*v)
-            } else {
-                linear_tick_label(*v, hi - lo)
-            }
-        }
-    };
-    let (x_fmt, y_fmt) = (formatter(spec.ax), formatter(spec.ay));
+    let (xt, yt) = (axis_ticks(spec.ax, X_LABELS), axis_ticks(spec.ay, Y_LABELS));
+    let ((x0, x1), (y0, y1)) = (spec.ax.range(), spec.ay.range());
     let mut chart = ChartBuilder::on(&main)
         .caption(spec.title, title_font())
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(80)
-        .build_cartesian_2d(x_range, y_range)?;
+        .build_cartesian_2d(xt.axis(x0, x1, spec.ax.log), yt.axis(y0, y1, spec.ay.log))?;
     chart
         .configure_mesh()
         .disable_mesh()
@@ -474,8 +455,8 @@ where
         .y_desc(spec.y_label)
         .axis_desc_style(label_font())
         .label_style(tick_font())
-        .x_label_formatter(&x_fmt)
-        .y_label_formatter(&y_fmt)
+        .x_label_formatter(&|v| xt.label(*v))
+        .y_label_formatter(&|v| yt.label(*v))
         .draw()?;
 
     // Paint the cells pixel by pixel: each pixel centre maps (linearly in
@@ -533,6 +514,7 @@ where
 /// right, the label above, and a grey "no value" swatch if needed.
 fn draw_colour_bar(bar: &DrawingArea<BitMapBackend<'_>, Shift>, spec: &MapSpec<'_>) -> DrawResult {
     let s = spec.scale;
+    let bar_ticks = Ticks::linear(s.lo, s.hi, 10);
     let mut chart = ChartBuilder::on(bar)
         .margin_top(70)
         .margin_bottom(90)
@@ -540,13 +522,13 @@ fn draw_colour_bar(bar: &DrawingArea<BitMapBackend<'_>, Shift>, spec: &MapSpec<'
         .margin_right(5)
         .set_label_area_size(LabelAreaPosition::Left, 0)
         .set_label_area_size(LabelAreaPosition::Right, 70)
-        .build_cartesian_2d(0.0..1.0, s.lo..s.hi)?;
+        .build_cartesian_2d(0.0..1.0, bar_ticks.axis(s.lo, s.hi, false))?;
     chart
         .configure_mesh()
         .disable_mesh()
         .disable_x_axis()
         .label_style(tick_font())
-        .y_label_formatter(&|v| linear_tick_label(*v, s.hi - s.lo))
+        .y_label_formatter(&|v| bar_ticks.label(*v))
         .draw()?;
     let step = (s.hi - s.lo) / COLOUR_LEVELS as f64;
     chart.draw_series((0..COLOUR_LEVELS).map(|k| {

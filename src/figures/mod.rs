@@ -19,6 +19,7 @@ pub mod history;
 pub mod maps;
 pub mod poles;
 pub mod spectrum;
+pub(crate) mod ticks;
 
 use crate::error::{ErrorKind, Kinded};
 pub use bands::band_plot;
@@ -285,41 +286,16 @@ pub fn column_name(label: &str) -> String {
     }
 }
 
-/// Tick label on a linear axis spanning `span`: as [`tick_label`], but a
-/// value within 1e-9·span of zero (a rounding residue such as −2.2e-16)
-/// is written "0".
-pub(crate) fn linear_tick_label(v: f64, span: f64) -> String {
-    if v.abs() <= 1e-9 * span.abs() {
-        "0".to_string()
-    } else {
-        tick_label(v)
-    }
+/// A number for a figure's text (a legend, a marker): a plain decimal of up
+/// to 4 significant digits, or m×10ⁿ below 1e-4 and from 1e6
+/// ([`ticks::number_label`]); never e-notation.
+pub(crate) fn tick_label(v: f64) -> String {
+    ticks::number_label(v, None)
 }
 
-/// Tick label: up to 4 significant digits without trailing zeros, or
-/// `1e-6` style outside 1e-3 ≤ |v| < 1e5.
-pub(crate) fn tick_label(v: f64) -> String {
-    if v == 0.0 {
-        return "0".to_string();
-    }
-    let a = v.abs();
-    if !(1e-3..1e5).contains(&a) {
-        let s = format!("{v:.2e}");
-        // 1.00e-6 → 1e-6, 2.50e3 → 2.5e3
-        if let Some((m, e)) = s.split_once('e') {
-            let m = m.trim_end_matches('0').trim_end_matches('.');
-            return format!("{m}e{e}");
-        }
-        return s;
-    }
-    let digits = (3 - a.log10().floor() as i32).max(0) as usize;
-    let s = format!("{v:.digits$}");
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        s
-    }
-}
+/// Most labels on a horizontal and on a vertical axis of a figure.
+pub(crate) const X_LABELS: usize = 12;
+pub(crate) const Y_LABELS: usize = 24;
 
 /// Axis range covering `[min, max]` with a margin: 5 % of the span on a
 /// linear axis, 5 % of the decades on a log axis (values must be > 0).
@@ -421,14 +397,11 @@ pub(crate) fn write_series_csv(
 }
 
 /// A chart with linear f64 axes on the bitmap backend.
-pub(crate) type LinearChart<'a, 'b> = ChartContext<
-    'a,
-    BitMapBackend<'b>,
-    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
->;
+pub(crate) type LinearChart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<ticks::TickedAxis, ticks::TickedAxis>>;
 
 /// A titled chart with linear axes over the given ranges, its mesh drawn in the
-/// house style with the two axis descriptions.
+/// house style with the two axis descriptions and 1-2-5 ticks ([`ticks`]).
 pub(crate) fn linear_chart<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
     title: &str,
@@ -436,20 +409,24 @@ pub(crate) fn linear_chart<'a, 'b>(
     (x0, x1): (f64, f64),
     (y0, y1): (f64, f64),
 ) -> Result<LinearChart<'a, 'b>, Box<dyn std::error::Error + Send + Sync>> {
+    let (xt, yt) = (
+        ticks::Ticks::linear(x0, x1, X_LABELS),
+        ticks::Ticks::linear(y0, y1, Y_LABELS),
+    );
     let mut chart = ChartBuilder::on(root)
         .caption(title, title_font())
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
+        .build_cartesian_2d(xt.axis(x0, x1, false), yt.axis(y0, y1, false))?;
     chart
         .configure_mesh()
         .x_desc(x_desc)
         .y_desc(y_desc)
         .axis_desc_style(label_font())
         .label_style(tick_font())
-        .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
-        .y_label_formatter(&|v| linear_tick_label(*v, y1 - y0))
+        .x_label_formatter(&|v| xt.label(*v))
+        .y_label_formatter(&|v| yt.label(*v))
         .light_line_style(WHITE)
         .bold_line_style(GRID_GREY)
         .draw()?;
@@ -481,8 +458,11 @@ pub(crate) fn title_font() -> TextStyle<'static> {
 pub(crate) fn label_font() -> TextStyle<'static> {
     (FONT, 16).into_font().into()
 }
+/// 12 px: plotters places each glyph at `(size / 2 + top) as i32`, which
+/// truncates towards zero, so an odd size sets a full stop one pixel above
+/// the digits' baseline (a centred dot); every size here is even.
 pub(crate) fn tick_font() -> TextStyle<'static> {
-    (FONT, 13).into_font().into()
+    (FONT, 12).into_font().into()
 }
 
 impl Kinded for FigureError {
@@ -558,16 +538,61 @@ mod tests {
         assert_eq!(column_name("  "), "value");
     }
 
+    /// The lowest inked row of each run of inked columns of `text` drawn
+    /// in `style` (its glyphs, left to right).
+    fn glyph_bottoms(text: &str, style: &TextStyle<'_>) -> Vec<usize> {
+        let (w, h) = (120usize, 40usize);
+        let mut buf = vec![255u8; w * h * 3];
+        {
+            let root =
+                BitMapBackend::with_buffer(&mut buf, (w as u32, h as u32)).into_drawing_area();
+            root.draw_text(text, style, (4, 10)).unwrap();
+            root.present().unwrap();
+        }
+        let inked = |x: usize, y: usize| buf[(y * w + x) * 3] < 160;
+        let mut bottoms = Vec::new();
+        let mut run: Option<usize> = None;
+        for x in 0..w {
+            let col = (0..h).filter(|&y| inked(x, y)).max();
+            match (col, run) {
+                (Some(b), None) => run = Some(b),
+                (Some(b), Some(r)) => run = Some(r.max(b)),
+                (None, Some(r)) => {
+                    bottoms.push(r);
+                    run = None;
+                }
+                (None, None) => {}
+            }
+        }
+        bottoms
+    }
+
+    /// A decimal point sits on the digits' baseline, not above it (the
+    /// flat-bottomed "1" has no overshoot below the baseline to hide it).
+    #[test]
+    fn decimal_points_are_on_the_baseline() {
+        // A font description looks its face up when it is made: register first.
+        ensure_font().unwrap();
+        for style in [tick_font(), label_font(), title_font()] {
+            let b = glyph_bottoms("1.1", &style);
+            assert_eq!(b.len(), 3, "three glyphs: {b:?}");
+            assert_eq!(b[1], b[0], "the point's bottom row vs the digit's: {b:?}");
+        }
+        let odd: TextStyle<'_> = (FONT, 13).into_font().into();
+        let b = glyph_bottoms("1.1", &odd);
+        assert_ne!(b[1], b[0], "plotters truncates odd sizes: {b:?}");
+    }
+
+    /// Numbers in a figure's text are plain decimals, never e-notation.
     #[test]
     fn tick_labels_are_compact() {
         assert_eq!(tick_label(1.0), "1");
         assert_eq!(tick_label(0.315), "0.315");
         assert_eq!(tick_label(12.5), "12.5");
-        assert_eq!(tick_label(1e-6), "1e-6");
-        assert_eq!(tick_label(-2.0), "-2");
-        assert_eq!(tick_label(2.5e6), "2.5e6");
-        assert_eq!(linear_tick_label(-2.220446049250313e-16, 2.0), "0");
-        assert_eq!(linear_tick_label(0.2, 2.0), "0.2");
+        assert_eq!(tick_label(0.05), "0.05");
+        assert_eq!(tick_label(1e-6), "10⁻⁶");
+        assert_eq!(tick_label(-2.0), "−2");
+        assert_eq!(tick_label(2.5e6), "2.5×10⁶");
     }
 
     #[test]

@@ -10,10 +10,11 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
+use crate::figures::ticks::Ticks;
 pub use crate::figures::Series;
 use crate::figures::{
     column_name, draw_lines_with_legend, extent, label_font, padded_range, render_png, tick_font,
-    tick_label, title_font, FigureError, FIGURE_SIZE, GRID_GREY,
+    title_font, FigureError, FIGURE_SIZE, GRID_GREY, X_LABELS, Y_LABELS,
 };
 
 /// Points of a series that can be drawn on log–log axes (finite, > 0).
@@ -56,21 +57,22 @@ pub fn psd_plot(
     let (y0, y1) = padded_range(extent(drawn.iter().flatten().map(|p| p.1)), true);
 
     render_png(path, FIGURE_SIZE, |root| {
+        let (xt, yt) = (Ticks::log(x0, x1, X_LABELS), Ticks::log(y0, y1, Y_LABELS));
         let mut chart = ChartBuilder::on(root)
             .caption(title, title_font())
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+            .build_cartesian_2d(xt.axis(x0, x1, true), yt.axis(y0, y1, true))?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
             .axis_desc_style(label_font())
             .label_style(tick_font())
-            .x_label_formatter(&|v| tick_label(*v))
-            .y_label_formatter(&|v| tick_label(*v))
-            .light_line_style(WHITE)
+            .x_label_formatter(&|v| xt.label(*v))
+            .y_label_formatter(&|v| yt.label(*v))
+            .light_line_style(RGBColor(242, 242, 242))
             .bold_line_style(GRID_GREY)
             .draw()?;
         draw_lines_with_legend(&mut chart, series, &drawn)

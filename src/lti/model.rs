@@ -101,6 +101,9 @@ pub struct Model {
     pub seconds_per_unit: f64,
     pub param_names: Vec<String>,
     pub nominal: Vec<f64>,
+    /// Each parameter's unit from `[parameters.units]` ("" where none is
+    /// stated), for axis labels and `columns.json`.
+    pub param_units: Vec<String>,
     pub states: Vec<String>,
     pub inputs: Vec<String>,
     pub noises: Vec<String>,
@@ -242,8 +245,9 @@ struct RawModel {
     #[allow(dead_code)] // for the file's readers
     description: Option<String>,
     time_unit: Option<Spanned<RawTimeUnit>>,
+    /// Each parameter's nominal value, and optionally `[parameters.units]`.
     #[serde(default)]
-    parameters: Option<Spanned<std::collections::BTreeMap<String, Spanned<f64>>>>,
+    parameters: Option<Spanned<std::collections::BTreeMap<String, Spanned<RawParameter>>>>,
     /// Named expressions of the parameters (and of earlier definitions),
     /// usable in every matrix; inlined at load.
     #[serde(default)]
@@ -253,6 +257,15 @@ struct RawModel {
     lqr: Option<Spanned<RawLqr>>,
     #[serde(default)]
     outputs: std::collections::BTreeMap<String, Spanned<RawOutputMeta>>,
+}
+
+/// An entry of `[parameters]`: a nominal value, or the `units` table
+/// (`[parameters.units]`, parameter name → unit text).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawParameter {
+    Value(f64),
+    Units(std::collections::BTreeMap<String, String>),
 }
 
 /// `time_unit = "s"`, or a unit of its own: `{ name = "tau_D", seconds = 1.456 }`.
@@ -461,6 +474,7 @@ impl Builder<'_> {
     fn build(&self, raw: RawModel) -> Result<Model, ModelError> {
         let (time_unit, seconds_per_unit) = self.time_unit(&raw)?;
         let (params, nominal) = self.parameters(&raw)?;
+        let param_units = self.parameter_units(&raw, &params)?;
         let (names, defs) = self.definitions(&raw, &params, &nominal)?;
         let reader = MatrixReader {
             builder: self,
@@ -479,6 +493,7 @@ impl Builder<'_> {
             seconds_per_unit,
             param_names: params,
             nominal,
+            param_units,
             states: s.states.clone(),
             inputs: s.inputs.clone(),
             noises: s.noises.clone(),
@@ -540,7 +555,10 @@ impl Builder<'_> {
             .map(|p| {
                 p.get_ref()
                     .iter()
-                    .map(|(k, v)| (v.span().start, k.clone(), *v.get_ref()))
+                    .filter_map(|(k, v)| match v.get_ref() {
+                        RawParameter::Value(x) => Some((v.span().start, k.clone(), *x)),
+                        RawParameter::Units(_) => None,
+                    })
                     .collect()
             })
             .unwrap_or_default();
@@ -563,6 +581,43 @@ impl Builder<'_> {
             }
         }
         Ok((params, nominal))
+    }
+
+    /// `[parameters.units]`: one unit per parameter ("" where none is
+    /// given); a name that is not a parameter is refused, listing them.
+    fn parameter_units(
+        &self,
+        raw: &RawModel,
+        params: &[String],
+    ) -> Result<Vec<String>, ModelError> {
+        let mut units = vec![String::new(); params.len()];
+        let Some(p) = raw.parameters.as_ref() else {
+            return Ok(units);
+        };
+        for (key, v) in p.get_ref() {
+            let RawParameter::Units(table) = v.get_ref() else {
+                continue;
+            };
+            if key != "units" {
+                return Err(self.err(
+                    Some(v.span().start),
+                    format!("`parameters.{key}` is a table; a parameter is a number (`{key} = 1.5`), and units go in `[parameters.units]`"),
+                ));
+            }
+            for (name, unit) in table {
+                let Some(i) = params.iter().position(|n| n == name) else {
+                    return Err(self.err(
+                        Some(v.span().start),
+                        format!(
+                            "`parameters.units.{name}`: no parameter `{name}` (the parameters are {})",
+                            params.join(", ")
+                        ),
+                    ));
+                };
+                units[i] = unit.clone();
+            }
+        }
+        Ok(units)
     }
 
     /// The `[system]`: its names, and the matrices A, B, E, C, D, each finite
@@ -888,6 +943,30 @@ unit = "m/s^2"
         assert_eq!(cl.a[(2, 0)], -64.0);
         assert_eq!(cl.a[(3, 1)], -160000.0 / 35.0);
         assert!(cl.gain.is_none());
+    }
+
+    /// `[parameters.units]` gives parameters their units (the others
+    /// have none); a unit for a name that is not a parameter is refused.
+    #[test]
+    fn parameter_units_come_from_their_table() {
+        let text = QUARTER_CAR.replace(
+            "[system]",
+            "[parameters.units]\nms = \"kg\"\nks = \"N/m\"\n[system]",
+        );
+        let m = Model::from_toml(&text, "qc.toml").unwrap();
+        assert_eq!(m.param_names[..3], ["ms", "mu", "ks"]);
+        assert_eq!(m.param_units[..4], ["kg", "", "N/m", ""]);
+        assert_eq!(m.nominal.len(), m.param_units.len());
+        let plain = Model::from_toml(QUARTER_CAR, "qc.toml").unwrap();
+        assert!(plain.param_units.iter().all(|u| u.is_empty()));
+        refused(
+            &QUARTER_CAR.replace("[system]", "[parameters.units]\nmz = \"kg\"\n[system]"),
+            &["`parameters.units.mz`", "no parameter `mz`", "ms, mu, ks"],
+        );
+        refused(
+            &QUARTER_CAR.replace("[system]", "[parameters.unit]\nms = \"kg\"\n[system]"),
+            &["`parameters.unit` is a table", "[parameters.units]"],
+        );
     }
 
     fn refused(text: &str, want: &[&str]) {

@@ -86,6 +86,14 @@ pub fn model_toml(model: &Model) -> String {
     for (name, v) in p.iter().zip(&model.nominal) {
         let _ = writeln!(t, "{name} = {}", toml::Value::Float(*v));
     }
+    if model.param_units.iter().any(|u| !u.is_empty()) {
+        t += "\n[parameters.units]\n";
+        for (name, unit) in p.iter().zip(&model.param_units) {
+            if !unit.is_empty() {
+                let _ = writeln!(t, "{name} = {}", quoted(unit));
+            }
+        }
+    }
     t += "\n[system]\n";
     t += &format!("states = {}\n", names(&model.states));
     t += &format!("inputs = {}\n", names(&model.inputs));
@@ -160,6 +168,7 @@ mod tests {
                 (&back.name, &back.param_names, &back.nominal, &back.states),
                 (&m.name, &m.param_names, &m.nominal, &m.states)
             );
+            assert_eq!(back.param_units, m.param_units, "{}", path.display());
             assert_eq!((&back.inputs, &back.noises), (&m.inputs, &m.noises));
             assert_eq!(
                 (&back.outputs, &back.output_units),

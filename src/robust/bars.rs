@@ -12,13 +12,13 @@
 use std::path::Path;
 
 use plotters::coord::ranged1d::SegmentedCoord;
-use plotters::coord::types::{RangedCoordf64, RangedCoordi32};
+use plotters::coord::types::RangedCoordi32;
 use plotters::prelude::*;
 
+use crate::figures::ticks::{TickedAxis, Ticks};
 use crate::figures::{
-    column_name, csv_path, extent, label_font, linear_tick_label, padded_range, render_png,
-    series_colour, tick_font, title_font, write_csv, DrawResult, FigureError, FIGURE_SIZE,
-    GRID_GREY,
+    column_name, csv_path, extent, label_font, padded_range, render_png, series_colour, tick_font,
+    title_font, write_csv, DrawResult, FigureError, FIGURE_SIZE, GRID_GREY, X_LABELS,
 };
 
 /// One bar: a label and its value (NaN: no bar, empty CSV cell).
@@ -80,19 +80,20 @@ pub fn bar_chart(
     let label_area = (20 + 8 * longest as u32).clamp(80, 340);
     let labels: Vec<String> = bars.iter().map(|b| b.label.clone()).collect();
     let last = n as i32 - 1;
+    let xt = Ticks::linear(x0, x1, X_LABELS);
     render_png(path, bar_chart_size(n), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, title_font())
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(label_area)
-            .build_cartesian_2d(x0..x1, (0..last).into_segmented())?;
+            .build_cartesian_2d(xt.axis(x0, x1, false), (0..last).into_segmented())?;
         chart
             .configure_mesh()
             .x_desc(value_label)
             .axis_desc_style(label_font())
             .label_style(tick_font())
-            .x_label_formatter(&|v| linear_tick_label(*v, x1 - x0))
+            .x_label_formatter(&|v| xt.label(*v))
             .y_labels(n)
             .y_label_formatter(&|v| match v {
                 SegmentValue::CenterOf(j) | SegmentValue::Exact(j) => usize::try_from(last - *j)
@@ -110,11 +111,8 @@ pub fn bar_chart(
 }
 
 /// The chart of [`bar_chart`]: values across, one segment per bar down.
-type BarChart<'a, 'b> = ChartContext<
-    'a,
-    BitMapBackend<'b>,
-    Cartesian2d<RangedCoordf64, SegmentedCoord<RangedCoordi32>>,
->;
+type BarChart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<TickedAxis, SegmentedCoord<RangedCoordi32>>>;
 
 /// Write `<stem>.csv` beside `path`: columns `label,<column>` (module doc).
 fn write_bar_csv(

@@ -133,18 +133,9 @@ pub fn dominant_eigenvalue(a: &DMatrix<f64>) -> Option<Complex<f64>> {
         .max_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)))
 }
 
-/// Unit of a parameter's value, for tables: stability and control derivatives
-/// and gains are nondimensional (report eq. 5, u = G x on nondimensional
-/// states), a path is a scale factor, the passive constants carry their units.
-pub fn parameter_unit(name: &str) -> &'static str {
-    match name.split_once('.') {
-        Some(("path", _)) => "x nominal",
-        Some(("passive", k)) if k.starts_with('K') => "ft·lb/rad",
-        Some(("passive", k)) if k.starts_with('B') => "ft·lb·s/rad",
-        Some(("passive", "hinge_moment_scale_ftlb")) => "ft·lb",
-        _ => "nondim",
-    }
-}
+/// Unit of a TRACV parameter's value, for tables (defined with the
+/// parameters, in `family::tracv`).
+pub use crate::family::tracv::parameter_unit;
 
 /// Frequency of an eigenvalue in Hz: |Im λ| / (2π τ_D), λ in 1/τ_D, τ_D in s.
 pub fn frequency_hz(lambda: Complex<f64>, tau_d: f64) -> f64 {

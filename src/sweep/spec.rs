@@ -101,14 +101,14 @@ pub fn column_names(plan: &Plan, layout: &RecordLayout) -> (Vec<String>, Vec<Str
 }
 
 /// The unit of every column of [`column_names`], in the same order: the
-/// swept parameters' ("" where the file states none: a model parameter's
-/// unit lives in its comment), then each metric's: `1/<time unit>` for the
+/// swept parameters' ([`crate::family::Family::parameter_units`]: "" where
+/// a model file's `[parameters.units]` states none), then each metric's: `1/<time unit>` for the
 /// spectral abscissa, `1` for ratios (damping, ISO margin), `0 or 1` for the
 /// flags, each output's own unit for its rms, its square per Hz for a peak
 /// PSD, `Hz`, and `m/s^2` for the W_k-weighted rms.
 pub fn column_units(plan: &Plan, layout: &RecordLayout) -> Vec<String> {
     let units = plan.family.output_units();
-    let params = plan.family.names.iter().map(|_| String::new());
+    let params = plan.family.parameter_units().into_iter();
     let metrics = layout.columns.iter().map(|c| {
         let idx = |p: &str| c.strip_prefix(p).and_then(|i| i.parse::<usize>().ok());
         let squared_per_hz = |u: &str| match u {

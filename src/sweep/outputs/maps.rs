@@ -163,8 +163,8 @@ fn draw_heat_maps(
         figures::maps::heat_map(
             &path,
             &title,
-            &ax.name,
-            &ay.name,
+            &plan.family.axis_label(ax.grid.param),
+            &plan.family.axis_label(ay.grid.param),
             &x,
             &y,
             &map,
