@@ -252,9 +252,8 @@ impl NativeModel {
                     )))
                 }
             };
-            write_atomic(&path, &bytes).map_err(|e| {
-                bad_input(format!("{}: cannot write it ({e})", path.display()))
-            })
+            write_atomic(&path, &bytes)
+                .map_err(|e| bad_input(format!("{}: cannot write it ({e})", path.display())))
         })
     }
 
