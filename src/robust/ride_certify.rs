@@ -28,17 +28,23 @@
 //! interior point, PSD cones of size n + 1 per vertex).
 //!
 //! **Scaling** (the SDP is solved at order one): the states are first
-//! balanced by the diagonal similarity of `robust::subbox` (Osborne on the
-//! nominal A: x = D x', A' = D⁻¹AD, e' = D⁻¹e, ρ' = ρD; covariances and
-//! targets unchanged); then time by α = ‖Ā'‖_F/√n and the covariance by
-//! σ = max_i X̄'_ii (the nominal's): P = σ P̃ and the congruence
-//! diag(I/√(σα), 1) turn F into [[Â P̃ + P̃ Âᵀ, ê], [êᵀ, −1]] with Â = A'/α,
-//! ê = e'/√(σα); the objective is divided by the target's nominal value, so
-//! t ≈ 1 at the nominal. The solver's P̃ is asked for a margin η (the
-//! constraint Â P̃ + P̃ Âᵀ + ê êᵀ + η I ≼ 0; η = 1e-7, then 1e-5, 1e-3).
+//! balanced by a diagonal similarity x = D x', A' = D⁻¹AD, e' = D⁻¹e,
+//! ρ' = ρD (covariances and targets unchanged), D_i the nominal rms of
+//! state i (√X̄_ii, so X̄' has a unit diagonal: the TRACV passive
+//! suspension's states differ in rms by orders of magnitude, and Clarabel
+//! made no progress on them under Osborne's balance alone), or Osborne's
+//! diagonal of `robust::subbox` where a state is not excited; then time by
+//! α = ‖Ā'‖_F/√n and the covariance by σ = max_i X̄'_ii (the nominal's):
+//! P = σ P̃ and the congruence diag(I/√(σα), 1) turn F into
+//! [[Â P̃ + P̃ Âᵀ, ê], [êᵀ, −1]] with Â = A'/α, ê = e'/√(σα); the objective
+//! is divided by the target's nominal value, so t ≈ 1 at the nominal. The
+//! solver's P̃ is asked for a margin η (the constraint
+//! Â P̃ + P̃ Âᵀ + ê êᵀ + η I ≼ 0; η = 1e-7, 1e-6, … 1e-3: the first whose P
+//! passes the proof below; a larger η loosens the bound).
 //!
-//! **Soundness does not trust the solver.** A status other than `Solved`
-//! gives the sub-box no bound (it is split). A solved P = σ P̃ is then
+//! **Soundness does not trust the solver.** A status other than `Solved` or
+//! `AlmostSolved` (Clarabel's reduced-accuracy answer) gives the sub-box no
+//! bound (it is split); either answer is only a candidate P. A solved P = σ P̃ is then
 //! verified in f64 with every rounding accounted for: the exact vertex
 //! matrices are within the entrywise bound R of the computed ones (as
 //! `subbox` bounds A's; the same count covers C's rows and e), and
@@ -306,9 +312,23 @@ impl RideSystem {
     }
 }
 
+/// The states' nominal rms, d_i = √X̄_ii (so that the balanced nominal
+/// covariance has a unit diagonal), where the nominal is stable and every
+/// state is excited; else Osborne's diagonal for A's pattern ([`osborne`]).
+fn balancing(n: usize, nominal: &[f64], terms: &[Term]) -> Vec<f64> {
+    let a = DMatrix::from_row_slice(n, n, &nominal[..n * n]);
+    let e = nalgebra::DVector::from_column_slice(&nominal[nominal.len() - n..]);
+    let rms: Option<Vec<f64>> =
+        stable_covariance(&a, &e).map(|x| (0..n).map(|i| x[(i, i)].sqrt()).collect());
+    match rms {
+        Some(d) if d.iter().all(|v: &f64| v.is_normal()) => d,
+        _ => osborne(n, nominal, terms),
+    }
+}
+
 /// Osborne's diagonal for A's pattern (|Ā_ij|, or Σ|c_V| where Ā_ij = 0),
 /// as `subbox` balances; 1s if it cannot.
-fn balancing(n: usize, nominal: &[f64], terms: &[Term]) -> Vec<f64> {
+fn osborne(n: usize, nominal: &[f64], terms: &[Term]) -> Vec<f64> {
     let mut size: Vec<f64> = nominal[..n * n].iter().map(|x| x.abs()).collect();
     for t in terms.iter().filter(|t| (t.entry as usize) < n * n) {
         if nominal[t.entry as usize] == 0.0 {
@@ -440,17 +460,17 @@ pub fn bound_sub_box(
 ) -> Option<SubBoxBound> {
     let target = sys.balanced_target(target);
     let verts = vertices(sys, &target, bx);
-    for eta in [1e-7, 1e-5, 1e-3] {
+    for eta in [1e-7, 1e-6, 1e-5, 1e-4, 1e-3] {
         let Some(pt) = solve_sdp(sys, &target, nominal_j, &verts, eta) else {
             continue;
         };
         let n = sys.n;
         let p: Vec<f64> = pt.iter().map(|x| x * sys.sigma).collect();
         if !proven_positive_definite(&p, n) {
-            continue;
+                    continue;
         }
         if !verts.iter().all(|v| covariance_vertex_proven(v, &p, n)) {
-            continue;
+                    continue;
         }
         return verts
             .iter()
@@ -615,7 +635,11 @@ fn solve_sdp(
     };
     let mut solver = DefaultSolver::new(&pm, &c, &a, &b, &cones, settings).ok()?;
     solver.solve();
-    if solver.solution.status != SolverStatus::Solved {
+    // A reduced-accuracy answer is still a candidate: the f64 proof decides.
+    if !matches!(
+        solver.solution.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    ) {
         return None;
     }
     let x = &solver.solution.x;
