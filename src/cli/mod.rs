@@ -18,6 +18,7 @@ pub mod merge;
 pub mod model;
 pub mod progress;
 pub mod report;
+pub mod report_robust;
 pub mod sensitivity;
 pub mod sweep;
 pub mod worst_case;

@@ -25,6 +25,48 @@ pub struct ReportArgs {
     /// Do not write figures.
     #[arg(long, conflicts_with = "out")]
     pub no_figures: bool,
+    /// The comparison under uncertainty instead: each suspension's nominal
+    /// and certified worst-case c.g. rms acceleration over a box of the eight
+    /// stability derivatives, and the box's certified stability margin.
+    #[arg(long)]
+    pub robust: bool,
+    /// With --robust: each derivative within ± this fraction of nominal.
+    #[arg(long, default_value_t = 0.1, requires = "robust")]
+    pub spread: f64,
+    /// With --robust: stop each design's margin search after this many
+    /// seconds with the interval reached.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 120.0,
+        requires = "robust"
+    )]
+    pub time_limit: f64,
+    /// With --robust: stop each worst-case ride interval after this many
+    /// seconds with the interval reached.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 120.0,
+        requires = "robust"
+    )]
+    pub ride_time_limit: f64,
+    /// With --robust: which derivatives the box spans: the eight stability
+    /// derivatives, or those and the four control derivatives.
+    #[arg(long, value_enum, default_value = "stability", requires = "robust")]
+    pub derivatives: RobustDerivatives,
+    /// With --robust: where the vertex checks and the ride's batch run.
+    #[arg(long, value_enum, default_value = "auto", requires = "robust")]
+    pub backend: super::certify::CertifyBackend,
+}
+
+/// The derivatives a `report --robust` box spans.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum RobustDerivatives {
+    /// CL_h, CL_theta, CM_h, CM_theta and their rates (8).
+    Stability,
+    /// The eight and the winglets' CL_dw1, CL_dw2, CM_dw1, CM_dw2 (12).
+    All,
 }
 
 fn print_rows(rows: &[Row]) {
@@ -57,6 +99,9 @@ fn print_rows(rows: &[Row]) {
 }
 
 pub fn run(args: ReportArgs) -> CliResult {
+    if args.robust {
+        return super::report_robust::run(&args);
+    }
     let mut v = load_vehicle(args.common.vehicle.as_deref())?;
     super::apply_rms_scale(&mut v, args.rms_scale)?;
     let opt = StudyOptions::defaults(&v);

@@ -467,10 +467,10 @@ pub fn bound_sub_box(
         let n = sys.n;
         let p: Vec<f64> = pt.iter().map(|x| x * sys.sigma).collect();
         if !proven_positive_definite(&p, n) {
-                    continue;
+            continue;
         }
         if !verts.iter().all(|v| covariance_vertex_proven(v, &p, n)) {
-                    continue;
+            continue;
         }
         return verts
             .iter()

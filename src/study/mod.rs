@@ -3,6 +3,7 @@
 //! and the ISO 2631-1:1997 W_k-weighted rms. `analyze` prints one of these;
 //! `report` builds one per suspension and compares them with the paper.
 pub mod report;
+pub mod robust;
 
 use nalgebra::Complex;
 
