@@ -1,5 +1,6 @@
-//! `ridesweep design`: the active regulator (LQR, report eq. 25–35) or the
-//! passive spring/damper optimiser (eq. 23–24).
+//! `ridesweep design`: the active regulator (LQR, report eq. 25–35), the
+//! passive spring/damper optimiser (eq. 23–24), or a robust state feedback
+//! over a sweep file's box (`design robust`, in `cli::design_robust`).
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
@@ -18,6 +19,16 @@ pub enum What {
     Lqr,
     /// Passive springs and dampers minimising the report's cost, from several starts.
     Passive,
+    /// A state feedback for the uncertainty box of --sweep FILE, certified
+    /// (worst-case cost and rms, stability margin) beside the baseline design.
+    Robust,
+}
+
+/// How `design robust` finds the gain.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum RobustMethod {
+    /// The convex guaranteed-cost (H2) state feedback over the box's vertices.
+    Lmi,
 }
 
 #[derive(Args, Debug)]
@@ -38,6 +49,25 @@ pub struct DesignArgs {
     /// Passive optimiser: reject designs with a mode slower than this (s; default 60).
     #[arg(long)]
     pub max_time_constant: Option<f64>,
+    /// `robust` only: the grid sweep file whose box is the plant's uncertainty.
+    #[arg(long, value_name = "FILE")]
+    pub sweep: Option<std::path::PathBuf>,
+    /// `robust` only: how the gain is found.
+    #[arg(long, value_enum, default_value = "lmi")]
+    pub method: RobustMethod,
+    /// `robust` only: relative gap (upper − lower)/upper of each certified interval.
+    #[arg(long, default_value_t = 1e-2)]
+    pub gap: f64,
+    /// `robust` only: stop each certified interval after this many seconds.
+    #[arg(long, value_name = "SECONDS")]
+    pub ride_time_limit: Option<f64>,
+    /// `robust` only: most sub-boxes (SDPs) per certified interval.
+    #[arg(long, default_value_t = 20_000)]
+    pub ride_max_boxes: u64,
+    /// `robust` only: write the design as a model file (a model sweep) or a
+    /// vehicle file with `active.gains` (TRACV) that analyze, sweep and certify read.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<std::path::PathBuf>,
 }
 
 /// The passive optimiser's options refused for `design lqr`.
@@ -58,6 +88,15 @@ fn refuse_optimiser_options(args: &DesignArgs) -> CliResult {
 
 pub fn run(args: DesignArgs) -> CliResult {
     refuse_optimiser_options(&args)?;
+    if let What::Robust = args.what {
+        return run_robust(&args);
+    }
+    if args.sweep.is_some() || args.out.is_some() {
+        return Err(super::not_applicable(
+            "--sweep and --out apply to `design robust`, which designs over a sweep file's box"
+                .into(),
+        ));
+    }
     if let Some(path) = &args.model {
         if !matches!(args.what, What::Lqr) || args.common.vehicle.is_some() {
             return Err(super::CliError::bad_input(anyhow::anyhow!(
@@ -70,7 +109,34 @@ pub fn run(args: DesignArgs) -> CliResult {
     match args.what {
         What::Lqr => design_lqr(&v, args.common.json),
         What::Passive => design_passive(&v, &args),
+        What::Robust => run_robust(&args),
     }
+}
+
+/// `design robust --sweep FILE`.
+fn run_robust(args: &DesignArgs) -> CliResult {
+    if args.model.is_some() || args.common.vehicle.is_some() {
+        return Err(super::not_applicable(
+            "design robust takes its model or vehicle from the sweep file (model = or vehicle =); drop --model/--vehicle".into(),
+        ));
+    }
+    let Some(sweep) = &args.sweep else {
+        return Err(super::CliError::bad_input(anyhow::anyhow!(
+            "design robust needs --sweep FILE: a grid sweep file whose axes are the plant's uncertainty"
+        )));
+    };
+    let method = match args.method {
+        RobustMethod::Lmi => ridesweep::robust::robust_design::Method::Lmi,
+    };
+    super::design_robust::run(&super::design_robust::RobustRequest {
+        sweep,
+        method,
+        gap: args.gap,
+        ride_time_limit: args.ride_time_limit,
+        ride_max_boxes: args.ride_max_boxes,
+        out: args.out.as_deref(),
+        json: args.common.json,
+    })
 }
 
 /// `design lqr`: the regulator from the vehicle file's weights, its gains

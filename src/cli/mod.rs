@@ -11,6 +11,7 @@ pub mod analyze;
 pub mod bench;
 pub mod certify;
 pub mod design;
+pub mod design_robust;
 pub mod disk;
 pub mod margins;
 pub mod merge;

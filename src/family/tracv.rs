@@ -203,26 +203,41 @@ impl TracvFamily {
             .collect()
     }
 
-    /// The system at parameter vector `p` (direct model assembly).
-    pub fn system(&self, p: &[f64]) -> System {
+    /// The vehicle at parameter vector `p`: its derivatives, control
+    /// derivatives, hinge moment and centre of pressure (springs, dampers,
+    /// gains and paths are the design's, applied by [`TracvFamily::system`]).
+    pub fn vehicle_at(&self, p: &[f64]) -> Vehicle {
         let mut v = self.vehicle.clone();
-        let mut springs = self.springs;
-        let mut gains = self.gains;
         let mut d = derivative_values(&v);
         let mut c = controls(&v);
-        let mut path = [1.0; 6];
         for (param, &x) in self.params.iter().zip(p) {
             match *param {
                 Param::Derivative(i) => d[i] = x,
                 Param::Control(i) => c[i] = x,
+                Param::HingeMoment => v.passive.hinge_moment_scale_ftlb = x,
+                Param::CentreOfPressure => v.passive.centre_of_pressure = x,
+                _ => {}
+            }
+        }
+        set_derivatives(&mut v, &d, &c);
+        v
+    }
+
+    /// The system at parameter vector `p` (direct model assembly).
+    pub fn system(&self, p: &[f64]) -> System {
+        let v = self.vehicle_at(p);
+        let mut springs = self.springs;
+        let mut gains = self.gains;
+        let mut path = [1.0; 6];
+        for (param, &x) in self.params.iter().zip(p) {
+            match *param {
                 Param::Spring(0) => springs.k1 = x,
                 Param::Spring(_) => springs.k2 = x,
                 Param::Damper(0) => springs.b1 = x,
                 Param::Damper(_) => springs.b2 = x,
-                Param::HingeMoment => v.passive.hinge_moment_scale_ftlb = x,
-                Param::CentreOfPressure => v.passive.centre_of_pressure = x,
                 Param::Gain(r, col) => gains[(r, col)] = x,
                 Param::Path(col) => path[col] = x,
+                _ => {}
             }
         }
         for (col, s) in path.iter().enumerate() {
@@ -230,7 +245,6 @@ impl TracvFamily {
                 gains[(r, col)] *= s;
             }
         }
-        set_derivatives(&mut v, &d, &c);
         match self.suspension {
             Suspension::Rigid => statespace::rigid(&v),
             Suspension::Passive => statespace::passive(&v, &springs),

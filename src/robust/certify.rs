@@ -1065,7 +1065,7 @@ pub fn certify_plan(
 
 /// The box's axes from the grid's: an axis with one step or lo = hi is held at
 /// its value in `nominal` instead; each range must contain its nominal.
-fn box_axes(
+pub fn box_axes(
     plan: &Plan,
     grid: &[crate::sweep::plan::Axis],
     nominal: &mut [f64],

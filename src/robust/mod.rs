@@ -26,12 +26,15 @@ pub mod bars;
 pub mod certify;
 pub mod certify_figures;
 pub mod certify_gpu;
+pub mod design_lmi;
+pub mod design_plant;
 pub mod disk;
 pub mod kharitonov;
 pub mod margins;
 pub mod report;
 pub mod ride_certify;
 pub mod ride_plan;
+pub mod robust_design;
 pub mod sensitivity;
 pub mod subbox;
 pub mod worst_case;
@@ -66,6 +69,10 @@ pub enum RobustError {
     /// The local optimiser failed (argmin's message).
     #[error("the local optimiser failed: {0}")]
     Optimiser(String),
+    /// The robust design's LMIs have no solution over the box (the message
+    /// gives the largest scale found feasible).
+    #[error("{0}")]
+    NoCommonLyapunov(String),
 }
 
 /// The c.g. station of a vehicle: the file's station called `cg`, or one at x̄_cg.
@@ -162,7 +169,9 @@ impl Kinded for RobustError {
         match self {
             RobustError::BadInput(_) => ErrorKind::BadInput,
             RobustError::Family(e) => e.kind(),
-            RobustError::NominalUnstable { .. } | RobustError::Optimiser(_) => ErrorKind::Numerical,
+            RobustError::NominalUnstable { .. }
+            | RobustError::Optimiser(_)
+            | RobustError::NoCommonLyapunov(_) => ErrorKind::Numerical,
             RobustError::Analysis(e) => e.kind(),
             RobustError::Run(e) => e.kind(),
             RobustError::Figure(e) => e.kind(),

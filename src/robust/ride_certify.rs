@@ -537,7 +537,7 @@ extern "C" {
 /// order n + 1 ≤ 13, where OpenBLAS's thread pool only contends (measured:
 /// the TRACV 8-derivative box ran 5× slower in wall time with its default
 /// threads on two shared cores).
-fn single_threaded_blas() {
+pub(crate) fn single_threaded_blas() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     // SAFETY: a plain setter of OpenBLAS's global thread count, called once
     // before any solve; it takes an int and touches no Rust memory.

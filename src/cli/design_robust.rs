@@ -1,0 +1,297 @@
+//! `ridesweep design robust --sweep FILE`: a state feedback for the sweep
+//! file's box of plant uncertainty, with its certified worst-case cost, rms
+//! and stability margin beside the baseline's (`ridesweep::robust::robust_design`);
+//! this file parses the options, draws the progress spinner, prints the table
+//! or the JSON and writes `--out`.
+use std::path::Path;
+use std::time::Duration;
+
+use serde_json::{json, Value};
+
+use ridesweep::family::Source;
+use ridesweep::lti::expr::Expr;
+use ridesweep::lti::model::{ControlLaw, ExprMatrix};
+use ridesweep::robust::ride_certify::{RideInterval, RideOptions};
+use ridesweep::robust::robust_design::{
+    design_robust, Assessment, DesignOptions, DesignReport, Method,
+};
+use ridesweep::sweep::plan::Plan;
+use ridesweep::vehicle::file::BUILTIN_TRACV_1977;
+
+use super::{num, print_json, CliError, CliResult};
+
+/// What `design robust` was asked for (from `DesignArgs`).
+pub struct RobustRequest<'a> {
+    pub sweep: &'a Path,
+    pub method: Method,
+    pub gap: f64,
+    pub ride_time_limit: Option<f64>,
+    pub ride_max_boxes: u64,
+    pub out: Option<&'a Path>,
+    pub json: bool,
+}
+
+pub fn run(req: &RobustRequest) -> CliResult {
+    let plan = Plan::from_file(req.sweep).map_err(CliError::bad_input)?;
+    if !(req.gap > 0.0 && req.gap < 1.0) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--gap {}: write a relative gap in (0, 1), e.g. 1e-2",
+            req.gap
+        )));
+    }
+    let time_limit = match req.ride_time_limit {
+        None => None,
+        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--ride-time-limit {t}: write a positive number of seconds, e.g. 60"
+            )))
+        }
+    };
+    let opts = DesignOptions {
+        method: req.method,
+        ride: RideOptions {
+            gap: req.gap,
+            time_limit,
+            max_boxes: req.ride_max_boxes,
+        },
+        width: 1e-3,
+    };
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").expect("template"),
+    );
+    if req.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut progress = |what: &str| {
+        bar.set_message(what.to_string());
+        bar.tick();
+    };
+    let report = design_robust(&plan, &opts, &mut progress);
+    bar.finish_and_clear();
+    let report = report?;
+    if let Some(path) = req.out {
+        write_design(&plan, req.sweep, &report, path)?;
+    }
+    if req.json {
+        print_json(&report_json(&report));
+    } else {
+        print_report(&plan, &report, req.out);
+    }
+    Ok(())
+}
+
+fn interval_json(r: &RideInterval) -> Value {
+    json!({"unit": r.unit, "nominal": r.nominal, "lower": r.lower, "upper": r.upper, "stopped": r.stopped})
+}
+
+/// One design's keys: gains, cost, rms, margin, stable_for_all, check.
+fn assessment_json(a: &Assessment) -> Value {
+    let gains: Vec<Vec<f64>> = a
+        .gain
+        .row_iter()
+        .map(|r| r.iter().copied().collect())
+        .collect();
+    let rms: serde_json::Map<String, Value> = a
+        .rms
+        .iter()
+        .map(|r| (r.name.clone(), interval_json(r)))
+        .collect();
+    json!({
+        "gains": gains,
+        "cost": a.cost.as_ref().map(interval_json),
+        "rms": rms,
+        "margin": {"lower": a.margin_lower, "upper": a.margin_upper},
+        "stable_for_all": a.stable_for_all,
+        "check": a.check,
+    })
+}
+
+/// The answer as one JSON object (the robust design's keys at the top).
+fn report_json(r: &DesignReport) -> Value {
+    let mut v = assessment_json(&r.robust);
+    v["method"] = json!(r.method);
+    v["baseline"] = assessment_json(&r.baseline);
+    v["lmi_bound"] = json!(r.lmi_bound);
+    v["vertices"] = json!(r.vertices);
+    v["box"] = json!(r
+        .axes
+        .iter()
+        .map(|a| json!({"name": a.name, "nominal": a.nominal, "lo": a.nominal - a.below, "hi": a.nominal + a.above}))
+        .collect::<Vec<_>>());
+    v["states"] = json!(r.plant.state_names);
+    v["inputs"] = json!(r.plant.input_names);
+    v["elapsed_s"] = json!(r.elapsed_s);
+    v
+}
+
+/// The interval's columns: nominal, worst-case lower and upper.
+fn interval_text(r: Option<&RideInterval>) -> String {
+    match r {
+        None => format!("{:>11} {:>11} {:>11}", "-", "-", "-"),
+        Some(r) => format!(
+            "{:>11} {:>11} {:>11}",
+            num(r.nominal),
+            num(r.lower),
+            r.upper.map_or("none".into(), num),
+        ),
+    }
+}
+
+/// " (stopped: why)" when an interval ended at a limit.
+fn stopped_text(r: Option<&RideInterval>) -> String {
+    r.and_then(|r| r.stopped.as_ref())
+        .map_or(String::new(), |s| format!("  (stopped: {s})"))
+}
+
+fn print_report(plan: &Plan, r: &DesignReport, out: Option<&Path>) {
+    println!(
+        "{}: robust state feedback ({:?}) of {} over the box of {} ({} vertices)",
+        plan.title,
+        r.method,
+        plan.family.label(),
+        plan.source,
+        r.vertices
+    );
+    for a in &r.axes {
+        println!(
+            "  {:<28} {} in [{}, {}]",
+            a.name,
+            num(a.nominal),
+            num(a.nominal - a.below),
+            num(a.nominal + a.above)
+        );
+    }
+    for (title, a) in [("robust", &r.robust), ("baseline", &r.baseline)] {
+        println!("{title} gains u = K x:");
+        println!(
+            "  {:>10}{}",
+            "",
+            r.plant
+                .state_names
+                .iter()
+                .map(|s| format!(" {s:>12}"))
+                .collect::<String>()
+        );
+        for (name, row) in r.plant.input_names.iter().zip(a.gain.row_iter()) {
+            let cells: String = row.iter().map(|v| format!(" {v:>12.5e}")).collect();
+            println!("  {name:>10}{cells}");
+        }
+    }
+    println!("certified over the box (worst case: lower = a real point, upper = a proof):");
+    println!(
+        "  {:<22} {:<9} {:>11} {:>11} {:>11}  unit",
+        "", "design", "nominal", "lower", "upper"
+    );
+    for (title, a) in [("robust", &r.robust), ("baseline", &r.baseline)] {
+        println!(
+            "  {:<22} {title:<9} {}  {}{}",
+            "cost",
+            interval_text(a.cost.as_ref()),
+            r.plant.cost.unit,
+            stopped_text(a.cost.as_ref())
+        );
+    }
+    for (i, o) in r.robust.rms.iter().enumerate() {
+        for (title, a) in [("robust", &r.robust), ("baseline", &r.baseline)] {
+            println!(
+                "  {:<22} {title:<9} {}  {} rms{}",
+                format!("rms {}", o.name),
+                interval_text(a.rms.get(i)),
+                o.unit,
+                stopped_text(a.rms.get(i))
+            );
+        }
+    }
+    for (title, a) in [("robust", &r.robust), ("baseline", &r.baseline)] {
+        println!(
+            "  stability margin {:<9} [{}, {}] x the box about the nominal; stable for all: {}",
+            title,
+            a.margin_lower.map_or("-".into(), num),
+            a.margin_upper.map_or(
+                if a.margin_lower.is_some() {
+                    "> 2".into()
+                } else {
+                    "-".into()
+                },
+                num
+            ),
+            match a.stable_for_all {
+                Some(true) => "proven",
+                Some(false) => "no",
+                None => "undecided",
+            }
+        );
+    }
+    if let Some(b) = r.lmi_bound {
+        println!(
+            "LMI bound on the robust design's worst-case cost: {} ({})",
+            num(b),
+            r.plant.cost.unit
+        );
+    }
+    for (title, a) in [("robust", &r.robust), ("baseline", &r.baseline)] {
+        println!(
+            "check of the {title} design by direct assembly and Lyapunov at the nominal and {} corners: {}",
+            a.check.points - 1,
+            match (a.check.stable, a.check.max_corner_cost) {
+                (true, Some(c)) => format!("all stable, largest corner cost {}", num(c)),
+                _ => "UNSTABLE at one of them".into(),
+            }
+        );
+    }
+    if let Some(p) = out {
+        println!("design written to {}", p.display());
+    }
+    println!("elapsed {:.2} s", r.elapsed_s);
+}
+
+/// `--out`: a model file with the gain as its `[feedback]` law, or a vehicle
+/// file with `active.gains` (the sweep's vehicle, or the built-in one).
+fn write_design(plan: &Plan, sweep: &Path, r: &DesignReport, path: &Path) -> CliResult {
+    let k = &r.robust.gain;
+    let text = match &plan.family.source {
+        Source::Model(mf) => {
+            let mut model = mf.model.clone();
+            model.law = ControlLaw::Feedback(ExprMatrix {
+                rows: k.nrows(),
+                cols: k.ncols(),
+                entries: k.transpose().iter().map(|&x| Expr::Num(x)).collect(),
+            });
+            ridesweep::lti::write::model_toml(&model)
+        }
+        Source::Tracv(_) => vehicle_with_gains(sweep, k)?,
+    };
+    std::fs::write(path, text)
+        .map_err(|e| CliError::bad_input(anyhow::anyhow!("--out {}: {e}", path.display())))
+}
+
+/// The sweep's vehicle file (or the built-in TRACV) with `[active] gains`.
+fn vehicle_with_gains(sweep: &Path, k: &nalgebra::DMatrix<f64>) -> Result<String, CliError> {
+    let bad = |e: String| CliError::bad_input(anyhow::anyhow!("{e}"));
+    let sweep_text = std::fs::read_to_string(sweep).map_err(|e| bad(e.to_string()))?;
+    let sweep_toml: toml::Table = toml::from_str(&sweep_text).map_err(|e| bad(e.to_string()))?;
+    let vehicle_text = match sweep_toml.get("vehicle").and_then(|v| v.as_str()) {
+        Some(v) => {
+            let p = sweep.parent().unwrap_or(Path::new(".")).join(v);
+            std::fs::read_to_string(&p).map_err(|e| bad(format!("{}: {e}", p.display())))?
+        }
+        None => BUILTIN_TRACV_1977.to_string(),
+    };
+    let mut t: toml::Table = toml::from_str(&vehicle_text).map_err(|e| bad(e.to_string()))?;
+    let rows: Vec<toml::Value> = k
+        .row_iter()
+        .map(|r| toml::Value::Array(r.iter().map(|&x| toml::Value::Float(x)).collect()))
+        .collect();
+    let active = t
+        .entry("active")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let Some(a) = active.as_table_mut() {
+        a.insert("gains".into(), toml::Value::Array(rows));
+    }
+    Ok(format!(
+        "# The built-in or sweep's vehicle with the gains of `ridesweep design robust`.\n{}",
+        toml::to_string(&t).map_err(|e| bad(e.to_string()))?
+    ))
+}

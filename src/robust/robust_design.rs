@@ -1,0 +1,268 @@
+//! `design robust`: a state feedback for a sweep file's box of plant
+//! uncertainty, certified: the design (`robust::design_lmi`), then for it and
+//! for the baseline (the model's own design: a model's `[lqr]` law, the
+//! TRACV's LQR) the certified stability margin over the box
+//! (`robust::certify`), the certified worst-case cost and each output's
+//! rms over the box (`robust::ride_certify`, each an interval [lower, upper]
+//! with lower the value at a real point and upper a proof), and a check of
+//! both from scratch: the closed loop assembled directly at the nominal and
+//! at every corner of the box (the first 2^12), its covariance by Lyapunov
+//! and its cost from the design's own weight matrices
+//! ([`DesignPlant::reference_cost`]), which must be stable, agree with the
+//! interval's nominal and stay below its upper bound.
+use std::time::Instant;
+
+use nalgebra::DMatrix;
+
+use crate::family::{FamilyError, Scope};
+use crate::robust::certify::{box_axes, certify_plan, BoxAxis, CertifyOptions, CpuVertices};
+use crate::robust::design_lmi::{box_vertices, lmi_design, LmiFailure};
+use crate::robust::design_plant::DesignPlant;
+use crate::robust::ride_certify::{
+    ride_interval, RideInterval, RideOptions, RideProblem, RideSystem, RideTarget,
+};
+use crate::robust::RobustError;
+use crate::sweep::plan::{Plan, Points};
+
+/// How the gain is found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The convex guaranteed-cost state feedback over the vertices.
+    Lmi,
+}
+
+/// The options of a robust design.
+#[derive(Clone, Copy, Debug)]
+pub struct DesignOptions {
+    pub method: Method,
+    /// The certified intervals' limits.
+    pub ride: RideOptions,
+    /// The stability certificate's relative width.
+    pub width: f64,
+}
+
+/// A certified design.
+#[derive(Clone, Debug)]
+pub struct Assessment {
+    /// K (inputs × states), u = K x.
+    pub gain: DMatrix<f64>,
+    /// The stability margin over the box (× the box about the nominal;
+    /// None for a box of one point).
+    pub margin_lower: Option<f64>,
+    pub margin_upper: Option<f64>,
+    pub stable_for_all: Option<bool>,
+    /// The worst-case cost and each output's rms (None when the box is not
+    /// proven stable).
+    pub cost: Option<RideInterval>,
+    pub rms: Vec<RideInterval>,
+    pub check: Check,
+}
+
+/// The from-scratch check of a design (module doc).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Check {
+    /// Points checked (the nominal and the corners).
+    pub points: usize,
+    /// Every one stable.
+    pub stable: bool,
+    /// The cost at the nominal and the largest at a corner (None: unstable somewhere).
+    pub nominal_cost: Option<f64>,
+    pub max_corner_cost: Option<f64>,
+}
+
+/// The answer of `design robust`.
+#[derive(Clone, Debug)]
+pub struct DesignReport {
+    pub method: Method,
+    pub robust: Assessment,
+    pub baseline: Assessment,
+    /// The LMI's bound on the worst-case cost (`--method lmi`).
+    pub lmi_bound: Option<f64>,
+    pub vertices: usize,
+    pub axes: Vec<BoxAxis>,
+    pub nominal: Vec<f64>,
+    pub plant: DesignPlant,
+    pub elapsed_s: f64,
+}
+
+/// The box of `plan` (axes and every parameter's nominal), refusing one that
+/// does not contain its nominal.
+pub fn design_box(plan: &Plan) -> Result<(Vec<f64>, Vec<BoxAxis>), RobustError> {
+    let Points::Grid(grid) = &plan.points else {
+        return Err(RobustError::BadInput(format!(
+            "{}: design robust needs a grid sweep file ([[axis]] entries define the box); this one draws [samples]",
+            plan.source
+        )));
+    };
+    let mut nominal = plan.family.nominal();
+    let axes = box_axes(plan, grid, &mut nominal)?;
+    Ok((nominal, axes))
+}
+
+/// Design and certify (module doc). `progress` names each stage.
+pub fn design_robust(
+    plan: &Plan,
+    opts: &DesignOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<DesignReport, RobustError> {
+    let start = Instant::now();
+    let plant = DesignPlant::new(&plan.family, &plan.source)?;
+    let (nominal, axes) = design_box(plan)?;
+    progress("solving the guaranteed-cost LMIs");
+    let lmi = match lmi_design(&plant, &nominal, &axes)? {
+        Ok(d) => d,
+        Err(LmiFailure::Infeasible { largest_feasible }) => {
+            return Err(RobustError::NoCommonLyapunov(format!(
+                "no common quadratic Lyapunov function for this box; the largest scale found feasible is {}",
+                largest_feasible.map_or(
+                    "none (not even the nominal plant alone: it has no stabilising state feedback)".into(),
+                    |s| format!("{s:.6} (x the box about the nominal); shrink the box below that scale")
+                )
+            )));
+        }
+    };
+    progress("certifying the robust design");
+    let robust = assess(plan, &plant, &lmi.gain, &nominal, &axes, opts, progress)?;
+    progress("certifying the baseline design");
+    let baseline = assess(
+        plan,
+        &plant,
+        &plant.baseline,
+        &nominal,
+        &axes,
+        opts,
+        progress,
+    )?;
+    Ok(DesignReport {
+        method: opts.method,
+        robust,
+        baseline,
+        lmi_bound: Some(lmi.bound),
+        vertices: lmi.vertices,
+        axes,
+        nominal,
+        plant,
+        elapsed_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Certify gain `k` over the box: stability margin, worst-case cost and rms,
+/// and the from-scratch check.
+pub fn assess(
+    plan: &Plan,
+    plant: &DesignPlant,
+    k: &DMatrix<f64>,
+    nominal: &[f64],
+    axes: &[BoxAxis],
+    opts: &DesignOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Assessment, RobustError> {
+    let family = plant.with_gain(k)?;
+    let check = check_design(plant, k, nominal, axes);
+    let mut a = Assessment {
+        gain: k.clone(),
+        margin_lower: None,
+        margin_upper: None,
+        stable_for_all: Some(check.stable),
+        cost: None,
+        rms: Vec::new(),
+        check,
+    };
+    if !axes.is_empty() {
+        // A box of one point has no margin to certify; its stability is
+        // proven below by the ride bound's P (or refuted by the check).
+        let plan_k = Plan {
+            family: family.clone(),
+            ..plan.clone()
+        };
+        let copts = CertifyOptions {
+            width: opts.width,
+            ..CertifyOptions::default()
+        };
+        let c = certify_plan(&plan_k, &copts, &mut CpuVertices, &mut |_| {})?.certificate;
+        (a.margin_lower, a.margin_upper) = (Some(c.lower), c.upper);
+        a.stable_for_all = c.stable_for_all;
+    }
+    if a.stable_for_all != Some(true) {
+        return Ok(a);
+    }
+    let psys = family.exact_form(Scope::Whole).map_err(|e| match e {
+        FamilyError::NotMultiAffine(why) => RobustError::BadInput(why),
+        e => e.into(),
+    })?;
+    let sys = RideSystem::new(&psys)
+        .map_err(|e| RobustError::BadInput(format!("{}: {e}", plan.source)))?;
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys,
+        nominal: nominal.to_vec(),
+        axes: axes.to_vec(),
+        reference: &reference,
+    };
+    progress("bounding the worst-case cost");
+    let cost = ride_interval(&problem, &plant.cost.target(k), &opts.ride)?;
+    let (names, units, scales) = (
+        family.output_names(),
+        family.output_units(),
+        family.output_scales(),
+    );
+    for (i, name) in names.iter().enumerate() {
+        progress(&format!("bounding the worst-case rms of {name}"));
+        let t = RideTarget::output(name, &units[i], plant.n, plant.m, i, scales[i]);
+        a.rms.push(ride_interval(&problem, &t, &opts.ride)?);
+    }
+    confirm(&a.check, &cost)?;
+    if axes.is_empty() {
+        // Proven stable only where the bound's P ≻ 0 solved the strict LMI.
+        a.stable_for_all = Some(cost.upper.is_some());
+    }
+    a.cost = Some(cost);
+    Ok(a)
+}
+
+/// The from-scratch check at the nominal and the box's corners.
+fn check_design(plant: &DesignPlant, k: &DMatrix<f64>, nominal: &[f64], axes: &[BoxAxis]) -> Check {
+    let free = &axes[..axes.len().min(12)];
+    let nominal_cost = plant.reference_cost(k, nominal);
+    let corners: Vec<Option<f64>> = box_vertices(nominal, free, 1.0)
+        .iter()
+        .map(|p| plant.reference_cost(k, p))
+        .collect();
+    let stable = nominal_cost.is_some() && corners.iter().all(Option::is_some);
+    Check {
+        points: corners.len() + 1,
+        stable,
+        nominal_cost,
+        max_corner_cost: stable.then(|| corners.iter().flatten().fold(f64::MIN, |a, &b| a.max(b))),
+    }
+}
+
+/// A certified interval must agree with the direct check: the same nominal
+/// (to 1e-7 relative) and every corner below the upper bound (to 1e-9).
+fn confirm(check: &Check, cost: &RideInterval) -> Result<(), RobustError> {
+    let inconsistent = |what: String| {
+        Err(RobustError::Family(FamilyError::Inconsistent(format!(
+            "design robust: {what}"
+        ))))
+    };
+    let (Some(nom), Some(corner)) = (check.nominal_cost, check.max_corner_cost) else {
+        return inconsistent(
+            "the box is certified stable but the direct check found an unstable corner".into(),
+        );
+    };
+    if (nom - cost.nominal).abs() > 1e-7 * nom.abs() {
+        return inconsistent(format!(
+            "the cost at the nominal is {nom} by direct assembly and {} from the family's rows",
+            cost.nominal
+        ));
+    }
+    if let Some(u) = cost.upper {
+        if corner > u * (1.0 + 1e-9) {
+            return inconsistent(format!(
+                "a corner's cost {corner} is above the certified upper bound {u}"
+            ));
+        }
+    }
+    Ok(())
+}
