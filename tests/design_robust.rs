@@ -235,3 +235,65 @@ fn the_written_design_is_read_by_analyze_sweep_and_certify() {
     let c: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(c["stable_for_all"], d["stable_for_all"], "{c}");
 }
+
+/// The design's cost rows weigh each perturbed plant's own accelerations:
+/// at points off the nominal, the TRACV cost from the rows (closed-loop
+/// family, Lyapunov by `RideProblem::reference_value`) equals the cost from
+/// the perturbed vehicle's own M = [Mₓ Mᵤ] and Z (`reference_cost`), and the
+/// open loop's A + BK equals the closed-loop family's state matrix.
+#[test]
+fn tracv_cost_rows_are_the_perturbed_vehicles_own() {
+    use rand::{Rng, SeedableRng};
+    use ridesweep::robust::design_plant::DesignPlant;
+    use ridesweep::robust::ride_certify::{RideProblem, RideSystem};
+    use ridesweep::sweep::plan::Plan;
+    let sweep = format!(
+        "{}/sweeps/certify-stability-derivatives.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let plan = Plan::from_file(std::path::Path::new(&sweep)).unwrap();
+    let plant = DesignPlant::new(&plan.family, &plan.source).unwrap();
+    let k = plant.baseline.clone();
+    let family = plant.with_gain(&k).unwrap();
+    let psys = family.exact_form(ridesweep::family::Scope::Whole).unwrap();
+    let reference = |p: &[f64]| family.assemble(p);
+    let problem = RideProblem {
+        sys: RideSystem::new(&psys).unwrap(),
+        nominal: family.nominal(),
+        axes: Vec::new(),
+        reference: &reference,
+    };
+    let target = plant.cost.target(&k);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(25);
+    let mut checked = 0;
+    for _ in 0..16 {
+        // Within ±0.5 %: the baseline's certified margin is 0.09 of ±10 %.
+        let p: Vec<f64> = family
+            .nominal()
+            .iter()
+            .map(|x| x * (1.0 + rng.random_range(-0.005..0.005)))
+            .collect();
+        let pt = plant.at(&p);
+        let acl = &pt.a + &pt.b * &k;
+        let n = plant.n;
+        let (s, _) = family.assemble(&p);
+        for i in 0..n {
+            for j in 0..n {
+                let want = s[i * n + j];
+                assert!((acl[(i, j)] - want).abs() <= 1e-12 * (1.0 + want.abs()));
+            }
+        }
+        let (Some(rows), Some(direct)) = (
+            problem.reference_value(&target, &p),
+            plant.reference_cost(&k, &p),
+        ) else {
+            continue;
+        };
+        assert!(
+            rel(rows, direct) <= 1e-9,
+            "at {p:?}: rows {rows} vs direct {direct}"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 12, "only {checked} stable points");
+}

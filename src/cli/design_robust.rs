@@ -98,9 +98,14 @@ fn assessment_json(a: &Assessment) -> Value {
         .iter()
         .map(|r| (r.name.clone(), interval_json(r)))
         .collect();
+    // Without a certified box the cost's nominal is still the check's.
+    let cost = a.cost.as_ref().map_or_else(
+        || json!({"nominal": a.check.nominal_cost, "lower": null, "upper": null}),
+        interval_json,
+    );
     json!({
         "gains": gains,
-        "cost": a.cost.as_ref().map(interval_json),
+        "cost": cost,
         "rms": rms,
         "margin": {"lower": a.margin_lower, "upper": a.margin_upper},
         "stable_for_all": a.stable_for_all,
@@ -122,6 +127,7 @@ fn report_json(r: &DesignReport) -> Value {
         .collect::<Vec<_>>());
     v["states"] = json!(r.plant.state_names);
     v["inputs"] = json!(r.plant.input_names);
+    v["design_s"] = json!(r.design_s);
     v["elapsed_s"] = json!(r.elapsed_s);
     v
 }
@@ -188,7 +194,15 @@ fn print_report(plan: &Plan, r: &DesignReport, out: Option<&Path>) {
         println!(
             "  {:<22} {title:<9} {}  {}{}",
             "cost",
-            interval_text(a.cost.as_ref()),
+            a.cost.as_ref().map_or_else(
+                || format!(
+                    "{:>11} {:>11} {:>11}",
+                    a.check.nominal_cost.map_or("unstable".into(), num),
+                    "-",
+                    "-"
+                ),
+                |c| interval_text(Some(c))
+            ),
             r.plant.cost.unit,
             stopped_text(a.cost.as_ref())
         );
@@ -244,7 +258,10 @@ fn print_report(plan: &Plan, r: &DesignReport, out: Option<&Path>) {
     if let Some(p) = out {
         println!("design written to {}", p.display());
     }
-    println!("elapsed {:.2} s", r.elapsed_s);
+    println!(
+        "elapsed {:.2} s ({:.2} s finding the gain, the rest certifying both designs)",
+        r.elapsed_s, r.design_s
+    );
 }
 
 /// `--out`: a model file with the gain as its `[feedback]` law, or a vehicle

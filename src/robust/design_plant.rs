@@ -452,7 +452,7 @@ fn design_cost(family: &Family, n: usize, m: usize) -> Result<DesignCost, Robust
                 })
                 .collect();
             Ok(DesignCost {
-                unit: "nondim (Σ Z_i E(y_i²), report eq. 26-27 weights)".into(),
+                unit: "nondimensional (report eq. 26-27, time unit tau_D)".into(),
                 rows,
             })
         }

@@ -79,6 +79,8 @@ pub struct DesignReport {
     pub baseline: Assessment,
     /// The LMI's bound on the worst-case cost (`--method lmi`).
     pub lmi_bound: Option<f64>,
+    /// Seconds spent finding the gain (the SDPs), of `elapsed_s`.
+    pub design_s: f64,
     pub vertices: usize,
     pub axes: Vec<BoxAxis>,
     pub nominal: Vec<f64>,
@@ -122,6 +124,7 @@ pub fn design_robust(
             )));
         }
     };
+    let design_s = start.elapsed().as_secs_f64();
     progress("certifying the robust design");
     let robust = assess(plan, &plant, &lmi.gain, &nominal, &axes, opts, progress)?;
     progress("certifying the baseline design");
@@ -139,6 +142,7 @@ pub fn design_robust(
         robust,
         baseline,
         lmi_bound: Some(lmi.bound),
+        design_s,
         vertices: lmi.vertices,
         axes,
         nominal,
