@@ -29,7 +29,11 @@
 //! W̃ = K̃ Ỹ, and the LMIs in Â = D⁻¹AD/α, B̂ = D⁻¹B diag(κ)/α,
 //! ê = D⁻¹e/√(σα), C̃_z = √(σ/J̄) C_z D, D̃_z = √(σ/J̄) D_z diag(κ), so that
 //! t ≈ 1 for a design as good as the baseline. The first block carries a
-//! margin η = 1e-9 on the diagonal (Y ≻ 0 and strict stability).
+//! margin η = 1e-9 on the diagonal (Y ≻ 0 and strict stability). Where
+//! Clarabel does not report `Solved` (the TRACV's states differ in rms by
+//! orders of magnitude), the same problem is tried with D also dividing each
+//! state by its nominal rms (a unit-diagonal covariance), first at the
+//! tolerance 1e-10, then at Clarabel's default 1e-8.
 //!
 //! **Infeasible** (no common quadratic Lyapunov function for any state
 //! feedback): the box scale s ∈ [0, 1] about the nominal is bisected (16
@@ -117,18 +121,26 @@ pub fn lmi_design(
             axes.len()
         )));
     }
-    let scaling = scaling(plant, nominal)?;
+    let scalings = [scaling(plant, nominal, false)?, scaling(plant, nominal, true)?];
+    // (K, t* J̄, iterations) from the first (tolerance, scaling) that Clarabel solves.
     let solve_at = |s: f64| {
-        let verts: Vec<ScaledVertex> = box_vertices(nominal, axes, s)
+        let points = box_vertices(nominal, axes, s);
+        let plants: Vec<PlantPoint> = points.iter().map(|p| plant.at(p)).collect();
+        let scaled: Vec<Vec<ScaledVertex>> = scalings
             .iter()
-            .map(|p| scaled_vertex(plant, &plant.at(p), &scaling))
+            .map(|sc| plants.iter().map(|pt| scaled_vertex(plant, pt, sc)).collect())
             .collect();
-        solve(&verts, plant.n, plant.inputs)
+        [1e-10, 1e-8].iter().find_map(|&tol| {
+            scaled.iter().zip(&scalings).find_map(|(verts, sc)| {
+                let (kt, t, it) = solve(verts, plant.n, plant.inputs, tol)?;
+                Some((unscale_gain(&kt, sc), t * sc.cost, it))
+            })
+        })
     };
-    if let Some((kt, t, iterations)) = solve_at(1.0) {
+    if let Some((gain, bound, iterations)) = solve_at(1.0) {
         return Ok(Ok(LmiDesign {
-            gain: unscale_gain(&kt, &scaling),
-            bound: t * scaling.cost,
+            gain,
+            bound,
             vertices: 1 << axes.len(),
             iterations,
         }));
@@ -152,16 +164,17 @@ pub fn lmi_design(
     }))
 }
 
-/// D, α, σ, κ and J̄ from the baseline design at the nominal.
-fn scaling(plant: &DesignPlant, nominal: &[f64]) -> Result<Scaling, RobustError> {
+/// D, α, σ, κ and J̄ from the baseline design at the nominal; with
+/// `by_covariance`, each state of Osborne's balance is also divided by its
+/// nominal rms.
+fn scaling(
+    plant: &DesignPlant,
+    nominal: &[f64],
+    by_covariance: bool,
+) -> Result<Scaling, RobustError> {
     let n = plant.n;
     let pt = plant.at(nominal);
     let acl = &pt.a + &pt.b * &plant.baseline;
-    let size: Vec<f64> = acl.transpose().iter().map(|x| x.abs()).collect();
-    let d = osborne_diagonal(n, &size).unwrap_or_else(|| vec![1.0; n]);
-    let dm = DMatrix::from_diagonal(&DVector::from_vec(d.clone()));
-    let dinv = DMatrix::from_diagonal(&DVector::from_iterator(n, d.iter().map(|x| 1.0 / x)));
-    let a_bal = &dinv * &acl * &dm;
     let unstable = || RobustError::NominalUnstable {
         system: format!("the baseline design of {}", plant.family.label()),
         abscissa: dominant_eigenvalue(&acl).map_or(f64::NAN, |z| z.re),
@@ -170,8 +183,19 @@ fn scaling(plant: &DesignPlant, nominal: &[f64]) -> Result<Scaling, RobustError>
     if !dominant_eigenvalue(&acl).is_some_and(|z| z.re < 0.0) {
         return Err(unstable());
     }
-    let e_bal = &dinv * &pt.e;
-    let (x, _) = crate::numeric::lyapunov::solve_lyapunov(&a_bal, &(&e_bal * e_bal.transpose()))?;
+    let size: Vec<f64> = acl.transpose().iter().map(|x| x.abs()).collect();
+    let mut d = osborne_diagonal(n, &size).unwrap_or_else(|| vec![1.0; n]);
+    // Then each state by its own nominal rms (where it has one), so that the
+    // scaled covariance has a unit diagonal.
+    let x = balanced_covariance(&acl, &pt.e, &d)?;
+    for (i, di) in d.iter_mut().enumerate() {
+        if by_covariance && x[(i, i)] > 0.0 && x[(i, i)].is_finite() {
+            *di *= x[(i, i)].sqrt();
+        }
+    }
+    let dinv = DMatrix::from_diagonal(&DVector::from_iterator(n, d.iter().map(|x| 1.0 / x)));
+    let a_bal = &dinv * &acl * DMatrix::from_diagonal(&DVector::from_vec(d.clone()));
+    let x = balanced_covariance(&acl, &pt.e, &d)?;
     let alpha = a_bal.norm() / (n as f64).sqrt();
     let sigma = (0..n).map(|i| x[(i, i)]).fold(0.0, f64::max);
     let b_bal = &dinv * &pt.b;
@@ -201,6 +225,21 @@ fn scaling(plant: &DesignPlant, nominal: &[f64]) -> Result<Scaling, RobustError>
         kappa,
         cost,
     })
+}
+
+/// The covariance of x' = D⁻¹x for x' = A x + e w.
+fn balanced_covariance(
+    a: &DMatrix<f64>,
+    e: &DVector<f64>,
+    d: &[f64],
+) -> Result<DMatrix<f64>, RobustError> {
+    let n = a.nrows();
+    let dm = DMatrix::from_diagonal(&DVector::from_column_slice(d));
+    let dinv = DMatrix::from_diagonal(&DVector::from_iterator(n, d.iter().map(|x| 1.0 / x)));
+    let a_bal = &dinv * a * dm;
+    let e_bal = &dinv * e;
+    let (x, _) = crate::numeric::lyapunov::solve_lyapunov(&a_bal, &(&e_bal * e_bal.transpose()))?;
+    Ok(x)
 }
 
 /// A plant point in the scaled coordinates, with the cost rows stacked into
@@ -380,14 +419,19 @@ fn cost_block(v: &ScaledVertex, lay: &Layout, vertex: usize) -> AffineBlock {
     m
 }
 
-/// The SDP of the module doc over `verts`: (K̃, t*, iterations) when Clarabel
-/// reports `Solved`, at the gap and feasibility tolerance 1e-10, else at its
-/// default 1e-8. (K is determined to about the square root of the objective's
-/// error, as the objective is quadratic about its optimum: 1e-5 relative at
-/// 1e-10, measured against the Riccati solution on a box of one point.)
-fn solve(verts: &[ScaledVertex], n: usize, ni: usize) -> Option<(DMatrix<f64>, f64, u32)> {
+/// The SDP of the module doc over `verts` at gap and feasibility tolerance
+/// `tol`: (K̃, t*, iterations) when Clarabel reports `Solved`. (K is
+/// determined to about the square root of the objective's error, as the
+/// objective is quadratic about its optimum: 1e-5 relative at 1e-10,
+/// measured against the Riccati solution on a box of one point.)
+fn solve(
+    verts: &[ScaledVertex],
+    n: usize,
+    ni: usize,
+    tol: f64,
+) -> Option<(DMatrix<f64>, f64, u32)> {
     crate::robust::ride_certify::single_threaded_blas();
-    solve_at_tolerance(verts, n, ni, 1e-10).or_else(|| solve_at_tolerance(verts, n, ni, 1e-8))
+    solve_at_tolerance(verts, n, ni, tol)
 }
 
 /// [`solve`] at one tolerance.
