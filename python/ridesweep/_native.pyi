@@ -1,7 +1,7 @@
 """Type stub of the native module ``ridesweep._native`` (python/src/*.rs).
 Its calls return the ridesweep commands' JSON as text; ``ridesweep``
 (``__init__.py``) turns it into dicts and numpy arrays."""
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 __version__: str
 
@@ -65,6 +65,8 @@ class NativeModel:
         """The model file's text."""
     def matrices(self, values: Dict[str, float]) -> str:
         """JSON {A, B, E, C, D, K: {rows, cols, data}}."""
+    def export(self, values: Dict[str, float], path: str, format: str) -> None:
+        """``ridesweep export``: the matrices and names as json or npz at path."""
     def analyze(self, values: Dict[str, float], boundary: str, exposure: str) -> str:
         """``analyze --model --json``."""
     def lqr(self, values: Dict[str, float]) -> str:
@@ -87,8 +89,10 @@ def certify(
     time_limit: Optional[float],
     max_boxes: int,
     backend: str,
+    ride: Optional[Dict[str, Any]],
 ) -> str:
-    """``certify --sweep --json``."""
+    """``certify --sweep --json`` (with ``--ride`` when ``ride`` is given:
+    ``{"outputs", "gap", "time_limit", "max_boxes"}``)."""
 
 def worst_case(
     file: Optional[str],
