@@ -1,7 +1,8 @@
 //! `ridesweep bench`: points/s of each backend present (CPU nalgebra f64, GPU
 //! f32 and f64 where the adapter has it) on the TRACV's 6-state active and 8-state
 //! passive closed loops, eigen-only and with the exact ride metrics; with
-//! `--certify`, certify's sub-boxes/s on the shipped boxes. A benchmark, not a
+//! `--certify`, certify's sub-boxes/s on the shipped boxes; with `--design`,
+//! `design robust`'s evaluations/s and times (`cli::bench_design`). A benchmark, not a
 //! test: it asserts nothing. `--model FILE` measures a model file instead, on
 //! a grid over its first two parameters that change the closed loop.
 use clap::Args;
@@ -37,6 +38,11 @@ pub struct BenchArgs {
     /// (ride metrics when it has one noise input).
     #[arg(long, value_name = "FILE", conflicts_with = "certify")]
     pub model: Option<std::path::PathBuf>,
+    /// Instead: `design robust` on the TRACV's eight stability derivatives
+    /// ±10 %: worst-case cost evaluations/s (CPU and batched), and the time of
+    /// `--method lmi` and `--method tuned` end to end (several minutes).
+    #[arg(long, conflicts_with_all = ["points", "adapter", "certify", "model"])]
+    pub design: bool,
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,
@@ -197,6 +203,9 @@ fn bench_ride(json_only: bool) -> Result<serde_json::Value, CliError> {
 pub fn run(args: BenchArgs) -> CliResult {
     if args.certify {
         return bench_certify(&args);
+    }
+    if args.design {
+        return super::bench_design::run(args.cpu_only, args.json);
     }
     let plans = match &args.model {
         Some(path) => vec![model_plan(path)?],

@@ -98,7 +98,7 @@ fn seconds(option: &str, t: Option<f64>) -> Result<Option<Duration>, CliError> {
 }
 
 /// `--backend` as the sweeper's choice (the vertex kernel and the ride's batch).
-fn backend_choice(choice: CertifyBackend) -> BackendChoice {
+pub fn backend_choice(choice: CertifyBackend) -> BackendChoice {
     match choice {
         CertifyBackend::Auto => BackendChoice::Auto,
         CertifyBackend::Gpu => BackendChoice::Gpu,

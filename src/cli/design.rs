@@ -27,6 +27,9 @@ pub enum What {
 /// How `design robust` finds the gain.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum RobustMethod {
+    /// The worst-case cost over the box's corners and samples minimised over
+    /// the gain's free entries (structured gains allowed), then certified.
+    Tuned,
     /// The convex guaranteed-cost (H2) state feedback over the box's vertices.
     Lmi,
 }
@@ -53,8 +56,22 @@ pub struct DesignArgs {
     #[arg(long, value_name = "FILE")]
     pub sweep: Option<std::path::PathBuf>,
     /// `robust` only: how the gain is found.
-    #[arg(long, value_enum, default_value = "lmi")]
+    #[arg(long, value_enum, default_value = "tuned")]
     pub method: RobustMethod,
+    /// `robust --method tuned` only: stop tuning (all starts) after this many seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 300.0)]
+    pub tune_time_limit: f64,
+    /// `robust` only: design over the box scaled by each of these factors
+    /// about the nominal (comma-separated), with the baseline beside it; writes
+    /// a CSV and a PNG of nominal and certified worst-case cost to --figures.
+    #[arg(long, value_name = "K1,K2,...", value_delimiter = ',')]
+    pub pareto: Vec<f64>,
+    /// `robust --pareto` only: the directory of its CSV and PNG.
+    #[arg(long, value_name = "DIR", default_value = "figures")]
+    pub figures: std::path::PathBuf,
+    /// `robust` only: the backend of the tuning's batched evaluation of the box.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: super::certify::CertifyBackend,
     /// `robust` only: relative gap (upper − lower)/upper of each certified interval.
     #[arg(long, default_value_t = 1e-2)]
     pub gap: f64,
@@ -127,6 +144,7 @@ fn run_robust(args: &DesignArgs) -> CliResult {
     };
     let method = match args.method {
         RobustMethod::Lmi => ridesweep::robust::robust_design::Method::Lmi,
+        RobustMethod::Tuned => ridesweep::robust::robust_design::Method::Tuned,
     };
     super::design_robust::run(&super::design_robust::RobustRequest {
         sweep,
@@ -134,6 +152,10 @@ fn run_robust(args: &DesignArgs) -> CliResult {
         gap: args.gap,
         ride_time_limit: args.ride_time_limit,
         ride_max_boxes: args.ride_max_boxes,
+        tune_time_limit: args.tune_time_limit,
+        backend: args.backend,
+        pareto: &args.pareto,
+        figures: &args.figures,
         out: args.out.as_deref(),
         json: args.common.json,
     })

@@ -11,10 +11,13 @@ use serde_json::{json, Value};
 use ridesweep::family::Source;
 use ridesweep::lti::expr::Expr;
 use ridesweep::lti::model::{ControlLaw, ExprMatrix};
+use ridesweep::robust::design_pareto::{design_pareto, pareto_figure, ParetoPoint};
+use ridesweep::robust::design_tuned::TuneOptions;
 use ridesweep::robust::ride_certify::{RideInterval, RideOptions};
 use ridesweep::robust::robust_design::{
-    design_robust, Assessment, DesignOptions, DesignReport, Method,
+    design_robust_batched, Assessment, DesignOptions, DesignReport, Method,
 };
+use ridesweep::sweep::backends::{open_backend, PrecisionChoice};
 use ridesweep::sweep::plan::Plan;
 use ridesweep::vehicle::file::BUILTIN_TRACV_1977;
 
@@ -27,6 +30,12 @@ pub struct RobustRequest<'a> {
     pub gap: f64,
     pub ride_time_limit: Option<f64>,
     pub ride_max_boxes: u64,
+    pub tune_time_limit: f64,
+    pub backend: super::certify::CertifyBackend,
+    /// `--pareto`: the box's scales (empty: the box as written).
+    pub pareto: &'a [f64],
+    /// Where `--pareto` writes its CSV and PNG.
+    pub figures: &'a Path,
     pub out: Option<&'a Path>,
     pub json: bool,
 }
@@ -48,6 +57,17 @@ pub fn run(req: &RobustRequest) -> CliResult {
             )))
         }
     };
+    if !req.pareto.is_empty() && req.out.is_some() {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--out writes one design, --pareto designs one per scale: drop one of them"
+        )));
+    }
+    if !(req.tune_time_limit.is_finite() && req.tune_time_limit > 0.0) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--tune-time-limit {}: write a positive number of seconds, e.g. 300",
+            req.tune_time_limit
+        )));
+    }
     let opts = DesignOptions {
         method: req.method,
         ride: RideOptions {
@@ -56,19 +76,39 @@ pub fn run(req: &RobustRequest) -> CliResult {
             max_boxes: req.ride_max_boxes,
         },
         width: 1e-3,
+        tune: TuneOptions {
+            time_limit: Duration::from_secs_f64(req.tune_time_limit),
+            ..TuneOptions::default()
+        },
     };
-    let bar = indicatif::ProgressBar::new_spinner();
-    bar.set_style(
+    // The tuning's batched evaluation of the box (GPU where there is one).
+    let mut notes = Vec::new();
+    let mut batch = match req.method {
+        Method::Tuned => Some(open_backend(
+            super::certify::backend_choice(req.backend),
+            PrecisionChoice::Auto,
+            None,
+            &mut notes,
+        )?),
+        Method::Lmi => None,
+    };
+    let bar = super::progress::bar(
         indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").expect("template"),
+        req.json,
     );
-    if req.json {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
     let mut progress = |what: &str| {
         bar.set_message(what.to_string());
         bar.tick();
     };
-    let report = design_robust(&plan, &opts, &mut progress);
+    for n in &notes {
+        super::progress::note(&bar, &format!("design robust: {n}"));
+    }
+    if !req.pareto.is_empty() {
+        let points = design_pareto(&plan, &opts, req.pareto, batch.as_mut(), &mut progress);
+        bar.finish_and_clear();
+        return write_pareto(req, &plan, &points?);
+    }
+    let report = design_robust_batched(&plan, &opts, batch.as_mut(), &mut progress);
     bar.finish_and_clear();
     let report = report?;
     if let Some(path) = req.out {
@@ -128,6 +168,15 @@ fn report_json(r: &DesignReport) -> Value {
     v["states"] = json!(r.plant.state_names);
     v["inputs"] = json!(r.plant.input_names);
     v["design_s"] = json!(r.design_s);
+    if let Some(t) = &r.tuning {
+        v["tuning"] = json!({
+            "starts": t.starts,
+            "iterations": t.iterations,
+            "evaluations": t.evaluations,
+            "points": t.points,
+            "worst_case_sampled": t.worst_case_sampled,
+        });
+    }
     v["elapsed_s"] = json!(r.elapsed_s);
     v
 }
@@ -238,9 +287,32 @@ fn print_report(plan: &Plan, r: &DesignReport, out: Option<&Path>) {
             }
         );
     }
+    if let Some(t) = &r.tuning {
+        println!(
+            "tuning: {} iterations, {} point evaluations, worst case over {} points of the box {}",
+            t.iterations,
+            t.evaluations,
+            t.points,
+            num(t.worst_case_sampled)
+        );
+        for s in &t.starts {
+            println!(
+                "  start {:<30} worst case {} -> {}  ({} iterations; {})",
+                s.name,
+                s.initial.map_or("unstable".into(), num),
+                s.tuned.map_or("-".into(), num),
+                s.iterations,
+                s.stop
+            );
+        }
+    }
     if let Some(b) = r.lmi_bound {
         println!(
-            "LMI bound on the robust design's worst-case cost: {} ({})",
+            "LMI bound on the {} worst-case cost: {} ({})",
+            match r.method {
+                Method::Lmi => "robust design's",
+                Method::Tuned => "LMI start's",
+            },
             num(b),
             r.plant.cost.unit
         );
@@ -311,4 +383,91 @@ fn vehicle_with_gains(sweep: &Path, k: &nalgebra::DMatrix<f64>) -> Result<String
         "# The built-in or sweep's vehicle with the gains of `ridesweep design robust`.\n{}",
         toml::to_string(&t).map_err(|e| bad(e.to_string()))?
     ))
+}
+
+/// `--pareto`: the CSV and PNG in `--figures`, then the JSON or the table.
+fn write_pareto(req: &RobustRequest, plan: &Plan, points: &[ParetoPoint]) -> CliResult {
+    let unit = ridesweep::robust::design_plant::DesignPlant::new(&plan.family, &plan.source)?
+        .cost
+        .unit;
+    std::fs::create_dir_all(req.figures).map_err(|e| {
+        CliError::bad_input(anyhow::anyhow!("--figures {}: {e}", req.figures.display()))
+    })?;
+    let stem = req
+        .sweep
+        .file_stem()
+        .map_or("box".into(), |s| s.to_string_lossy().to_string());
+    let png = req.figures.join(format!("{stem}_design_pareto.png"));
+    pareto_figure(&png, &plan.title, &unit, points)?;
+    if req.json {
+        let v: Vec<Value> = points
+            .iter()
+            .map(|p| {
+                let robust = match &p.robust {
+                    Ok(r) => {
+                        let mut v = assessment_json(&r.robust);
+                        v["lmi_bound"] = json!(r.lmi_bound);
+                        v["elapsed_s"] = json!(r.elapsed_s);
+                        v
+                    }
+                    Err(why) => json!({"error": why}),
+                };
+                json!({"scale": p.scale, "robust": robust, "baseline": assessment_json(&p.baseline)})
+            })
+            .collect();
+        print_json(&json!({
+            "method": req.method,
+            "unit": unit,
+            "pareto": v,
+            "csv": png.with_extension("csv").display().to_string(),
+            "png": png.display().to_string(),
+        }));
+        return Ok(());
+    }
+    println!(
+        "{}: robust design ({:?}) and baseline over the box scaled about the nominal ({unit}):",
+        plan.title, req.method
+    );
+    println!(
+        "  {:>6}  {:<9} {:>11} {:>11} {:>11}  stable for all",
+        "scale", "design", "nominal", "lower", "upper"
+    );
+    for p in points {
+        let rows: [(&str, Option<&Assessment>); 2] = [
+            ("robust", p.robust.as_ref().ok().map(|r| &r.robust)),
+            ("baseline", Some(&p.baseline)),
+        ];
+        for (name, a) in rows {
+            let cells = match a {
+                Some(a) => format!(
+                    "{}  {}",
+                    a.cost.as_ref().map_or_else(
+                        || format!(
+                            "{:>11} {:>11} {:>11}",
+                            a.check.nominal_cost.map_or("unstable".into(), num),
+                            "-",
+                            "-"
+                        ),
+                        |c| interval_text(Some(c))
+                    ),
+                    match a.stable_for_all {
+                        Some(true) => "proven",
+                        Some(false) => "no",
+                        None => "undecided",
+                    }
+                ),
+                None => format!(
+                    "none: {}",
+                    p.robust.as_ref().err().map_or("", |s| s.as_str())
+                ),
+            };
+            println!("  {:>6}  {name:<9} {cells}", p.scale);
+        }
+    }
+    println!(
+        "written: {} and {}",
+        png.display(),
+        png.with_extension("csv").display()
+    );
+    Ok(())
 }

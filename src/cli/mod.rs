@@ -9,6 +9,7 @@ use ridesweep::vehicle::file::Vehicle;
 
 pub mod analyze;
 pub mod bench;
+pub mod bench_design;
 pub mod certify;
 pub mod design;
 pub mod design_robust;

@@ -10,6 +10,7 @@
 use crate::error::{ErrorKind, Kinded};
 use nalgebra::Complex;
 
+pub mod bfgs;
 pub mod eig;
 pub mod hqr;
 pub mod interval;

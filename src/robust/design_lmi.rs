@@ -121,14 +121,22 @@ pub fn lmi_design(
             axes.len()
         )));
     }
-    let scalings = [scaling(plant, nominal, false)?, scaling(plant, nominal, true)?];
+    let scalings = [
+        scaling(plant, nominal, false)?,
+        scaling(plant, nominal, true)?,
+    ];
     // (K, t* J̄, iterations) from the first (tolerance, scaling) that Clarabel solves.
     let solve_at = |s: f64| {
         let points = box_vertices(nominal, axes, s);
         let plants: Vec<PlantPoint> = points.iter().map(|p| plant.at(p)).collect();
         let scaled: Vec<Vec<ScaledVertex>> = scalings
             .iter()
-            .map(|sc| plants.iter().map(|pt| scaled_vertex(plant, pt, sc)).collect())
+            .map(|sc| {
+                plants
+                    .iter()
+                    .map(|pt| scaled_vertex(plant, pt, sc))
+                    .collect()
+            })
             .collect();
         [1e-10, 1e-8].iter().find_map(|&tol| {
             scaled.iter().zip(&scalings).find_map(|(verts, sc)| {

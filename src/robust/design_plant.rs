@@ -129,6 +129,9 @@ pub struct DesignPlant {
     /// Why the gain is structured, if it is (`lqr.feedback_states`, a
     /// `[feedback]` zero pattern, the blind suspension): the LMI refuses it.
     pub structure: Option<String>,
+    /// The (input, state) entries of K that a design may set (every entry
+    /// of a full gain; the structure's otherwise). The others are 0.
+    pub free: Vec<(usize, usize)>,
     /// Names of the inputs and states (for tables).
     pub input_names: Vec<String>,
     pub state_names: Vec<String>,
@@ -157,6 +160,16 @@ impl DesignPlant {
         let m = family.output_names().len();
         let cost = design_cost(family, n, m)?;
         let (input_names, state_names) = names_of(family);
+        let free = free_entries(family, baseline.nrows(), n);
+        // The baseline as the closed loop uses it (the blind's masked columns 0).
+        let mut baseline = baseline;
+        for i in 0..baseline.nrows() {
+            for j in 0..n {
+                if !free.contains(&(i, j)) {
+                    baseline[(i, j)] = 0.0;
+                }
+            }
+        }
         Ok(DesignPlant {
             family: family.clone(),
             augmented,
@@ -167,6 +180,7 @@ impl DesignPlant {
             baseline,
             cost,
             structure: structure_of(family),
+            free,
             input_names,
             state_names,
         })
@@ -184,16 +198,19 @@ impl DesignPlant {
         let mut b = DMatrix::zeros(n, self.inputs);
         let mut d = DMatrix::zeros(m, self.inputs);
         for i in 0..self.inputs {
+            // A free entry (i, j): column j of S moves by column i of [B; D]
+            // (the blind suspension's closed loop masks the other columns).
+            let j = self.free.iter().find(|e| e.0 == i).map_or(0, |e| e.1);
             let k = self
                 .gain_entries
                 .iter()
-                .position(|&x| x == (i, 0))
-                .expect("every input has a gain on state 0");
+                .position(|&x| x == (i, j))
+                .expect("every gain entry is a parameter");
             let mut qi = q.clone();
             qi[p.len() + k] = 1.0;
             let (si, _) = self.augmented.assemble(&qi);
             for r in 0..n + m {
-                let delta = si[r * n] - s0[r * n];
+                let delta = si[r * n + j] - s0[r * n + j];
                 if r < n {
                     b[(r, i)] = delta;
                 } else {
@@ -412,6 +429,31 @@ fn structure_of(family: &Family) -> Option<String> {
             Some("the blind suspension feeds back only h_r and th_r".into())
         }
         Source::Tracv(_) => None,
+    }
+}
+
+/// The entries a design may set (module doc of `robust::design_tuned`):
+/// `lqr.feedback_states`' columns, a `[feedback]` gain's entries not written
+/// as 0, the blind suspension's h_r and th_r columns; else every entry.
+fn free_entries(family: &Family, rows: usize, cols: usize) -> Vec<(usize, usize)> {
+    let all = (0..rows).flat_map(|i| (0..cols).map(move |j| (i, j)));
+    match &family.source {
+        Source::Model(mf) => match &mf.model.law {
+            ControlLaw::Lqr {
+                feedback_states: Some(keep),
+                ..
+            } => all.filter(|e| keep.contains(&e.1)).collect(),
+            ControlLaw::Feedback(k) => all
+                .filter(|&(i, j)| k.entries[i * k.cols + j] != Expr::Num(0.0))
+                .collect(),
+            _ => all.collect(),
+        },
+        Source::Tracv(t) if t.suspension == Suspension::Blind => all
+            .filter(|e| {
+                e.1 == crate::vehicle::statespace::H_R || e.1 == crate::vehicle::statespace::TH_R
+            })
+            .collect(),
+        Source::Tracv(_) => all.collect(),
     }
 }
 

@@ -18,11 +18,15 @@ use crate::family::{FamilyError, Scope};
 use crate::robust::certify::{box_axes, certify_plan, BoxAxis, CertifyOptions, CpuVertices};
 use crate::robust::design_lmi::{box_vertices, lmi_design, LmiFailure};
 use crate::robust::design_plant::DesignPlant;
+use crate::robust::design_tuned::{tune, TuneOptions, TuneResult, TuneStart};
 use crate::robust::ride_certify::{
     ride_interval, RideInterval, RideOptions, RideProblem, RideSystem, RideTarget,
 };
+use crate::robust::ride_plan::batched_candidates;
+use crate::robust::subbox::SubBox;
 use crate::robust::RobustError;
 use crate::sweep::plan::{Plan, Points};
+use crate::sweep::run::Backend;
 
 /// How the gain is found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -30,6 +34,9 @@ use crate::sweep::plan::{Plan, Points};
 pub enum Method {
     /// The convex guaranteed-cost state feedback over the vertices.
     Lmi,
+    /// The worst case over the box's corners and samples minimised over the
+    /// gain's free entries (`robust::design_tuned`), then certified.
+    Tuned,
 }
 
 /// The options of a robust design.
@@ -40,6 +47,24 @@ pub struct DesignOptions {
     pub ride: RideOptions,
     /// The stability certificate's relative width.
     pub width: f64,
+    /// `Tuned`: the tuning's limits.
+    pub tune: TuneOptions,
+}
+
+impl Default for DesignOptions {
+    /// Tuned, the intervals to 1 % with no time limit, the tuning's defaults.
+    fn default() -> Self {
+        DesignOptions {
+            method: Method::Tuned,
+            ride: RideOptions {
+                gap: 1e-2,
+                time_limit: None,
+                max_boxes: 20_000,
+            },
+            width: 1e-3,
+            tune: TuneOptions::default(),
+        }
+    }
 }
 
 /// A certified design.
@@ -77,8 +102,11 @@ pub struct DesignReport {
     pub method: Method,
     pub robust: Assessment,
     pub baseline: Assessment,
-    /// The LMI's bound on the worst-case cost (`--method lmi`).
+    /// The LMI's bound on the worst-case cost (`--method lmi`; with
+    /// `tuned`, the bound of its LMI start, where it had one).
     pub lmi_bound: Option<f64>,
+    /// How the tuned gain was found (`--method tuned`).
+    pub tuning: Option<TuneResult>,
     /// Seconds spent finding the gain (the SDPs), of `elapsed_s`.
     pub design_s: f64,
     pub vertices: usize,
@@ -108,25 +136,73 @@ pub fn design_robust(
     opts: &DesignOptions,
     progress: &mut dyn FnMut(&str),
 ) -> Result<DesignReport, RobustError> {
+    design_robust_batched(plan, opts, None, progress)
+}
+
+/// [`design_robust`] with the tuning's candidate worst points also drawn
+/// from one batched evaluation of the box per round on `batch` (the sweep's
+/// GPU or CPU backend; `ride_plan::batched_candidates`).
+pub fn design_robust_batched(
+    plan: &Plan,
+    opts: &DesignOptions,
+    mut batch: Option<&mut Backend>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<DesignReport, RobustError> {
     let start = Instant::now();
     let plant = DesignPlant::new(&plan.family, &plan.source)?;
     let (nominal, axes) = design_box(plan)?;
-    progress("solving the guaranteed-cost LMIs");
-    let lmi = match lmi_design(&plant, &nominal, &axes)? {
-        Ok(d) => d,
-        Err(LmiFailure::Infeasible { largest_feasible }) => {
-            return Err(RobustError::NoCommonLyapunov(format!(
-                "no common quadratic Lyapunov function for this box; the largest scale found feasible is {}",
-                largest_feasible.map_or(
-                    "none (not even the nominal plant alone: it has no stabilising state feedback)".into(),
-                    |s| format!("{s:.6} (x the box about the nominal); shrink the box below that scale")
-                )
-            )));
+    let (gain, lmi_bound, tuning) = match opts.method {
+        Method::Lmi => {
+            let (g, b) = lmi_gain(&plant, &nominal, &axes, progress)?;
+            (g, Some(b), None)
+        }
+        Method::Tuned => {
+            let mut starts = Vec::new();
+            let mut lmi_bound = None;
+            if plant.structure.is_none() && !axes.is_empty() {
+                // The LMI start where it exists; an infeasible LMI leaves
+                // the other starts.
+                if let Ok((g, b)) = lmi_gain(&plant, &nominal, &axes, progress) {
+                    starts.push(TuneStart {
+                        name: "lmi".into(),
+                        gain: g,
+                    });
+                    lmi_bound = Some(b);
+                }
+            }
+            starts.extend(other_starts(&plant, starts.first().map(|s| &s.gain)));
+            let whole = whole_box(&nominal, &axes);
+            let mut batched = |k: &DMatrix<f64>| -> Vec<Vec<f64>> {
+                let (Some(backend), Some(whole)) = (batch.as_deref_mut(), whole.as_ref()) else {
+                    return Vec::new();
+                };
+                let Ok(family) = plant.with_gain(k) else {
+                    return Vec::new();
+                };
+                let plan_k = Plan {
+                    family,
+                    ..plan.clone()
+                };
+                batched_candidates(&plan_k, whole, backend)
+                    .map(|c| c.per_output.into_iter().flat_map(|(_, p)| p).collect())
+                    .unwrap_or_default()
+            };
+            let t = tune(
+                &plant,
+                &nominal,
+                &axes,
+                &starts,
+                &opts.tune,
+                &mut batched,
+                progress,
+            )?;
+            (t.gain.clone(), lmi_bound, Some(t))
         }
     };
+    let vertices = 1usize << axes.len().min(usize::BITS as usize - 1);
     let design_s = start.elapsed().as_secs_f64();
     progress("certifying the robust design");
-    let robust = assess(plan, &plant, &lmi.gain, &nominal, &axes, opts, progress)?;
+    let robust = assess(plan, &plant, &gain, &nominal, &axes, opts, progress)?;
     progress("certifying the baseline design");
     let baseline = assess(
         plan,
@@ -141,14 +217,68 @@ pub fn design_robust(
         method: opts.method,
         robust,
         baseline,
-        lmi_bound: Some(lmi.bound),
+        lmi_bound,
+        tuning,
         design_s,
-        vertices: lmi.vertices,
+        vertices,
         axes,
         nominal,
         plant,
         elapsed_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The LMI design's gain and bound, or the refusal of an infeasible box.
+fn lmi_gain(
+    plant: &DesignPlant,
+    nominal: &[f64],
+    axes: &[BoxAxis],
+    progress: &mut dyn FnMut(&str),
+) -> Result<(DMatrix<f64>, f64), RobustError> {
+    progress("solving the guaranteed-cost LMIs");
+    match lmi_design(plant, nominal, axes)? {
+        Ok(d) => Ok((d.gain, d.bound)),
+        Err(LmiFailure::Infeasible { largest_feasible }) => Err(RobustError::NoCommonLyapunov(format!(
+            "no common quadratic Lyapunov function for this box; the largest scale found feasible is {}",
+            largest_feasible.map_or(
+                "none (not even the nominal plant alone: it has no stabilising state feedback)".into(),
+                |s| format!("{s:.6} (x the box about the nominal); shrink the box below that scale")
+            )
+        ))),
+    }
+}
+
+/// The tuning's starts beside the LMI design: the baseline, and the
+/// midpoint of the two (or, without an LMI start, the baseline × 0.8 and
+/// × 1.25).
+fn other_starts(plant: &DesignPlant, lmi: Option<&DMatrix<f64>>) -> Vec<TuneStart> {
+    let b = &plant.baseline;
+    let start = |name: &str, gain: DMatrix<f64>| TuneStart {
+        name: name.into(),
+        gain,
+    };
+    let mut v = vec![start("baseline", b.clone())];
+    match lmi {
+        Some(l) => v.push(start("midpoint of lmi and baseline", 0.5 * (l + b))),
+        None => {
+            v.push(start("baseline x 0.8", 0.8 * b));
+            v.push(start("baseline x 1.25", 1.25 * b));
+        }
+    }
+    v
+}
+
+/// The box at scale 1 as a sub-box of every parameter (None for one point).
+fn whole_box(nominal: &[f64], axes: &[BoxAxis]) -> Option<SubBox> {
+    if axes.is_empty() {
+        return None;
+    }
+    let (mut lo, mut hi) = (nominal.to_vec(), nominal.to_vec());
+    for a in axes {
+        lo[a.param] = a.nominal - a.below;
+        hi[a.param] = a.nominal + a.above;
+    }
+    Some(SubBox { lo, hi })
 }
 
 /// Certify gain `k` over the box: stability margin, worst-case cost and rms,
