@@ -618,3 +618,42 @@ fn pareto_over_two_scales_of_the_quarter_car_box() {
     assert_eq!((be(16), be(20)), (900, 600));
     assert!(png.len() < 100_000, "{} bytes", png.len());
 }
+
+/// The TRACV's active and blind suspensions over CM_theta ±5 % (the library
+/// API `report --robust` calls is the command's): the tuned design is proven
+/// stable over the box, the blind one feeds back only h_r and th_r, and at
+/// the box's corners (direct assembly and Lyapunov) neither is worse than
+/// its baseline, the report's LQR (masked for the blind).
+#[test]
+fn tracv_active_and_blind_tuned_designs() {
+    for (file, blind) in [
+        ("tracv-cm-theta.toml", false),
+        ("tracv-blind-cm-theta.toml", true),
+    ] {
+        let d = design_json(
+            &path(file),
+            &["--ride-time-limit", "5", "--tune-time-limit", "30"],
+        );
+        assert_eq!(d["method"], "tuned");
+        assert_eq!(d["stable_for_all"], true, "{file}: {}", d["margin"]);
+        let k = gains(&d["gains"]);
+        assert_eq!(k.len(), 12);
+        for (i, x) in k.iter().enumerate() {
+            // States h_v_dot th_v_dot h_r th_r th_ga_dot th_ga; blind keeps 2, 3.
+            let kept = !blind || matches!(i % 6, 2 | 3);
+            assert_eq!(*x != 0.0, kept, "{file}: entry {i} of {k:?}");
+        }
+        let corner = |v: &Value| f(&v["check"]["max_corner_cost"]);
+        let (tuned, base) = (corner(&d), corner(&d["baseline"]));
+        assert!(
+            tuned <= base,
+            "{file}: tuned corner cost {tuned} above the baseline's {base}"
+        );
+        let c = &d["cost"];
+        assert!(f(&c["lower"]) <= f(&c["upper"]), "{file}: {c}");
+        assert!(
+            f(&c["lower"]) >= tuned * (1.0 - 1e-9),
+            "{file}: {c} vs corners {tuned}"
+        );
+    }
+}

@@ -5,7 +5,8 @@
 //! rayon) and batched on the sweep's backends (the closed loop's rms by the
 //! sweep kernels, `ride_plan::batched_candidates`: 256 corners and 16384
 //! samples), then the time of `design robust --method lmi` and `--method
-//! tuned` end to end (design and certification of both designs). A
+//! tuned` end to end (design and certification of both designs, each
+//! certified interval stopped at 30 s). A
 //! benchmark: it asserts nothing.
 use std::time::Instant;
 
@@ -100,7 +101,9 @@ pub fn run(cpu_only: bool, json_only: bool) -> CliResult {
         ));
     }
     let mut results = Vec::new();
-    let opts = DesignOptions::default();
+    // Each certified interval stops at 30 s, as the guide's measurement does.
+    let mut opts = DesignOptions::default();
+    opts.ride.time_limit = Some(std::time::Duration::from_secs(30));
     for method in [Method::Lmi, Method::Tuned] {
         let start = Instant::now();
         let mut batch = Backend::Cpu;

@@ -36,7 +36,10 @@
 //! **A start not stable over S** (the TRACV's LQR survives a small part of
 //! ±10 %) is first driven to stability by minimising the largest spectral
 //! abscissa over S (its gradient by central differences) until every point
-//! of S is stable; a start whose nominal is unstable is rejected.
+//! of S is stable; a start whose nominal is unstable is rejected. "Stable"
+//! here means every Re λ < −δ, δ = 1 % of the baseline's nominal decay
+//! rate ([`decay_margin`]): the blind TRACV's cost does not see every mode,
+//! and without δ the tuning drove one onto the imaginary axis at a corner.
 use std::time::{Duration, Instant};
 
 use nalgebra::{DMatrix, DVector};
@@ -188,6 +191,9 @@ pub struct CostPoint {
     ca: DMatrix<f64>,
     cb: DMatrix<f64>,
     w: DMatrix<f64>,
+    /// A closed loop counts as stable only with every Re λ < −min_decay
+    /// (0 from [`CostPoint::new`]; the tuning's margin, module doc).
+    pub min_decay: f64,
 }
 
 impl CostPoint {
@@ -209,13 +215,20 @@ impl CostPoint {
             ca,
             cb,
             w,
+            min_decay: 0.0,
         }
+    }
+
+    /// The same point with the stability margin `d` (Re λ < −d).
+    pub fn with_decay(mut self, d: f64) -> CostPoint {
+        self.min_decay = d;
+        self
     }
 
     /// A + B K, if stable.
     fn closed_loop(&self, k: &DMatrix<f64>) -> Option<DMatrix<f64>> {
         let acl = &self.a + &self.b * k;
-        (dominant_eigenvalue(&acl)?.re < 0.0).then_some(acl)
+        (dominant_eigenvalue(&acl)?.re < -self.min_decay).then_some(acl)
     }
 
     /// Q_K and X of gain `k` (None: unstable).
@@ -255,6 +268,8 @@ impl CostPoint {
 struct PointSet {
     points: Vec<CostPoint>,
     evaluations: u64,
+    /// Every point's `min_decay`.
+    decay: f64,
 }
 
 impl PointSet {
@@ -298,6 +313,17 @@ impl PointSet {
     }
 }
 
+/// The tuning's stability margin: 1 % of the baseline's decay rate at the
+/// nominal (|max Re λ| of A + B K_baseline), 0 where the baseline is not
+/// stable there. Without it a mode that neither the noise nor the cost sees
+/// can drift onto the imaginary axis at a corner while the cost stays finite.
+fn decay_margin(plant: &DesignPlant, nominal: &[f64]) -> f64 {
+    let pt = plant.at(nominal);
+    dominant_eigenvalue(&(&pt.a + &pt.b * &plant.baseline))
+        .filter(|z| z.re < 0.0)
+        .map_or(0.0, |z| 0.01 * -z.re)
+}
+
 /// The initial S: the nominal, the corners (first 2^12) and `samples`
 /// seeded uniform points (ChaCha8, seed 25).
 pub fn initial_points(nominal: &[f64], axes: &[BoxAxis], samples: usize) -> Vec<Vec<f64>> {
@@ -330,14 +356,16 @@ pub fn tune(
 ) -> Result<TuneResult, RobustError> {
     let deadline = Instant::now() + opts.time_limit;
     let space = GainSpace::new(plant, nominal);
+    let decay = decay_margin(plant, nominal);
     let mut set = PointSet {
         points: initial_points(nominal, axes, opts.samples)
             .iter()
-            .map(|p| CostPoint::new(plant, p))
+            .map(|p| CostPoint::new(plant, p).with_decay(decay))
             .collect(),
         evaluations: 0,
+        decay,
     };
-    let nominal_point = CostPoint::new(plant, nominal);
+    let nominal_point = CostPoint::new(plant, nominal).with_decay(decay);
     let f0 = starts
         .iter()
         .find_map(|s| nominal_point.cost(&space.gain(&space.vector(&s.gain))))
@@ -480,6 +508,7 @@ fn stabilise(
     if set.worst(&space.gain(x0)).0.is_finite() {
         return Some(x0.to_vec());
     }
+    let set_decay = set.decay;
     let h = 1e-6;
     let mut obj = |v: &[f64]| {
         let f = set.abscissa(&space.gain(v));
@@ -496,10 +525,10 @@ fn stabilise(
     };
     let mut found = None;
     let r = minimise(&mut obj, x0, &opts.bfgs, &mut |_, f| {
-        Instant::now() > deadline || f < 0.0
+        Instant::now() > deadline || f < -set_decay
     });
     *iterations += r.iterations;
-    if r.f < 0.0 {
+    if r.f < -set_decay {
         found = Some(r.x);
     }
     found.filter(|x| set.worst(&space.gain(x)).0.is_finite())
@@ -529,7 +558,7 @@ fn ascend(
         .collect();
     let (ends, evaluations): (Vec<Vec<f64>>, Vec<u64>) = starts
         .par_iter()
-        .map(|p| ascend_from(plant, axes, k, p))
+        .map(|p| ascend_from(plant, axes, k, p, set.decay))
         .unzip();
     set.evaluations += evaluations.iter().sum::<u64>();
     ends
@@ -541,6 +570,7 @@ fn ascend_from(
     axes: &[BoxAxis],
     k: &DMatrix<f64>,
     p0: &[f64],
+    decay: f64,
 ) -> (Vec<f64>, u64) {
     let width: Vec<f64> = axes.iter().map(|a| a.below + a.above).collect();
     let lo: Vec<f64> = axes.iter().map(|a| a.nominal - a.below).collect();
@@ -555,6 +585,7 @@ fn ascend_from(
     let mut cost = |u: &[f64]| {
         evaluations += 1;
         CostPoint::new(plant, &to_point(u))
+            .with_decay(decay)
             .cost(k)
             .unwrap_or(f64::INFINITY)
     };
@@ -620,7 +651,7 @@ fn grow(
 ) -> bool {
     let new: Vec<CostPoint> = candidates
         .par_iter()
-        .map(|p| CostPoint::new(plant, p))
+        .map(|p| CostPoint::new(plant, p).with_decay(set.decay))
         .filter(|c| c.cost(k).is_none_or(|j| j > worst * (1.0 + 1e-9)))
         .collect();
     set.evaluations += candidates.len() as u64;

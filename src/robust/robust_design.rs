@@ -52,13 +52,14 @@ pub struct DesignOptions {
 }
 
 impl Default for DesignOptions {
-    /// Tuned, the intervals to 1 % with no time limit, the tuning's defaults.
+    /// Tuned, the intervals to 1 % or 60 s each (the TRACV's tuned gains
+    /// reach no 1 % gap in minutes), the tuning's defaults.
     fn default() -> Self {
         DesignOptions {
             method: Method::Tuned,
             ride: RideOptions {
                 gap: 1e-2,
-                time_limit: None,
+                time_limit: Some(std::time::Duration::from_secs(60)),
                 max_boxes: 20_000,
             },
             width: 1e-3,
