@@ -9,8 +9,10 @@ use ridesweep::vehicle::file::Vehicle;
 
 pub mod analyze;
 pub mod bench;
+pub mod bench_design;
 pub mod certify;
 pub mod design;
+pub mod design_robust;
 pub mod disk;
 pub mod export;
 pub mod margins;
