@@ -623,7 +623,8 @@ fn pareto_over_two_scales_of_the_quarter_car_box() {
 /// API `report --robust` calls is the command's): the tuned design is proven
 /// stable over the box, the blind one feeds back only h_r and th_r, and at
 /// the box's corners (direct assembly and Lyapunov) neither is worse than
-/// its baseline, the report's LQR (masked for the blind).
+/// its baseline, the report's LQR (masked for the blind), where that is
+/// stable at all of them.
 #[test]
 fn tracv_active_and_blind_tuned_designs() {
     for (file, blind) in [
@@ -643,12 +644,16 @@ fn tracv_active_and_blind_tuned_designs() {
             let kept = !blind || matches!(i % 6, 2 | 3);
             assert_eq!(*x != 0.0, kept, "{file}: entry {i} of {k:?}");
         }
-        let corner = |v: &Value| f(&v["check"]["max_corner_cost"]);
-        let (tuned, base) = (corner(&d), corner(&d["baseline"]));
-        assert!(
-            tuned <= base,
-            "{file}: tuned corner cost {tuned} above the baseline's {base}"
-        );
+        let tuned = f(&d["check"]["max_corner_cost"]);
+        // The baseline is unstable at a corner of ±5 % (its CM_theta margin
+        // is smaller); where it is stable the tuned design may not be worse.
+        match d["baseline"]["check"]["max_corner_cost"].as_f64() {
+            Some(base) => assert!(
+                tuned <= base,
+                "{file}: tuned corner cost {tuned} above the baseline's {base}"
+            ),
+            None => assert_eq!(d["baseline"]["check"]["stable"], false, "{file}"),
+        }
         let c = &d["cost"];
         assert!(f(&c["lower"]) <= f(&c["upper"]), "{file}: {c}");
         assert!(

@@ -34,12 +34,20 @@
 //! that BFGS starts on numbers of order one.
 //!
 //! **A start not stable over S** (the TRACV's LQR survives a small part of
-//! ±10 %) is first driven to stability by minimising the largest spectral
-//! abscissa over S (its gradient by central differences) until every point
-//! of S is stable; a start whose nominal is unstable is rejected. "Stable"
-//! here means every Re λ < −δ, δ = 1 % of the baseline's nominal decay
-//! rate ([`decay_margin`]): the blind TRACV's cost does not see every mode,
-//! and without δ the tuning drove one onto the imaginary axis at a corner.
+//! ±10 %) is first driven into the pole region below at every point of S
+//! by minimising the region's largest violation over S (its gradient by
+//! central differences); a start whose nominal is unstable is rejected.
+//!
+//! **The pole region** ([`pole_region`]): a closed loop counts only with
+//! every Re λ < −δ and every |λ| < ω. δ is 1 % of the baseline's nominal
+//! decay rate: the blind TRACV's cost does not see every mode, and without
+//! δ the tuning drove one onto the imaginary axis at a corner. ω is
+//! `TuneOptions::speed` (10) times the fastest pole of the baseline's
+//! closed loop (or of the open loop) at the nominal: the report's cost
+//! weighs the winglets' deflections but not their rates, and the model has
+//! no actuator, so without ω the tuning bought a little cost with gains of
+//! 4e3 and a pole at −1.4e4 1/τ_D (1.5 kHz), a design no winglet could fly
+//! and whose cost no sub-box SDP could bound.
 use std::time::{Duration, Instant};
 
 use nalgebra::{DMatrix, DVector};
@@ -64,6 +72,9 @@ pub struct TuneOptions {
     pub samples: usize,
     /// Most exchange rounds (minimise over S, grow S) per start.
     pub rounds: usize,
+    /// The poles' speed limit: |λ| below this many times the baseline's
+    /// fastest pole at the nominal (module doc).
+    pub speed: f64,
     pub bfgs: BfgsOptions,
 }
 
@@ -73,6 +84,7 @@ impl Default for TuneOptions {
             time_limit: Duration::from_secs(300),
             samples: 256,
             rounds: 4,
+            speed: 10.0,
             bfgs: BfgsOptions::default(),
         }
     }
@@ -191,9 +203,40 @@ pub struct CostPoint {
     ca: DMatrix<f64>,
     cb: DMatrix<f64>,
     w: DMatrix<f64>,
-    /// A closed loop counts as stable only with every Re λ < −min_decay
-    /// (0 from [`CostPoint::new`]; the tuning's margin, module doc).
+    /// The closed loop's admissible poles (every pole stable from
+    /// [`CostPoint::new`]; the tuning's region, module doc).
+    pub region: PoleRegion,
+}
+
+/// Where the tuning admits a closed loop's poles: Re λ < −min_decay and
+/// |λ| < max_modulus (module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoleRegion {
     pub min_decay: f64,
+    pub max_modulus: f64,
+}
+
+impl PoleRegion {
+    /// Every stable pole.
+    pub const STABLE: PoleRegion = PoleRegion {
+        min_decay: 0.0,
+        max_modulus: f64::INFINITY,
+    };
+
+    /// max over the poles of max(Re λ + min_decay, |λ| − max_modulus): < 0
+    /// exactly when every pole is in the region (+∞ where the eigenvalues
+    /// fail).
+    pub fn violation(&self, acl: &DMatrix<f64>) -> f64 {
+        if !acl.iter().all(|x| x.is_finite()) {
+            return f64::INFINITY;
+        }
+        let Ok(ev) = crate::numeric::eig::eigenvalues(acl) else {
+            return f64::INFINITY;
+        };
+        ev.iter()
+            .map(|z| (z.re + self.min_decay).max(z.norm() - self.max_modulus))
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
 }
 
 impl CostPoint {
@@ -215,20 +258,20 @@ impl CostPoint {
             ca,
             cb,
             w,
-            min_decay: 0.0,
+            region: PoleRegion::STABLE,
         }
     }
 
-    /// The same point with the stability margin `d` (Re λ < −d).
-    pub fn with_decay(mut self, d: f64) -> CostPoint {
-        self.min_decay = d;
+    /// The same point with the pole region `r`.
+    pub fn with_region(mut self, r: PoleRegion) -> CostPoint {
+        self.region = r;
         self
     }
 
-    /// A + B K, if stable.
+    /// A + B K, if its poles are in the region.
     fn closed_loop(&self, k: &DMatrix<f64>) -> Option<DMatrix<f64>> {
         let acl = &self.a + &self.b * k;
-        (dominant_eigenvalue(&acl)?.re < -self.min_decay).then_some(acl)
+        (self.region.violation(&acl) < 0.0).then_some(acl)
     }
 
     /// Q_K and X of gain `k` (None: unstable).
@@ -258,9 +301,9 @@ impl CostPoint {
         Some(((q * x).trace(), g)).filter(|(j, _)| j.is_finite())
     }
 
-    /// The largest real part of A + B K's eigenvalues.
-    fn abscissa(&self, k: &DMatrix<f64>) -> f64 {
-        dominant_eigenvalue(&(&self.a + &self.b * k)).map_or(f64::INFINITY, |z| z.re)
+    /// How far A + B K's poles are outside the region ([`PoleRegion::violation`]).
+    fn violation(&self, k: &DMatrix<f64>) -> f64 {
+        self.region.violation(&(&self.a + &self.b * k))
     }
 }
 
@@ -268,8 +311,8 @@ impl CostPoint {
 struct PointSet {
     points: Vec<CostPoint>,
     evaluations: u64,
-    /// Every point's `min_decay`.
-    decay: f64,
+    /// Every point's pole region.
+    region: PoleRegion,
 }
 
 impl PointSet {
@@ -303,25 +346,40 @@ impl PointSet {
         (f, g)
     }
 
-    /// The largest spectral abscissa over the points.
-    fn abscissa(&mut self, k: &DMatrix<f64>) -> f64 {
+    /// The largest violation of the pole region over the points.
+    fn violation(&mut self, k: &DMatrix<f64>) -> f64 {
         self.evaluations += self.points.len() as u64;
         self.points
             .par_iter()
-            .map(|p| p.abscissa(k))
+            .map(|p| p.violation(k))
             .reduce(|| f64::NEG_INFINITY, f64::max)
     }
 }
 
-/// The tuning's stability margin: 1 % of the baseline's decay rate at the
-/// nominal (|max Re λ| of A + B K_baseline), 0 where the baseline is not
-/// stable there. Without it a mode that neither the noise nor the cost sees
-/// can drift onto the imaginary axis at a corner while the cost stays finite.
-fn decay_margin(plant: &DesignPlant, nominal: &[f64]) -> f64 {
+/// The tuning's pole region (module doc): Re λ < −δ with δ 1 % of the
+/// baseline's decay rate at the nominal (|max Re λ| of A + B K_baseline; 0
+/// where the baseline is not stable there), and |λ| below `speed` times the
+/// fastest pole of the baseline's closed loop or of the open loop at the
+/// nominal, whichever is faster.
+pub fn pole_region(plant: &DesignPlant, nominal: &[f64], speed: f64) -> PoleRegion {
     let pt = plant.at(nominal);
-    dominant_eigenvalue(&(&pt.a + &pt.b * &plant.baseline))
+    let closed = &pt.a + &pt.b * &plant.baseline;
+    let min_decay = dominant_eigenvalue(&closed)
         .filter(|z| z.re < 0.0)
-        .map_or(0.0, |z| 0.01 * -z.re)
+        .map_or(0.0, |z| 0.01 * -z.re);
+    let fastest = |m: &DMatrix<f64>| {
+        crate::numeric::eig::eigenvalues(m)
+            .map(|ev| ev.iter().map(|z| z.norm()).fold(0.0, f64::max))
+            .unwrap_or(0.0)
+    };
+    let reference = fastest(&closed).max(fastest(&pt.a));
+    PoleRegion {
+        min_decay,
+        max_modulus: match reference > 0.0 && reference.is_finite() {
+            true => speed * reference,
+            false => f64::INFINITY,
+        },
+    }
 }
 
 /// The initial S: the nominal, the corners (first 2^12) and `samples`
@@ -356,16 +414,16 @@ pub fn tune(
 ) -> Result<TuneResult, RobustError> {
     let deadline = Instant::now() + opts.time_limit;
     let space = GainSpace::new(plant, nominal);
-    let decay = decay_margin(plant, nominal);
+    let region = pole_region(plant, nominal, opts.speed);
     let mut set = PointSet {
         points: initial_points(nominal, axes, opts.samples)
             .iter()
-            .map(|p| CostPoint::new(plant, p).with_decay(decay))
+            .map(|p| CostPoint::new(plant, p).with_region(region))
             .collect(),
         evaluations: 0,
-        decay,
+        region,
     };
-    let nominal_point = CostPoint::new(plant, nominal).with_decay(decay);
+    let nominal_point = CostPoint::new(plant, nominal).with_region(region);
     let f0 = starts
         .iter()
         .find_map(|s| nominal_point.cost(&space.gain(&space.vector(&s.gain))))
@@ -508,27 +566,26 @@ fn stabilise(
     if set.worst(&space.gain(x0)).0.is_finite() {
         return Some(x0.to_vec());
     }
-    let set_decay = set.decay;
     let h = 1e-6;
     let mut obj = |v: &[f64]| {
-        let f = set.abscissa(&space.gain(v));
+        let f = set.violation(&space.gain(v));
         let g = (0..v.len())
             .map(|i| {
                 let mut up = v.to_vec();
                 let mut down = v.to_vec();
                 up[i] += h;
                 down[i] -= h;
-                (set.abscissa(&space.gain(&up)) - set.abscissa(&space.gain(&down))) / (2.0 * h)
+                (set.violation(&space.gain(&up)) - set.violation(&space.gain(&down))) / (2.0 * h)
             })
             .collect();
         (f, g)
     };
     let mut found = None;
     let r = minimise(&mut obj, x0, &opts.bfgs, &mut |_, f| {
-        Instant::now() > deadline || f < -set_decay
+        Instant::now() > deadline || f < 0.0
     });
     *iterations += r.iterations;
-    if r.f < -set_decay {
+    if r.f < 0.0 {
         found = Some(r.x);
     }
     found.filter(|x| set.worst(&space.gain(x)).0.is_finite())
@@ -558,7 +615,7 @@ fn ascend(
         .collect();
     let (ends, evaluations): (Vec<Vec<f64>>, Vec<u64>) = starts
         .par_iter()
-        .map(|p| ascend_from(plant, axes, k, p, set.decay))
+        .map(|p| ascend_from(plant, axes, k, p, set.region))
         .unzip();
     set.evaluations += evaluations.iter().sum::<u64>();
     ends
@@ -570,7 +627,7 @@ fn ascend_from(
     axes: &[BoxAxis],
     k: &DMatrix<f64>,
     p0: &[f64],
-    decay: f64,
+    region: PoleRegion,
 ) -> (Vec<f64>, u64) {
     let width: Vec<f64> = axes.iter().map(|a| a.below + a.above).collect();
     let lo: Vec<f64> = axes.iter().map(|a| a.nominal - a.below).collect();
@@ -585,7 +642,7 @@ fn ascend_from(
     let mut cost = |u: &[f64]| {
         evaluations += 1;
         CostPoint::new(plant, &to_point(u))
-            .with_decay(decay)
+            .with_region(region)
             .cost(k)
             .unwrap_or(f64::INFINITY)
     };
@@ -651,7 +708,7 @@ fn grow(
 ) -> bool {
     let new: Vec<CostPoint> = candidates
         .par_iter()
-        .map(|p| CostPoint::new(plant, p).with_decay(set.decay))
+        .map(|p| CostPoint::new(plant, p).with_region(set.region))
         .filter(|c| c.cost(k).is_none_or(|j| j > worst * (1.0 + 1e-9)))
         .collect();
     set.evaluations += candidates.len() as u64;

@@ -37,10 +37,18 @@
 //! α = ‖Ā'‖_F/√n and the covariance by σ = max_i X̄'_ii (the nominal's):
 //! P = σ P̃ and the congruence diag(I/√(σα), 1) turn F into
 //! [[Â P̃ + P̃ Âᵀ, ê], [êᵀ, −1]] with Â = A'/α, ê = e'/√(σα); the objective
-//! is divided by the target's nominal value, so t ≈ 1 at the nominal. The
-//! solver's P̃ is asked for a margin η (the constraint
-//! Â P̃ + P̃ Âᵀ + ê êᵀ + η I ≼ 0; η = 1e-7, 1e-6, … 1e-3: the first whose P
-//! passes the proof below; a larger η loosens the bound).
+//! is divided by the target's nominal value, so t ≈ 1 at the nominal.
+//! Last, the solver works in the coordinates z = L⁻¹x' of the nominal's
+//! scaled covariance X̃ = X̄'/σ = L Lᵀ (Cholesky; skipped where X̃ is not
+//! positive definite): Â_z = L⁻¹ÂL, ê_z = L⁻¹ê, ρ_z = ρL, so the
+//! nominal's own covariance is P_z = I. A unit diagonal is not enough where
+//! the states are nearly dependent: a high-gain design (`design robust`'s
+//! tuned TRACV gains put a pole at −1.4e4 1/τ_D) leaves X̃ nearly singular,
+//! and the SDP found no P on sub-boxes 1e-9 of the box wide. The solver's
+//! P_z is asked for a margin η (Â_z P_z + P_z Â_zᵀ + ê_z ê_zᵀ + η I ≼ 0,
+//! i.e. η X̃ in the balanced coordinates; η = 1e-7, 1e-6, … 1e-3: the first
+//! whose P passes the proof below; a larger η loosens the bound) and
+//! mapped back, P̃ = L P_z Lᵀ.
 //!
 //! **Soundness does not trust the solver.** A status other than `Solved` or
 //! `AlmostSolved` (Clarabel's reduced-accuracy answer) gives the sub-box no
@@ -197,6 +205,10 @@ pub struct RideSystem {
     /// Time scale α and covariance scale σ (module doc).
     pub alpha: f64,
     pub sigma: f64,
+    /// L with L Lᵀ = X̄'/σ (the nominal's scaled covariance; the identity
+    /// where it is not positive definite), and L⁻¹: the SDP's coordinates.
+    shape: DMatrix<f64>,
+    shape_inv: DMatrix<f64>,
 }
 
 impl RideSystem {
@@ -252,12 +264,15 @@ impl RideSystem {
             balance: d,
             alpha: 1.0,
             sigma: 1.0,
+            shape: DMatrix::identity(n, n),
+            shape_inv: DMatrix::identity(n, n),
         };
         rs.set_scales()?;
         Ok(rs)
     }
 
-    /// α = ‖Ā'‖_F/√n and σ = max diag of the nominal covariance X̄'.
+    /// α = ‖Ā'‖_F/√n, σ = max diag of the nominal covariance X̄', and the
+    /// Cholesky factor of X̄'/σ.
     fn set_scales(&mut self) -> Result<(), String> {
         let n = self.n;
         let a = DMatrix::from_row_slice(n, n, &self.nominal[..n * n]);
@@ -267,6 +282,14 @@ impl RideSystem {
         self.sigma = (0..n).map(|i| x[(i, i)]).fold(0.0, f64::max);
         if !(self.alpha > 0.0 && self.sigma > 0.0 && self.sigma.is_finite()) {
             return Err("the noise column is zero at the nominal, so every rms is zero: there is no ride to bound".into());
+        }
+        let factor = (x / self.sigma).cholesky().map(|c| c.l());
+        if let Some(l) = factor.filter(|l| l.iter().all(|v| v.is_finite())) {
+            if let Some(inv) = l.clone().solve_lower_triangular(&DMatrix::identity(n, n)) {
+                if inv.iter().all(|v| v.is_finite()) {
+                    (self.shape, self.shape_inv) = (l, inv);
+                }
+            }
         }
         Ok(())
     }
@@ -585,9 +608,15 @@ fn solve_sdp(
     let mut b = Vec::new();
     let mut cones = Vec::new();
     let mut row = 0;
+    // The solver's coordinates z = L⁻¹x' (module doc): Â_z = L⁻¹ÂL,
+    // ê_z = L⁻¹ê, ρ_z = ρL; its P_z maps back to P̃ = L P_z Lᵀ.
+    let (l, l_inv) = (&sys.shape, &sys.shape_inv);
     for v in verts {
-        let a_hat: Vec<f64> = v.a.iter().map(|x| x / alpha).collect();
-        let e_hat: Vec<f64> = v.e.iter().map(|x| x * e_scale).collect();
+        let a = DMatrix::from_row_slice(n, n, &v.a) / alpha;
+        let a_z = l_inv * a * l;
+        let a_hat: Vec<f64> = a_z.transpose().iter().copied().collect();
+        let e_z = l_inv * nalgebra::DVector::from_column_slice(&v.e) * e_scale;
+        let e_hat: Vec<f64> = e_z.iter().copied().collect();
         row = lmi_block(
             n,
             &a_hat,
@@ -602,6 +631,8 @@ fn solve_sdp(
     for v in verts {
         for (r, rho) in target.rows.iter().zip(&v.rho) {
             let w = r.weight * w_scale;
+            let rho_z = nalgebra::RowDVector::from_row_slice(rho) * l;
+            let rho = rho_z.as_slice();
             for j in 0..n {
                 for i in 0..=j {
                     let c = if i == j {
@@ -643,13 +674,10 @@ fn solve_sdp(
         return None;
     }
     let x = &solver.solution.x;
-    let mut pt = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            pt[i * n + j] = x[var_index(i, j)];
-        }
-    }
-    Some(pt)
+    let pz = DMatrix::from_fn(n, n, |i, j| x[var_index(i, j)]);
+    let pt = l * pz * l.transpose();
+    let pt = 0.5 * (&pt + pt.transpose());
+    Some(pt.transpose().iter().copied().collect())
 }
 
 /// One vertex's PSD block s = svec(−[[Â P̃ + P̃ Âᵀ + ηI, ê], [êᵀ, −1]]) =
