@@ -12,21 +12,27 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 
+use ridesweep::family::Source;
 use ridesweep::numeric::lyapunov::covariance;
 use ridesweep::robust::certify::{CertifyOptions, CpuVertices};
+use ridesweep::robust::design_tuned::TuneOptions;
 use ridesweep::robust::ride_certify::RideOptions;
 use ridesweep::study::robust::{robust_comparison, Design, RobustOptions, CG_OUTPUT};
 use ridesweep::sweep::plan::Plan;
+use ridesweep::vehicle::statespace::Gains;
 
 mod common;
 use common::cli::{exits, ok, BIN};
 
-/// `analyze -s <suspension> --json`'s c.g. rms acceleration (g).
-fn analyze_cg(suspension: &str) -> f64 {
-    let o = Command::new(BIN)
-        .args(["analyze", "-s", suspension, "--json"])
-        .output()
-        .unwrap();
+/// `analyze -s <suspension> [--gains ...] --json`'s c.g. rms acceleration (g).
+fn analyze_cg(suspension: &str, gains: Option<&[Vec<f64>]>) -> f64 {
+    let mut cmd = Command::new(BIN);
+    cmd.args(["analyze", "-s", suspension, "--json"]);
+    if let Some(g) = gains {
+        let list: Vec<String> = g.iter().flatten().map(|x| format!("{x:?}")).collect();
+        cmd.args(["--gains", &list.join(",")]);
+    }
+    let o = cmd.output().unwrap();
     let v: Value = serde_json::from_slice(&ok(&o).stdout).unwrap();
     v["rms"]["accel_g"]["cg"].as_f64().unwrap()
 }
@@ -61,11 +67,16 @@ fn small_box() -> RobustOptions {
             time_limit: Some(std::time::Duration::from_secs(30)),
             ..RideOptions::default()
         },
+        tune: TuneOptions {
+            time_limit: std::time::Duration::from_secs(30),
+            ..TuneOptions::default()
+        },
     }
 }
 
-/// The box's plan for one suspension (the sweep text `report --robust` writes).
-fn plan_for(suspension: &str, opts: &RobustOptions) -> Plan {
+/// The box's plan for one suspension (the sweep text `report --robust`
+/// writes), at the given gains (rows) where there are some.
+fn plan_for(suspension: &str, gains: Option<&[Vec<f64>]>, opts: &RobustOptions) -> Plan {
     let mut text = format!("title = \"t\"\nsuspension = \"{suspension}\"\n");
     for p in &opts.parameters {
         text += &format!(
@@ -74,7 +85,12 @@ fn plan_for(suspension: &str, opts: &RobustOptions) -> Plan {
             1.0 + opts.spread
         );
     }
-    Plan::from_toml(&text, "test box", None).unwrap()
+    let mut plan = Plan::from_toml(&text, "test box", None).unwrap();
+    if let (Some(g), Source::Tracv(t)) = (gains, &mut plan.family.source) {
+        let flat: Vec<f64> = g.iter().flatten().copied().collect();
+        t.gains = Gains::from_row_slice(&flat);
+    }
+    plan
 }
 
 #[test]
@@ -90,11 +106,34 @@ fn every_design_is_bracketed_by_its_nominal_and_its_proof() {
         &mut |_, _| {},
     )
     .unwrap();
-    assert_eq!(rows.len(), 4);
+    let names: Vec<&str> = rows.iter().map(|r| r.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "rigid",
+            "passive",
+            "active",
+            "active-robust",
+            "blind",
+            "blind-robust"
+        ]
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(26);
     for r in &rows {
-        let name = r.suspension.name();
-        let analyzed = analyze_cg(name);
+        let name = r.name.as_str();
+        let gains = r.gains.as_deref();
+        assert_eq!(gains.is_some(), r.suspension.has_gains(), "{name}");
+        if let Some(g) = gains {
+            // The blind designs feed back h_r and th_r only (columns 2, 3).
+            let blind = r.suspension.name() == "blind";
+            for (i, x) in g.iter().flatten().enumerate() {
+                assert!(
+                    !blind || matches!(i % 6, 2 | 3) || *x == 0.0,
+                    "{name}: {g:?}"
+                );
+            }
+        }
+        let analyzed = analyze_cg(r.suspension.name(), gains);
         assert!(
             (r.nominal_rms_cg_g - analyzed).abs() <= 1e-9 * analyzed,
             "{name}: nominal {} vs analyze {analyzed}",
@@ -110,14 +149,16 @@ fn every_design_is_bracketed_by_its_nominal_and_its_proof() {
             .worst_rms_cg_g
             .as_ref()
             .expect("a proven-stable box has a ride");
-        let upper = w.upper.expect("an upper bound");
+        let upper = w
+            .upper
+            .unwrap_or_else(|| panic!("{name}: no upper bound: {w:?}"));
         assert!(r.nominal_rms_cg_g <= w.lower * (1.0 + 1e-12), "{name}");
         assert!(w.lower <= upper, "{name}: [{}, {upper}]", w.lower);
         if w.stopped.is_none() {
             assert!((upper - w.lower) / upper <= 1e-2, "{name}: gap");
         }
         // The lower end is the value at its point, recomputed here.
-        let plan = plan_for(name, &opts);
+        let plan = plan_for(r.suspension.name(), gains, &opts);
         let at = family_cg(&plan, &w.at);
         assert!(
             (at - w.lower).abs() <= 1e-9 * at,
@@ -151,6 +192,10 @@ fn the_command_writes_its_json_and_figure() {
             "60",
             "--ride-time-limit",
             "20",
+            "--tune-time-limit",
+            "30",
+            "--designs",
+            "rigid,active,blind-robust",
             "--backend",
             "cpu",
         ])
@@ -163,11 +208,13 @@ fn the_command_writes_its_json_and_figure() {
     assert_eq!(v["box"]["parameters"].as_array().unwrap().len(), 8);
     let s = v["suspensions"].as_array().unwrap();
     let names: Vec<&str> = s.iter().map(|r| r["name"].as_str().unwrap()).collect();
-    assert_eq!(names, ["rigid", "passive", "active", "blind"]);
+    assert_eq!(names, ["rigid", "active", "blind-robust"]);
     for r in s {
         let cg = &r["rms_cg_g"];
         let nominal = cg["nominal"].as_f64().unwrap();
-        let analyzed = analyze_cg(r["suspension"].as_str().unwrap());
+        let gains: Option<Vec<Vec<f64>>> = serde_json::from_value(r["gains"].clone()).unwrap();
+        assert_eq!(r["robust_design"], r["name"] == "blind-robust", "{r}");
+        let analyzed = analyze_cg(r["suspension"].as_str().unwrap(), gains.as_deref());
         assert!((nominal - analyzed).abs() <= 1e-9 * analyzed, "{r}");
         assert!(cg["lower"].as_f64().unwrap() >= nominal, "{r}");
         assert_eq!(cg["at"].as_object().unwrap().len(), 8, "{r}");
@@ -190,6 +237,16 @@ fn bad_options_are_refused_and_name_the_fix() {
         .output()
         .unwrap();
     assert!(exits(&o, 2).contains("--time-limit 0"));
+    let o = Command::new(BIN)
+        .args(["report", "--robust", "--designs", "active,robustest"])
+        .arg("--no-figures")
+        .output()
+        .unwrap();
+    let err = exits(&o, 2);
+    assert!(
+        err.contains("robustest") && err.contains("blind-robust"),
+        "{err}"
+    );
     let o = Command::new(BIN)
         .args(["report", "--spread", "0.1"])
         .output()

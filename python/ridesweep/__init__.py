@@ -51,6 +51,7 @@ __all__ = [
     "sweep",
     "certify",
     "worst_case",
+    "design_robust",
     "InputError",
     "NumericalError",
     "DeviceError",
@@ -545,5 +546,40 @@ def worst_case(
     return json.loads(
         _native.worst_case(
             file, text, metric, backend, precision, int(steps), int(seeds), int(max_iters)
+        )
+    )
+
+
+def design_robust(
+    path_or_dict: SweepSpec,
+    *,
+    method: str = "tuned",
+    gap: float = 1e-2,
+    ride_time_limit: Optional[float] = 60.0,
+    ride_max_boxes: int = 20_000,
+    tune_time_limit: float = 300.0,
+    backend: str = "auto",
+) -> Dict[str, Any]:
+    """``ridesweep design robust --sweep FILE --json``: a state feedback
+    u = K x for the grid sweep's box of plant uncertainty, and its
+    certification beside the model's own design (``"baseline"``).
+
+    ``method`` is ``"tuned"`` (the worst-case ``[lqr]`` cost over the box's
+    corners and samples minimised over the gain's free entries) or
+    ``"lmi"`` (the convex guaranteed-cost design over the vertices; its
+    optimum is ``"lmi_bound"``). Each design's ``"cost"`` and ``"rms"`` are
+    certified intervals [lower, upper] over the box (lower: the value at a
+    real point; upper: a proof) to the relative ``gap``, each stopped after
+    ``ride_time_limit`` s (``None``: no limit) or ``ride_max_boxes``
+    sub-boxes; ``"margin"`` is the certified stability margin (x the box).
+    ``tune_time_limit`` (s) bounds the tuning; ``backend`` (auto|gpu|cpu)
+    runs the tuning's batched evaluations. The design as a model or vehicle
+    file: the command's ``--out FILE``."""
+    file, text = _plan_source(path_or_dict)
+    return json.loads(
+        _native.design_robust(
+            file, text, method, float(gap),
+            None if ride_time_limit is None else float(ride_time_limit),
+            int(ride_max_boxes), float(tune_time_limit), backend,
         )
     )

@@ -106,5 +106,17 @@ def worst_case(
 ) -> str:
     """``worst-case --sweep --json``."""
 
+def design_robust(
+    file: Optional[str],
+    text: Optional[str],
+    method: str,
+    gap: float,
+    ride_time_limit: Optional[float],
+    ride_max_boxes: int,
+    tune_time_limit: float,
+    backend: str,
+) -> str:
+    """``design robust --sweep --json``."""
+
 def sweep_toml(json_text: str) -> str:
     """A sweep dict (as JSON) as a sweep file's TOML text."""

@@ -1,7 +1,8 @@
 //! The sweep-file commands for Python: `sweep` (the library's
 //! `run_sweep` in a worker thread, Ctrl-C polled from the calling thread),
-//! `certify` and `worst_case` (the library calls those commands make, with
-//! their JSON), and `sweep_toml` (a sweep given as a dict, as TOML text).
+//! `certify`, `worst_case` and `design_robust` (the library calls those
+//! commands make, with their JSON), and `sweep_toml` (a sweep given as a
+//! dict, as TOML text).
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
@@ -13,9 +14,13 @@ use serde_json::json;
 use ridesweep::error::Error;
 use ridesweep::robust::certify::{certify_plan, CertifyOptions};
 use ridesweep::robust::certify_gpu::open_vertex_backend;
-use ridesweep::robust::report::{certificate_json, ride_json, worst_case_json, worst_case_unit};
+use ridesweep::robust::design_tuned::TuneOptions;
+use ridesweep::robust::report::{
+    certificate_json, design_json, ride_json, worst_case_json, worst_case_unit,
+};
 use ridesweep::robust::ride_certify::RideOptions;
 use ridesweep::robust::ride_plan::{certify_ride_batched, ride_targets};
+use ridesweep::robust::robust_design::{design_robust_batched, DesignOptions, Method};
 use ridesweep::robust::worst_case::{
     worst_case as search_worst_case, WorstCaseOptions, WorstMetric,
 };
@@ -352,5 +357,70 @@ pub fn worst_case(
         let w = search_worst_case(&plan, metric, &mut b, &opts)?;
         let unit = worst_case_unit(&plan, metric);
         Ok(json_text(&worst_case_json(&plan, &w, &unit, &b)))
+    })
+}
+
+/// `design robust --sweep FILE --json` (or the sweep's text): the robust
+/// state feedback over the box (`method` "tuned" or "lmi") and the
+/// baseline, each certified.
+#[pyfunction]
+#[pyo3(signature = (file, text, method, gap, ride_time_limit, ride_max_boxes, tune_time_limit, backend))]
+#[allow(clippy::too_many_arguments)]
+pub fn design_robust(
+    py: Python<'_>,
+    file: Option<PathBuf>,
+    text: Option<String>,
+    method: String,
+    gap: f64,
+    ride_time_limit: Option<f64>,
+    ride_max_boxes: u64,
+    tune_time_limit: f64,
+    backend: String,
+) -> PyResult<String> {
+    compute(py, || {
+        let plan = read_plan(file.as_deref(), text.as_deref())?;
+        let method = match method.as_str() {
+            "tuned" => Method::Tuned,
+            "lmi" => Method::Lmi,
+            m => {
+                return Err(bad_input(format!(
+                    "method=\"{m}\": write \"tuned\" or \"lmi\""
+                )))
+            }
+        };
+        if !(gap > 0.0 && gap < 1.0) {
+            return Err(bad_input(format!(
+                "gap={gap}: write a relative gap in (0, 1), e.g. 1e-2"
+            )));
+        }
+        let tune_limit = seconds("tune_time_limit", Some(tune_time_limit))?.expect("given");
+        let opts = DesignOptions {
+            method,
+            ride: RideOptions {
+                gap,
+                time_limit: seconds("ride_time_limit", ride_time_limit)?,
+                max_boxes: ride_max_boxes,
+            },
+            tune: TuneOptions {
+                time_limit: tune_limit,
+                ..TuneOptions::default()
+            },
+            ..DesignOptions::default()
+        };
+        let mut notes = Vec::new();
+        let mut batch = match method {
+            Method::Tuned => Some(open_backend(
+                backend_choice(&backend)?,
+                PrecisionChoice::Auto,
+                None,
+                &mut notes,
+            )?),
+            Method::Lmi => None,
+        };
+        for n in &notes {
+            eprintln!("design robust: {n}");
+        }
+        let report = design_robust_batched(&plan, &opts, batch.as_mut(), &mut |_| {})?;
+        Ok(json_text(&design_json(&report)))
     })
 }

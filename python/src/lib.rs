@@ -98,6 +98,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(commands::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(commands::certify, m)?)?;
     m.add_function(wrap_pyfunction!(commands::worst_case, m)?)?;
+    m.add_function(wrap_pyfunction!(commands::design_robust, m)?)?;
     m.add_function(wrap_pyfunction!(commands::sweep_toml, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

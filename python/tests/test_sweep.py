@@ -102,6 +102,25 @@ def test_certify_ride_is_the_commands_json(run_binary):
         ridesweep.certify(file, backend="cpu", ride=True, outputs=["nope"])
 
 
+def test_design_robust_is_the_commands_json(run_binary):
+    file = REPO / "tests" / "data" / "design_robust" / "quarter-car-ks-cs.toml"
+    code, out, err = run_binary("design", "robust", "--sweep", file, "--method", "lmi", "--json")
+    assert code == 0, err
+    got = ridesweep.design_robust(file, method="lmi")
+    assert strip_times_deep(got) == strip_times_deep(json.loads(out))
+    assert got["method"] == "lmi" and got["stable_for_all"] is True
+    c = got["cost"]
+    # The LMI's optimum bounds the cost at every point of the box: at the
+    # real point of the certified interval's lower end too.
+    assert c["nominal"] <= c["lower"] <= c["upper"]
+    assert c["lower"] <= got["lmi_bound"] * (1 + 1e-9)
+    assert np.array(got["gains"]).shape == (1, len(got["states"]))
+    with pytest.raises(ridesweep.InputError, match="tuned"):
+        ridesweep.design_robust(file, method="best")
+    with pytest.raises(ridesweep.InputError, match="tune_time_limit"):
+        ridesweep.design_robust(file, tune_time_limit=0)
+
+
 def test_worst_case_is_the_commands_json(run_binary):
     file = REPO / "sweeps" / "active-critical-gains.toml"
     code, out, err = run_binary("worst-case", "--sweep", file, "--backend", "cpu", "--json", "--steps", "8")

@@ -127,7 +127,7 @@ fn refuse_inapplicable(args: &AnalyzeArgs) -> CliResult {
              (the {suspension} suspension has none; --gains sets the active one's gains)"
         ));
     }
-    if d.gains.is_some() && !matches!(suspension, Suspension::Active | Suspension::Blind) {
+    if d.gains.is_some() && !suspension.has_gains() {
         return refuse(format!(
             "--gains sets the active regulator: use it with -s active or -s blind \
              (the {suspension} suspension has no feedback; --k1, --k2, --b1, --b2 set the passive one)"

@@ -13,6 +13,7 @@ use ridesweep::lti::expr::Expr;
 use ridesweep::lti::model::{ControlLaw, ExprMatrix};
 use ridesweep::robust::design_pareto::{design_pareto, pareto_figure, ParetoPoint};
 use ridesweep::robust::design_tuned::TuneOptions;
+use ridesweep::robust::report::{assessment_json, design_json};
 use ridesweep::robust::ride_certify::{RideInterval, RideOptions};
 use ridesweep::robust::robust_design::{
     design_robust_batched, Assessment, DesignOptions, DesignReport, Method,
@@ -115,70 +116,27 @@ pub fn run(req: &RobustRequest) -> CliResult {
         write_design(&plan, req.sweep, &report, path)?;
     }
     if req.json {
-        print_json(&report_json(&report));
+        print_json(&design_json(&report));
     } else {
         print_report(&plan, &report, req.out);
     }
     Ok(())
 }
 
-fn interval_json(r: &RideInterval) -> Value {
-    json!({"unit": r.unit, "nominal": r.nominal, "lower": r.lower, "upper": r.upper, "stopped": r.stopped})
-}
-
-/// One design's keys: gains, cost, rms, margin, stable_for_all, check.
-fn assessment_json(a: &Assessment) -> Value {
-    let gains: Vec<Vec<f64>> = a
-        .gain
-        .row_iter()
-        .map(|r| r.iter().copied().collect())
-        .collect();
-    let rms: serde_json::Map<String, Value> = a
-        .rms
-        .iter()
-        .map(|r| (r.name.clone(), interval_json(r)))
-        .collect();
-    // Without a certified box the cost's nominal is still the check's.
-    let cost = a.cost.as_ref().map_or_else(
-        || json!({"nominal": a.check.nominal_cost, "lower": null, "upper": null}),
-        interval_json,
-    );
-    json!({
-        "gains": gains,
-        "cost": cost,
-        "rms": rms,
-        "margin": {"lower": a.margin_lower, "upper": a.margin_upper},
-        "stable_for_all": a.stable_for_all,
-        "check": a.check,
-    })
-}
-
-/// The answer as one JSON object (the robust design's keys at the top).
-fn report_json(r: &DesignReport) -> Value {
-    let mut v = assessment_json(&r.robust);
-    v["method"] = json!(r.method);
-    v["baseline"] = assessment_json(&r.baseline);
-    v["lmi_bound"] = json!(r.lmi_bound);
-    v["vertices"] = json!(r.vertices);
-    v["box"] = json!(r
-        .axes
-        .iter()
-        .map(|a| json!({"name": a.name, "nominal": a.nominal, "lo": a.nominal - a.below, "hi": a.nominal + a.above}))
-        .collect::<Vec<_>>());
-    v["states"] = json!(r.plant.state_names);
-    v["inputs"] = json!(r.plant.input_names);
-    v["design_s"] = json!(r.design_s);
-    if let Some(t) = &r.tuning {
-        v["tuning"] = json!({
-            "starts": t.starts,
-            "iterations": t.iterations,
-            "evaluations": t.evaluations,
-            "points": t.points,
-            "worst_case_sampled": t.worst_case_sampled,
-        });
-    }
-    v["elapsed_s"] = json!(r.elapsed_s);
-    v
+/// The cost's columns: its interval, or without a certified box the
+/// check's nominal cost (or "unstable") and no worst case.
+fn cost_cells(a: &Assessment) -> String {
+    a.cost.as_ref().map_or_else(
+        || {
+            format!(
+                "{:>11} {:>11} {:>11}",
+                a.check.nominal_cost.map_or("unstable".into(), num),
+                "-",
+                "-"
+            )
+        },
+        |c| interval_text(Some(c)),
+    )
 }
 
 /// The interval's columns: nominal, worst-case lower and upper.
@@ -243,15 +201,7 @@ fn print_report(plan: &Plan, r: &DesignReport, out: Option<&Path>) {
         println!(
             "  {:<22} {title:<9} {}  {}{}",
             "cost",
-            a.cost.as_ref().map_or_else(
-                || format!(
-                    "{:>11} {:>11} {:>11}",
-                    a.check.nominal_cost.map_or("unstable".into(), num),
-                    "-",
-                    "-"
-                ),
-                |c| interval_text(Some(c))
-            ),
+            cost_cells(a),
             r.plant.cost.unit,
             stopped_text(a.cost.as_ref())
         );
@@ -441,15 +391,7 @@ fn write_pareto(req: &RobustRequest, plan: &Plan, points: &[ParetoPoint]) -> Cli
             let cells = match a {
                 Some(a) => format!(
                     "{}  {}",
-                    a.cost.as_ref().map_or_else(
-                        || format!(
-                            "{:>11} {:>11} {:>11}",
-                            a.check.nominal_cost.map_or("unstable".into(), num),
-                            "-",
-                            "-"
-                        ),
-                        |c| interval_text(Some(c))
-                    ),
+                    cost_cells(a),
                     match a.stable_for_all {
                         Some(true) => "proven",
                         Some(false) => "no",

@@ -51,6 +51,19 @@ pub struct ReportArgs {
         requires = "robust"
     )]
     pub ride_time_limit: f64,
+    /// With --robust: stop the tuning of each robust design (active-robust,
+    /// blind-robust) after this many seconds with the best gain so far.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 120.0,
+        requires = "robust"
+    )]
+    pub tune_time_limit: f64,
+    /// With --robust: the designs compared, comma-separated (default all:
+    /// rigid, passive, active, active-robust, blind, blind-robust).
+    #[arg(long, value_delimiter = ',', value_name = "NAMES", requires = "robust")]
+    pub designs: Vec<String>,
     /// With --robust: which derivatives the box spans: the eight stability
     /// derivatives, or those and the four control derivatives.
     #[arg(long, value_enum, default_value = "stability", requires = "robust")]

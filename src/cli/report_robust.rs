@@ -41,6 +41,9 @@ pub fn run(args: &ReportArgs) -> CliResult {
     ));
     opts.certify.time_limit = limit("--time-limit", args.time_limit)?;
     opts.ride.time_limit = limit("--ride-time-limit", args.ride_time_limit)?;
+    opts.tune.time_limit =
+        limit("--tune-time-limit", args.tune_time_limit)?.expect("a positive limit");
+    let designs = chosen_designs(&args.designs)?;
     let vehicle =
         match &args.common.vehicle {
             Some(p) => Some(std::path::absolute(p).map_err(|e| {
@@ -60,7 +63,6 @@ pub fn run(args: &ReportArgs) -> CliResult {
         args.common.json,
     );
     bar.enable_steady_tick(Duration::from_millis(200));
-    let designs = Design::report_designs();
     let rows = robust_comparison(
         &designs,
         vehicle.as_deref(),
@@ -90,6 +92,31 @@ pub fn run(args: &ReportArgs) -> CliResult {
     Ok(())
 }
 
+/// The designs `--designs` names, in the order given (all without it).
+fn chosen_designs(names: &[String]) -> Result<Vec<Design>, CliError> {
+    let all = Design::report_designs();
+    if names.is_empty() {
+        return Ok(all);
+    }
+    let mut chosen: Vec<Design> = Vec::new();
+    for n in names {
+        let Some(d) = all.iter().find(|d| d.name == *n) else {
+            let known: Vec<&str> = all.iter().map(|d| d.name.as_str()).collect();
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--designs: unknown design `{n}`; write some of {}",
+                known.join(", ")
+            )));
+        };
+        if chosen.iter().any(|c| c.name == *n) {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--designs: `{n}` is named twice"
+            )));
+        }
+        chosen.push(d.clone());
+    }
+    Ok(chosen)
+}
+
 /// `{"box", "suspensions": [...], "figure"}`.
 fn comparison_json(
     opts: &RobustOptions,
@@ -114,6 +141,8 @@ fn comparison_json(
                            "stopped": r.margin_stopped,
                            "unit": "x the box's half-widths about the nominal"},
                 "stable_for_all": r.stable_for_all,
+                "robust_design": r.robust,
+                "gains": r.gains,
             })
         })
         .collect();

@@ -152,7 +152,7 @@ impl TracvFamily {
         let mut params = Vec::new();
         for n in names {
             let p = Param::parse(n)?;
-            let feedback = matches!(suspension, Suspension::Active | Suspension::Blind);
+            let feedback = suspension.has_gains();
             let why = match &p {
                 Param::Gain(..) | Param::Path(_) if !feedback => {
                     Some("only active and blind suspensions have gains")
@@ -181,9 +181,7 @@ impl TracvFamily {
         }
         let gains = match gains {
             Some(g) => g,
-            None if matches!(suspension, Suspension::Active | Suspension::Blind) => {
-                lqr::vehicle_gains(&vehicle)?
-            }
+            None if suspension.has_gains() => lqr::vehicle_gains(&vehicle)?,
             None => Gains::zeros(),
         };
         let springs = springs.unwrap_or_else(|| Springs::of(&vehicle));

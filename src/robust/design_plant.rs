@@ -369,7 +369,7 @@ fn gain_parameters(family: &Family, source: &str) -> Result<GainParameters, Robu
             Ok((names, e, k))
         }
         Source::Tracv(t) => {
-            if !matches!(t.suspension, Suspension::Active | Suspension::Blind) {
+            if !t.suspension.has_gains() {
                 return Err(RobustError::BadInput(format!(
                     "{source}: the {} suspension has no gains; design robust designs the active (or blind) suspension's feedback",
                     t.suspension

@@ -1,5 +1,5 @@
 //! The JSON of the robustness commands — `disk-margins`, `margins`,
-//! `sensitivity`, `worst-case` and `certify` with `--json` — built here,
+//! `sensitivity`, `worst-case`, `certify` and `design robust` with `--json` — built here,
 //! beside the answers it reports, so that the binary and the Python package
 //! (`python/`) give the same content from one function.
 use serde_json::{json, Map, Value};
@@ -10,6 +10,7 @@ use crate::robust::disk::{DiskMargin, DiskMargins, FeedbackLoop};
 use crate::robust::margins::{Margin, MarginOptions};
 use crate::robust::ride_certify::RideInterval;
 use crate::robust::ride_plan::RideReport;
+use crate::robust::robust_design::{Assessment, DesignReport};
 use crate::robust::sensitivity::Sensitivities;
 use crate::robust::worst_case::{WorstCase, WorstMetric};
 use crate::robust::{frequency_hz, is_oscillatory, parameter_unit};
@@ -237,4 +238,65 @@ pub fn ride_json(pc: &PlanCertificate, r: &RideReport) -> Value {
         "batch": r.batch,
         "batch_absent": r.batch_absent,
     })
+}
+
+/// One interval of `design robust --json` (no `at`: the box is the design's).
+fn design_interval_json(r: &RideInterval) -> Value {
+    json!({"unit": r.unit, "nominal": r.nominal, "lower": r.lower, "upper": r.upper, "stopped": r.stopped})
+}
+
+/// One design's keys: gains, cost, rms, margin, stable_for_all, check.
+pub fn assessment_json(a: &Assessment) -> Value {
+    let gains: Vec<Vec<f64>> = a
+        .gain
+        .row_iter()
+        .map(|r| r.iter().copied().collect())
+        .collect();
+    let rms: serde_json::Map<String, Value> = a
+        .rms
+        .iter()
+        .map(|r| (r.name.clone(), design_interval_json(r)))
+        .collect();
+    // Without a certified box the cost's nominal is still the check's.
+    let cost = a.cost.as_ref().map_or_else(
+        || json!({"nominal": a.check.nominal_cost, "lower": null, "upper": null}),
+        design_interval_json,
+    );
+    json!({
+        "gains": gains,
+        "cost": cost,
+        "rms": rms,
+        "margin": {"lower": a.margin_lower, "upper": a.margin_upper},
+        "stable_for_all": a.stable_for_all,
+        "check": a.check,
+    })
+}
+
+/// `design robust --json`: the answer as one JSON object (the robust
+/// design's keys at the top, the baseline's under `"baseline"`).
+pub fn design_json(r: &DesignReport) -> Value {
+    let mut v = assessment_json(&r.robust);
+    v["method"] = json!(r.method);
+    v["baseline"] = assessment_json(&r.baseline);
+    v["lmi_bound"] = json!(r.lmi_bound);
+    v["vertices"] = json!(r.vertices);
+    v["box"] = json!(r
+        .axes
+        .iter()
+        .map(|a| json!({"name": a.name, "nominal": a.nominal, "lo": a.nominal - a.below, "hi": a.nominal + a.above}))
+        .collect::<Vec<_>>());
+    v["states"] = json!(r.plant.state_names);
+    v["inputs"] = json!(r.plant.input_names);
+    v["design_s"] = json!(r.design_s);
+    if let Some(t) = &r.tuning {
+        v["tuning"] = json!({
+            "starts": t.starts,
+            "iterations": t.iterations,
+            "evaluations": t.evaluations,
+            "points": t.points,
+            "worst_case_sampled": t.worst_case_sampled,
+        });
+    }
+    v["elapsed_s"] = json!(r.elapsed_s);
+    v
 }

@@ -34,7 +34,6 @@ use crate::robust::RobustError;
 use crate::sweep::plan::Plan;
 use crate::sweep::run::Backend;
 use crate::sweep::spec::try_metric_spec;
-use crate::vehicle::statespace::Suspension;
 
 /// The certified worst-case ride of a box.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -174,7 +173,7 @@ fn cost_target(plan: &Plan) -> Result<RideTarget, String> {
 /// hold only geometry and U, so they are constant. Nondimensional, in the
 /// report's time unit τ_D, as `design lqr` minimises it.
 fn tracv_cost_target(tf: &TracvFamily, names: &[String]) -> Result<RideTarget, String> {
-    if !matches!(tf.suspension, Suspension::Active | Suspension::Blind) {
+    if !tf.suspension.has_gains() {
         return Err(format!(
             "the report's regulator cost (eq. 26-27) weighs the winglet commands of the active suspensions; the {} suspension has none (its outputs are bounded)",
             tf.suspension

@@ -146,10 +146,67 @@ pub fn design_robust(
 pub fn design_robust_batched(
     plan: &Plan,
     opts: &DesignOptions,
-    mut batch: Option<&mut Backend>,
+    batch: Option<&mut Backend>,
     progress: &mut dyn FnMut(&str),
 ) -> Result<DesignReport, RobustError> {
     let start = Instant::now();
+    let RobustGain {
+        plant,
+        nominal,
+        axes,
+        gain,
+        lmi_bound,
+        tuning,
+    } = robust_gain(plan, opts, batch, progress)?;
+    let vertices = 1usize << axes.len().min(usize::BITS as usize - 1);
+    let design_s = start.elapsed().as_secs_f64();
+    progress("certifying the robust design");
+    let robust = assess(plan, &plant, &gain, &nominal, &axes, opts, progress)?;
+    progress("certifying the baseline design");
+    let baseline = assess(
+        plan,
+        &plant,
+        &plant.baseline,
+        &nominal,
+        &axes,
+        opts,
+        progress,
+    )?;
+    Ok(DesignReport {
+        method: opts.method,
+        robust,
+        baseline,
+        lmi_bound,
+        tuning,
+        design_s,
+        vertices,
+        axes,
+        nominal,
+        plant,
+        elapsed_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The gain of a robust design before its certification: the plant and its
+/// box, K, the LMI's bound (where it ran) and how the tuning went (`tuned`).
+#[derive(Clone, Debug)]
+pub struct RobustGain {
+    pub plant: DesignPlant,
+    pub nominal: Vec<f64>,
+    pub axes: Vec<BoxAxis>,
+    pub gain: DMatrix<f64>,
+    pub lmi_bound: Option<f64>,
+    pub tuning: Option<TuneResult>,
+}
+
+/// Find the gain of `opts.method` over the box of `plan` (module doc of
+/// `robust::design_tuned` for `tuned`); nothing is certified here.
+pub fn robust_gain(
+    plan: &Plan,
+    opts: &DesignOptions,
+    mut batch: Option<&mut Backend>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RobustGain, RobustError> {
     let plant = DesignPlant::new(&plan.family, &plan.source)?;
     let (nominal, axes) = design_box(plan)?;
     let (gain, lmi_bound, tuning) = match opts.method {
@@ -200,32 +257,13 @@ pub fn design_robust_batched(
             (t.gain.clone(), lmi_bound, Some(t))
         }
     };
-    let vertices = 1usize << axes.len().min(usize::BITS as usize - 1);
-    let design_s = start.elapsed().as_secs_f64();
-    progress("certifying the robust design");
-    let robust = assess(plan, &plant, &gain, &nominal, &axes, opts, progress)?;
-    progress("certifying the baseline design");
-    let baseline = assess(
-        plan,
-        &plant,
-        &plant.baseline,
-        &nominal,
-        &axes,
-        opts,
-        progress,
-    )?;
-    Ok(DesignReport {
-        method: opts.method,
-        robust,
-        baseline,
+    Ok(RobustGain {
+        plant,
+        nominal,
+        axes,
+        gain,
         lmi_bound,
         tuning,
-        design_s,
-        vertices,
-        axes,
-        nominal,
-        plant,
-        elapsed_s: start.elapsed().as_secs_f64(),
     })
 }
 

@@ -12,6 +12,13 @@
 //! proven stable has no worst-case ride: its margin says by how much the box
 //! must shrink. Nothing here decides a proof; it collects the two commands'
 //! answers on one box for every design.
+//!
+//! The robust designs (`active-robust`, `blind-robust`) get their gain from
+//! `design robust --method tuned` over the same box (`robust_gain`: the
+//! report's cost, eq. 26–27, its worst case over corners and samples
+//! minimised; the blind one keeps only the h_r and θ_r columns), and are
+//! then certified exactly like the report's designs: the tuning is a search
+//! and proves nothing; the certificate and the interval are the answer.
 use std::path::Path;
 
 use nalgebra::DMatrix;
@@ -19,36 +26,51 @@ use nalgebra::DMatrix;
 use crate::family::tracv::{CONTROL_DERIVATIVES, DERIVATIVES};
 use crate::numeric::lyapunov::covariance;
 use crate::robust::certify::{certify_plan, CertifyOptions, PlanCertificate, VertexBackend};
+use crate::robust::design_tuned::TuneOptions;
 use crate::robust::ride_certify::{RideInterval, RideOptions};
 use crate::robust::ride_plan::{certify_ride_batched, ride_targets};
+use crate::robust::robust_design::{robust_gain, DesignOptions, Method};
 use crate::robust::RobustError;
 use crate::sweep::plan::Plan;
 use crate::sweep::run::Backend;
-use crate::vehicle::statespace::{Gains, Suspension};
+use crate::vehicle::statespace::{blind_gains, Gains, Suspension};
 
 /// The output whose worst case is compared: the c.g. seat's acceleration (g).
 pub const CG_OUTPUT: &str = "accel_g_cg";
 
 /// One design of the comparison: a suspension and, for the active ones,
-/// its gains (None: the vehicle's own, the report's LQR).
+/// its gains (None: the vehicle's own, the report's LQR), or, with
+/// `robust`, the gain `design robust --method tuned` finds over the box
+/// (the blind one keeping the blind structure).
 #[derive(Clone, Debug)]
 pub struct Design {
     pub name: String,
     pub suspension: Suspension,
     pub gains: Option<Gains>,
+    pub robust: bool,
 }
 
 impl Design {
-    /// The report's four suspensions with their own designs.
+    /// The report's four suspensions with their own designs, each active
+    /// one followed by its robust design (`active-robust`, `blind-robust`).
     pub fn report_designs() -> Vec<Design> {
-        Suspension::ALL
-            .iter()
-            .map(|&s| Design {
-                name: s.name().to_string(),
+        let mut designs = Vec::new();
+        for &s in Suspension::ALL.iter() {
+            let design = |robust: bool| Design {
+                name: match robust {
+                    true => format!("{}-robust", s.name()),
+                    false => s.name().to_string(),
+                },
                 suspension: s,
                 gains: None,
-            })
-            .collect()
+                robust,
+            };
+            designs.push(design(false));
+            if s.has_gains() {
+                designs.push(design(true));
+            }
+        }
+        designs
     }
 }
 
@@ -74,6 +96,8 @@ pub struct RobustOptions {
     pub parameters: Vec<String>,
     pub certify: CertifyOptions,
     pub ride: RideOptions,
+    /// The robust designs' tuning (`robust::design_tuned`).
+    pub tune: TuneOptions,
 }
 
 impl RobustOptions {
@@ -88,6 +112,7 @@ impl RobustOptions {
                 ..CertifyOptions::default()
             },
             ride: RideOptions::default(),
+            tune: TuneOptions::default(),
         }
     }
 }
@@ -106,6 +131,11 @@ pub struct DesignRow {
     pub margin_upper: Option<f64>,
     /// Why the margin search stopped before its width, if it did.
     pub margin_stopped: Option<String>,
+    /// The gains u = K x (inputs × the suspension's states) where the design
+    /// has them: the report's LQR, or the tuned one of a robust design.
+    pub gains: Option<Vec<Vec<f64>>>,
+    /// The gains were tuned over the box (`Design::robust`).
+    pub robust: bool,
 }
 
 /// The grid sweep text of the box for one suspension (two steps an axis).
@@ -166,7 +196,17 @@ pub fn robust_comparison(
     }
     let mut rows = Vec::new();
     for d in designs {
-        let plan = design_plan(d, vehicle, opts)?;
+        let mut plan = design_plan(d, vehicle, opts)?;
+        if d.robust {
+            progress(&d.name, "tuning the gain over the box");
+            let design = DesignOptions {
+                method: Method::Tuned,
+                tune: opts.tune,
+                ..DesignOptions::default()
+            };
+            let found = robust_gain(&plan, &design, batch.as_deref_mut(), &mut |_| {})?;
+            plan.family = found.plant.with_gain(&found.gain)?;
+        }
         progress(&d.name, "certifying stability over the box");
         let pc = certify_plan(&plan, &opts.certify, vertices, &mut |_| {})?;
         let (targets, _) = ride_targets(&plan, &[CG_OUTPUT.to_string()])?;
@@ -216,7 +256,24 @@ fn design_row(
         margin_lower: c.lower,
         margin_upper: c.upper,
         margin_stopped: c.stopped.clone(),
+        gains: design_gains(plan),
+        robust: d.robust,
     })
+}
+
+/// The gains the TRACV family feeds back, as rows (None for the rigid and
+/// passive; the blind suspension's only on h_r and θ_r, the others 0).
+fn design_gains(plan: &Plan) -> Option<Vec<Vec<f64>>> {
+    let crate::family::Source::Tracv(t) = &plan.family.source else {
+        return None;
+    };
+    let g = match t.suspension {
+        Suspension::Blind => blind_gains(&t.gains),
+        _ => t.gains,
+    };
+    t.suspension
+        .has_gains()
+        .then(|| g.row_iter().map(|r| r.iter().copied().collect()).collect())
 }
 
 /// Output `i`'s rms at the point `p` (its unit): √(c X cᵀ) × scale, X the

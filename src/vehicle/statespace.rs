@@ -67,6 +67,11 @@ impl Suspension {
             Suspension::Blind => "blind",
         }
     }
+
+    /// The active and blind suspensions: those with a feedback gain.
+    pub fn has_gains(self) -> bool {
+        matches!(self, Suspension::Active | Suspension::Blind)
+    }
 }
 
 impl fmt::Display for Suspension {
