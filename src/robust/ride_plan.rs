@@ -13,7 +13,7 @@
 //! rounding-level eigenvalues of a PSD matrix set to 0, which can only raise
 //! the target, so the upper bound stays one for tr(Q̃X)), and √μ_k u_kᵀ (C + DK)
 //! of Q_y's. A TRACV active or blind family's cost is the report's
-//! regulator cost (eq. 26–27), rows in [`tracv_cost_target`].
+//! regulator cost (eq. 26–27), rows in `tracv_cost_target`.
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
