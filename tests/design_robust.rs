@@ -660,5 +660,34 @@ fn tracv_active_and_blind_tuned_designs() {
             f(&c["lower"]) >= tuned * (1.0 - 1e-9),
             "{file}: {c} vs corners {tuned}"
         );
+        // The tuning's pole region, checked on `analyze`'s own state space:
+        // at the nominal no pole is faster than 10 × the fastest of the
+        // baseline's closed loop and of the open loop (K = 0: the rigid
+        // vehicle, winglets fixed).
+        let suspension = if blind { "blind" } else { "active" };
+        let list: Vec<String> = k.iter().map(|x| format!("{x:?}")).collect();
+        let tuned_fastest = fastest_pole(&["-s", suspension, "--gains", &list.join(",")]);
+        let limit = 10.0 * fastest_pole(&["-s", suspension]).max(fastest_pole(&["-s", "rigid"]));
+        assert!(
+            tuned_fastest < limit,
+            "{file}: a pole of modulus {tuned_fastest} beyond the region's {limit} (1/tau_D)"
+        );
     }
+}
+
+/// The largest |λ| (1/τ_D) of `analyze <args> --json`.
+fn fastest_pole(args: &[&str]) -> f64 {
+    let o = Command::new(BIN)
+        .arg("analyze")
+        .args(args)
+        .arg("--json")
+        .output()
+        .unwrap();
+    let v: Value = serde_json::from_slice(&ok(&o).stdout).unwrap();
+    v["eigenvalues"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|z| f(&z["re"]).hypot(f(&z["im"])))
+        .fold(0.0, f64::max)
 }
