@@ -1,6 +1,7 @@
 //! `report --robust` (the suspensions compared under uncertainty) checked
 //! against paths it does not share: each design's nominal c.g. rms against
-//! `analyze --json` (the vehicle's own state space and Lyapunov solve), and
+//! `analyze --gains ... --json` (the vehicle's own state space and Lyapunov
+//! solve, at the design's gains, the robust designs' tuned ones too), and
 //! each certified worst case against the Lyapunov rms of the family at
 //! random points of the box (none may exceed the proven upper bound, and
 //! the nominal may not exceed the real-point lower bound); then the
