@@ -7,6 +7,9 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::cli::SMALL_SWEEP as SMALL;
+
 const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
 const VEHICLE: &str = include_str!("../src/vehicle/tracv-1977.toml");
 
@@ -240,21 +243,6 @@ fn sweep_file(dir: &Path, name: &str, text: &str) -> String {
     std::fs::write(&p, text).unwrap();
     p.display().to_string()
 }
-
-const SMALL: &str = r#"
-title = "small"
-suspension = "active"
-[[axis]]
-param = "path.h_r"
-scale = [0.0, 2.0]
-steps = 8
-[[axis]]
-param = "path.th_r"
-scale = [0.0, 2.0]
-steps = 4
-[metrics]
-ride = false
-"#;
 
 #[test]
 fn missing_input_files_exit_2() {

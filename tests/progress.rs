@@ -12,23 +12,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::cli::{ok, stderr, BIN};
-
-/// Four-by-eight TRACV grid, eigen metrics only.
-const SMALL: &str = r#"
-title = "small"
-suspension = "active"
-[[axis]]
-param = "path.h_r"
-scale = [0.0, 2.0]
-steps = 8
-[[axis]]
-param = "path.th_r"
-scale = [0.0, 2.0]
-steps = 4
-[metrics]
-ride = false
-"#;
+use common::cli::{ok, stderr, BIN, SMALL_SWEEP as SMALL};
 
 /// The width `PlainStderr` (src/cli/progress.rs) pads frames to.
 const FRAME_WIDTH: usize = 100;

@@ -13,9 +13,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use ridesweep::family::parametric::{ParametricSystem, Term, VarMap};
-use ridesweep::robust::certify::{certify_plan, BoxAxis, CertifyOptions, CpuVertices};
+use ridesweep::robust::certify::{
+    certify_plan, BoxAxis, CertifyOptions, CpuVertices, PlanCertificate,
+};
 use ridesweep::robust::ride_certify::{
-    bound_sub_box, ride_interval, RideOptions, RideProblem, RideSystem, RideTarget,
+    bound_sub_box, ride_interval, Assembly, RideOptions, RideProblem, RideSystem, RideTarget,
 };
 use ridesweep::robust::ride_plan::{certify_ride, ride_targets};
 use ridesweep::robust::subbox::SubBox;
@@ -201,9 +203,14 @@ fn a_worst_case_inside_the_box_is_bracketed() {
     check_bounds_hold(&problem, &target, upper);
 }
 
-/// The quarter-car box's plan, its stability certificate and the problem.
-fn quarter_car() -> (Plan, ridesweep::robust::certify::PlanCertificate) {
-    let plan = Plan::from_file(Path::new(&path(QUARTER_BOX))).unwrap();
+/// The quarter-car box's plan and its stability certificate.
+fn quarter_car() -> (Plan, PlanCertificate) {
+    certified(QUARTER_BOX)
+}
+
+/// The plan of the sweep file `rel` and its certificate, proven stable.
+fn certified(rel: &str) -> (Plan, PlanCertificate) {
+    let plan = Plan::from_file(Path::new(&path(rel))).unwrap();
     let pc = certify_plan(
         &plan,
         &CertifyOptions::default(),
@@ -213,6 +220,20 @@ fn quarter_car() -> (Plan, ridesweep::robust::certify::PlanCertificate) {
     .unwrap();
     assert_eq!(pc.certificate.stable_for_all, Some(true));
     (plan, pc)
+}
+
+/// The ride problem of a certified plan, `reference` its direct assembly.
+fn problem_of<'a>(
+    plan: &Plan,
+    pc: &PlanCertificate,
+    reference: &'a Assembly<'a>,
+) -> RideProblem<'a> {
+    RideProblem {
+        sys: RideSystem::new(&plan.family.polynomial().unwrap()).unwrap(),
+        nominal: pc.nominal.clone(),
+        axes: pc.axes.clone(),
+        reference,
+    }
 }
 
 /// max J over a 17³ grid of the box, then a compass search from its best node.
@@ -272,13 +293,7 @@ fn the_quarter_car_box_brackets_the_dense_grid_worst_case() {
     let r = &report.outputs[0];
     let family = &plan.family;
     let reference = |p: &[f64]| family.assemble(p);
-    let psys = family.polynomial().unwrap();
-    let problem = RideProblem {
-        sys: RideSystem::new(&psys).unwrap(),
-        nominal: pc.nominal.clone(),
-        axes: pc.axes.clone(),
-        reference: &reference,
-    };
+    let problem = problem_of(&plan, &pc, &reference);
     let (j_max, at) = dense_grid_max(&problem, &targets[0]);
     let worst = j_max.sqrt();
     let upper = r.upper.unwrap();
@@ -308,12 +323,7 @@ fn the_quarter_car_values_match_scipy() {
     let (targets, _) = ride_targets(&plan, &[]).unwrap();
     let family = &plan.family;
     let reference = |p: &[f64]| family.assemble(p);
-    let problem = RideProblem {
-        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
-        nominal: pc.nominal.clone(),
-        axes: pc.axes.clone(),
-        reference: &reference,
-    };
+    let problem = problem_of(&plan, &pc, &reference);
     let names = &family.names;
     let points = data["points"].as_array().unwrap();
     assert!(points.len() >= 9);
@@ -442,26 +452,12 @@ fn the_lqr_cost_matches_scipy_and_is_bracketed() {
     // Riccati solver, held over the box, and its cost tr([I; K]'W[I; K] X).
     let text = std::fs::read_to_string(path("tests/data/ride/reference.json")).unwrap();
     let data: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let plan =
-        Plan::from_file(Path::new(&path("tests/data/ride/quarter-car-lqr-box.toml"))).unwrap();
-    let pc = certify_plan(
-        &plan,
-        &CertifyOptions::default(),
-        &mut CpuVertices,
-        &mut |_| {},
-    )
-    .unwrap();
-    assert_eq!(pc.certificate.stable_for_all, Some(true));
+    let (plan, pc) = certified("tests/data/ride/quarter-car-lqr-box.toml");
     let (_, cost) = ride_targets(&plan, &[]).unwrap();
     let cost = cost.unwrap();
     let family = &plan.family;
     let reference = |p: &[f64]| family.assemble(p);
-    let problem = RideProblem {
-        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
-        nominal: pc.nominal.clone(),
-        axes: pc.axes.clone(),
-        reference: &reference,
-    };
+    let problem = problem_of(&plan, &pc, &reference);
     let mut scipy_max = 0.0f64;
     for pt in data["lqr_cost"].as_array().unwrap() {
         let mut p = pc.nominal.clone();
@@ -509,25 +505,12 @@ fn the_tracv_regulator_cost_is_the_riccati_cost_and_is_bracketed() {
     // random points of the box it is the cost of the perturbed vehicle's own
     // cost rows (tracv_cost_direct).
     use ridesweep::vehicle::file::Vehicle;
-    let plan = Plan::from_file(Path::new(&path("tests/data/ride/tracv-cost-box.toml"))).unwrap();
-    let pc = certify_plan(
-        &plan,
-        &CertifyOptions::default(),
-        &mut CpuVertices,
-        &mut |_| {},
-    )
-    .unwrap();
-    assert_eq!(pc.certificate.stable_for_all, Some(true));
+    let (plan, pc) = certified("tests/data/ride/tracv-cost-box.toml");
     let (_, cost) = ride_targets(&plan, &[]).unwrap();
     let cost = cost.unwrap();
     let family = &plan.family;
     let reference = |p: &[f64]| family.assemble(p);
-    let problem = RideProblem {
-        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
-        nominal: pc.nominal.clone(),
-        axes: pc.axes.clone(),
-        reference: &reference,
-    };
+    let problem = problem_of(&plan, &pc, &reference);
     let v = Vehicle::tracv_1977();
     let lqr = ridesweep::design::lqr::design(&v, &v.weights).unwrap();
     let d = ridesweep::vehicle::statespace::plant(&v).d;
@@ -574,12 +557,7 @@ fn the_batched_candidates_agree_across_backends_and_bound_the_lower_end() {
     let (plan, pc) = quarter_car();
     let family = &plan.family;
     let reference = |p: &[f64]| family.assemble(p);
-    let problem = RideProblem {
-        sys: RideSystem::new(&family.polynomial().unwrap()).unwrap(),
-        nominal: pc.nominal.clone(),
-        axes: pc.axes.clone(),
-        reference: &reference,
-    };
+    let problem = problem_of(&plan, &pc, &reference);
     let whole = problem.whole_box();
     let cpu = batched_candidates(&plan, &whole, &mut Backend::Cpu).unwrap();
     assert_eq!(cpu.summary.points, 8 + (1 << 14));

@@ -7,6 +7,23 @@ use std::process::{Command, Output};
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_ridesweep");
 
+/// A quick sweep: a 4 × 8 grid of the TRACV active design's h_r and θ_r
+/// path gains, eigen metrics only.
+pub const SMALL_SWEEP: &str = r#"
+title = "small"
+suspension = "active"
+[[axis]]
+param = "path.h_r"
+scale = [0.0, 2.0]
+steps = 8
+[[axis]]
+param = "path.th_r"
+scale = [0.0, 2.0]
+steps = 4
+[metrics]
+ride = false
+"#;
+
 /// The keys of summary.json that depend on the run, not on the results.
 pub const TIMING_KEYS: [&str; 3] = ["elapsed_s", "points_per_s", "adapter"];
 
